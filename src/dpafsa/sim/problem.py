@@ -1,0 +1,69 @@
+"""Everything one run needs, as constructed core objects (built by ``scenario.build_problem``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dpafsa.control.consensus import ConsensusGains
+from dpafsa.control.escape import EscapeParams
+from dpafsa.dynamics import DoubleIntegrator
+from dpafsa.formation.topology import SlotTopology
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A fully specified formation-flight problem.
+
+    p0, v0 : (N, 3) initial positions [m] and velocities [m/s].
+    leader : object with ``state(t_s) -> (p (3,), v (3,))``.
+    slots : (S, 3) slot offsets from the leader [m], S >= N.
+    topology : slot graph (Eq. 3, Eq. 9).
+    obstacles : ``dpafsa.fields.ObstacleSet``.
+    dynamics : Eq. 1 limits.
+    gains : Eq. 8 gains.
+    field : repulsive field (Eq. 6 or Eq. 7).
+    allocator : ``dpafsa.allocation.Allocator``.
+    alloc_period_s : time between reallocations [s] (0: every control step).
+    centre : ``centroid`` (dynamic virtual centre, Eq. 4) or ``leader``.
+    planar_centre : centroid of x-y only (the paper's writing) if True.
+    escape : local-minimum escape parameters, or None (off).
+    dt_s, t_end_s : control/integration step and run length [s].
+    record_every : keep every k-th step in the trajectory.
+    r_o_m, d_min_m, eps_m : UAV radius, safety distance, convergence threshold [m].
+    fail_time_s : (N,) time each vehicle fails (inf: never).
+    """
+
+    p0: np.ndarray
+    v0: np.ndarray
+    leader: Any
+    slots: np.ndarray
+    topology: SlotTopology
+    obstacles: Any
+    dynamics: DoubleIntegrator
+    gains: ConsensusGains
+    field: Any
+    allocator: Any
+    alloc_period_s: float
+    dt_s: float
+    t_end_s: float
+    r_o_m: float
+    d_min_m: float
+    eps_m: float = 1.0
+    centre: str = "centroid"
+    planar_centre: bool = False
+    escape: EscapeParams | None = None
+    record_every: int = 1
+    fail_time_s: np.ndarray | None = None
+    name: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_vehicles(self) -> int:
+        return int(self.p0.shape[0])
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_end_s / self.dt_s))
