@@ -178,7 +178,7 @@ class CotangentField:
     ``dU/drho = -k (pi / (2 w)) / sin^2((pi/2)(rho - c)/w)``.  U is zero and
     continuous at the outer edge (cot(pi/2) = 0), but the paper's field has a
     force jump there: the inside limit of dU/drho is ``-k pi / (2 w)``.  By
-    convention dU/drho is exactly 0 at ``rho = c + w`` and beyond, so the
+    convention dU/drho is exactly 0 at the outer edge and beyond, so the
     force is zero at the cutoff.
 
     Clamp: for ``rho <= c + delta`` with ``delta = CONTACT_CLAMP_FRACTION * w``
@@ -214,23 +214,27 @@ class CotangentField:
             value = _greater(attr, getattr(self, attr), r_o, f"r_o_m = {r_o} m")
             object.__setattr__(self, attr, value)
 
-    def band(self, pair: str) -> tuple[float, float]:
-        """Contact distance c [m] and band width w [m] of ``pair``."""
+    def band(self, pair: str) -> tuple[float, float, float]:
+        """Contact distance c, band width w and outer edge (cutoff) [m] of ``pair``.
+
+        The outer edge is computed as ``R_uav + r_o`` / ``R_obs`` directly (not
+        ``c + w``) so that it matches Eq. 7 bit for bit.
+        """
         if check_pair(pair) == "uav":
-            return 2.0 * self.r_o_m, self.influence_uav_m - self.r_o_m
-        return self.r_o_m, self.influence_obs_m - self.r_o_m
+            r_o, big_r = self.r_o_m, self.influence_uav_m
+            return 2.0 * r_o, big_r - r_o, big_r + r_o
+        return self.r_o_m, self.influence_obs_m - self.r_o_m, self.influence_obs_m
 
     def cutoff(self, pair: str) -> float:
-        """Outer band edge ``c + w`` [m]: ``R_uav + r_o`` for UAVs, ``R_obs`` for obstacles."""
-        c, w = self.band(pair)
-        return c + w
+        """Outer band edge [m]: ``R_uav + r_o`` for UAVs, ``R_obs`` for obstacles."""
+        return self.band(pair)[2]
 
     def contact(self, pair: str) -> float:
         """Contact distance c [m]: ``2 r_o`` for UAVs, ``r_o`` for obstacles."""
         return self.band(pair)[0]
 
-    def _angle(self, rho: np.ndarray, c: float, w: float) -> np.ndarray:
-        r = np.clip(rho, c + self.CONTACT_CLAMP_FRACTION * w, c + w)
+    def _angle(self, rho: np.ndarray, c: float, w: float, outer: float) -> np.ndarray:
+        r = np.clip(rho, c + self.CONTACT_CLAMP_FRACTION * w, outer)
         return (0.5 * np.pi / w) * (r - c)
 
     def potential(self, rho: np.ndarray | float, *, pair: str) -> np.ndarray:
@@ -245,25 +249,25 @@ class CotangentField:
         Returns
         -------
         ndarray, shape of ``rho``
-            U >= 0; exactly 0 for ``rho >= c + w``; clamped near contact.
+            U >= 0; exactly 0 at and beyond the cutoff; clamped near contact.
         """
-        c, w = self.band(pair)
+        c, w, outer = self.band(pair)
         rho = np.asarray(rho, dtype=np.float64)
-        x = self._angle(rho, c, w)
+        x = self._angle(rho, c, w, outer)
         u = self.k * np.cos(x) / np.sin(x)
-        return _scalar_out(np.where(rho < c + w, u, 0.0))
+        return _scalar_out(np.where(rho < outer, u, 0.0))
 
     def dpotential(self, rho: np.ndarray | float, *, pair: str) -> np.ndarray:
         """Derivative dU/drho = -k (pi/(2w)) / sin^2((pi/2)(rho - c)/w) of Eq. 7 (< 0 in band).
 
         Same arguments as :meth:`potential`; constant for ``rho <= c + delta``,
-        exactly 0 for ``rho >= c + w``.
+        exactly 0 at and beyond the cutoff.
         """
-        c, w = self.band(pair)
+        c, w, outer = self.band(pair)
         rho = np.asarray(rho, dtype=np.float64)
-        s = np.sin(self._angle(rho, c, w))
+        s = np.sin(self._angle(rho, c, w, outer))
         du = -self.k * (0.5 * np.pi / w) / (s * s)
-        return _scalar_out(np.where(rho < c + w, du, 0.0))
+        return _scalar_out(np.where(rho < outer, du, 0.0))
 
 
 _REGISTRY: dict[str, type] = {}

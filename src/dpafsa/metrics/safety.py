@@ -75,9 +75,7 @@ def _uav_separation_dense(p: np.ndarray, alive: np.ndarray, contact_m: float) ->
     return SeparationSeries(min_m=min_m, contacts=contacts)
 
 
-def _uav_separation_kdtree(
-    p: np.ndarray, alive: np.ndarray, contact_m: float
-) -> SeparationSeries:
+def _uav_separation_kdtree(p: np.ndarray, alive: np.ndarray, contact_m: float) -> SeparationSeries:
     n_t = p.shape[0]
     min_m = np.full(n_t, np.inf)
     contacts = np.zeros(n_t, dtype=np.int64)
@@ -127,10 +125,12 @@ def obstacle_separation(
             raise ValueError(
                 f"obstacles.distance must return shape ({rows.size}, {n_obs}), got {d.shape}"
             )
-        rows += k0
-        np.minimum.at(min_m, rows, d.min(axis=1))
-        hits = np.count_nonzero(d < contact_m, axis=1)
-        contacts += np.bincount(rows, weights=hits, minlength=n_t).astype(np.int64)
+        per_uav = np.full((k1 - k0, n), np.inf)
+        per_uav[rows, cols] = d.min(axis=1)
+        min_m[k0:k1] = per_uav.min(axis=1)
+        hits = np.zeros((k1 - k0, n), dtype=np.int64)
+        hits[rows, cols] = np.count_nonzero(d < contact_m, axis=1)
+        contacts[k0:k1] = hits.sum(axis=1)
     return SeparationSeries(min_m=min_m, contacts=contacts)
 
 

@@ -1,0 +1,364 @@
+"""Simulated-annealing allocation with warm start (Eq. 5, Fig. 3, Fig. 4 of the DPAF-SA paper).
+
+The state is a permutation ``perm`` of all S slots; its first N entries are
+the slots of the N vehicles (``slot_of = perm[:N]``) and the remaining S - N
+entries are the free slots.  The energy is ``E = sum_i cost[i, perm[i]]``
+(J_d of Eq. 4).  Three neighbour moves (Fig. 3) are drawn with configurable
+probabilities: swap two entries, reverse a segment, and remove one entry and
+re-insert it elsewhere.  Moves are accepted with the Metropolis rule of Eq. 5
+and the temperature follows the geometric schedule of Table 2.
+
+The whole annealing loop is one compiled numba kernel with incremental energy
+updates.  Random numbers come from a SplitMix64 generator implemented inside
+the kernel and seeded by one draw from the caller's ``numpy.random.Generator``,
+so a result depends only on the generator's state and the inputs, not on the
+process or the machine.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from dpafsa.allocation.registry import assignment_cost, check_cost, register_allocator
+from dpafsa.types import AllocationContext, Assignment
+
+__all__ = ["SimulatedAnnealingAllocator"]
+
+# SplitMix64 (Steele, Lea, Flood 2014; the seeding generator of xoshiro).
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+_MUL1 = np.uint64(0xBF58476D1CE4E5B9)
+_MUL2 = np.uint64(0x94D049BB133111EB)
+_LO32 = np.uint64(0xFFFFFFFF)
+_SH11 = np.uint64(11)
+_SH27 = np.uint64(27)
+_SH30 = np.uint64(30)
+_SH31 = np.uint64(31)
+_SH32 = np.uint64(32)
+_INV_2_53 = 1.0 / 9007199254740992.0
+
+_MOVE_NAMES = ("swap", "reversal", "insertion")
+
+
+@njit(cache=True)
+def _splitmix64(state):
+    """Advance the SplitMix64 state; return ``(new_state, 64-bit output)``."""
+    state = state + _GAMMA
+    z = state
+    z = (z ^ (z >> _SH30)) * _MUL1
+    z = (z ^ (z >> _SH27)) * _MUL2
+    return state, z ^ (z >> _SH31)
+
+
+@njit(cache=True)
+def _unit(z):
+    """Top 53 bits of ``z`` as a float in [0, 1)."""
+    return np.float64(z >> _SH11) * _INV_2_53
+
+
+@njit(cache=True)
+def _energy(cost, perm, n):
+    """Exact energy ``sum_{k<n} cost[k, perm[k]]``, summed in index order."""
+    e = 0.0
+    for k in range(n):
+        e += cost[k, perm[k]]
+    return e
+
+
+@njit(cache=True)
+def _anneal_kernel(
+    cost, perm, n, t_initial, cooling, inner_iterations, t_min, c_swap, c_reversal, seed
+):
+    """Anneal ``perm`` in place; return the best vehicle slots seen and run statistics.
+
+    Parameters
+    ----------
+    cost : (N, S) float64, C-contiguous
+    perm : (S,) int64
+        Initial permutation (warm start); modified in place.
+    n : int
+        Number of vehicles N >= 1 (requires S >= 2).
+    t_initial, cooling, inner_iterations, t_min : schedule (see the allocator).
+    c_swap, c_reversal : float
+        Cumulative move probabilities: swap if u < c_swap, reversal if
+        u < c_reversal, insertion otherwise.
+    seed : uint64
+        SplitMix64 seed.
+
+    Returns
+    -------
+    best : (N,) int64, e_best : float, accepted : int, outer : int, t_last : float
+    """
+    s = perm.shape[0]
+    n_u = np.uint64(n)
+    s_minus_1 = np.uint64(s - 1)
+    state = np.uint64(seed)
+    e_cur = _energy(cost, perm, n)
+    e_best = e_cur
+    best = perm[:n].copy()
+    accepted = 0
+    outer = 0
+    t = t_initial
+    t_last = t_initial
+    while t >= t_min:
+        for _ in range(inner_iterations):
+            state, z = _splitmix64(state)
+            u_move = _unit(z)
+            # One 64-bit draw gives two 32-bit indices (multiply-shift, exact in uint64):
+            # a uniform in [0, N) is always a vehicle position, b uniform in [0, S) \ {a}.
+            state, z = _splitmix64(state)
+            a = np.int64(((z >> _SH32) * n_u) >> _SH32)
+            b = np.int64(((z & _LO32) * s_minus_1) >> _SH32)
+            if b >= a:
+                b += 1
+            # Energy change over the vehicle positions (< n) that the move touches.
+            de = 0.0
+            if u_move < c_swap:
+                kind = 0
+                pa = perm[a]
+                pb = perm[b]
+                de += cost[a, pb] - cost[a, pa]
+                if b < n:
+                    de += cost[b, pa] - cost[b, pb]
+            elif u_move < c_reversal:
+                kind = 1
+                lo = min(a, b)
+                hi = max(a, b)
+                for k in range(lo, min(hi, n - 1) + 1):
+                    de += cost[k, perm[lo + hi - k]] - cost[k, perm[k]]
+            else:
+                # Remove the entry at a and re-insert it at b, shifting the ones between.
+                kind = 2
+                if a < b:
+                    for k in range(a, min(b - 1, n - 1) + 1):
+                        de += cost[k, perm[k + 1]] - cost[k, perm[k]]
+                    if b < n:
+                        de += cost[b, perm[a]] - cost[b, perm[b]]
+                else:
+                    de += cost[b, perm[a]] - cost[b, perm[b]]
+                    for k in range(b + 1, a + 1):
+                        de += cost[k, perm[k - 1]] - cost[k, perm[k]]
+
+            # Metropolis rule, Eq. 5 (Boltzmann constant 1, energies in metres).
+            if de < 0.0:
+                accept = True
+            else:
+                state, z = _splitmix64(state)
+                accept = _unit(z) < np.exp(-de / t)
+            if not accept:
+                continue
+
+            accepted += 1
+            if kind == 0:
+                tmp = perm[a]
+                perm[a] = perm[b]
+                perm[b] = tmp
+            elif kind == 1:
+                i = min(a, b)
+                j = max(a, b)
+                while i < j:
+                    tmp = perm[i]
+                    perm[i] = perm[j]
+                    perm[j] = tmp
+                    i += 1
+                    j -= 1
+            else:
+                tmp = perm[a]
+                if a < b:
+                    for k in range(a, b):
+                        perm[k] = perm[k + 1]
+                else:
+                    for k in range(a, b, -1):
+                        perm[k] = perm[k - 1]
+                perm[b] = tmp
+
+            e_cur += de
+            if e_cur < e_best:
+                # Candidate best: recompute exactly (also removes drift of the running
+                # sum) and replace only if strictly better, so ties keep the warm start.
+                e_cur = _energy(cost, perm, n)
+                if e_cur < e_best:
+                    e_best = e_cur
+                    best[:] = perm[:n]
+        t_last = t
+        t *= cooling
+        outer += 1
+    return best, e_best, accepted, outer, t_last
+
+
+def _initial_permutation(previous: np.ndarray | None, n: int, s: int) -> np.ndarray:
+    """Warm start ``previous`` completed with the free slots in ascending order (identity if None)."""
+    if previous is None:
+        return np.arange(s, dtype=np.int64)
+    free = np.ones(s, dtype=bool)
+    free[previous] = False
+    return np.concatenate([previous, np.flatnonzero(free)]).astype(np.int64)
+
+
+def _check_positive_finite(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+    return value
+
+
+@register_allocator("sa")
+@dataclass(frozen=True)
+class SimulatedAnnealingAllocator:
+    """Simulated annealing over slot permutations, warm-started from the last allocation.
+
+    Minimises J_d of Eq. 4 with the Metropolis rule of Eq. 5 of the DPAF-SA
+    paper: a move with energy change dE is accepted if dE < 0, else with
+    probability ``exp(-dE / T)`` (Boltzmann constant 1).  After every
+    ``inner_iterations`` moves (L_iter) the temperature is multiplied by
+    ``cooling`` (k); annealing stops once T < ``t_min``.  The defaults are
+    Table 2 of the paper (T_c = 500, k = 0.95, L_iter = 100) plus the
+    proposals of MODEL.md sec. 6 for what the paper leaves open
+    (T_min = 1e-3, i.e. 256 outer steps and 25,600 moves; moves 1/3 each).
+
+    The best permutation seen is returned; it replaces the warm start only
+    when strictly better, so equal-cost alternatives never make a vehicle
+    switch slots (temporal consistency).
+
+    Parameters
+    ----------
+    t_initial : float
+        Initial temperature T_c [m of cost], > 0.
+    cooling : float
+        Annealing coefficient k, in (0, 1).
+    inner_iterations : int
+        Moves per temperature L_iter, >= 1.
+    t_min : float
+        Stop temperature, in (0, t_initial).
+    move_probabilities : (float, float, float)
+        Probabilities of (swap, segment reversal, insertion) moves (Fig. 3);
+        non-negative, summing to 1.
+
+    Notes
+    -----
+    With fewer vehicles than slots (N < S) the permutation also holds the
+    free slots at positions N..S-1, so moves can hand a vehicle a free slot.
+    The first index of every move is a vehicle position, so no move is spent
+    permuting free slots among themselves.
+
+    Each call draws exactly one integer from ``rng`` to seed the kernel's
+    SplitMix64 generator; the result is bit-identical for the same generator
+    state and inputs (up to the platform's ``exp``, which would have to differ
+    in the last bit exactly at an acceptance threshold to matter).
+    """
+
+    t_initial: float = 500.0
+    cooling: float = 0.95
+    inner_iterations: int = 100
+    t_min: float = 1e-3
+    move_probabilities: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+
+    def __post_init__(self) -> None:
+        t_initial = _check_positive_finite("t_initial", self.t_initial)
+        t_min = _check_positive_finite("t_min", self.t_min)
+        if t_min >= t_initial:
+            raise ValueError(f"t_min: must be < t_initial={t_initial!r}, got {t_min!r}")
+        cooling = _check_positive_finite("cooling", self.cooling)
+        if cooling >= 1.0:
+            raise ValueError(f"cooling: must be in (0, 1), got {cooling!r}")
+        iters = self.inner_iterations
+        if isinstance(iters, bool) or not isinstance(iters, int | np.integer) or iters < 1:
+            raise ValueError(f"inner_iterations: must be an integer >= 1, got {iters!r}")
+        try:
+            probs = np.asarray(self.move_probabilities, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"move_probabilities: expected three numbers, got {self.move_probabilities!r}"
+            ) from None
+        if probs.shape != (3,):
+            raise ValueError(
+                "move_probabilities: expected three numbers (swap, reversal, insertion), "
+                f"got {self.move_probabilities!r}"
+            )
+        if not np.all(np.isfinite(probs)) or np.any(probs < 0.0):
+            raise ValueError(
+                f"move_probabilities: entries must be finite and >= 0, got {probs.tolist()}"
+            )
+        if abs(probs.sum() - 1.0) > 1e-9:
+            raise ValueError(f"move_probabilities: must sum to 1, got sum {probs.sum()!r}")
+        probs = probs / probs.sum()
+        object.__setattr__(self, "t_initial", t_initial)
+        object.__setattr__(self, "t_min", t_min)
+        object.__setattr__(self, "cooling", cooling)
+        object.__setattr__(self, "inner_iterations", int(iters))
+        object.__setattr__(self, "move_probabilities", tuple(float(x) for x in probs))
+
+    def allocate(
+        self,
+        cost: np.ndarray,
+        previous: np.ndarray | None,
+        *,
+        rng: np.random.Generator,
+        context: AllocationContext | None = None,
+    ) -> Assignment:
+        """Anneal from ``previous`` (or the identity) and return the best assignment seen.
+
+        Parameters
+        ----------
+        cost : (N, S) float64, N <= S
+            Cost matrix of Eq. 4 [m].
+        previous : (N,) int64 or None
+            Slot of each vehicle from the last call (warm start); ``None``
+            starts from vehicle i -> slot i.
+        rng : numpy.random.Generator
+            Source of the kernel seed (exactly one draw per call).
+        context : AllocationContext, optional
+            Ignored.
+
+        Returns
+        -------
+        Assignment
+            ``n_evals`` is the number of moves evaluated; ``info`` holds
+            ``accepted`` (accepted moves), ``outer_steps`` (temperatures
+            visited), ``t_final`` (last temperature at which moves were
+            evaluated) and ``seed`` (the kernel seed, to replay the call).
+        """
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+        cost, previous = check_cost(cost, previous)
+        n, s = cost.shape
+        perm = _initial_permutation(previous, n, s)
+        seed = int(rng.integers(0, 2**63 - 1))
+        if n == 0 or s == 1:
+            slot_of = perm[:n].copy()
+            info = {"accepted": 0, "outer_steps": 0, "t_final": self.t_initial, "seed": seed}
+            return Assignment(slot_of=slot_of, cost=assignment_cost(cost, slot_of), info=info)
+
+        p_swap, p_reversal, p_insertion = self.move_probabilities
+        # Insertion threshold from 1 - p_insertion so that p_insertion = 0 is exact.
+        c_reversal = 1.0 - p_insertion if p_insertion > 0.0 else 1.0
+        best, _, accepted, outer, t_last = _anneal_kernel(
+            np.ascontiguousarray(cost),
+            perm,
+            n,
+            self.t_initial,
+            self.cooling,
+            self.inner_iterations,
+            self.t_min,
+            p_swap,
+            c_reversal,
+            np.uint64(seed),
+        )
+        info = {
+            "accepted": int(accepted),
+            "outer_steps": int(outer),
+            "t_final": float(t_last),
+            "seed": seed,
+        }
+        return Assignment(
+            slot_of=best,
+            cost=assignment_cost(cost, best),
+            n_evals=int(outer) * self.inner_iterations,
+            info=info,
+        )

@@ -1,0 +1,218 @@
+"""Command-line interface (thin): parse, call experiments/hil, print.
+
+Every expected failure (bad scenario, option, folder) prints one line
+``error: ...`` on stderr and exits with status 2; no tracebacks.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="dpafsa: DPAF-SA UAV-swarm formation control (simulate, compare, reproduce, fly over MAVLink).",
+)
+scenarios_app = typer.Typer(add_completion=False, help="List or show the built-in scenarios.", invoke_without_command=True)
+app.add_typer(scenarios_app, name="scenarios")
+
+out = Console()
+err = Console(stderr=True)
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Print a one-line error and exit (status 2 for bad input)."""
+    err.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+class _LazyProgress:
+    """A rich progress bar that appears only once a run has taken over a second."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.t0 = time.perf_counter()
+        self.bar = None
+        self.task = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            if time.perf_counter() - self.t0 < 1.0:
+                return
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(
+                TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                TimeRemainingColumn(), console=err, transient=True,
+            )
+            self.bar.start()
+            self.task = self.bar.add_task(self.label, total=total)
+        self.bar.update(self.task, completed=done)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _fmt(v, unit: str = "") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3f}{unit}"
+    return f"{v}{unit}"
+
+
+def print_metrics(doc: dict, title: str) -> None:
+    """Metrics table of one run."""
+    m = doc["metrics"]
+    t = Table(title=title, show_header=True)
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    rows = [
+        ("status", doc["status"]),
+        ("F_RMSE [m]", _fmt(m.get("f_rmse_m"))),
+        ("D_Min [m]", _fmt(m.get("d_min_m"))),
+        ("  D_Min UAV-UAV [m]", _fmt(m.get("d_min_uav_m"))),
+        ("  D_Min UAV-obstacle [m]", _fmt(m.get("d_min_obs_m"))),
+        ("T_Conv [s]", _fmt(m.get("t_conv_s"))),
+        ("T_Settle [s]", _fmt(m.get("t_settle_s"))),
+        ("collisions", _fmt(m.get("collisions"))),
+        ("assignment switches", _fmt(m.get("switches"))),
+        ("alloc time median / p99 [ms]", f"{_fmt(doc['timing']['alloc_ms_median'])} / {_fmt(doc['timing']['alloc_ms_p99'])}"),
+        ("escape accepted / rejected", f"{doc['escape'].get('accepted', '-')} / {doc['escape'].get('rejected', '-')}" if doc["escape"] else "off"),
+        ("wall time [s]", _fmt(doc["timing"]["wall_time_s"])),
+    ]
+    for k, v in rows:
+        t.add_row(k, str(v))
+    out.print(t)
+
+
+def _default_out(cfg) -> Path:
+    r = cfg.run
+    name = f"{cfg.name}-{r.method}" + (f"-{r.field}" if r.field else "") + f"-s{r.seed}"
+    if r.trial is not None:
+        name += f"-t{r.trial}"
+    return Path("runs") / name
+
+
+@app.command()
+def run(
+    scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
+    method: str | None = typer.Option(None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's run.method)"),
+    field: str | None = typer.Option(None, help="cotangent | classic (default: the method's field)"),
+    seed: int | None = typer.Option(None, min=0, help="seed (default: the file's run.seed)"),
+    trial: int | None = typer.Option(None, min=0, help="Monte Carlo trial index: applies the scenario's randomisation"),
+    out_dir: Path | None = typer.Option(None, "--out", help="run folder (default runs/<scenario>-<method>-s<seed>)"),
+    set_: list[str] = typer.Option([], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"),
+    figures: bool = typer.Option(True, help="render PNG figures"),
+    force: bool = typer.Option(False, help="replace an existing folder even if it is not a dpafsa run folder"),
+) -> None:
+    """Fly one scenario with one method; print metrics; write a run folder."""
+    from dpafsa.experiments.run_folder import RunFolderError, write_run_folder
+    from dpafsa.experiments.runner import resolved_yaml, run_config
+    from dpafsa.scenario import ScenarioError, load_scenario
+
+    overrides = list(set_)
+    for key, val in (("run.method", method), ("run.field", field), ("run.seed", seed), ("run.trial", trial)):
+        if val is not None:
+            overrides.append(f"{key}={val}")
+    try:
+        cfg = load_scenario(scenario, overrides=overrides)
+        dest = out_dir or _default_out(cfg)
+        if dest.exists() and not force and not (dest / "metrics.json").is_file():
+            fail(f"--out: {dest} exists and is not a dpafsa run folder; choose another or pass --force")
+        bar = _LazyProgress(f"{cfg.name} / {cfg.run.method}")
+        try:
+            outcome = run_config(cfg, progress=bar)
+        finally:
+            bar.close()
+        doc = outcome.metrics_document()
+        write_run_folder(
+            dest,
+            scenario_yaml=resolved_yaml(cfg),
+            trajectory=outcome.result.trajectory,
+            metrics=doc,
+            obstacles=outcome.problem.obstacles,
+            figures=figures,
+            overwrite=True,
+            title=f"{cfg.name} - {cfg.run.method}",
+            eps_m=outcome.problem.eps_m,
+        )
+    except (ScenarioError, RunFolderError, ValueError) as exc:
+        fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    print_metrics(doc, f"{cfg.name} - {cfg.run.method} (seed {cfg.run.seed})")
+    out.print(f"run folder: {dest}")
+
+
+@scenarios_app.callback()
+def scenarios_list(ctx: typer.Context) -> None:
+    """List the built-in scenarios."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from dpafsa.scenario import list_scenarios
+
+    t = Table(title="built-in scenarios")
+    t.add_column("name")
+    t.add_column("description")
+    for name, desc in list_scenarios():
+        t.add_row(name, desc)
+    out.print(t)
+
+
+@scenarios_app.command("show")
+def scenarios_show(name: str = typer.Argument(..., help="built-in scenario name")) -> None:
+    """Print a built-in scenario's YAML (with its comments)."""
+    from dpafsa.scenario import ScenarioError, scenario_text
+
+    try:
+        text = scenario_text(name)
+    except ScenarioError as exc:
+        fail(str(exc))
+    sys.stdout.write(text)
+
+
+@app.command()
+def bench(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the results as JSON"),
+    repeats: int = typer.Option(3, min=1, help="timed repetitions of the full run"),
+) -> None:
+    """Wall time of a full paper-obstacles run with dpaf-sa and of one SA reallocation (N = 8)."""
+    from dpafsa.experiments.bench import run_benchmarks
+
+    results = run_benchmarks(repeats=repeats)
+    t = Table(title="dpafsa bench")
+    for col in ("benchmark", "median", "p99 / max", "unit", "target"):
+        t.add_column(col)
+    for r in results:
+        t.add_row(r["name"], f"{r['median']:.4g}", f"{r['p99']:.4g}", r["unit"], r.get("target", ""))
+    out.print(t)
+    if json_path:
+        json_path.write_text(json.dumps(results, indent=2) + "\n")
+
+
+def _mount_optional() -> None:
+    try:
+        from dpafsa.hil.cli import app as hil_app
+    except ImportError:  # pragma: no cover - hil is part of the package
+        return
+    app.add_typer(hil_app, name="hil", help="Hardware-in-the-loop over MAVLink: sim, fly, demo.")
+
+
+_mount_optional()
+
+
+def main() -> None:
+    """Console entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

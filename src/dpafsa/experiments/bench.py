@@ -1,0 +1,78 @@
+"""Benchmarks behind ``dpafsa bench`` and ``benchmarks/`` (wall times, not tests)."""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+from dpafsa.allocation import cost_matrix, make_allocator
+from dpafsa.formation import PAPER_SQUARE
+
+
+def bench_sa_reallocation(n_calls: int = 2000, *, seed: int = 0) -> dict:
+    """Time one warm-started SA reallocation at N = 8 with the paper's schedule.
+
+    Each call gets a fresh random swarm near the slots (as between control
+    cycles) and the previous call's assignment as its warm start.
+    """
+    rng = np.random.default_rng(seed)
+    sa = make_allocator("sa")
+    prev = None
+    times = np.empty(n_calls)
+    for k in range(n_calls + 20):
+        p = PAPER_SQUARE + rng.normal(0.0, 15.0, size=(8, 3))
+        cost, _ = cost_matrix(p, PAPER_SQUARE)
+        t0 = time.perf_counter()
+        res = sa.allocate(cost, prev, rng=rng)
+        dt = time.perf_counter() - t0
+        prev = res.slot_of
+        if k >= 20:  # the first calls include JIT compilation / cache load
+            times[k - 20] = dt
+    ms = times * 1e3
+    return {
+        "name": "sa_reallocation_n8",
+        "median": float(np.median(ms)),
+        "p99": float(np.percentile(ms, 99)),
+        "unit": "ms",
+        "target": "< 0.5 ms",
+        "calls": n_calls,
+    }
+
+
+def bench_full_run(scenario: str = "paper-obstacles", method: str = "dpaf-sa", *, repeats: int = 3) -> dict:
+    """Wall time of a whole ``dpafsa run`` simulation (no files), after one warm-up run."""
+    from dpafsa.experiments.runner import run_config
+    from dpafsa.scenario import load_scenario
+
+    cfg = load_scenario(scenario, overrides=[f"run.method={method}"])
+    run_config(cfg)  # warm-up: JIT caches, imports
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_config(cfg)
+        times.append(time.perf_counter() - t0)
+    return {
+        "name": f"full_run_{scenario}_{method}",
+        "median": float(np.median(times)),
+        "p99": float(np.max(times)),
+        "unit": "s",
+        "target": "< 2 s",
+        "repeats": repeats,
+    }
+
+
+def run_benchmarks(*, repeats: int = 3) -> list[dict]:
+    """All headline benchmarks, with the machine they ran on."""
+    host = {"python": platform.python_version(), "machine": platform.machine(), "cpus": _cpus()}
+    results = [bench_sa_reallocation(), bench_full_run(repeats=repeats)]
+    for r in results:
+        r["host"] = host
+    return results
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

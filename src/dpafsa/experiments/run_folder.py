@@ -1,0 +1,115 @@
+"""Run folders: scenario.yaml, metrics.json, trajectory.npz, figures/ — written atomically.
+
+A folder is assembled under a hidden sibling name and renamed into place in
+one step, so an interrupted run never leaves a folder that looks complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dpafsa.types import Trajectory
+
+RUN_SCHEMA = "dpafsa.run/1"
+
+
+class RunFolderError(ValueError):
+    """A run folder cannot be written or read (message is one line)."""
+
+
+def save_trajectory(path: Path, traj: Trajectory) -> None:
+    """Write ``trajectory.npz`` with the keys of the issue (t, p, v, u, leader_p, leader_v, slot_of, slots, alive)."""
+    np.savez_compressed(
+        path,
+        t=traj.t,
+        p=traj.p,
+        v=traj.v,
+        u=traj.u,
+        leader_p=traj.leader_p,
+        leader_v=traj.leader_v,
+        slot_of=traj.slot_of,
+        slots=traj.slots,
+        alive=traj.alive,
+    )
+
+
+def load_trajectory(path: str | Path) -> Trajectory:
+    """Read a ``trajectory.npz`` written by :func:`save_trajectory`."""
+    with np.load(path) as z:
+        return Trajectory(**{k: z[k] for k in Trajectory.__dataclass_fields__})
+
+
+def _json_default(o: Any):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write JSON atomically (temp file + rename)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=2, default=_json_default, allow_nan=False)
+        fh.write("\n")
+    os.replace(tmp, path)
+
+
+def write_run_folder(
+    out_dir: str | Path,
+    *,
+    scenario_yaml: str,
+    trajectory: Trajectory,
+    metrics: dict,
+    extra: dict | None = None,
+    obstacles=None,
+    figures: bool = True,
+    overwrite: bool = False,
+    title: str = "",
+    eps_m: float = 1.0,
+) -> Path:
+    """Assemble a run folder and move it into place atomically.
+
+    Parameters
+    ----------
+    out_dir : destination; must not exist unless ``overwrite``.
+    scenario_yaml : the fully resolved scenario (reproduces the run).
+    metrics : JSON-ready dict written as ``metrics.json`` (with ``extra`` merged in).
+    figures : also render PNGs into ``figures/`` (imports ``dpafsa.viz``).
+    """
+    out = Path(out_dir)
+    if out.exists() and not overwrite:
+        raise RunFolderError(f"--out: {out} already exists; choose another folder or pass --force")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        (stage / "scenario.yaml").write_text(scenario_yaml)
+        save_trajectory(stage / "trajectory.npz", trajectory)
+        if figures:
+            from dpafsa.viz.figures import save_run_figures
+
+            save_run_figures(trajectory, stage / "figures", obstacles=obstacles, title=title, eps_m=eps_m)
+        data = {"schema": RUN_SCHEMA, **(extra or {}), **metrics}
+        write_json(stage / "metrics.json", data)
+        if out.exists():
+            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.replace(out, trash / "old")
+            os.replace(stage, out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return out

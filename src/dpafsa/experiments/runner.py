@@ -1,0 +1,79 @@
+"""One run end to end: scenario config -> Problem -> simulate -> metrics (no files)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from dpafsa import __version__
+from dpafsa.metrics import compute_metrics
+from dpafsa.scenario import build_problem, dump_scenario, trial_rngs
+from dpafsa.sim import Problem, SimResult, simulate
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """A finished run: its resolved config, problem, simulation and metrics."""
+
+    config: object
+    problem: Problem
+    result: SimResult
+    metrics: object
+
+    def metrics_document(self) -> dict:
+        """The ``metrics.json`` content.  Everything but ``timing`` is deterministic."""
+        cfg = self.config
+        res = self.result
+        alloc = res.alloc_times_s
+        doc = {
+            "scenario": cfg.name,
+            "method": cfg.run.method,
+            "field": self.problem.meta.get("field"),
+            "seed": cfg.run.seed,
+            "trial": cfg.run.trial,
+            "version": __version__,
+            "status": str(self.metrics.status),
+            "sim_status": str(res.status),
+            "sim_message": res.message,
+            "metrics": self.metrics.to_dict(),
+            "allocator_status_counts": res.alloc_status,
+            "escape": res.escape,
+            "timing": {
+                "wall_time_s": res.wall_time_s,
+                "n_allocations": int(len(alloc)),
+                "alloc_ms_median": float(np.median(alloc) * 1e3) if len(alloc) else None,
+                "alloc_ms_p99": float(np.percentile(alloc, 99) * 1e3) if len(alloc) else None,
+            },
+        }
+        return doc
+
+
+def run_config(
+    cfg,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunOutcome:
+    """Run a validated scenario config using its ``run`` section (method, field, seed, trial)."""
+    run = cfg.run
+    if run.trial is None:
+        scen_rng, sim_rng = None, np.random.default_rng(np.random.SeedSequence(run.seed))
+    else:
+        scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
+    problem = build_problem(cfg, method=run.method, field=run.field, rng=scen_rng)
+    result = simulate(problem, rng=sim_rng, progress=progress)
+    metrics = compute_metrics(
+        result.trajectory,
+        obstacles=problem.obstacles,
+        r_o_m=problem.r_o_m,
+        d_min_m=problem.d_min_m,
+        eps_m=problem.eps_m,
+        alloc_times_s=result.alloc_times_s,
+    )
+    return RunOutcome(cfg, problem, result, metrics)
+
+
+def resolved_yaml(cfg) -> str:
+    """The run's fully resolved scenario (reproduces it with ``dpafsa run``)."""
+    return dump_scenario(cfg)
