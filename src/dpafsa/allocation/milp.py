@@ -243,8 +243,29 @@ def plan(
     params = MilpParams() if params is None else params
     cost, _ = check_cost(cost, None)
     ctx = _check_context(context, cost.shape)
-    model = _build(cost, ctx, params)
-    return _solve(model, params)
+    if cost.shape[0] == 0:
+        h, targets = params.horizon_steps, ctx.leader_p + ctx.offsets
+        targets = targets + ctx.leader_v * (h * params.plan_dt_s)
+        return MilpPlan(
+            status=Status.OK,
+            message="",
+            slot_of=np.zeros(0, dtype=np.int64),
+            p=np.zeros((h + 1, 0, 3)),
+            v=np.zeros((h + 1, 0, 3)),
+            u=np.zeros((h, 0, 3)),
+            targets=targets,
+            terminal_error_m=np.zeros(0),
+            objective=0.0,
+            mip_gap=0.0,
+            solve_time_s=0.0,
+            solver_status=-1,
+            solver_message="no vehicles: solver not called",
+            n_variables=0,
+            n_binaries=0,
+            n_constraints=0,
+            n_nodes=0,
+        )
+    return _solve(_build(cost, ctx, params), params)
 
 
 @register_allocator("milp")
@@ -414,7 +435,8 @@ class _Rows:
         """Add one row per leading index of ``cols`` (R, K) with ``vals`` (R, K)."""
         cols = np.asarray(cols, dtype=np.int64)
         r, k = cols.shape
-        self.coo(np.repeat(np.arange(r), k), cols.ravel(), np.broadcast_to(vals, (r, k)), lb, ub)
+        vals = np.broadcast_to(np.asarray(vals, dtype=np.float64), (r, k))
+        self.coo(np.repeat(np.arange(r), k), cols.ravel(), vals.ravel(), lb, ub)
 
     def coo(self, row: np.ndarray, cols: np.ndarray, vals: Any, lb: Any, ub: Any) -> None:
         """Add rows given by local row index ``row`` (0..R-1) of each triplet."""
@@ -422,8 +444,9 @@ class _Rows:
         if r == 0:
             return
         self.rows.append(self.n + np.asarray(row, dtype=np.int64))
-        self.cols.append(np.asarray(cols, dtype=np.int64))
-        self.vals.append(np.asarray(vals, dtype=np.float64).ravel())
+        cols = np.asarray(cols, dtype=np.int64)
+        self.cols.append(cols)
+        self.vals.append(np.broadcast_to(np.asarray(vals, dtype=np.float64), cols.shape).ravel())
         self.lb.append(np.broadcast_to(np.asarray(lb, dtype=np.float64), (r,)))
         self.ub.append(np.broadcast_to(np.asarray(ub, dtype=np.float64), (r,)))
         self.n += r
@@ -452,6 +475,7 @@ class _Model:
     targets: np.ndarray
     n_binaries: int
     skipped: tuple[tuple[str, int, int], ...]
+    blocked: tuple[str, ...]
 
 
 def _polytope(sides: int, share: float) -> tuple[np.ndarray, float, np.ndarray]:
@@ -474,15 +498,14 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     margin = ctx.d_min if prm.obstacle_margin_m is None else prm.obstacle_margin_m
 
     # variable layout: p, v (H+1, N, 3); u, |u| (H, N, 3); x (N, S); e, e_v (N, 3); binaries
-    n_pv, n_u = (h + 1) * n * 3, h * n * 3
-    idx_p = np.arange(n_pv).reshape(h + 1, n, 3)
-    idx_v = n_pv + idx_p
-    idx_u = 2 * n_pv + np.arange(n_u).reshape(h, n, 3)
-    idx_a = n_u + idx_u
-    idx_x = 2 * n_pv + 2 * n_u + np.arange(n * s).reshape(n, s)
-    idx_e = idx_x.size + idx_x.flat[0] + np.arange(n * 3).reshape(n, 3) if n else idx_p[0]
-    idx_ev = n * 3 + idx_e
-    n_cont = 2 * n_pv + 2 * n_u + n * s + 6 * n
+    sizes = {"p": (h + 1, n, 3), "v": (h + 1, n, 3), "u": (h, n, 3), "a": (h, n, 3),
+             "x": (n, s), "e": (n, 3), "ev": (n, 3)}  # fmt: skip
+    idx, n_cont = {}, 0
+    for key, shape in sizes.items():
+        idx[key] = n_cont + np.arange(math.prod(shape)).reshape(shape)
+        n_cont += math.prod(shape)
+    idx_p, idx_v, idx_u, idx_a = idx["p"], idx["v"], idx["u"], idx["a"]
+    idx_x, idx_e, idx_ev = idx["x"], idx["e"], idx["ev"]
 
     # speed gauge of v0 w.r.t. the v_max polytope, and the relaxed limit scale s_ik (doc above)
     gauge = np.maximum(
@@ -558,12 +581,15 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
 
     binaries = _Binaries(n_cont, prm.big_m)
     skipped: list[tuple[str, int, int]] = []
+    blocked: list[str] = []  # disjunctions the reachable bounds already prove unsatisfiable
     if len(ctx.box_lo):
-        skipped += _obstacle_disjunctions(rows, binaries, idx_p, p_lo, p_hi, ctx, margin)
+        sk, why = _obstacle_disjunctions(rows, binaries, idx_p, p_lo, p_hi, ctx, margin)
+        skipped, blocked = skipped + sk, blocked + why
     if prm.separation_pairs != "none" and n > 1:
-        skipped += _separation_disjunctions(
+        sk, why = _separation_disjunctions(
             rows, binaries, idx_p, p_lo, p_hi, sep, screen=prm.separation_pairs == "near"
         )
+        skipped, blocked = skipped + sk, blocked + why
 
     n_vars = n_cont + binaries.count
     c = np.zeros(n_vars)
@@ -592,6 +618,7 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
         targets=targets,
         n_binaries=n * s + binaries.count,
         skipped=tuple(skipped),
+        blocked=tuple(blocked),
     )
 
 
@@ -618,31 +645,23 @@ def _add_disjunctions(
     rhs: np.ndarray,
     tight_m: np.ndarray,
     keep: np.ndarray,
-) -> None:
-    """Add "at least one face" disjunctions.
+) -> np.ndarray:
+    """Add "at least one face" disjunctions; return those with no possible face.
 
     Face f of disjunction d reads ``sum_t signs[d, f, t] * x[cols[d, f, t]] <= rhs[d, f]``;
-    it gets a binary b (``... + M b <= rhs + M``) where ``keep[d, f]``; ``sum_f b >= 1``.
+    where ``keep[d, f]`` it gets a binary b (``... + M b <= rhs + M``), and
+    ``sum_f b >= 1``.  A disjunction without any kept face cannot be satisfied.
     """
-    d_idx, f_idx = np.nonzero(keep)
-    if len(d_idx) == 0:
-        if keep.shape[0]:  # disjunctions with no possible face: an infeasible empty row
-            rows.coo(np.zeros(0, np.int64), np.zeros(0, np.int64), [], 1.0, np.inf)
-        return
-    b = binaries.take(len(d_idx))
-    big = binaries.m(tight_m[d_idx, f_idx])
-    t = cols.shape[-1]
-    face_cols = np.concatenate([cols[d_idx, f_idx], b[:, None]], axis=1)
-    face_vals = np.concatenate([signs[d_idx, f_idx], big[:, None]], axis=1)
-    rows.dense(face_cols, face_vals, -np.inf, rhs[d_idx, f_idx] + big)
-    del t
-    # d_idx is sorted, so the binaries of each disjunction are contiguous
-    _, local = np.unique(d_idx, return_inverse=True)
-    rows.coo(local, b, 1.0, 1.0, np.inf)
-    n_empty = keep.shape[0] - len(np.unique(d_idx))
-    if n_empty:  # a disjunction with no possible face makes the programme infeasible
-        rows.coo(np.arange(n_empty), np.full(n_empty, b[0]), 0.0, 1.0, np.inf)
-        rows.coo(np.arange(n_empty), np.full(n_empty, b[0]), 0.0, -np.inf, 0.0)
+    d_idx, f_idx = np.nonzero(keep)  # row-major: faces of one disjunction are contiguous
+    if len(d_idx):
+        b = binaries.take(len(d_idx))
+        big = binaries.m(tight_m[d_idx, f_idx])
+        face_cols = np.concatenate([cols[d_idx, f_idx], b[:, None]], axis=1)
+        face_vals = np.concatenate([signs[d_idx, f_idx], big[:, None]], axis=1)
+        rows.dense(face_cols, face_vals, -np.inf, rhs[d_idx, f_idx] + big)
+        _, local = np.unique(d_idx, return_inverse=True)
+        rows.coo(local, b, 1.0, 1.0, np.inf)
+    return np.nonzero(~np.any(keep, axis=1))[0]
 
 
 def _obstacle_disjunctions(
@@ -653,7 +672,7 @@ def _obstacle_disjunctions(
     p_hi: np.ndarray,
     ctx: _Ctx,
     margin: float,
-) -> list[tuple[str, int, int]]:
+) -> tuple[list[tuple[str, int, int]], list[str]]:
     lo, hi = ctx.box_lo - margin, ctx.box_hi + margin  # (M, 3)
     inside0 = np.all((ctx.p[:, None] > lo[None]) & (ctx.p[:, None] < hi[None]), axis=-1)  # (N, M)
     # faces per (k, i, m): axis a low side (p_a <= lo_a) then high side (p_a >= hi_a)
@@ -667,8 +686,13 @@ def _obstacle_disjunctions(
     signs = np.broadcast_to(np.repeat([1.0, -1.0], 3), (len(kk), 6))[..., None]
     rhs = np.concatenate([lo[mm], -hi[mm]], axis=-1)
     tight = np.concatenate([p_hi[1:][kk, ii] - lo[mm], hi[mm] - p_lo[1:][kk, ii]], axis=-1)
-    _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, ii, mm])
-    return [("obstacle", int(i), int(m)) for i, m in zip(*np.nonzero(inside0), strict=True)]
+    blocked = _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, ii, mm])
+    skipped = [("obstacle", int(i), int(m)) for i, m in zip(*np.nonzero(inside0), strict=True)]
+    why = [
+        f"vehicle {ii[d]} cannot stay out of inflated obstacle box {mm[d]} at step {kk[d] + 1}"
+        for d in blocked
+    ]
+    return skipped, why
 
 
 def _separation_disjunctions(
@@ -680,7 +704,7 @@ def _separation_disjunctions(
     sep: float,
     *,
     screen: bool,
-) -> list[tuple[str, int, int]]:
+) -> tuple[list[tuple[str, int, int]], list[str]]:
     n = idx_p.shape[1]
     ia, ib = np.triu_indices(n, 1)
     p0 = p_lo[0]
@@ -690,8 +714,9 @@ def _separation_disjunctions(
     d_hi = p_hi[1:, ia] - p_lo[1:, ib]
     always = np.concatenate([d_lo >= sep, d_hi <= -sep], axis=-1)  # (H, P, 6)
     possible = np.concatenate([d_hi >= sep, d_lo <= -sep], axis=-1)
-    need = ~close0[None] & (~np.any(always, axis=-1) if screen else True)
-    if not screen:
+    need = ~close0[None] & ~np.any(always, axis=-1)
+    if not screen:  # cross-check mode: every pair and step, every face a binary
+        need = np.broadcast_to(~close0[None], need.shape)
         possible = possible | always
     kk, pp = np.nonzero(need)
     axis = np.tile(np.arange(3), 2)
@@ -703,15 +728,40 @@ def _separation_disjunctions(
     signs = np.broadcast_to(s, (len(kk), 6, 2))
     rhs = np.full((len(kk), 6), -sep)
     tight = np.concatenate([sep - d_lo[kk, pp], sep + d_hi[kk, pp]], axis=-1)
-    _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, pp])
-    return [("separation", int(ia[q]), int(ib[q])) for q in np.nonzero(close0)[0]]
+    blocked = _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, pp])
+    skipped = [("separation", int(ia[q]), int(ib[q])) for q in np.nonzero(close0)[0]]
+    why = [
+        f"vehicles {ia[pp[d]]} and {ib[pp[d]]} cannot keep {sep} m apart at step {kk[d] + 1}"
+        for d in blocked
+    ]
+    return skipped, why
 
 
 # --------------------------------------------------------------------------- solve
 
 
 def _solve(model: _Model, prm: MilpParams) -> MilpPlan:
-    n = model.idx_x.shape[0]
+    size = {
+        "targets": model.targets,
+        "n_variables": len(model.c),
+        "n_binaries": model.n_binaries,
+        "n_constraints": model.a.shape[0],
+        "skipped": model.skipped,
+    }
+    no_solution = {"slot_of": None, "p": None, "v": None, "u": None, "terminal_error_m": None,
+                   "objective": math.nan, "mip_gap": math.nan}  # fmt: skip
+    if model.blocked:
+        shown = "; ".join(model.blocked[:3]) + (" ..." if len(model.blocked) > 3 else "")
+        return MilpPlan(
+            status=Status.INFEASIBLE,
+            message=f"the MILP is infeasible before solving (reachable bounds): {shown}",
+            solve_time_s=0.0,
+            solver_status=-1,
+            solver_message="not called",
+            n_nodes=0,
+            **no_solution,
+            **size,
+        )
     options: dict[str, Any] = {
         "disp": False,
         "time_limit": prm.time_limit_s,
@@ -719,13 +769,6 @@ def _solve(model: _Model, prm: MilpParams) -> MilpPlan:
     }
     if prm.node_limit is not None:
         options["node_limit"] = prm.node_limit
-    size = {
-        "n_variables": len(model.c),
-        "n_binaries": model.n_binaries,
-        "n_constraints": model.a.shape[0],
-        "targets": model.targets,
-        "skipped": model.skipped,
-    }
     t0 = time.perf_counter()
     try:
         res = milp(
@@ -735,42 +778,32 @@ def _solve(model: _Model, prm: MilpParams) -> MilpPlan:
             constraints=LinearConstraint(model.a, model.row_lb, model.row_ub),
             options=options,
         )
-    except (ValueError, RuntimeError, MemoryError) as exc:  # solver-side failure: a status
+    except (ValueError, RuntimeError, MemoryError) as exc:  # a solver failure is a status
         return MilpPlan(
             status=Status.FAILED,
             message=f"HiGHS raised {type(exc).__name__}: {exc}",
-            slot_of=None,
-            p=None,
-            v=None,
-            u=None,
-            terminal_error_m=None,
-            objective=math.nan,
-            mip_gap=math.nan,
             solve_time_s=time.perf_counter() - t0,
             solver_status=-1,
-            solver_message="",
+            solver_message=str(exc),
             n_nodes=0,
+            **no_solution,
             **size,
         )
-    solve_time = time.perf_counter() - t0
-    gap = getattr(res, "mip_gap", None)
     nodes = getattr(res, "mip_node_count", None)
-    common = {
-        "solve_time_s": solve_time,
+    solver = {
+        "solve_time_s": time.perf_counter() - t0,
         "solver_status": int(res.status),
         "solver_message": str(res.message),
         "n_nodes": int(nodes) if nodes is not None else 0,
-        **size,
     }
     if res.status == 0:
         status, message = Status.OK, ""
     elif res.status == 1:
         status = Status.TIME_LIMIT
+        found = "with an incumbent" if res.x is not None else "without a feasible solution"
         message = (
             f"HiGHS stopped at the time/node limit (time_limit_s={prm.time_limit_s}, "
-            f"node_limit={prm.node_limit}) "
-            + ("with an incumbent" if res.x is not None else "without a feasible solution")
-            + f": {res.message}"
+            f"node_limit={prm.node_limit}) {found}: {res.message}"
         )
     elif res.status == 2:
         status = Status.INFEASIBLE
@@ -778,32 +811,22 @@ def _solve(model: _Model, prm: MilpParams) -> MilpPlan:
     else:
         status, message = Status.FAILED, f"HiGHS status {res.status}: {res.message}"
     if res.x is None or status in (Status.INFEASIBLE, Status.FAILED):
-        return MilpPlan(
-            status=status,
-            message=message,
-            slot_of=None,
-            p=None,
-            v=None,
-            u=None,
-            terminal_error_m=None,
-            objective=math.nan,
-            mip_gap=math.nan,
-            **common,
-        )
+        return MilpPlan(status=status, message=message, **no_solution, **solver, **size)
     x = res.x
-    # nearest permutation to the (integral up to tolerance) assignment block
-    slot_of = linear_sum_assignment(-x[model.idx_x])[1].astype(np.int64) if n else np.zeros(0)
+    # nearest permutation to the assignment block (integral up to HiGHS tolerances)
+    slot_of = linear_sum_assignment(-x[model.idx_x])[1].astype(np.int64)
     p = x[model.idx_p]
-    err = np.abs(p[-1] - model.targets[slot_of]).sum(axis=1)
+    gap = getattr(res, "mip_gap", None)
     return MilpPlan(
         status=status,
         message=message,
-        slot_of=slot_of.astype(np.int64),
+        slot_of=slot_of,
         p=p,
         v=x[model.idx_v],
         u=x[model.idx_u],
-        terminal_error_m=err,
+        terminal_error_m=np.abs(p[-1] - model.targets[slot_of]).sum(axis=1),
         objective=float(res.fun),
         mip_gap=float(gap) if gap is not None else math.nan,
-        **common,
+        **solver,
+        **size,
     )

@@ -23,10 +23,11 @@ class DoubleIntegrator:
     """p' = v, v' = u with |u| <= a_max and |v| <= v_max (Eq. 1).
 
     The step is exact zero-order-hold integration of the saturated input:
-    p+ = p + v dt + 1/2 u dt^2, v+ = v + u dt.  When v+ would exceed v_max the
-    input is shortened along its own direction so that |v+| = v_max exactly
-    (solving a scalar quadratic per row, vectorised); the position update then
-    uses that shortened input, so (p+, v+, u) stays a consistent ZOH triple.
+    p+ = p + v dt + 1/2 u dt^2, v+ = v + u dt.  When v+ would exceed v_max it
+    is scaled back onto the sphere |v| = v_max (keeping its direction, so a
+    vehicle at top speed can still turn) and the applied input becomes
+    u = (v+ - v)/dt; the position update uses that input, so (p+, v+, u) stays
+    a consistent ZOH triple.
     """
 
     v_max_mps: float
@@ -54,28 +55,12 @@ class DoubleIntegrator:
         """
         u = saturate_norm(u, self.a_max_mps2)
         v_try = v + u * dt_s
-        speed2 = np.einsum("ij,ij->i", v_try, v_try)
-        over = speed2 > self.v_max_mps**2 * (1.0 + 1e-12)
+        v_next = saturate_norm(v_try, self.v_max_mps)
+        over = np.any(v_next != v_try, axis=1)
         if np.any(over):
-            # find s in [0, 1] with |v + s u dt| = v_max (largest root); if even s=0 is
-            # too fast (|v| > v_max, e.g. an initial condition), brake by projecting v.
-            vo, uo = v[over], u[over] * dt_s
-            a = np.einsum("ij,ij->i", uo, uo)
-            b = 2.0 * np.einsum("ij,ij->i", vo, uo)
-            c = np.einsum("ij,ij->i", vo, vo) - self.v_max_mps**2
-            disc = b * b - 4.0 * a * c
-            s = np.where(
-                (disc >= 0) & (a > 0) & (c <= 0),
-                (-b + np.sqrt(np.maximum(disc, 0.0))) / np.maximum(2.0 * a, 1e-300),
-                0.0,
-            )
-            s = np.clip(s, 0.0, 1.0)
+            # the applied input is what actually changed the velocity (|u| only shrinks
+            # when |v| <= v_max, since the clipped v_next is closer to v than v_try)
             u = u.copy()
-            u[over] *= s[:, None]
-            # initial over-speed rows (c > 0): clip the resulting velocity directly
-            v_next = v + u * dt_s
-            v_next[over] = saturate_norm(v_next[over], self.v_max_mps)
-        else:
-            v_next = v_try
+            u[over] = (v_next[over] - v[over]) / dt_s
         p_next = p + v * dt_s + 0.5 * u * dt_s * dt_s
         return p_next, v_next, u

@@ -22,6 +22,9 @@ from scipy.spatial import cKDTree
 from dpafsa.fields.obstacles import ObstacleSet, _as_points
 from dpafsa.fields.potentials import RepulsiveField
 
+DENSE_PAIR_LIMIT = 1 << 16
+""":func:`point_potential` evaluates K x M UAV distances densely up to this many, else KD-trees."""
+
 
 @dataclass(frozen=True)
 class ForceResult:
@@ -125,7 +128,9 @@ def repulsive_force(
             for k in range(3):
                 force_a[:, k] += np.bincount(i, weights=f_i[:, k], minlength=na)
                 force_a[:, k] -= np.bincount(j, weights=f_i[:, k], minlength=na)
-            pot_a += np.bincount(i, weights=u, minlength=na) + np.bincount(j, weights=u, minlength=na)
+            pot_a += np.bincount(i, weights=u, minlength=na) + np.bincount(
+                j, weights=u, minlength=na
+            )
 
     n_obs = 0
     if obstacles is not None and na:
@@ -152,7 +157,9 @@ def point_potential(
     ``U(q_k) = sum_j U_uav(|q_k - others_j|) + sum_m U_obs(d_m(q_k))``: the
     same sum as :attr:`ForceResult.potential`, for a UAV placed at ``q_k``
     with the rest of the swarm at ``others`` (exclude the UAV itself).  Used
-    by the local-minimum escape's Metropolis test.
+    by the local-minimum escape's Metropolis test.  Small problems
+    (``K * M <= DENSE_PAIR_LIMIT``) are evaluated densely, larger ones with
+    ``cKDTree.sparse_distance_matrix`` (memory O(close pairs)).
 
     Parameters
     ----------
@@ -179,13 +186,18 @@ def point_potential(
     k = q.shape[0]
     out = np.zeros(k)
     if others.shape[0] and k:
-        sdm = cKDTree(q).sparse_distance_matrix(
-            cKDTree(others), field.cutoff("uav"), output_type="ndarray"
-        )
-        rows, dist = sdm["i"].astype(np.intp), sdm["v"]
-        out += np.bincount(rows, weights=field.potential(dist, pair="uav"), minlength=k)
-        hit = rows[dist <= field.contact("uav")]
-        out[hit] = np.inf
+        if k * others.shape[0] <= DENSE_PAIR_LIMIT:
+            diff = q[:, None, :] - others[None, :, :]
+            dist = np.sqrt(np.einsum("kmj,kmj->km", diff, diff))
+            out += field.potential(dist, pair="uav").sum(axis=1)
+            out[np.any(dist <= field.contact("uav"), axis=1)] = np.inf
+        else:
+            sdm = cKDTree(q).sparse_distance_matrix(
+                cKDTree(others), field.cutoff("uav"), output_type="ndarray"
+            )
+            rows, dist = sdm["i"].astype(np.intp), sdm["v"]
+            out += np.bincount(rows, weights=field.potential(dist, pair="uav"), minlength=k)
+            out[rows[dist <= field.contact("uav")]] = np.inf
     if obstacles is not None and k:
         d = obstacles.distance(q)
         out += field.potential(d, pair="obstacle").sum(axis=1)

@@ -30,9 +30,11 @@ def _as_points(p: np.ndarray, name: str = "p") -> np.ndarray:
     return p
 
 
-def _unit_or_x(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _unit_or_x(v: np.ndarray, want_unit: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Norm and unit vector along the last axis; zero vectors map to +x."""
     n = np.sqrt(np.einsum("...k,...k->...", v, v))
+    if not want_unit:
+        return n, None
     safe = np.where(n > 0.0, n, 1.0)
     u = v / safe[..., None]
     tie = np.zeros(v.shape[-1])
@@ -268,6 +270,8 @@ class ObstacleSet:
     def distance(self, p: np.ndarray) -> np.ndarray:
         """Exact signed distance from points to each obstacle surface.
 
+        Same formulas as :meth:`distance_and_gradient`, without the gradient.
+
         Parameters
         ----------
         p : (N, 3) float64
@@ -278,7 +282,7 @@ class ObstacleSet:
         (N, M) float64
             Signed distance [m]: positive outside, zero on the surface, negative inside.
         """
-        return self.distance_and_gradient(p)[0]
+        return self._evaluate(_as_points(p), want_grad=False)[0]
 
     def distance_and_gradient(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance and its unit outward gradient.
@@ -304,51 +308,64 @@ class ObstacleSet:
         g : (N, M, 3) float64
             Unit vectors, ``grad d`` where it exists (tie-breaks: module docstring).
         """
-        p = _as_points(p)
-        parts = [self._sphere_sdf(p), self._cylinder_sdf(p), self._box_sdf(p)]
+        return self._evaluate(_as_points(p), want_grad=True)
+
+    def _evaluate(self, p: np.ndarray, *, want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
+        n = p.shape[0]
+        parts = [
+            kernel(p, want_grad)
+            for kernel, count in (
+                (self._sphere_sdf, self.spheres_r.shape[0]),
+                (self._cylinder_sdf, self.cyl_r.shape[0]),
+                (self._box_sdf, self.box_lo.shape[0]),
+            )
+            if count
+        ]
+        if not parts:
+            return np.zeros((n, 0)), np.zeros((n, 0, 3))
+        if len(parts) == 1:
+            return parts[0]
         d = np.concatenate([a for a, _ in parts], axis=1)
-        g = np.concatenate([b for _, b in parts], axis=1)
+        g = np.concatenate([b for _, b in parts], axis=1) if want_grad else None
         return d, g
 
-    def _sphere_sdf(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n, u = _unit_or_x(p[:, None, :] - self.spheres_c[None, :, :])
+    def _sphere_sdf(self, p: np.ndarray, want_grad: bool):
+        n, u = _unit_or_x(p[:, None, :] - self.spheres_c[None, :, :], want_grad)
         return n - self.spheres_r[None, :], u
 
-    def _cylinder_sdf(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rho_xy, e_r = _unit_or_x(p[:, None, :2] - self.cyl_c[None, :, :])
+    def _cylinder_sdf(self, p: np.ndarray, want_grad: bool):
+        rho_xy, e_r = _unit_or_x(p[:, None, :2] - self.cyl_c[None, :, :], want_grad)
         z_mid = 0.5 * (self.cyl_z0 + self.cyl_z1)
         half = 0.5 * (self.cyl_z1 - self.cyl_z0)
         dz = p[:, None, 2] - z_mid[None, :]
-        s_z = _sign_pos(dz)
         q_r = rho_xy - self.cyl_r[None, :]
         q_z = np.abs(dz) - half[None, :]
         a_r, a_z = np.maximum(q_r, 0.0), np.maximum(q_z, 0.0)
         outside_len = np.hypot(a_r, a_z)
         d = np.minimum(np.maximum(q_r, q_z), 0.0) + outside_len
+        if not want_grad:
+            return d, None
+        s_z = _sign_pos(dz)
         outside = outside_len > 0.0
         safe = np.where(outside, outside_len, 1.0)
-        g_out = np.concatenate([e_r * (a_r / safe)[..., None], (s_z * a_z / safe)[..., None]], -1)
-        side = q_r >= q_z
-        g_in = np.where(
-            side[..., None],
-            np.concatenate([e_r, np.zeros_like(dz)[..., None]], -1),
-            np.concatenate([np.zeros_like(e_r), s_z[..., None]], -1),
-        )
-        return d, np.where(outside[..., None], g_out, g_in)
+        # Outside: (a_r e_r + a_z s_z e_z) / |.|; inside: normal of the nearer of side and cap.
+        w_r = np.where(outside, a_r / safe, (q_r >= q_z).astype(np.float64))
+        w_z = np.where(outside, a_z / safe, (q_r < q_z).astype(np.float64))
+        return d, np.concatenate([e_r * w_r[..., None], (s_z * w_z)[..., None]], axis=-1)
 
-    def _box_sdf(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _box_sdf(self, p: np.ndarray, want_grad: bool):
         centre = 0.5 * (self.box_lo + self.box_hi)
         half = 0.5 * (self.box_hi - self.box_lo)
         rel = p[:, None, :] - centre[None, :, :]
-        s = _sign_pos(rel)
         q = np.abs(rel) - half[None, :, :]
         a = np.maximum(q, 0.0)
         outside_len = np.sqrt(np.einsum("nmk,nmk->nm", a, a))
-        q_max = q.max(axis=-1)
-        d = outside_len + np.minimum(q_max, 0.0)
+        d = outside_len + np.minimum(q.max(axis=-1), 0.0)
+        if not want_grad:
+            return d, None
+        s = _sign_pos(rel)
         outside = outside_len > 0.0
         safe = np.where(outside, outside_len, 1.0)
         g_out = s * a / safe[..., None]
-        face = np.argmax(q, axis=-1)
-        g_in = s * (np.arange(3) == face[..., None])
+        g_in = s * (np.arange(3) == np.argmax(q, axis=-1)[..., None])
         return d, np.where(outside[..., None], g_out, g_in)

@@ -15,7 +15,8 @@ the path(s) written.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -78,12 +79,14 @@ def _title(prefix: str, what: str) -> str:
     return f"{prefix}: {what}" if prefix else what
 
 
-def _save(fig: Any, path: Path) -> Path:
+@contextmanager
+def _saving(fig: Any, path: Path) -> Iterator[Any]:
+    """Save ``fig`` to ``path`` when the block succeeds; close it in any case."""
     try:
+        yield fig
         fig.savefig(path, dpi=_DPI, bbox_inches="tight")
     finally:
         plt.close(fig)
-    return path
 
 
 def _alive_paths(traj: Trajectory) -> np.ndarray:
@@ -98,35 +101,36 @@ def _plot_trajectories_3d(traj: Trajectory, path: Path, obstacles: Any, title: s
     alive = np.asarray(traj.alive)
     n = p.shape[1]
     fig = plt.figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection="3d")
-    if n <= 10:
-        colours = plt.get_cmap("tab10")(np.arange(n))
-    else:
-        colours = plt.get_cmap("viridis")(np.linspace(0, 1, n))
-    marker_size = 30 if n <= _LEGEND_MAX_N else 6
-    for i in range(n):
-        ax.plot(*p[:, i].T, color=colours[i], lw=1.0, label=f"UAV {i + 1}")
-    start = np.argmax(alive, axis=0)
-    last = alive.shape[0] - 1 - np.argmax(alive[::-1], axis=0)
-    ever = alive.any(axis=0)
-    idx = np.arange(n)[ever]
-    p_raw = np.asarray(traj.p, dtype=float)
-    ax.scatter(*p_raw[start[ever], idx].T, color=colours[ever], marker="o", s=marker_size)
-    ax.scatter(*p_raw[last[ever], idx].T, color=colours[ever], marker="s", s=marker_size)
-    ax.plot(*leader.T, color="k", ls="--", lw=1.5, label="leader")
-    ax.scatter(*leader[0], color="k", marker="o", s=marker_size)
-    ax.scatter(*leader[-1], color="k", marker="s", s=marker_size)
-    lo = np.nanmin(np.vstack([p.reshape(-1, 3), leader]), axis=0)
-    hi = np.nanmax(np.vstack([p.reshape(-1, 3), leader]), axis=0)
-    if obstacles is not None:
-        _draw_obstacles(ax, obstacles, lo, hi)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    ax.set_title(_title(title, "trajectories (o start, \u25a1 end)"))
-    if n <= _LEGEND_MAX_N:
-        ax.legend(loc="upper left", fontsize="small")
-    return _save(fig, path)
+    with _saving(fig, path):
+        ax = fig.add_subplot(projection="3d")
+        if n <= 10:
+            colours = plt.get_cmap("tab10")(np.arange(n))
+        else:
+            colours = plt.get_cmap("viridis")(np.linspace(0, 1, n))
+        marker_size = 30 if n <= _LEGEND_MAX_N else 6
+        for i in range(n):
+            ax.plot(*p[:, i].T, color=colours[i], lw=1.0, label=f"UAV {i + 1}")
+        start = np.argmax(alive, axis=0)
+        last = alive.shape[0] - 1 - np.argmax(alive[::-1], axis=0)
+        ever = alive.any(axis=0)
+        idx = np.arange(n)[ever]
+        p_raw = np.asarray(traj.p, dtype=float)
+        ax.scatter(*p_raw[start[ever], idx].T, color=colours[ever], marker="o", s=marker_size)
+        ax.scatter(*p_raw[last[ever], idx].T, color=colours[ever], marker="s", s=marker_size)
+        ax.plot(*leader.T, color="k", ls="--", lw=1.5, label="leader")
+        ax.scatter(*leader[0], color="k", marker="o", s=marker_size)
+        ax.scatter(*leader[-1], color="k", marker="s", s=marker_size)
+        lo = np.nanmin(np.vstack([p.reshape(-1, 3), leader]), axis=0)
+        hi = np.nanmax(np.vstack([p.reshape(-1, 3), leader]), axis=0)
+        if obstacles is not None:
+            _draw_obstacles(ax, obstacles, lo, hi)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.set_title(_title(title, "trajectories (o start, \u25a1 end)"))
+        if n <= _LEGEND_MAX_N:
+            ax.legend(loc="upper left", fontsize="small")
+    return path
 
 
 def _geometry(obstacles: Any, name: str, width: int) -> np.ndarray:
@@ -188,14 +192,15 @@ def _plot_formation_error(traj: Trajectory, path: Path, title: str, eps_m: float
     _, big_e = formation_error(traj)
     t_conv, t_settle = convergence_times(t, big_e, eps_m=eps_m)
     fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(t, big_e, color="tab:blue", label="E(t)")
-    _mark_convergence(ax, eps_m, t_conv, t_settle)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("formation error E (m)")
-    ax.set_title(_title(title, "formation error"))
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
+    with _saving(fig, path):
+        ax.plot(t, big_e, color="tab:blue", label="E(t)")
+        _mark_convergence(ax, eps_m, t_conv, t_settle)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("formation error E (m)")
+        ax.set_title(_title(title, "formation error"))
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    return path
 
 
 def _mark_convergence(ax: Any, eps_m: float, t_conv: float | None, t_settle: float | None) -> None:
@@ -211,18 +216,19 @@ def _plot_axis_errors(traj: Trajectory, path: Path, title: str) -> Path:
     err = formation_error_vectors(traj)
     n = err.shape[1]
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for k, (ax, axis) in enumerate(zip(axes, "xy", strict=True)):
-        lw = 1.0 if n <= _LEGEND_MAX_N else 0.4
-        for i in range(n):
-            ax.plot(t, err[:, i, k], lw=lw, label=f"UAV {i + 1}")
-        ax.axhline(0.0, color="k", lw=0.5)
-        ax.set_ylabel(f"{axis} error (m)")
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(_title(title, "slot error per axis (p_i - leader - c_i)"))
-    if n <= _LEGEND_MAX_N:
-        axes[0].legend(loc="upper right", fontsize="small", ncol=min(n, 4))
-    return _save(fig, path)
+    with _saving(fig, path):
+        for k, (ax, axis) in enumerate(zip(axes, "xy", strict=True)):
+            lw = 1.0 if n <= _LEGEND_MAX_N else 0.4
+            for i in range(n):
+                ax.plot(t, err[:, i, k], lw=lw, label=f"UAV {i + 1}")
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_ylabel(f"{axis} error (m)")
+            ax.grid(True, alpha=0.3)
+        axes[-1].set_xlabel("t (s)")
+        axes[0].set_title(_title(title, "slot error per axis (p_i - leader - c_i)"))
+        if n <= _LEGEND_MAX_N:
+            axes[0].legend(loc="upper right", fontsize="small", ncol=min(n, 4))
+    return path
 
 
 def plot_error_overlay(
@@ -242,30 +248,35 @@ def plot_error_overlay(
     eps_m : if given, draw the threshold and mark each method's T_Conv.
     title : figure title.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(8, 4))
+    arrays = {}
     for name, (t, big_e) in curves.items():
         t = np.asarray(t, dtype=float)
         big_e = np.asarray(big_e, dtype=float)
-        if t.shape != big_e.shape or t.ndim != 1:
+        if t.ndim != 1 or t.shape != big_e.shape:
             raise ValueError(
-                f"curves[{name!r}] must be (t, E) of equal shape (T,), got {t.shape}, {big_e.shape}"
+                f"curves[{name!r}] must be (t, E) of equal shape (T,), "
+                f"got {t.shape} and {big_e.shape}"
             )
-        (line,) = ax.plot(t, big_e, label=name)
+        arrays[name] = (t, big_e)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    with _saving(fig, path):
+        for name, (t, big_e) in arrays.items():
+            (line,) = ax.plot(t, big_e, label=name)
+            if eps_m is not None:
+                t_conv, _ = convergence_times(t, big_e, eps_m=eps_m)
+                if t_conv is not None:
+                    ax.axvline(t_conv, color=line.get_color(), ls="--", lw=0.8)
         if eps_m is not None:
-            t_conv, _ = convergence_times(t, big_e, eps_m=eps_m)
-            if t_conv is not None:
-                ax.axvline(t_conv, color=line.get_color(), ls="--", lw=0.8)
-    if eps_m is not None:
-        ax.axhline(eps_m, color="tab:red", ls=":", label=f"\u03b5 = {eps_m:g} m")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("formation error E (m)")
-    ax.set_title(title or "formation error")
-    ax.grid(True, alpha=0.3)
-    if curves:
-        ax.legend()
-    return _save(fig, path)
+            ax.axhline(eps_m, color="tab:red", ls=":", label=f"\u03b5 = {eps_m:g} m")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("formation error E (m)")
+        ax.set_title(title or "formation error")
+        ax.grid(True, alpha=0.3)
+        if curves:
+            ax.legend()
+    return path
 
 
 def plot_boxplots(
@@ -291,25 +302,26 @@ def plot_boxplots(
     path.parent.mkdir(parents=True, exist_ok=True)
     methods = list(rows)
     fig, axes = plt.subplots(1, len(metrics), figsize=(4 * len(metrics), 4), squeeze=False)
-    for ax, key in zip(axes[0], metrics, strict=True):
-        data = [_clean(rows[m].get(key, ())) for m in methods]
-        pos = np.arange(1, len(methods) + 1)
-        filled = [k for k, d in enumerate(data) if d.size]
-        if filled:
-            ax.boxplot(
-                [data[k] for k in filled],
-                positions=pos[filled],
-                widths=0.6,
-                showmeans=True,
-            )
-        ax.set_xticks(pos, [f"{m}\n(n={d.size})" for m, d in zip(methods, data, strict=True)])
-        ax.set_xlim(0.4, len(methods) + 0.6)
-        ax.set_ylabel(BOXPLOT_METRICS.get(key, key))
-        ax.grid(True, axis="y", alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
+    with _saving(fig, path):
+        for ax, key in zip(axes[0], metrics, strict=True):
+            data = [_clean(rows[m].get(key, ())) for m in methods]
+            pos = np.arange(1, len(methods) + 1)
+            filled = [k for k, d in enumerate(data) if d.size]
+            if filled:
+                ax.boxplot(
+                    [data[k] for k in filled],
+                    positions=pos[filled],
+                    widths=0.6,
+                    showmeans=True,
+                )
+            ax.set_xticks(pos, [f"{m}\n(n={d.size})" for m, d in zip(methods, data, strict=True)])
+            ax.set_xlim(0.4, len(methods) + 0.6)
+            ax.set_ylabel(BOXPLOT_METRICS.get(key, key))
+            ax.grid(True, axis="y", alpha=0.3)
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+    return path
 
 
 def _clean(values: Sequence[float | None]) -> np.ndarray:

@@ -1,0 +1,352 @@
+"""MAVLink 2 encoding, framing, decoding and signing for the HIL links.
+
+This module (with the rest of :mod:`dpafsa.hil`) is the only place that
+imports pymavlink.  It uses the *common* dialect in its MAVLink 2 form.
+
+Decoding is done per datagram with an explicit framer instead of pymavlink's
+byte-stream parser: a UDP datagram is a unit, so garbage or a truncated
+packet in one datagram can never swallow the start of the next one, and every
+rejected byte is counted.  Signatures (MAVLink 2 message signing) are checked
+here rather than by pymavlink because pymavlink records a stream's timestamp
+*before* it verifies the signature, which lets one forged packet with a large
+timestamp lock out the genuine sender.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 for anything that goes through mavutil
+
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+__all__ = [
+    "mavlink",
+    "MavCodec",
+    "LinkCounters",
+    "split_frames",
+    "load_signing_key",
+    "signing_timestamp_now",
+]
+
+# --- identifiers and modes (checked against the MAVLink common XML, PX4 and ArduPilot docs)
+AUTOPILOT_PX4 = mavlink.MAV_AUTOPILOT_PX4  # 12
+AUTOPILOT_ARDUPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # 3
+AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID  # 8: not an autopilot (companion, GCS)
+MODE_FLAG_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
+MODE_FLAG_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+
+# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (union px4_custom_mode)
+PX4_MAIN_MANUAL = 1
+PX4_MAIN_POSCTL = 3
+PX4_MAIN_AUTO = 4
+PX4_MAIN_OFFBOARD = 6
+PX4_SUB_AUTO_TAKEOFF = 2
+PX4_SUB_AUTO_LOITER = 3
+PX4_SUB_AUTO_LAND = 6
+
+# ArduCopter flight mode numbers (custom_mode)
+APM_STABILIZE = 0
+APM_GUIDED = 4
+APM_LOITER = 5
+APM_LAND = 9
+APM_BRAKE = 17
+
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: velocity only (ignore position,
+#: acceleration, yaw and yaw rate) = 0b110111000111.
+TYPE_MASK_VELOCITY = 3527
+#: velocity + yaw (ignore position, acceleration and yaw rate) = 0b100111000111.
+TYPE_MASK_VELOCITY_YAW = 2503
+_TM_POS = 0b111
+_TM_VEL = 0b111000
+_TM_ACC = 0b111000000
+_TM_YAW = 1024
+
+MSG_ID_BAD_DATA = -1  # pymavlink's id for MAVLink_bad_data
+
+_V1, _V2 = 0xFE, 0xFD
+_SIGNED = 0x01
+_SIG_LEN = 13
+_EPOCH_2015_S = 1420070400.0
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """HEARTBEAT/SET_MODE custom_mode for PX4 (``union px4_custom_mode``)."""
+    return (int(main_mode) & 0xFF) << 16 | (int(sub_mode) & 0xFF) << 24
+
+
+def px4_mode_parts(custom_mode: int) -> tuple[int, int]:
+    """(main_mode, sub_mode) of a PX4 custom_mode."""
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+def type_mask_fields(type_mask: int) -> dict[str, bool]:
+    """Which parts of a SET_POSITION_TARGET_* message are *used* (bits clear)."""
+    return {
+        "position": (type_mask & _TM_POS) == 0,
+        "velocity": (type_mask & _TM_VEL) == 0,
+        "acceleration": (type_mask & _TM_ACC) == 0,
+        "yaw": (type_mask & _TM_YAW) == 0,
+    }
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink 2 signing timestamp: units of 10 microseconds since 2015-01-01 UTC."""
+    return int((time.time() - _EPOCH_2015_S) * 1e5)
+
+
+def load_signing_key(path: str | os.PathLike[str]) -> bytes:
+    """Read a 32-byte MAVLink 2 signing key.
+
+    The file holds either exactly 32 raw bytes, or 64 hexadecimal digits
+    (surrounding whitespace allowed).
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"signing key file {str(p)!r} cannot be read: {exc.strerror}") from None
+    if len(raw) == 32:
+        return raw
+    text = raw.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise ValueError(
+        f"signing key file {str(p)!r} must contain 32 raw bytes or 64 hex digits "
+        f"(got {len(raw)} bytes)"
+    )
+
+
+@dataclass
+class LinkCounters:
+    """Traffic and rejection counters of one MAVLink link (one side)."""
+
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    rx_messages: int = 0  # decoded and accepted
+    bad_data: int = 0  # garbage runs, bad CRC/length, truncated frames
+    unknown_msgid: int = 0
+    unsigned_rejected: int = 0
+    bad_signature: int = 0
+    replay_rejected: int = 0
+    unexpected_sysid: int = 0
+    wrong_target: int = 0
+    ignored: int = 0  # valid messages this side has no use for
+    tx_datagrams: int = 0
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    fault_dropped: int = 0  # lost by the fault injector (simulator side)
+    fault_duplicated: int = 0
+    fault_reordered: int = 0
+
+    def to_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    def add(self, other: LinkCounters) -> None:
+        for k, v in asdict(other).items():
+            setattr(self, k, getattr(self, k) + v)
+
+    @property
+    def rejected(self) -> int:
+        return (
+            self.bad_data
+            + self.unknown_msgid
+            + self.unsigned_rejected
+            + self.bad_signature
+            + self.replay_rejected
+            + self.unexpected_sysid
+            + self.wrong_target
+        )
+
+
+def _frame_length(buf: bytes | bytearray, i: int) -> int | None:
+    """Length of the MAVLink frame starting at ``buf[i]`` or None if the header is incomplete."""
+    n = len(buf) - i
+    magic = buf[i]
+    if magic == _V2:
+        if n < 3:
+            return None
+        return 10 + buf[i + 1] + 2 + (_SIG_LEN if buf[i + 2] & _SIGNED else 0)
+    if n < 2:
+        return None
+    return 6 + buf[i + 1] + 2
+
+
+def split_frames(buf: bytes | bytearray, *, stream: bool = False) -> tuple[list[bytes], int, int]:
+    """Split raw bytes into candidate MAVLink frames.
+
+    Parameters
+    ----------
+    buf : received bytes (one UDP datagram, or a TCP stream buffer).
+    stream : if True, an incomplete frame at the end is not an error; its
+        bytes are returned as the remainder to prepend to the next read.
+
+    Returns
+    -------
+    (frames, n_bad, consumed): candidate frames (CRC not yet checked), the
+    number of bad pieces (runs of garbage, a truncated frame at the end of a
+    datagram), and how many bytes of ``buf`` were consumed.
+    """
+    frames: list[bytes] = []
+    n_bad = 0
+    i = 0
+    n = len(buf)
+    while i < n:
+        if buf[i] != _V1 and buf[i] != _V2:
+            j = i + 1
+            while j < n and buf[j] != _V1 and buf[j] != _V2:
+                j += 1
+            n_bad += 1
+            i = j
+            continue
+        length = _frame_length(buf, i)
+        if length is None or i + length > n:
+            if stream:
+                return frames, n_bad, i
+            n_bad += 1
+            return frames, n_bad, n
+        frames.append(bytes(buf[i : i + length]))
+        i += length
+    return frames, n_bad, n
+
+
+class MavCodec:
+    """Encode and decode the MAVLink 2 traffic of one link.
+
+    Parameters
+    ----------
+    sysid, compid : this side's system and component id (1-255).
+    signing_key : 32-byte secret key; if given, outgoing messages are signed
+        and incoming messages must carry a valid signature.
+    link_id : MAVLink 2 signing link id of this side's outgoing stream.
+    counters : shared :class:`LinkCounters` to update (a new one by default).
+    """
+
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        *,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        counters: LinkCounters | None = None,
+    ) -> None:
+        for name, val in (("sysid", sysid), ("compid", compid)):
+            if not (1 <= int(val) <= 255):
+                raise ValueError(f"{name} must be in 1..255, got {val}")
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"signing_key must be 32 bytes, got {len(signing_key)}")
+        if not (0 <= int(link_id) <= 255):
+            raise ValueError(f"link_id must be in 0..255, got {link_id}")
+        self.sysid = int(sysid)
+        self.compid = int(compid)
+        self.counters = counters if counters is not None else LinkCounters()
+        self._tx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        self._rx = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        self._key = signing_key
+        self._stream_ts: dict[tuple[int, int, int], int] = {}
+        self._own_ts = signing_timestamp_now()
+        if signing_key is not None:
+            self._tx.signing.secret_key = signing_key
+            self._tx.signing.link_id = int(link_id)
+            self._tx.signing.sign_outgoing = True
+            self._tx.signing.timestamp = self._own_ts
+        self._tcp_rest = b""
+
+    @property
+    def signing(self) -> bool:
+        return self._key is not None
+
+    @property
+    def factory(self) -> Any:
+        """The pymavlink ``MAVLink`` object whose ``*_encode`` methods build messages."""
+        return self._tx
+
+    def encode(self, msg: Any) -> bytes:
+        """Pack one message (built with ``codec.factory.<name>_encode``) into bytes."""
+        if self._key is not None:
+            now = signing_timestamp_now()
+            if now > self._tx.signing.timestamp:
+                self._tx.signing.timestamp = now
+        buf = msg.pack(self._tx)
+        self._tx.seq = (self._tx.seq + 1) % 256
+        self.counters.tx_messages += 1
+        self.counters.tx_bytes += len(buf)
+        return bytes(buf)
+
+    # ------------------------------------------------------------------ decoding
+    def _check_signature(self, frame: bytes, sysid: int, compid: int) -> str | None:
+        """None if the signature is valid and fresh, else the rejection counter name."""
+        assert self._key is not None  # guarded by the caller
+        if frame[0] != _V2 or not (frame[2] & _SIGNED):
+            return "unsigned_rejected"
+        link_id = frame[-13]
+        ts = int.from_bytes(frame[-12:-6], "little")
+        digest = hashlib.sha256(self._key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(digest, frame[-6:]):
+            return "bad_signature"
+        key = (link_id, sysid, compid)
+        last = self._stream_ts.get(key)
+        if last is not None:
+            if ts <= last:
+                return "replay_rejected"
+        elif ts + 60 * 100_000 < self._own_ts:
+            # a new stream more than a minute older than our clock: a replay
+            return "replay_rejected"
+        self._stream_ts[key] = ts
+        self._own_ts = max(self._own_ts, ts, signing_timestamp_now())
+        return None
+
+    def _decode_frames(self, frames: list[bytes]) -> list[Any]:
+        out = []
+        c = self.counters
+        for frame in frames:
+            try:
+                msg = self._rx.decode(bytearray(frame))
+            except Exception:  # noqa: BLE001 - any decode failure is bad data, never a crash
+                c.bad_data += 1
+                continue
+            if msg.get_msgId() < 0:  # MAVLink_unknown / bad data
+                c.unknown_msgid += 1
+                continue
+            if self._key is not None:
+                hdr = msg.get_header()
+                reason = self._check_signature(frame, hdr.srcSystem, hdr.srcComponent)
+                if reason is not None:
+                    setattr(c, reason, getattr(c, reason) + 1)
+                    continue
+            c.rx_messages += 1
+            out.append(msg)
+        return out
+
+    def decode_datagram(self, data: bytes) -> list[Any]:
+        """Decode one UDP datagram into accepted messages; rejects are counted."""
+        c = self.counters
+        c.rx_datagrams += 1
+        c.rx_bytes += len(data)
+        frames, n_bad, _ = split_frames(data)
+        c.bad_data += n_bad
+        return self._decode_frames(frames)
+
+    def decode_stream(self, data: bytes) -> list[Any]:
+        """Decode bytes read from a TCP stream (keeps partial frames for the next call)."""
+        c = self.counters
+        c.rx_datagrams += 1
+        c.rx_bytes += len(data)
+        buf = self._tcp_rest + data
+        frames, n_bad, consumed = split_frames(buf, stream=True)
+        self._tcp_rest = buf[consumed:]
+        if len(self._tcp_rest) > 4096:  # a corrupt length byte cannot stall the stream forever
+            self._tcp_rest = b""
+            n_bad += 1
+        c.bad_data += n_bad
+        return self._decode_frames(frames)

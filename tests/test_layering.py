@@ -1,0 +1,28 @@
+"""The numeric core must not import the edges (STYLE.md: arrows point into the core)."""
+
+import subprocess
+import sys
+
+CORE = [
+    "dpafsa.types",
+    "dpafsa.dynamics",
+    "dpafsa.formation",
+    "dpafsa.allocation",
+    "dpafsa.fields",
+    "dpafsa.control.controller",
+    "dpafsa.sim",
+    "dpafsa.metrics",
+    "dpafsa.methods",
+]
+EDGE_LIBS = ["matplotlib", "plotly", "yaml", "pymavlink", "dask", "distributed", "typer", "rich", "pydantic"]
+
+
+def test_core_imports_no_edge_library():
+    code = (
+        "import sys\n"
+        + "".join(f"import {m}\n" for m in CORE)
+        + f"bad = [m for m in {EDGE_LIBS!r} if m in sys.modules]\n"
+        + "print(','.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"core pulled in: {out.stdout.strip()}"
