@@ -18,10 +18,12 @@ EDGE_LIBS = ["matplotlib", "plotly", "yaml", "pymavlink", "dask", "distributed",
 
 
 def test_core_imports_no_edge_library():
+    # numba's own start-up may import yaml; only what dpafsa itself pulls in counts
     code = (
-        "import sys\n"
+        "import sys\nimport numpy, scipy, scipy.optimize, scipy.spatial, numba\n"
+        "before = set(sys.modules)\n"
         + "".join(f"import {m}\n" for m in CORE)
-        + f"bad = [m for m in {EDGE_LIBS!r} if m in sys.modules]\n"
+        + f"bad = [m for m in {EDGE_LIBS!r} if m in sys.modules and m not in before]\n"
         + "print(','.join(bad))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

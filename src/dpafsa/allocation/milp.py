@@ -482,6 +482,7 @@ def _polytope(sides: int, share: float) -> tuple[np.ndarray, float, np.ndarray]:
     """Unit-limit polytope: x-y face normals (F, 2), apothem, per-axis extents (3,)."""
     theta = 2 * np.pi * np.arange(sides) / sides
     normals = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    normals[np.abs(normals) < 1e-12] = 0.0  # exact zeros, not 6e-17 entries in the matrix
     r_xy = math.sqrt(1.0 - share**2)
     vertex = theta + np.pi / sides
     extent = np.array(
@@ -574,6 +575,34 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     one = np.ones((n * 3, 1))
     rows.dense(cols, np.hstack([one, t_vals, -one]), -np.inf, 0.0)
     rows.dense(cols, np.hstack([one, t_vals, one]), 0.0, np.inf)
+    # valid cut e_ia >= sum_j gap_ija x_ij, gap = distance of T_ja from the reachable
+    # interval of p_iHa: without it the LP relaxation aims fractional x at slot averages
+    gap = np.maximum(targets[None] - p_hi[h][:, None], 0) + np.maximum(
+        p_lo[h][:, None] - targets[None], 0
+    )  # (N, S, 3)
+    cut_cols = np.concatenate(
+        [idx_e[..., None], np.broadcast_to(idx_x[:, None, :], (n, 3, s))], axis=-1
+    ).reshape(-1, s + 1)
+    cut_vals = np.hstack([one, -gap.transpose(0, 2, 1).reshape(-1, s)])
+    rows.dense(cut_cols, cut_vals, 0.0, np.inf)
+    # same along each polygon normal d (the box misses diagonals): w = d.v obeys
+    # w_k <= s_k apothem v_max and w_k - w_0 <= k apothem a_max dt, so d.(p_H - p_0) <= reach;
+    # Hoelder gives e_x + e_y >= d.(T_j - p_iH) / |d|_inf
+    w0 = ctx.v[:, :2] @ normals.T  # (N, F)
+    w_hi = np.minimum(
+        scale[..., None] * apothem * ctx.v_max, w0[None] + k[..., None] * apothem * ctx.a_max * dt
+    )
+    w_hi[0] = w0
+    reach = 0.5 * dt * (w_hi[:-1] + w_hi[1:]).sum(axis=0)  # (N, F)
+    along = (targets[None, :, :2] - ctx.p[:, None, :2]) @ normals.T  # (N, S, F)
+    gap_d = np.maximum(along - reach[:, None], 0) / np.max(np.abs(normals), axis=1)
+    dir_cols = np.concatenate(
+        [idx_e[:, None, :2], np.broadcast_to(idx_x[:, None, :], (n, f, s))], axis=-1
+    ).reshape(-1, s + 2)
+    dir_vals = np.concatenate(
+        [np.ones((n, f, 2)), -gap_d.transpose(0, 2, 1)], axis=-1
+    ).reshape(-1, s + 2)
+    rows.dense(dir_cols, dir_vals, 0.0, np.inf)
     ev_cols = np.stack([idx_v[h], idx_ev], axis=-1).reshape(-1, 2)
     v_target = np.tile(ctx.leader_v, n)
     rows.dense(ev_cols, [1.0, -1.0], -np.inf, v_target)

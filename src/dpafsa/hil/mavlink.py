@@ -344,9 +344,6 @@ class MavCodec:
         c.rx_bytes += len(data)
         buf = self._tcp_rest + data
         frames, n_bad, consumed = split_frames(buf, stream=True)
-        self._tcp_rest = buf[consumed:]
-        if len(self._tcp_rest) > 4096:  # a corrupt length byte cannot stall the stream forever
-            self._tcp_rest = b""
-            n_bad += 1
+        self._tcp_rest = buf[consumed:]  # at most one partial frame (< 280 bytes)
         c.bad_data += n_bad
         return self._decode_frames(frames)
