@@ -39,8 +39,8 @@ _SH30 = np.uint64(30)
 _SH31 = np.uint64(31)
 _SH32 = np.uint64(32)
 _INV_2_53 = 1.0 / 9007199254740992.0
-
-_MOVE_NAMES = ("swap", "reversal", "insertion")
+# exp(-x) < 2**-53 for x >= 36.75 (ln 2**53 = 36.737).
+_X_CUT = 36.75
 
 
 @njit(cache=True)
@@ -104,36 +104,46 @@ def _anneal_kernel(
     t = t_initial
     t_last = t_initial
     while t >= t_min:
+        inv_t = 1.0 / t
         for _ in range(inner_iterations):
             state, z = _splitmix64(state)
             u_move = _unit(z)
             # One 64-bit draw gives two 32-bit indices (multiply-shift, exact in uint64):
-            # a uniform in [0, N) is always a vehicle position, b uniform in [0, S) \ {a}.
+            # a uniform in [0, N) is always a vehicle position, b uniform in [0, S) minus a.
             state, z = _splitmix64(state)
             a = np.int64(((z >> _SH32) * n_u) >> _SH32)
             b = np.int64(((z & _LO32) * s_minus_1) >> _SH32)
             if b >= a:
                 b += 1
-            # Energy change over the vehicle positions (< n) that the move touches.
-            de = 0.0
+            # Energy change over the touched vehicle positions (< n) only; free
+            # positions (>= n) carry no cost.
             if u_move < c_swap:
                 kind = 0
-                pa = perm[a]
-                pb = perm[b]
-                de += cost[a, pb] - cost[a, pa]
+                p_a = perm[a]
+                p_b = perm[b]
+                de = cost[a, p_b] - cost[a, p_a]
                 if b < n:
-                    de += cost[b, pa] - cost[b, pb]
+                    de += cost[b, p_a] - cost[b, p_b]
             elif u_move < c_reversal:
                 kind = 1
-                lo = min(a, b)
-                hi = max(a, b)
-                for k in range(lo, min(hi, n - 1) + 1):
-                    de += cost[k, perm[lo + hi - k]] - cost[k, perm[k]]
+                # Positions i < j exchange entries pairwise, from the outside in.
+                i = min(a, b)
+                j = max(a, b)
+                de = 0.0
+                while i < j:
+                    p_i = perm[i]
+                    p_j = perm[j]
+                    de += cost[i, p_j] - cost[i, p_i]
+                    if j < n:
+                        de += cost[j, p_i] - cost[j, p_j]
+                    i += 1
+                    j -= 1
             else:
                 # Remove the entry at a and re-insert it at b, shifting the ones between.
                 kind = 2
+                de = 0.0
                 if a < b:
-                    for k in range(a, min(b - 1, n - 1) + 1):
+                    for k in range(a, min(b, n)):
                         de += cost[k, perm[k + 1]] - cost[k, perm[k]]
                     if b < n:
                         de += cost[b, perm[a]] - cost[b, perm[b]]
@@ -147,33 +157,35 @@ def _anneal_kernel(
                 accept = True
             else:
                 state, z = _splitmix64(state)
-                accept = _unit(z) < np.exp(-de / t)
+                x = de * inv_t
+                if x < _X_CUT:
+                    accept = _unit(z) < np.exp(-x)
+                else:
+                    # exp(-x) < 2**-53, the smallest non-zero uniform: accept only on u == 0,
+                    # exactly what the comparison would give, without calling exp.
+                    accept = (z >> _SH11) == 0
             if not accept:
                 continue
 
             accepted += 1
             if kind == 0:
-                tmp = perm[a]
-                perm[a] = perm[b]
-                perm[b] = tmp
+                perm[a], perm[b] = perm[b], perm[a]
             elif kind == 1:
                 i = min(a, b)
                 j = max(a, b)
                 while i < j:
-                    tmp = perm[i]
-                    perm[i] = perm[j]
-                    perm[j] = tmp
+                    perm[i], perm[j] = perm[j], perm[i]
                     i += 1
                     j -= 1
             else:
-                tmp = perm[a]
+                moved = perm[a]
                 if a < b:
                     for k in range(a, b):
                         perm[k] = perm[k + 1]
                 else:
                     for k in range(a, b, -1):
                         perm[k] = perm[k - 1]
-                perm[b] = tmp
+                perm[b] = moved
 
             e_cur += de
             if e_cur < e_best:

@@ -597,11 +597,15 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     along = (targets[None, :, :2] - ctx.p[:, None, :2]) @ normals.T  # (N, S, F)
     gap_d = np.maximum(along - reach[:, None], 0) / np.max(np.abs(normals), axis=1)
     dir_cols = np.concatenate(
-        [idx_e[:, None, :2], np.broadcast_to(idx_x[:, None, :], (n, f, s))], axis=-1
+        [
+            np.broadcast_to(idx_e[:, None, :2], (n, f, 2)),
+            np.broadcast_to(idx_x[:, None, :], (n, f, s)),
+        ],
+        axis=-1,
     ).reshape(-1, s + 2)
-    dir_vals = np.concatenate(
-        [np.ones((n, f, 2)), -gap_d.transpose(0, 2, 1)], axis=-1
-    ).reshape(-1, s + 2)
+    dir_vals = np.concatenate([np.ones((n, f, 2)), -gap_d.transpose(0, 2, 1)], axis=-1).reshape(
+        -1, s + 2
+    )
     rows.dense(dir_cols, dir_vals, 0.0, np.inf)
     ev_cols = np.stack([idx_v[h], idx_ev], axis=-1).reshape(-1, 2)
     v_target = np.tile(ctx.leader_v, n)

@@ -13,11 +13,23 @@ from dpafsa.formation.topology import SlotTopology
 @dataclass(frozen=True)
 class ConsensusGains:
     """Gains of Eq. 8: k_u1 (position consensus and leader pinning), k_u2
-    (velocity damping towards the leader velocity), k_u3 (repulsive force)."""
+    (velocity damping towards the leader velocity), k_u3 (repulsive force).
+
+    saturate_consensus : if True (our default, not in the paper) the position
+        terms of Eq. 8 (the two k_u1 terms) are saturated to a_max *before* the
+        damping and repulsive terms are added, then the sum is saturated again.
+        Without it a large formation error (k_u1 |x| can be tens of m/s^2)
+        drowns the repulsion and vehicles fly into obstacles; saturating only the
+        position part keeps the k_u2 damping intact (saturating the whole
+        consensus part removes damping near a stall point and the vehicle
+        oscillates in front of an obstacle forever).  False gives the literal
+        Eq. 8 followed by one saturation.
+    """
 
     k_u1: float
     k_u2: float
     k_u3: float
+    saturate_consensus: bool = True
 
     def __post_init__(self) -> None:
         for name in ("k_u1", "k_u2", "k_u3"):
@@ -48,7 +60,7 @@ def consensus_input(
     force: np.ndarray,
     a_max_mps2: float,
 ) -> np.ndarray:
-    """Eq. 8, then saturation |u_i| <= a_max.
+    """Eq. 8, then saturation |u_i| <= a_max (see ``ConsensusGains.saturate_consensus``).
 
     u_i = - k_u1 sum_j a_ij [(p_i - c_i) - (p_j - c_j)] - k_u1 a_i0 (p_i - p_0 - c_i)
           - k_u2 (v_i - v_0) + k_u3 F_i
@@ -85,7 +97,9 @@ def consensus_input(
     pinned = np.zeros(n, dtype=bool)
     pinned[alive] = topology.pinned[slot_of[alive]]
     pinned |= alive & ~has_sender
-    u = -gains.k_u1 * acc - gains.k_u1 * pinned[:, None] * x - gains.k_u2 * (v - leader_v)
-    u = u + gains.k_u3 * force
+    u_pos = -gains.k_u1 * acc - gains.k_u1 * pinned[:, None] * x
+    if gains.saturate_consensus:
+        u_pos = saturate_norm(u_pos, a_max_mps2)
+    u = u_pos - gains.k_u2 * (v - leader_v) + gains.k_u3 * force
     u[~alive] = 0.0
     return saturate_norm(u, a_max_mps2)

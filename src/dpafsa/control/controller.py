@@ -110,13 +110,30 @@ class FormationController:
             goal = leader_p + offsets
             k1, k3 = prob.gains.k_u1, prob.gains.k_u3
 
+            sat = prob.gains.saturate_consensus
+            r_sat = prob.dynamics.a_max_mps2 / k1  # where the saturated pull stops growing
+
             def fused(i: int, y: np.ndarray) -> float:
                 others = p[alive & (np.arange(len(p)) != i)]
                 u_rep = point_potential(y[None, :], prob.field, prob.obstacles, others)[0]
-                return 0.5 * k1 * float(np.sum((y - goal[i]) ** 2)) + k3 * float(u_rep)
+                dist = float(np.linalg.norm(y - goal[i]))
+                if sat and dist > r_sat:  # potential of the saturated pull: linear beyond r_sat
+                    att = prob.dynamics.a_max_mps2 * (dist - 0.5 * r_sat)
+                else:
+                    att = 0.5 * k1 * dist * dist
+                return att + k3 * float(u_rep)
+
+            clearance = prob.escape.clearance_m
+
+            def line_clear(a: np.ndarray, b: np.ndarray) -> bool:
+                if len(prob.obstacles) == 0:
+                    return True
+                seg = a + np.linspace(0.0, 1.0, 16)[:, None] * (b - a)
+                return bool(np.min(prob.obstacles.distance(seg)) > clearance)
 
             delta = self.escape.update(
-                t_s, prob.dt_s, p, v, goal, leader_v, rep.potential, alive, fused, self.rng
+                t_s, prob.dt_s, p, v, goal, leader_v, rep.potential, alive, fused, self.rng,
+                line_clear=line_clear,
             )
             offsets = offsets + delta
             escaping = self.escape.active.copy()

@@ -2,35 +2,41 @@
 
 The paper (abstract, conclusion) fuses "the probabilistic jump mechanism of SA"
 into the APF control input but gives no formula (MODEL.md sec. 9).  This module
-states one precisely; README section "Local-minimum escape" repeats it.
+states one precisely; the README section "Local-minimum escape" repeats it.
 
 For every vehicle i with formation error x_i = p_i - p_0 - c_i:
 
-1. Stall detection.  i is *stalled* at time t when
-   |x_i| > ``stall_error_m`` (far from its slot), |v_i - v_0| < ``stall_speed_mps``
-   (not moving relative to the formation) and U_i > 0 (inside some repulsive
-   band, so the field is what holds it).  A stall timer accumulates while this
-   holds and resets to zero otherwise.
-2. Proposal.  When the timer reaches ``stall_time_s`` the vehicle proposes a
-   detour sub-goal q = p_i + r d, with r = ``detour_radius_m`` and d a unit
-   vector drawn from the trial's generator: d = normalise(n + beta (-g)), n a
-   uniformly random unit vector orthogonal to g = -x_i/|x_i| (the direction to
-   the slot), beta ~ U(0, ``backward_bias``).
+1. Stall detection.  i is *stalled* when |x_i| > ``stall_error_m`` (far from
+   its slot), |v_i - v_0| < ``stall_speed_mps`` (not moving relative to the
+   formation) and U_i > 0 (inside some repulsive band, so the field is what
+   holds it).  A stall timer accumulates while this holds, else resets to 0.
+2. Proposal.  When the timer reaches ``stall_time_s`` the vehicle proposes an
+   escape direction d = normalise(n + beta (-g)): n is a uniformly random unit
+   vector orthogonal to g = -x_i/|x_i| (the direction to the slot), beta ~
+   U(0, ``backward_bias``), both drawn from the run's generator.
 3. Metropolis acceptance (Eq. 5 applied to the fused potential).  The fused
-   potential of a vehicle at position y is
-       Phi_i(y) = 1/2 k_u1 |y - p_0 - c_i|^2 + k_u3 U(y),
-   the attractive pinning term of Eq. 8 plus the repulsive field of the other
-   vehicles and the obstacles.  dPhi = Phi_i(q) - Phi_i(p_i); accept with
-   probability 1 if dPhi < 0, else exp(-dPhi / T_i), where T_i = ``t_initial`` *
-   ``cooling``^m_i and m_i counts vehicle i's earlier proposals (the annealing
-   schedule of Sec. 3.3, per vehicle).  A q inside contact has Phi = inf and is
-   always rejected.
-4. Jump.  On acceptance the vehicle's tracked offset becomes c_i + delta_i with
-   delta_i = q - p_0 - c_i (kept fixed in the leader frame): the control input
-   of Eq. 8 now pulls towards q.  delta_i is cleared once
-   |p_i - p_0 - c_i - delta_i| < ``reach_tol_m`` or after ``hold_time_s``.
-   On rejection the timer is set back by ``retry_s`` so the next proposal comes
-   ``retry_s`` later.
+   potential of a vehicle at y is Phi_i(y) = A_i(y) + k_u3 U(y): U the
+   repulsive field of the other vehicles and the obstacles (Eq. 6/7), A_i the
+   potential of the attractive pinning term of Eq. 8, 1/2 k_u1 s^2 with
+   s = |y - p_0 - c_i| (and, when the position terms are saturated,
+   ``ConsensusGains.saturate_consensus``, a_max (s - r/2) for s > r = a_max/k_u1).
+   With q = p_i + ``lookahead_m`` d, dPhi = Phi_i(q) - Phi_i(p_i); accept with
+   probability 1 if dPhi < 0, else exp(-dPhi / T_i), T_i = ``t_initial`` *
+   ``cooling``^m_i, m_i the number of i's earlier proposals (the annealing
+   schedule of Sec. 3.3, per vehicle).  A q in contact has Phi = inf: rejected.
+   On rejection the next proposal comes ``retry_s`` later.
+4. Jump.  While an escape is active, the offset vehicle i tracks in Eq. 8 is
+   c_i + delta_i with delta_i = p_i + ``lookahead_m`` d_i - p_0 - c_i, i.e. a
+   sub-goal that stays ``lookahead_m`` ahead of the vehicle along d_i (d_i
+   re-projected orthogonal to the current slot direction each step).  The
+   repulsion keeps the vehicle off the obstacle while the sub-goal drags it
+   along; this is the jump of the SA state expressed as a control input.
+5. End.  The escape ends when the straight segment from p_i to its slot is
+   clear (all 16 sample points farther than ``clearance_m`` from every
+   obstacle surface) or |x_i| <= ``stall_error_m``; then delta_i = 0 and Eq. 8
+   takes over.  After ``hold_time_s`` without a clear line, a new direction is
+   proposed at once (and every ``retry_s`` until one is accepted), so the
+   vehicle is not pulled straight back into the basin it left.
 """
 
 from __future__ import annotations
@@ -47,12 +53,12 @@ class EscapeParams:
     stall_error_m: float = 2.0
     stall_speed_mps: float = 0.3
     stall_time_s: float = 2.0
-    detour_radius_m: float = 15.0
-    backward_bias: float = 0.5
-    hold_time_s: float = 6.0
-    reach_tol_m: float = 1.0
+    lookahead_m: float = 10.0
+    backward_bias: float = 0.3
+    hold_time_s: float = 20.0
+    clearance_m: float = 3.0
     retry_s: float = 0.5
-    t_initial: float = 50.0
+    t_initial: float = 500.0
     cooling: float = 0.95
 
     def __post_init__(self) -> None:
@@ -61,19 +67,33 @@ class EscapeParams:
                 raise ValueError(f"escape.{name}: must be a finite number >= 0, got {val!r}")
         if not 0 < self.cooling < 1:
             raise ValueError(f"escape.cooling: must be in (0, 1), got {self.cooling}")
-        if self.detour_radius_m <= 0 or self.stall_time_s <= 0:
-            raise ValueError("escape.detour_radius_m and escape.stall_time_s must be > 0")
+        for name in ("lookahead_m", "stall_time_s", "hold_time_s", "t_initial"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"escape.{name}: must be > 0")
+
+
+def _orthogonal_unit(d: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """d with its component along unit g removed, normalised (fallback: horizontal normal)."""
+    o = d - d.dot(g) * g
+    n = np.linalg.norm(o)
+    if n > 1e-9:
+        return o / n
+    o = np.array([-g[1], g[0], 0.0])
+    n = np.linalg.norm(o)
+    return o / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
 
 
 class EscapeState:
-    """Per-vehicle escape memory (timers, detours, proposal counts) for N vehicles."""
+    """Per-vehicle escape memory (timers, directions, proposal counts) for N vehicles."""
 
     def __init__(self, params: EscapeParams, n: int) -> None:
         self.params = params
         self.timer_s = np.zeros(n)
-        self.delta = np.zeros((n, 3))
+        self.direction = np.zeros((n, 3))
         self.active = np.zeros(n, dtype=bool)
         self.active_since_s = np.zeros(n)
+        self.pending = np.zeros(n, dtype=bool)
+        self.retry_left_s = np.zeros(n)
         self.n_proposals = np.zeros(n, dtype=np.int64)
         self.n_accepted = 0
         self.n_rejected = 0
@@ -90,24 +110,29 @@ class EscapeState:
         alive: np.ndarray,
         fused_potential,
         rng: np.random.Generator,
+        line_clear=None,
     ) -> np.ndarray:
-        """Advance timers, propose/accept detours; return delta (N, 3) [m].
+        """Advance timers, propose/accept escapes; return delta (N, 3) [m].
 
         goal : (N, 3) p_0 + c_i, the slot positions now.
         rep_potential : (N,) U_i at the current positions.
-        fused_potential : callable(i, y (3,)) -> Phi_i(y) (see module docstring).
+        fused_potential : callable(i, y (3,)) -> Phi_i(y).
+        line_clear : callable(a (3,), b (3,)) -> bool, True when the segment is
+            clear of obstacles; None treats every line as clear.
         """
         prm = self.params
         x = p - goal
         err = np.linalg.norm(x, axis=1)
-        # finish detours that were reached or timed out
-        reached = np.linalg.norm(p - goal - self.delta, axis=1) < prm.reach_tol_m
-        expired = t_s - self.active_since_s >= prm.hold_time_s
-        done = self.active & (reached | expired | ~alive)
-        self.active[done] = False
-        self.delta[done] = 0.0
-        self.timer_s[done] = 0.0
-
+        # end escapes: slot in sight, slot reached, or vehicle lost
+        for i in np.flatnonzero(self.active):
+            clear = line_clear is None or line_clear(p[i], goal[i])
+            if not alive[i] or err[i] <= prm.stall_error_m or clear:
+                self.active[i] = False
+                self.pending[i] = False
+            elif t_s - self.active_since_s[i] >= prm.hold_time_s:
+                self.active[i] = False
+                self.pending[i] = True  # still blocked: propose again at once
+        self.pending &= alive & (err > prm.stall_error_m)
         rel_speed = np.linalg.norm(v - leader_v, axis=1)
         stalled = (
             alive
@@ -117,30 +142,36 @@ class EscapeState:
             & (rep_potential > 0)
         )
         self.timer_s = np.where(stalled, self.timer_s + dt_s, 0.0)
-        for i in np.flatnonzero(self.timer_s >= prm.stall_time_s):
+        self.retry_left_s = np.maximum(self.retry_left_s - dt_s, 0.0)
+        due = (self.timer_s >= prm.stall_time_s) | (self.pending & (self.retry_left_s <= 0.0))
+        for i in np.flatnonzero(due & ~self.active):
             g = -x[i] / err[i]
-            nrm = rng.standard_normal(3)
-            nrm -= nrm.dot(g) * g
-            nn = np.linalg.norm(nrm)
-            nrm = nrm / nn if nn > 1e-12 else np.array([-g[1], g[0], 0.0])
+            n = _orthogonal_unit(rng.standard_normal(3), g)
             beta = rng.uniform(0.0, prm.backward_bias)
-            d = nrm - beta * g
+            d = n - beta * g
             d /= np.linalg.norm(d)
-            q = p[i] + prm.detour_radius_m * d
+            q = p[i] + prm.lookahead_m * d
             d_phi = fused_potential(i, q) - fused_potential(i, p[i])
             temp = prm.t_initial * prm.cooling ** self.n_proposals[i]
             self.n_proposals[i] += 1
             u01 = rng.uniform()
-            accept = bool(np.isfinite(d_phi)) and (
-                d_phi < 0 or u01 < np.exp(-d_phi / max(temp, 1e-300))
-            )
+            accept = bool(np.isfinite(d_phi)) and (d_phi < 0 or u01 < np.exp(-d_phi / temp))
             if accept:
                 self.active[i] = True
                 self.active_since_s[i] = t_s
-                self.delta[i] = q - goal[i]
+                self.direction[i] = d
+                self.pending[i] = False
                 self.timer_s[i] = 0.0
                 self.n_accepted += 1
             else:
                 self.timer_s[i] = prm.stall_time_s - prm.retry_s
+                self.retry_left_s[i] = prm.retry_s
                 self.n_rejected += 1
-        return self.delta
+        delta = np.zeros_like(p)
+        for i in np.flatnonzero(self.active):
+            g = -x[i] / max(err[i], 1e-12)
+            d = self.direction[i]
+            # keep the drag orthogonal to the current slot direction (the slot may move)
+            d = _orthogonal_unit(d, g) if abs(d.dot(g)) < 0.999 else d
+            delta[i] = p[i] + prm.lookahead_m * d - goal[i]
+        return delta

@@ -406,8 +406,9 @@ def open_transport(spec: LinkSpec, peer: tuple[str, int] | None = None) -> Trans
     if spec.kind == "udpin":
         return UdpTransport((spec.host, spec.port), peer)
     if spec.kind == "udpout":
-        return UdpTransport(("::" if ":" in spec.host else "0.0.0.0", 0) if spec.host not in
-                            ("127.0.0.1", "localhost", "::1") else (spec.host, 0), (spec.host, spec.port))
+        loopback = spec.host in ("127.0.0.1", "localhost", "::1")
+        bind_host = spec.host if loopback else ("::" if ":" in spec.host else "0.0.0.0")
+        return UdpTransport((bind_host, 0), (spec.host, spec.port))
     if spec.kind == "tcp":
         return TcpClientTransport(spec.host, spec.port)
     if spec.kind == "tcpin":

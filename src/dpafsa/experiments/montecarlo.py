@@ -1,0 +1,717 @@
+"""Monte Carlo comparison of methods (``dpafsa compare``): trials, results folder, resume.
+
+Design
+------
+A *task* (:class:`TrialTask`) is the fully resolved scenario YAML text, a
+method, the root seed and a trial index; :func:`run_trial` turns it into a
+JSON-ready record, deterministic except its ``timing`` block and the
+wall-clock allocation times ``metrics.alloc_ms_median/p99``.  Trial ``k`` of
+every method uses ``SeedSequence(entropy=seed, spawn_key=(k,))`` (a paired
+design: the same randomised starts and obstacle jitter for every method), so
+``dpafsa run <scenario.yaml> --method M --seed S --trial K`` reproduces it.
+Tasks go to an executor (:mod:`dpafsa.experiments.executors`) and each
+finished trial is written atomically to its own file as it arrives.
+
+Results folder (``--out DIR``)
+------------------------------
+::
+
+    manifest.json            {"schema": "dpafsa.compare/1", "kind": "compare", "scenario",
+                              "scenario_sha256" (of scenario.yaml), "methods", "field",
+                              "trials", "seed", "version"}
+    scenario.yaml            the resolved scenario (run.seed = seed, run.trial = null)
+    trials/<method>/trial-<k:04d>.json
+                             one finished trial: the metrics document of
+                             RunOutcome.metrics_document() (keys scenario, method, field,
+                             seed, trial, version, status, sim_status, sim_message, metrics,
+                             allocator_status_counts, escape, timing) plus "schema":
+                             "dpafsa.trial/1", "seed_sequence": {"entropy", "spawn_key"},
+                             "initial_positions_m" (N x 3) and "error_curve":
+                             {"t_s": [...], "E_m": [...]} (E(t) every ~0.5 s; null where
+                             no vehicle is alive)
+    trials.csv               one row per method x trial: method, trial, status, sim_status,
+                             the summary-row metrics, wall_time_s
+    summary.csv              one row per method x metric: describe() statistics
+    paired.csv               one row per metric x (method_a, method_b): paired_comparison()
+    summary.json             "per_method": {method: {"n_trials", "status_counts",
+                             "stats": {metric: describe()}}}, "paired": [{"metric",
+                             "method_a", "method_b", ...paired_comparison()}],
+                             "error_curves": {method: {"t_s", "mean_E_m", "n"}}
+    figures/boxplots.png, figures/error_overlay.png
+
+Everything after ``trials/`` is derived: regenerated from the trial files
+when all trials are done, so it is consistent after a resume.  Statistics of
+the methods are over trials 0..n-1; differences are ``method_a - method_b``
+for every pair in ``--methods`` order (the first method is ``a`` against
+all later ones).
+
+Resume: an existing folder must hold a manifest of this schema and kind with
+the same scenario, methods, seed and field (the trial count may grow); its
+trial files must all be readable and consistent; then only the missing
+trials run.  Stale temporary files of a killed run are removed.
+
+This module imports neither dask nor matplotlib at import time.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import re
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dpafsa import __version__
+from dpafsa.experiments.executors import Executor, SerialExecutor
+from dpafsa.experiments.run_folder import write_json
+from dpafsa.experiments.stats import DESCRIBE_KEYS, PAIRED_KEYS, describe, paired_comparison
+from dpafsa.metrics import SUMMARY_KEYS
+
+SCHEMA = "dpafsa.compare/1"
+TRIAL_SCHEMA = "dpafsa.trial/1"
+SUMMARY_SCHEMA = "dpafsa.summary/1"
+#: Spacing of the stored E(t) curve [s].
+CURVE_DT_S = 0.5
+#: Keys of a trial document that depend on the wall clock (left out when comparing runs).
+NONDETERMINISTIC_METRICS = ("alloc_ms_median", "alloc_ms_p99")
+
+Progress = Callable[[int, int], None]
+
+
+class ExperimentError(ValueError):
+    """A results folder or experiment option is unusable (message is one line)."""
+
+
+# ----------------------------------------------------------------------------- tasks
+@dataclass(frozen=True)
+class TrialTask:
+    """Everything one trial needs (picklable; no files, so remote workers can run it).
+
+    scenario_yaml : the resolved scenario text (``scenario.yaml``).
+    method : method preset name; seed : root seed; trial : trial index k.
+    curve_dt_s : spacing of the stored E(t) curve [s].
+    """
+
+    scenario_yaml: str
+    method: str
+    seed: int
+    trial: int
+    curve_dt_s: float = CURVE_DT_S
+
+
+def trial_config(scenario_yaml: str, *, method: str, seed: int, trial: int):
+    """The :class:`ScenarioConfig` of one trial: ``scenario_yaml`` with run.method/seed/trial."""
+    from dpafsa.scenario import validate_scenario
+    from dpafsa.scenario.io import parse_yaml
+
+    data = parse_yaml(scenario_yaml, source="scenario.yaml")
+    overrides = [f"run.method={method}", f"run.seed={int(seed)}", f"run.trial={int(trial)}"]
+    return validate_scenario(data, source="scenario.yaml", overrides=overrides)
+
+
+def run_trial(task: TrialTask) -> dict[str, Any]:
+    """Run one trial; return its JSON-ready record (the content of its trial file).
+
+    Pure: the result depends only on ``task`` (apart from ``timing`` and the
+    wall-clock allocation times), whatever process or machine runs it.
+    """
+    from dpafsa.experiments.runner import run_config
+    from dpafsa.metrics import formation_error
+
+    cfg = trial_config(task.scenario_yaml, method=task.method, seed=task.seed, trial=task.trial)
+    outcome = run_config(cfg)
+    doc = outcome.metrics_document()
+    traj = outcome.result.trajectory
+    _, big_e = formation_error(traj)
+    t = np.asarray(traj.t, dtype=float)
+    idx = _curve_indices(t, task.curve_dt_s)
+    return {
+        "schema": TRIAL_SCHEMA,
+        **doc,
+        "seed_sequence": {"entropy": int(task.seed), "spawn_key": [int(task.trial)]},
+        "initial_positions_m": np.asarray(traj.p[0], dtype=float).tolist(),
+        "error_curve": {
+            "t_s": t[idx].tolist(),
+            "E_m": [None if not np.isfinite(x) else float(x) for x in big_e[idx]],
+        },
+    }
+
+
+def _curve_indices(t: np.ndarray, dt_s: float) -> np.ndarray:
+    """Sample indices about ``dt_s`` apart, always including the first and last sample."""
+    if t.size < 2:
+        return np.arange(t.size)
+    step = float(np.median(np.diff(t)))
+    stride = max(1, int(round(dt_s / step))) if step > 0 else 1
+    idx = np.arange(0, t.size, stride)
+    if idx[-1] != t.size - 1:
+        idx = np.append(idx, t.size - 1)
+    return idx
+
+
+def deterministic_view(record: dict) -> dict:
+    """A trial record without its wall-clock parts (``timing``, allocation times).
+
+    Two runs of the same task, on any executor, give equal views.
+    """
+    out = {k: v for k, v in record.items() if k != "timing"}
+    if isinstance(out.get("metrics"), dict):
+        out["metrics"] = {
+            k: v for k, v in out["metrics"].items() if k not in NONDETERMINISTIC_METRICS
+        }
+    return out
+
+
+# ----------------------------------------------------------------------------- resolving
+def parse_methods(methods: str | Sequence[str]) -> list[str]:
+    """``"dpaf-sa,static"`` or a list -> validated list of method names (order kept)."""
+    from dpafsa.methods import METHODS
+
+    names = (
+        [m.strip() for m in methods.split(",")]
+        if isinstance(methods, str)
+        else [str(m).strip() for m in methods]
+    )
+    names = [m for m in names if m]
+    if not names:
+        raise ExperimentError(f"--methods: give at least one method; allowed: {', '.join(METHODS)}")
+    for m in names:
+        if m not in METHODS:
+            raise ExperimentError(f"--methods: unknown method {m!r}; allowed: {', '.join(METHODS)}")
+    dup = sorted({m for m in names if names.count(m) > 1})
+    if dup:
+        raise ExperimentError(f"--methods: {', '.join(dup)} given more than once")
+    return names
+
+
+def resolve_scenario(
+    scenario: str | os.PathLike,
+    *,
+    overrides: Sequence[str] = (),
+    seed: int | None = None,
+    field: str | None = None,
+):
+    """Load the scenario with ``overrides``; pin run.seed (and run.field), clear run.trial.
+
+    Returns ``(cfg, yaml_text)`` where ``yaml_text`` is the resolved scenario
+    every trial runs from.
+    """
+    from dpafsa.scenario import dump_scenario, load_scenario
+
+    extra = ["run.trial=null"]
+    if seed is not None:
+        extra.append(f"run.seed={int(seed)}")
+    if field is not None:
+        extra.append(f"run.field={field}")
+    cfg = load_scenario(scenario, overrides=[*overrides, *extra])
+    return cfg, dump_scenario(cfg)
+
+
+def _check_builds(cfg, methods: Sequence[str]) -> None:
+    """Build trial 0 of every method once here, so a bad scenario fails before any worker starts."""
+    from dpafsa.scenario import prepare_run
+
+    for m in methods:
+        prepare_run(cfg, method=m, trial=0)
+
+
+def sha256_text(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+# ----------------------------------------------------------------------------- folders
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a text file atomically (temp file in the same folder + rename)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+
+
+#: Temporary files of :func:`write_json` / :func:`atomic_write_text` (``.<name>.<8 random>``)
+#: and of the figures (``.<stem>.partial.png``), left behind by a killed run.
+_TEMP_FILE = re.compile(r"\.[^.][^/]*\.(json|csv|yaml)\.[A-Za-z0-9_]{8}|\.[^.][^/]*\.partial\.png")
+
+
+def _remove_temp_files(folder: Path) -> None:
+    """Delete leftovers of interrupted atomic writes in ``folder`` (nothing else)."""
+    if not folder.is_dir():
+        return
+    for p in folder.iterdir():
+        if _TEMP_FILE.fullmatch(p.name) and p.is_file():
+            p.unlink(missing_ok=True)
+
+
+def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str]) -> dict | None:
+    """Check that ``out`` can hold ``manifest``'s experiment; return the old manifest or None.
+
+    A missing or empty folder is new.  A folder with files but no manifest,
+    a manifest of another schema or kind, or one whose ``compare_keys``
+    differ is refused with a one-line :class:`ExperimentError`.
+    """
+    if out.exists() and not out.is_dir():
+        raise ExperimentError(f"--out: {out} is a file, not a folder")
+    mpath = out / "manifest.json"
+    if not mpath.exists():
+        if out.is_dir() and any(not p.name.startswith(".") for p in out.iterdir()):
+            raise ExperimentError(
+                f"--out: {out} is not empty and not a dpafsa results folder (no manifest.json); "
+                "use another folder"
+            )
+        return None
+    old = _read_json(mpath)
+    if not isinstance(old, dict) or old.get("schema") != SCHEMA:
+        raise ExperimentError(
+            f"--out: {out} is not a dpafsa results folder ({mpath.name} is unreadable "
+            "or of another schema); "
+            "use another folder"
+        )
+    if old.get("kind") != manifest["kind"]:
+        raise ExperimentError(
+            f"--out: {out} holds a dpafsa {old.get('kind')!r} experiment, "
+            f"not a {manifest['kind']!r}; "
+            "use another folder"
+        )
+    differ = [k for k in compare_keys if old.get(k) != manifest.get(k)]
+    if differ:
+        names = ", ".join("scenario" if k == "scenario_sha256" else k for k in differ)
+        raise ExperimentError(
+            f"--out: {out} holds results of a different experiment ({names} differ); "
+            "use another folder"
+        )
+    return old
+
+
+#: Manifest keys that must match for a compare folder to be resumed.
+COMPARE_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed")
+
+
+@dataclass
+class Experiment:
+    """One compare experiment in one results folder (a ``dpafsa compare`` or a sweep point)."""
+
+    out: Path
+    scenario: str
+    yaml_text: str
+    methods: list[str]
+    field: str | None
+    trials: int
+    seed: int
+    extra: dict = dc_field(default_factory=dict)
+    done: dict[str, set[int]] = dc_field(default_factory=dict)
+
+    @property
+    def manifest(self) -> dict:
+        return {
+            "schema": SCHEMA,
+            "kind": "compare",
+            "scenario": self.scenario,
+            "scenario_sha256": sha256_text(self.yaml_text),
+            "methods": list(self.methods),
+            "field": self.field,
+            "trials": self.trials,
+            "seed": self.seed,
+            "version": __version__,
+            **self.extra,
+        }
+
+    @property
+    def total(self) -> int:
+        return len(self.methods) * self.trials
+
+    def trial_path(self, method: str, k: int) -> Path:
+        return self.out / "trials" / method / f"trial-{k:04d}.json"
+
+    def open(self) -> None:
+        """Create the folder or check it for a resume; record which trials are done."""
+        manifest = self.manifest
+        old = open_results_folder(self.out, manifest, compare_keys=COMPARE_KEYS)
+        self.out.mkdir(parents=True, exist_ok=True)
+        spath = self.out / "scenario.yaml"
+        if (
+            old is not None
+            and spath.exists()
+            and sha256_text(spath.read_text(encoding="utf-8")) != manifest["scenario_sha256"]
+        ):
+            raise ExperimentError(
+                f"--out: {spath} does not match {self.out / 'manifest.json'} (edited?); "
+                "use another folder"
+            )
+        if old is None or not spath.exists():
+            atomic_write_text(spath, self.yaml_text)
+        if old is None or old.get("trials") != self.trials or old.get("version") != __version__:
+            write_json(self.out / "manifest.json", manifest)
+        _remove_temp_files(self.out)
+        self.done = {}
+        for m in self.methods:
+            folder = self.out / "trials" / m
+            folder.mkdir(parents=True, exist_ok=True)
+            _remove_temp_files(folder)
+            self.done[m] = set()
+            for p in sorted(folder.glob("trial-*.json")):
+                k = _trial_index(p)
+                if k is None:
+                    continue
+                self._check_trial_file(p, m, k)
+                self.done[m].add(k)
+
+    def _check_trial_file(self, path: Path, method: str, k: int) -> dict:
+        rec = _read_json(path)
+        ok = (
+            isinstance(rec, dict)
+            and rec.get("schema") == TRIAL_SCHEMA
+            and rec.get("method") == method
+            and rec.get("trial") == k
+            and rec.get("seed") == self.seed
+            and isinstance(rec.get("metrics"), dict)
+            and isinstance(rec.get("error_curve"), dict)
+        )
+        if not ok:
+            raise ExperimentError(f"corrupt trial file {path}; delete it to re-run that trial")
+        return rec
+
+    def missing(self) -> Iterator[tuple[str, int]]:
+        """(method, k) of the trials still to run, trial-major (pairs complete early)."""
+        for k in range(self.trials):
+            for m in self.methods:
+                if k not in self.done.get(m, ()):
+                    yield m, k
+
+    @property
+    def n_done(self) -> int:
+        return sum(1 for m in self.methods for k in self.done.get(m, ()) if k < self.trials)
+
+    def task(self, method: str, k: int) -> TrialTask:
+        return TrialTask(self.yaml_text, method, self.seed, k)
+
+    def store(self, method: str, k: int, record: dict) -> None:
+        """Write a finished trial atomically."""
+        write_json(self.trial_path(method, k), record)
+        self.done.setdefault(method, set()).add(k)
+
+    def records(self, method: str) -> Iterator[dict]:
+        """The trial records 0..n-1 of ``method``, read one at a time."""
+        for k in range(self.trials):
+            yield self._check_trial_file(self.trial_path(method, k), method, k)
+
+    def finalize(self, *, figures: bool = True) -> dict:
+        """Write trials.csv, summary.csv, paired.csv, summary.json, figures; return the summary."""
+        missing = [(m, k) for m, k in self.missing()]
+        if missing:
+            raise ExperimentError(
+                f"{self.out}: {len(missing)} trials not finished; re-run to resume"
+            )
+        values: dict[str, dict[str, list]] = {
+            m: {key: [] for key in SUMMARY_KEYS} for m in self.methods
+        }
+        status_counts: dict[str, dict[str, int]] = {m: {} for m in self.methods}
+        curves: dict[str, dict] = {}
+        eps_m = None
+        trial_cols = ["method", "trial", "status", "sim_status", *SUMMARY_KEYS, "wall_time_s"]
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(trial_cols)
+        for m in self.methods:
+            acc = _CurveMean()
+            for rec in self.records(m):
+                row = {key: rec["metrics"].get(key) for key in SUMMARY_KEYS}
+                for key in SUMMARY_KEYS:
+                    values[m][key].append(row[key])
+                st = str(rec.get("status"))
+                status_counts[m][st] = status_counts[m].get(st, 0) + 1
+                eps_m = rec["metrics"].get("eps_m", eps_m)
+                acc.add(rec["error_curve"])
+                wall = (rec.get("timing") or {}).get("wall_time_s")
+                w.writerow(
+                    [
+                        m,
+                        rec["trial"],
+                        st,
+                        rec.get("sim_status"),
+                        *(_cell(row[k]) for k in SUMMARY_KEYS),
+                        _cell(wall),
+                    ]
+                )
+            curves[m] = acc.result()
+        atomic_write_text(self.out / "trials.csv", buf.getvalue())
+
+        per_method = {
+            m: {
+                "n_trials": self.trials,
+                "status_counts": dict(sorted(status_counts[m].items())),
+                "stats": {key: describe(values[m][key]) for key in SUMMARY_KEYS},
+            }
+            for m in self.methods
+        }
+        paired = []
+        for key in SUMMARY_KEYS:
+            for i, a in enumerate(self.methods):
+                for b in self.methods[i + 1 :]:
+                    paired.append(
+                        {
+                            "metric": key,
+                            "method_a": a,
+                            "method_b": b,
+                            **paired_comparison(values[a][key], values[b][key]),
+                        }
+                    )
+        summary = {
+            "schema": SUMMARY_SCHEMA,
+            **{k: v for k, v in self.manifest.items() if k != "schema"},
+            "metrics": list(SUMMARY_KEYS),
+            "eps_m": eps_m,
+            "per_method": per_method,
+            "paired": paired,
+            "error_curves": curves,
+        }
+        _write_csv(
+            self.out / "summary.csv",
+            ["method", "metric", *DESCRIBE_KEYS],
+            (
+                [m, key, *(per_method[m]["stats"][key][c] for c in DESCRIBE_KEYS)]
+                for m in self.methods
+                for key in SUMMARY_KEYS
+            ),
+        )
+        _write_csv(
+            self.out / "paired.csv",
+            ["metric", "method_a", "method_b", *PAIRED_KEYS, "notes"],
+            (
+                [
+                    p["metric"],
+                    p["method_a"],
+                    p["method_b"],
+                    *(p[c] for c in PAIRED_KEYS),
+                    "; ".join(p["notes"]),
+                ]
+                for p in paired
+            ),
+        )
+        write_json(self.out / "summary.json", summary)
+        if figures:
+            self._figures(values, curves, eps_m)
+        return summary
+
+    def _figures(self, values: dict, curves: dict, eps_m: float | None) -> None:
+        try:
+            from dpafsa.viz.figures import plot_boxplots, plot_error_overlay
+        except ImportError:  # viz is optional for headless workers; the data files are complete
+            return
+        fig_dir = self.out / "figures"
+        fig_dir.mkdir(exist_ok=True)
+        _remove_temp_files(fig_dir)
+        title = f"{self.scenario}: {self.trials} trials, seed {self.seed}"
+        _atomic_figure(fig_dir / "boxplots.png", lambda p: plot_boxplots(values, p, title=title))
+        overlay = {
+            m: (np.asarray(c["t_s"]), np.asarray(c["mean_E_m"], dtype=float))
+            for m, c in curves.items()
+        }
+        _atomic_figure(
+            fig_dir / "error_overlay.png",
+            lambda p: plot_error_overlay(overlay, p, eps_m=eps_m, title=f"{title}: mean E(t)"),
+        )
+
+
+def _atomic_figure(path: Path, draw: Callable[[Path], Any]) -> None:
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    try:
+        draw(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class _CurveMean:
+    """Running mean of E(t) curves over trials, per sample (None values left out)."""
+
+    def __init__(self) -> None:
+        self.t: list | None = None
+        self.sum: np.ndarray | None = None
+        self.count: np.ndarray | None = None
+        self.n = 0
+
+    def add(self, curve: dict) -> None:
+        e = np.array([np.nan if x is None else x for x in curve["E_m"]], dtype=float)
+        if self.sum is None:
+            self.t = list(curve["t_s"])
+            self.sum = np.zeros(e.size)
+            self.count = np.zeros(e.size, dtype=np.int64)
+        n = min(e.size, self.sum.size)  # equal lengths within one scenario; be tolerant
+        self.t, self.sum, self.count = self.t[:n], self.sum[:n], self.count[:n]
+        ok = np.isfinite(e[:n])
+        self.sum[ok] += e[:n][ok]
+        self.count[ok] += 1
+        self.n += 1
+
+    def result(self) -> dict:
+        if self.sum is None:
+            return {"t_s": [], "mean_E_m": [], "n": 0}
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = self.sum / self.count
+        return {
+            "t_s": list(self.t),
+            "mean_E_m": [float(x) if np.isfinite(x) else None for x in mean],
+            "n": self.n,
+        }
+
+
+def _trial_index(path: Path) -> int | None:
+    m = re.fullmatch(r"trial-(\d{4,})\.json", path.name)
+    return int(m.group(1)) if m else None
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for row in rows:
+        w.writerow([_cell(v) for v in row])
+    atomic_write_text(path, buf.getvalue())
+
+
+# ----------------------------------------------------------------------------- running
+@dataclass(frozen=True)
+class CompareResult:
+    """A finished compare: its folder, summary and how many trials ran now vs were reused."""
+
+    out: Path
+    summary: dict
+    ran: int
+    reused: int
+
+
+def run_experiments(
+    experiments: Sequence[Experiment],
+    executor: Executor,
+    *,
+    progress: Progress | None = None,
+) -> int:
+    """Run the missing trials of all ``experiments`` in one executor stream; return how many ran."""
+    total = sum(e.total for e in experiments)
+    done = sum(e.n_done for e in experiments)
+    if progress is not None:
+        progress(done, total)
+
+    def tasks() -> Iterator[tuple[tuple[int, str, int], TrialTask]]:
+        for i, e in enumerate(experiments):
+            for m, k in e.missing():
+                yield (i, m, k), e.task(m, k)
+
+    ran = 0
+    for (i, m, k), record in executor.map_unordered(run_trial, tasks()):
+        experiments[i].store(m, k, record)
+        ran += 1
+        if progress is not None:
+            progress(done + ran, total)
+    return ran
+
+
+def run_compare(
+    scenario: str | os.PathLike,
+    *,
+    out: str | os.PathLike,
+    methods: str | Sequence[str] = ("dpaf-sa", "hungarian-dp", "static", "milp"),
+    trials: int = 30,
+    seed: int | None = None,
+    field: str | None = None,
+    overrides: Sequence[str] = (),
+    executor: Executor | None = None,
+    progress: Progress | None = None,
+    figures: bool = True,
+) -> CompareResult:
+    """Run (or resume) a paired Monte Carlo comparison of ``methods`` into ``out``.
+
+    Parameters
+    ----------
+    scenario : built-in name or YAML path; ``overrides`` as for ``--set``.
+    out : results folder (created, or resumed if it holds this experiment).
+    methods : method names (``dpafsa.methods.METHODS``), comma-separated or a list.
+    trials : trials per method, >= 1; seed : root seed (default: the file's run.seed).
+    field : repulsive field for every method (default: the scenario's run.field).
+    executor : where trials run (default :class:`SerialExecutor`); not closed here.
+    progress : ``progress(done, total)`` after every finished trial.
+    figures : render the PNGs.
+
+    Raises
+    ------
+    ExperimentError, ScenarioError : bad options or folder (one line).
+    TaskError : a trial raised (finished trials stay on disk; re-run resumes).
+    """
+    exp = prepare_compare(
+        scenario,
+        out=out,
+        methods=methods,
+        trials=trials,
+        seed=seed,
+        field=field,
+        overrides=overrides,
+    )
+    reused = exp.n_done
+    ran = run_experiments([exp], executor or SerialExecutor(), progress=progress)
+    summary = exp.finalize(figures=figures)
+    return CompareResult(exp.out, summary, ran, reused)
+
+
+def prepare_compare(
+    scenario: str | os.PathLike,
+    *,
+    out: str | os.PathLike,
+    methods: str | Sequence[str],
+    trials: int,
+    seed: int | None = None,
+    field: str | None = None,
+    overrides: Sequence[str] = (),
+    extra: dict | None = None,
+) -> Experiment:
+    """Resolve the scenario and open (create or check) the results folder; run nothing."""
+    names = parse_methods(methods)
+    trials = _check_trials(trials)
+    cfg, yaml_text = resolve_scenario(scenario, overrides=overrides, seed=seed, field=field)
+    _check_builds(cfg, names)
+    exp = Experiment(
+        out=Path(out),
+        scenario=cfg.name,
+        yaml_text=yaml_text,
+        methods=names,
+        field=cfg.run.field,
+        trials=trials,
+        seed=int(cfg.run.seed),
+        extra=dict(extra or {}),
+    )
+    exp.open()
+    return exp
+
+
+def _check_trials(trials: int) -> int:
+    if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
+        raise ExperimentError(f"--trials must be an integer >= 1, got {trials!r}")
+    return int(trials)

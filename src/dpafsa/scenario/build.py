@@ -1,0 +1,236 @@
+"""Validated :class:`ScenarioConfig` -> :class:`dpafsa.sim.Problem` (constructed core objects)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from dpafsa.allocation import make_allocator
+from dpafsa.dynamics import DoubleIntegrator
+from dpafsa.fields import make_field
+from dpafsa.formation import ConstantVelocityLeader, WaypointLeader, make_topology
+from dpafsa.methods import MethodSpec, resolve_method
+from dpafsa.scenario.errors import ScenarioError
+from dpafsa.scenario.schema import ScenarioConfig, _strip_prefix, close_pairs
+from dpafsa.scenario.seeding import run_rng, trial_rngs
+from dpafsa.sim.problem import Problem
+
+__all__ = ["build_problem", "prepare_run", "randomised_starts"]
+
+
+class _Section:
+    """Turn a core constructor's ValueError/TypeError into a ScenarioError for ``path``."""
+
+    def __init__(self, cfg: ScenarioConfig, path: str) -> None:
+        self.cfg, self.path = cfg, path
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, typ, exc, tb) -> bool:
+        if exc is None or isinstance(exc, ScenarioError):
+            return False
+        if isinstance(exc, ValueError | TypeError):
+            raise ScenarioError(self.cfg.name, self.path, _strip_prefix(str(exc))) from exc
+        return False
+
+
+def _spec(cfg: ScenarioConfig, method: str | None, field: str | None) -> MethodSpec:
+    name = method if method is not None else cfg.run.method
+    fld = field if field is not None else cfg.run.field
+    try:
+        return resolve_method(name, fld)
+    except ValueError as exc:
+        path = "run.field" if str(exc).startswith("field") else "run.method"
+        raise ScenarioError(cfg.name, path, _strip_prefix(str(exc))) from None
+
+
+def randomised_starts(cfg: ScenarioConfig, rng: np.random.Generator, obstacles) -> np.ndarray:
+    """Monte Carlo start positions (N, 3) [m] (the ``randomisation`` section).
+
+    Each start is the nominal one plus N(0, sigma^2) per axis.  A vehicle that
+    ends closer than 2 d_min to another (the later index of the pair is
+    redrawn) or closer than d_min to an obstacle is redrawn from its nominal
+    start, for at most ``max_redraws`` rounds.  Draw order: one
+    ``rng.normal(size=(N, 3))``, then one ``rng.normal(size=(K, 3))`` per
+    round for the K offending vehicles.
+    """
+    rnd = cfg.randomisation
+    nominal = cfg.vehicles.positions()
+    sigma = rnd.initial_position_sigma_m
+    sep = 2.0 * cfg.safety.d_min_m
+    p = nominal + sigma * rng.normal(size=nominal.shape)
+    has_obs = len(obstacles) > 0
+    for _ in range(rnd.max_redraws + 1):
+        bad = np.zeros(len(p), dtype=bool)
+        pairs = close_pairs(p, sep)
+        bad[pairs[:, 1]] = True
+        if has_obs:
+            bad |= obstacles.distance(p).min(axis=1) < cfg.safety.d_min_m
+        idx = np.flatnonzero(bad)
+        if not idx.size:
+            return p
+        p[idx] = nominal[idx] + sigma * rng.normal(size=(idx.size, 3))
+    i = int(idx[0])
+    raise ScenarioError(
+        cfg.name,
+        "randomisation.initial_position_sigma_m",
+        f"no separated start positions after {rnd.max_redraws} redraws (vehicle {i} keeps "
+        f"landing within 2 * safety.d_min_m = {sep} m of another vehicle or within "
+        f"{cfg.safety.d_min_m} m of an obstacle); spread the starts or reduce sigma",
+    )
+
+
+def build_problem(
+    cfg: ScenarioConfig,
+    *,
+    method: str | None = None,
+    field: str | None = None,
+    rng: np.random.Generator | None = None,
+) -> Problem:
+    """Construct the core objects of one run.
+
+    Parameters
+    ----------
+    cfg : a validated scenario.
+    method, field : override ``cfg.run.method`` / ``cfg.run.field`` (a key of
+        ``dpafsa.methods.METHODS``; ``"cotangent"`` or ``"classic"``).
+    rng : ``None`` for the nominal scenario; a Generator for a Monte Carlo
+        trial, from which the ``randomisation`` section is drawn (obstacle
+        jitter first when its sigma > 0, then the starts, see
+        :func:`randomised_starts`).  It is used for nothing else: pass a
+        separate generator to ``simulate`` (:func:`~dpafsa.scenario.seeding.trial_rngs`).
+
+    Returns
+    -------
+    Problem
+        ``meta`` holds the scenario name, method, field, allocator, escape flag
+        and whether the starts were randomised.
+
+    Raises
+    ------
+    ScenarioError
+        Unknown method/field, or a section the core refuses.
+    """
+    if not isinstance(cfg, ScenarioConfig):
+        raise TypeError(f"cfg: expected a ScenarioConfig, got {type(cfg).__name__}")
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng: expected numpy.random.Generator or None, got {type(rng).__name__}")
+    spec = _spec(cfg, method, field)
+    n = cfg.n_vehicles
+
+    with _Section(cfg, "obstacles"):
+        obstacles = cfg.obstacles.to_set()
+    p0 = cfg.vehicles.positions()
+    if rng is not None:
+        jitter = cfg.randomisation.obstacle_jitter_sigma_m
+        if jitter > 0 and len(obstacles):
+            obstacles = obstacles.jittered(rng, jitter)
+        p0 = randomised_starts(cfg, rng, obstacles)
+
+    with _Section(cfg, "formation"):
+        slots = cfg.formation.offsets(n)
+    with _Section(cfg, "topology"):
+        tp = cfg.topology
+        topology = make_topology(tp.kind, len(slots), matrix=tp.matrix, pinned=tp.pinned)
+    with _Section(cfg, "leader"):
+        ld = cfg.leader
+        if ld.kind == "constant-velocity":
+            leader = ConstantVelocityLeader(
+                np.asarray(ld.start_m, dtype=np.float64), np.asarray(ld.velocity_mps, np.float64)
+            )
+        else:
+            leader = WaypointLeader(np.asarray(ld.waypoints_m, dtype=np.float64), ld.speed_mps)
+    with _Section(cfg, "vehicles"):
+        dynamics = DoubleIntegrator(cfg.vehicles.v_max_mps, cfg.vehicles.a_max_mps2)
+    with _Section(cfg, "control"):
+        gains = cfg.control.gains()
+    with _Section(cfg, f"field.{spec.field}"):
+        f = cfg.field
+        common = {"influence_uav_m": f.influence_uav_m, "influence_obs_m": f.influence_obs_m}
+        if spec.field == "classic":
+            fld = make_field("classic", k_r=f.classic.k_r, **common)
+        else:
+            fld = make_field("cotangent", k=f.cotangent.k, r_o_m=cfg.vehicles.radius_m, **common)
+    alloc_path = (
+        f"allocation.{spec.allocator}" if spec.allocator in ("sa", "milp") else "run.method"
+    )
+    with _Section(cfg, alloc_path):
+        if spec.allocator == "sa":
+            sa = cfg.allocation.sa
+            params = {
+                "t_initial": sa.t_initial,
+                "cooling": sa.cooling,
+                "inner_iterations": sa.inner_iterations,
+                "t_min": sa.t_min,
+                "move_probabilities": tuple(sa.move_probabilities),
+            }
+        elif spec.allocator == "milp":
+            params = cfg.allocation.milp.params()
+        else:
+            params = {}
+        allocator = make_allocator(spec.allocator, **params)
+    escape = None
+    if spec.escape:
+        with _Section(cfg, "escape"):
+            escape = cfg.escape.params()
+    fail = np.full(n, np.inf)
+    for fl in cfg.faults.vehicle_failures:
+        fail[fl.vehicle] = fl.t_s
+
+    return Problem(
+        p0=p0,
+        v0=cfg.vehicles.velocities(),
+        leader=leader,
+        slots=slots,
+        topology=topology,
+        obstacles=obstacles,
+        dynamics=dynamics,
+        gains=gains,
+        field=fld,
+        allocator=allocator,
+        alloc_period_s=cfg.allocation.period_s,
+        dt_s=cfg.sim.dt_s,
+        t_end_s=cfg.sim.t_end_s,
+        r_o_m=cfg.vehicles.radius_m,
+        d_min_m=cfg.safety.d_min_m,
+        eps_m=cfg.metrics.eps_m,
+        centre=cfg.allocation.centre,
+        planar_centre=cfg.allocation.planar_centre,
+        escape=escape,
+        record_every=cfg.sim.record_every,
+        fail_time_s=fail,
+        name=cfg.name,
+        meta={
+            "scenario": cfg.name,
+            "method": spec.name,
+            "field": spec.field,
+            "allocator": spec.allocator,
+            "escape": spec.escape,
+            "randomised": rng is not None,
+            "seed": cfg.run.seed,
+        },
+    )
+
+
+def prepare_run(
+    cfg: ScenarioConfig,
+    *,
+    method: str | None = None,
+    field: str | None = None,
+    trial: int | None = None,
+) -> tuple[Problem, np.random.Generator]:
+    """``(problem, sim_rng)`` for a plain run or a Monte Carlo trial, seeded from ``cfg.run``.
+
+    ``trial`` defaults to ``cfg.run.trial``.  Without a trial: the nominal
+    problem and ``run_rng(cfg.run.seed)``.  With a trial: ``trial_rngs(seed,
+    trial)`` -- the problem randomised with the first generator, the second
+    returned for ``simulate``.
+    """
+    trial = cfg.run.trial if trial is None else trial
+    if trial is None:
+        return build_problem(cfg, method=method, field=field), run_rng(cfg.run.seed)
+    scenario_rng, sim_rng = trial_rngs(cfg.run.seed, trial)
+    problem = build_problem(cfg, method=method, field=field, rng=scenario_rng)
+    return replace(problem, meta={**problem.meta, "trial": int(trial)}), sim_rng

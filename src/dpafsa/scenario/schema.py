@@ -1,0 +1,739 @@
+"""The closed, validated scenario schema (pydantic v2).
+
+Every model forbids unknown keys and rejects NaN/inf; scalars are strict
+(an int field refuses ``3.0`` and ``true``, a float field refuses ``"1"``
+and ``true`` but accepts ``3``).  Defaults are the paper's values where it
+gives them (Table 2) and our documented choices where it does not
+(MODEL.md sec. 10); each such choice is marked "not in the paper" in the
+field description and in the built-in scenario files.  This module is the
+single place the defaults live: the built-in files only state what differs,
+and ``dump_scenario`` echoes every resolved value.
+
+Validators raise :class:`~dpafsa.scenario.errors.FieldError` with a path
+relative to their model; :mod:`dpafsa.scenario.io` turns the first pydantic
+error into a one-line :class:`~dpafsa.scenario.errors.ScenarioError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, Strict, create_model, model_validator
+
+from dpafsa.allocation.milp import MilpParams
+from dpafsa.control.consensus import ConsensusGains
+from dpafsa.control.escape import EscapeParams
+from dpafsa.formation import SLOT_SHAPES, TOPOLOGIES, check_slots, make_slots, make_topology
+from dpafsa.methods import FIELDS, METHODS
+from dpafsa.scenario.errors import FieldError
+
+__all__ = [
+    "AllocationConfig",
+    "BoxConfig",
+    "ClassicParams",
+    "ControlConfig",
+    "CotangentParams",
+    "CylinderConfig",
+    "EscapeConfig",
+    "FailureConfig",
+    "FaultsConfig",
+    "FieldConfig",
+    "FormationConfig",
+    "GridStartConfig",
+    "LeaderConfig",
+    "MILPConfig",
+    "MetricsConfig",
+    "ObstaclesConfig",
+    "RandomisationConfig",
+    "RunConfig",
+    "SAConfig",
+    "SafetyConfig",
+    "ScenarioConfig",
+    "SimConfig",
+    "SphereConfig",
+    "TopologyConfig",
+    "VehiclesConfig",
+]
+
+Float = Annotated[float, Strict()]
+Int = Annotated[int, Strict()]
+Bool = Annotated[bool, Strict()]
+Str = Annotated[str, Strict()]
+PosFloat = Annotated[float, Strict(), Field(gt=0)]
+NonNegFloat = Annotated[float, Strict(), Field(ge=0)]
+Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
+Vec2 = Annotated[list[Float], Field(min_length=2, max_length=2)]
+Bit = Annotated[int, Strict(), Field(ge=0, le=1)]
+
+MethodName = Literal[tuple(METHODS)]  # type: ignore[valid-type]
+FieldName = Literal[tuple(FIELDS)]  # type: ignore[valid-type]
+ShapeName = Literal[(*SLOT_SHAPES, "explicit")]  # type: ignore[valid-type]
+TopologyName = Literal[tuple(TOPOLOGIES)]  # type: ignore[valid-type]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid", allow_inf_nan=False, frozen=True, validate_default=True
+    )
+
+
+# ----------------------------------------------------------------------------- run
+class RunConfig(_Model):
+    """Which method runs and how it is seeded (seeding: :mod:`dpafsa.scenario.seeding`)."""
+
+    method: MethodName = Field(
+        "dpaf-sa", description="method preset of dpafsa.methods.METHODS (Sec. 4.1)"
+    )
+    field: FieldName | None = Field(
+        None, description="repulsive field; null = the method's default (cotangent, Eq. 7)"
+    )
+    seed: Int = Field(0, ge=0, description="root seed of numpy.random.SeedSequence")
+    trial: Int | None = Field(
+        None, ge=0, description="Monte Carlo trial index; null = the nominal scenario"
+    )
+
+
+# ----------------------------------------------------------------------------- vehicles
+class GridStartConfig(_Model):
+    """Generated start positions: a near-square grid in the horizontal plane.
+
+    Vehicle k sits at ``origin_m + (col * spacing_m, row * spacing_m, 0)`` with
+    ``cols = ceil(sqrt(n))`` and ``row, col = divmod(k, cols)`` (row-major).
+    """
+
+    n: Int = Field(ge=1, description="number of vehicles")
+    spacing_m: PosFloat = Field(description="grid spacing [m]")
+    origin_m: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="corner [m]")
+
+    def positions(self) -> np.ndarray:
+        cols = math.ceil(math.sqrt(self.n))
+        row, col = np.divmod(np.arange(self.n), cols)
+        p = np.zeros((self.n, 3))
+        p[:, 0] = col * self.spacing_m
+        p[:, 1] = row * self.spacing_m
+        return p + np.asarray(self.origin_m, dtype=np.float64)
+
+
+class VehiclesConfig(_Model):
+    """Initial state and limits of the swarm (Eq. 1, Table 2)."""
+
+    initial_positions_m: Annotated[list[Vec3], Field(min_length=1)] | None = Field(
+        None, description="start position of each vehicle [m] (Tables 3, 4)"
+    )
+    initial_grid: GridStartConfig | None = Field(
+        None, description="generated grid of start positions, instead of initial_positions_m"
+    )
+    initial_velocities_m_s: list[Vec3] | None = Field(
+        None, description="start velocity of each vehicle [m/s]; null = all zero"
+    )
+    radius_m: PosFloat = Field(0.06, description="UAV radius r_o [m] (Table 2)")
+    v_max_mps: PosFloat = Field(10.0, description="speed limit [m/s]; not in the paper")
+    a_max_mps2: PosFloat = Field(5.0, description="acceleration limit [m/s^2]; not in the paper")
+
+    @model_validator(mode="after")
+    def _check(self) -> VehiclesConfig:
+        if (self.initial_positions_m is None) == (self.initial_grid is None):
+            raise FieldError(
+                "initial_positions_m",
+                "give exactly one of vehicles.initial_positions_m and vehicles.initial_grid",
+            )
+        n = self.n_vehicles
+        vel = self.initial_velocities_m_s
+        if vel is not None:
+            if len(vel) != n:
+                raise FieldError(
+                    "initial_velocities_m_s", f"has {len(vel)} rows but there are {n} vehicles"
+                )
+            speed = np.linalg.norm(np.asarray(vel, dtype=np.float64), axis=1)
+            bad = np.flatnonzero(speed > self.v_max_mps)
+            if bad.size:
+                i = int(bad[0])
+                raise FieldError(
+                    f"initial_velocities_m_s[{i}]",
+                    f"speed {speed[i]:.3g} m/s exceeds vehicles.v_max_mps = {self.v_max_mps}",
+                )
+        return self
+
+    @property
+    def n_vehicles(self) -> int:
+        if self.initial_grid is not None:
+            return self.initial_grid.n
+        return len(self.initial_positions_m or ())
+
+    def positions(self) -> np.ndarray:
+        """Nominal start positions (N, 3) [m]."""
+        if self.initial_grid is not None:
+            return self.initial_grid.positions()
+        return np.asarray(self.initial_positions_m, dtype=np.float64).reshape(-1, 3)
+
+    def velocities(self) -> np.ndarray:
+        """Start velocities (N, 3) [m/s]."""
+        if self.initial_velocities_m_s is None:
+            return np.zeros((self.n_vehicles, 3))
+        return np.asarray(self.initial_velocities_m_s, dtype=np.float64).reshape(-1, 3)
+
+
+# ----------------------------------------------------------------------------- leader
+class LeaderConfig(_Model):
+    """Virtual leader with a known trajectory (Sec. 4.1)."""
+
+    kind: Literal["constant-velocity", "waypoints"] = "constant-velocity"
+    start_m: Vec3 = Field(
+        default_factory=lambda: [0.0, 0.0, 40.0],
+        description="p_0(0) [m] (constant-velocity only); not in the paper",
+    )
+    velocity_mps: Vec3 = Field(
+        default_factory=lambda: [3.0, 3.0, 0.0],
+        description="v_0 [m/s] (constant-velocity only); (3, 3, 0) in the paper",
+    )
+    waypoints_m: list[Vec3] | None = Field(None, description="path (kind waypoints only) [m]")
+    speed_mps: PosFloat | None = Field(None, description="speed along the path [m/s]")
+
+    @model_validator(mode="after")
+    def _check(self) -> LeaderConfig:
+        if self.kind == "constant-velocity":
+            for name in ("waypoints_m", "speed_mps"):
+                if getattr(self, name) is not None:
+                    raise FieldError(name, "only used with leader.kind = waypoints; remove it")
+            return self
+        if self.waypoints_m is None or len(self.waypoints_m) < 2:
+            raise FieldError("waypoints_m", "leader.kind = waypoints needs >= 2 [x, y, z] points")
+        if self.speed_mps is None:
+            raise FieldError("speed_mps", "leader.kind = waypoints needs a speed > 0")
+        seg = np.linalg.norm(np.diff(np.asarray(self.waypoints_m), axis=0), axis=1)
+        bad = np.flatnonzero(seg <= 0)
+        if bad.size:
+            raise FieldError(f"waypoints_m[{int(bad[0]) + 1}]", "repeats the previous waypoint")
+        return self
+
+
+# ----------------------------------------------------------------------------- formation
+class FormationConfig(_Model):
+    """Slot offsets from the virtual leader (Sec. 4.1, MODEL.md sec. 4)."""
+
+    shape: ShapeName = Field("paper-square", description="generated shape, or explicit")
+    spacing_m: PosFloat = Field(
+        10.0, description="neighbour spacing of generated shapes [m] (paper-square: ignored)"
+    )
+    slots_m: list[Vec3] | None = Field(None, description="explicit slot offsets [m]")
+    n_slots: Int | None = Field(
+        None, ge=1, description="slots of a generated shape; null = one per vehicle"
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> FormationConfig:
+        if self.shape == "explicit":
+            if not self.slots_m:
+                raise FieldError("slots_m", "formation.shape = explicit needs a list of slots")
+            if self.n_slots is not None and self.n_slots != len(self.slots_m):
+                raise FieldError(
+                    "n_slots", f"{self.n_slots} != len(formation.slots_m) = {len(self.slots_m)}"
+                )
+            try:
+                check_slots(np.asarray(self.slots_m, dtype=np.float64))
+            except ValueError as exc:
+                raise FieldError("slots_m", _strip_prefix(str(exc))) from None
+        elif self.slots_m is not None:
+            raise FieldError("slots_m", "only used with formation.shape = explicit")
+        return self
+
+    def slot_count(self, n_vehicles: int) -> int:
+        if self.shape == "explicit":
+            return len(self.slots_m or ())
+        return self.n_slots if self.n_slots is not None else n_vehicles
+
+    def offsets(self, n_vehicles: int) -> np.ndarray:
+        """Slot offsets (S, 3) [m]."""
+        if self.shape == "explicit":
+            return np.asarray(self.slots_m, dtype=np.float64)
+        return make_slots(self.shape, self.slot_count(n_vehicles), spacing_m=self.spacing_m)
+
+
+class TopologyConfig(_Model):
+    """Slot communication graph (Eq. 3, Eq. 9)."""
+
+    kind: TopologyName = Field("chain", description="chain is Eq. 9 of the paper")
+    matrix: list[list[Bit]] | None = Field(
+        None, description="(S, S) 0/1 a_ij, rows receive (kind matrix only)"
+    )
+    pinned: list[Bool] | None = Field(None, description="(S,) a_i0 (kind matrix only)")
+
+    @model_validator(mode="after")
+    def _check(self) -> TopologyConfig:
+        if self.kind == "matrix":
+            for name in ("matrix", "pinned"):
+                if getattr(self, name) is None:
+                    raise FieldError(name, "topology.kind = matrix needs matrix and pinned")
+        else:
+            for name in ("matrix", "pinned"):
+                if getattr(self, name) is not None:
+                    raise FieldError(
+                        name, f"only used with topology.kind = matrix, not {self.kind}"
+                    )
+        return self
+
+
+# ----------------------------------------------------------------------------- mirrors
+_SCALAR_TYPES = {"float": Float, "int": Int, "bool": Bool, "str": Str}
+
+
+def _mirror_fields(dc: type, *, skip: tuple[str, ...] = ()) -> dict:
+    """pydantic field definitions for the defaulted fields of dataclass ``dc``.
+
+    Scalar types (``float``, ``int``, ``bool``, ``str``, each optionally
+    ``| None``) map to strict pydantic types; numbers get ``>= 0``.  The
+    dataclass's own ``__post_init__`` checks the rest (run by the model
+    validator), so the schema cannot drift from the core.
+    """
+    out = {}
+    for f in dataclasses.fields(dc):
+        if f.name in skip or f.default is dataclasses.MISSING:
+            continue
+        name = str(f.type).replace("builtins.", "").replace(" ", "")
+        optional = name.endswith("|None")
+        tp = _SCALAR_TYPES.get(name.removesuffix("|None"))
+        if tp is None:  # pragma: no cover - guards a future non-scalar field
+            raise TypeError(f"{dc.__name__}.{f.name}: cannot mirror type {f.type!r}")
+        if tp is Float or tp is Int:
+            tp = Annotated[tp, Field(ge=0)]
+        out[f.name] = (tp | None if optional else tp, f.default)
+    return out
+
+
+def _run_core(model: BaseModel, dc: type, section: str) -> None:
+    """Construct ``dc`` from the model's values; its ValueError/TypeError becomes a FieldError."""
+    try:
+        dc(**model.model_dump())
+    except (ValueError, TypeError) as exc:
+        msg = str(exc)
+        m = re.match(rf"^(?:{section}\.)?([a-z_0-9]+)(?: and [^:]*)?: (.*)$", msg)
+        if m and m.group(1) in type(model).model_fields:
+            raise FieldError(m.group(1), m.group(2)) from None
+        raise FieldError("", _strip_prefix(msg)) from None
+
+
+# ----------------------------------------------------------------------------- allocation
+class SAConfig(_Model):
+    """Simulated annealing (Eq. 5, Table 2; MODEL.md sec. 6)."""
+
+    t_initial: PosFloat = Field(500.0, description="T_c (Table 2)")
+    cooling: Float = Field(0.95, gt=0, lt=1, description="annealing coefficient k (Table 2)")
+    inner_iterations: Int = Field(100, ge=1, description="L_iter (Table 2)")
+    t_min: PosFloat = Field(1e-3, description="stop temperature; not in the paper")
+    move_probabilities: Annotated[
+        list[Annotated[float, Strict(), Field(ge=0)]], Field(min_length=3, max_length=3)
+    ] = Field(
+        default_factory=lambda: [1 / 3, 1 / 3, 1 / 3],
+        description="swap, reversal, insertion (Fig. 3); not in the paper",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> SAConfig:
+        if self.t_min >= self.t_initial:
+            raise FieldError("t_min", f"{self.t_min} must be < t_initial = {self.t_initial}")
+        total = math.fsum(self.move_probabilities)
+        if abs(total - 1.0) > 1e-9:
+            raise FieldError("move_probabilities", f"sum to {total:.6g}; they must sum to 1")
+        return self
+
+
+class _MILPBase(_Model):
+    """Receding-horizon MILP baseline (ref. [18]); not in the paper's text.
+
+    The fields and defaults mirror :class:`dpafsa.allocation.milp.MilpParams`
+    (horizon_steps, plan_dt_s, time_limit_s, mip_rel_gap, ...; the defaults
+    live there) and its own checks run on validation.
+    """
+
+    @model_validator(mode="after")
+    def _check(self):
+        _run_core(self, MilpParams, "milp")
+        return self
+
+    def params(self) -> dict:
+        return self.model_dump()
+
+
+MILPConfig = create_model(
+    "MILPConfig", __base__=_MILPBase, __module__=__name__, **_mirror_fields(MilpParams)
+)
+
+
+class AllocationConfig(_Model):
+    """The allocation layer (Eq. 4)."""
+
+    period_s: NonNegFloat = Field(
+        0.1, description="time between reallocations [s], 0 = every step; not in the paper"
+    )
+    centre: Literal["centroid", "leader"] = Field(
+        "centroid", description="centre of the cost matrix (Eq. 4: the swarm centroid)"
+    )
+    planar_centre: Bool = Field(
+        False, description="x-y centroid only (as printed) instead of 3-D; our default 3-D"
+    )
+    sa: SAConfig = Field(default_factory=SAConfig)
+    milp: MILPConfig = Field(default_factory=MILPConfig)
+
+
+# ----------------------------------------------------------------------------- field
+class ClassicParams(_Model):
+    k_r: PosFloat = Field(50.0, description="Eq. 6 gain k_r; not in the paper")
+
+
+class CotangentParams(_Model):
+    k: PosFloat = Field(1.0, description="Eq. 7 gain k; not in the paper")
+
+
+class FieldConfig(_Model):
+    """Repulsive potential fields (Eq. 6, Eq. 7); influence distances R_o (Sec. 3.2)."""
+
+    influence_uav_m: PosFloat = Field(5.0, description="R_o for UAV pairs [m]; not in the paper")
+    influence_obs_m: PosFloat = Field(10.0, description="R_o for obstacles [m]; not in the paper")
+    classic: ClassicParams = Field(default_factory=ClassicParams)
+    cotangent: CotangentParams = Field(default_factory=CotangentParams)
+
+
+# ----------------------------------------------------------------------------- control
+class _ControlBase(_Model):
+    """Gains of Eq. 8.  Not in the paper: placeholders, to be tuned (kept only here).
+
+    k_u1 : position consensus and leader pinning; k_u2 : velocity damping;
+    k_u3 : repulsive force.  Further options mirror the defaulted fields of
+    :class:`dpafsa.control.consensus.ConsensusGains` (e.g. ``saturate_consensus``).
+    """
+
+    k_u1: PosFloat = Field(0.3, description="position consensus / pinning gain; not in the paper")
+    k_u2: PosFloat = Field(1.2, description="velocity damping gain; not in the paper")
+    k_u3: NonNegFloat = Field(3.0, description="repulsive-force gain; not in the paper")
+
+    @model_validator(mode="after")
+    def _check(self):
+        _run_core(self, ConsensusGains, "control")
+        return self
+
+    def gains(self) -> ConsensusGains:
+        return ConsensusGains(**self.model_dump())
+
+
+ControlConfig = create_model(
+    "ControlConfig",
+    __base__=_ControlBase,
+    __module__=__name__,
+    **_mirror_fields(ConsensusGains, skip=("k_u1", "k_u2", "k_u3")),
+)
+
+
+class _EscapeBase(_Model):
+    """Local-minimum escape (dpafsa.control.escape, MODEL.md sec. 9); not in the paper.
+
+    Used only when the method enables escape (dpaf-sa).  The fields and their
+    defaults mirror :class:`dpafsa.control.escape.EscapeParams` exactly (the
+    defaults live there); its own checks run on validation.
+    """
+
+    @model_validator(mode="after")
+    def _check(self):
+        _run_core(self, EscapeParams, "escape")
+        return self
+
+    def params(self) -> EscapeParams:
+        return EscapeParams(**self.model_dump())
+
+
+EscapeConfig = create_model(
+    "EscapeConfig", __base__=_EscapeBase, __module__=__name__, **_mirror_fields(EscapeParams)
+)
+
+
+# ----------------------------------------------------------------------------- obstacles
+class SphereConfig(_Model):
+    centre_m: Vec3
+    radius_m: PosFloat
+
+
+class CylinderConfig(_Model):
+    """Vertical finite cylinder."""
+
+    centre_m: Vec2 = Field(description="axis position (x, y) [m]")
+    radius_m: PosFloat
+    z_min_m: Float
+    z_max_m: Float
+
+    @model_validator(mode="after")
+    def _check(self) -> CylinderConfig:
+        if self.z_max_m <= self.z_min_m:
+            raise FieldError("z_max_m", f"{self.z_max_m} must be > z_min_m = {self.z_min_m}")
+        return self
+
+
+class BoxConfig(_Model):
+    """Axis-aligned box."""
+
+    min_m: Vec3
+    max_m: Vec3
+
+    @model_validator(mode="after")
+    def _check(self) -> BoxConfig:
+        for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
+            if hi <= lo:
+                raise FieldError("max_m", f"{axis} = {hi} must be > min_m {axis} = {lo}")
+        return self
+
+
+class ObstaclesConfig(_Model):
+    """Static obstacles (the paper gives no geometry; MODEL.md sec. 10)."""
+
+    spheres: list[SphereConfig] = Field(default_factory=list)
+    cylinders: list[CylinderConfig] = Field(default_factory=list)
+    boxes: list[BoxConfig] = Field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.spheres) + len(self.cylinders) + len(self.boxes)
+
+    def to_set(self):
+        """The ``dpafsa.fields.ObstacleSet``; columns: spheres, cylinders, boxes."""
+        from dpafsa.fields import ObstacleSet
+
+        return ObstacleSet.from_lists(
+            spheres=[(s.centre_m, s.radius_m) for s in self.spheres],
+            cylinders=[(c.centre_m, c.radius_m, c.z_min_m, c.z_max_m) for c in self.cylinders],
+            boxes=[(b.min_m, b.max_m) for b in self.boxes],
+        )
+
+    def column_path(self, col: int) -> str:
+        """Scenario path of column ``col`` of ``to_set().distance``."""
+        for name in ("spheres", "cylinders", "boxes"):
+            items = getattr(self, name)
+            if col < len(items):
+                return f"obstacles.{name}[{col}]"
+            col -= len(items)
+        raise IndexError(col)
+
+
+# ----------------------------------------------------------------------------- the rest
+class SimConfig(_Model):
+    dt_s: PosFloat = Field(0.02, description="control and integration step [s]; not in the paper")
+    t_end_s: PosFloat = Field(60.0, description="run length [s]; not in the paper")
+    record_every: Int = Field(1, ge=1, description="keep every k-th step in the trajectory")
+
+    @model_validator(mode="after")
+    def _check(self) -> SimConfig:
+        if self.t_end_s <= self.dt_s:
+            raise FieldError("t_end_s", f"{self.t_end_s} must be > sim.dt_s = {self.dt_s}")
+        return self
+
+
+class SafetyConfig(_Model):
+    d_min_m: PosFloat = Field(1.0, description="minimum separation d_min [m] (Table 2)")
+
+
+class MetricsConfig(_Model):
+    eps_m: PosFloat = Field(1.0, description="convergence threshold epsilon [m]; not in the paper")
+
+
+class RandomisationConfig(_Model):
+    """Monte Carlo perturbation, applied only to trials (``build_problem(rng=...)``).
+
+    Not in the paper (MODEL.md sec. 10).  Obstacles are jittered first
+    (horizontally), then every start position gets N(0, sigma^2) noise per
+    axis; a start closer than 2 d_min to another or closer than d_min to an
+    obstacle is redrawn (only the offending vehicle), at most ``max_redraws``
+    rounds, then the build fails.
+    """
+
+    initial_position_sigma_m: NonNegFloat = Field(
+        2.0, description="std of start-position noise per axis [m]; not in the paper"
+    )
+    obstacle_jitter_sigma_m: NonNegFloat = Field(
+        0.0, description="std of horizontal obstacle displacement [m]; not in the paper"
+    )
+    max_redraws: Int = Field(100, ge=1, description="redraw rounds before giving up")
+
+
+class FailureConfig(_Model):
+    vehicle: Int = Field(ge=0, description="vehicle index (0-based)")
+    t_s: NonNegFloat = Field(description="time the vehicle fails and stops [s]")
+
+
+class FaultsConfig(_Model):
+    vehicle_failures: list[FailureConfig] = Field(default_factory=list)
+
+
+# ----------------------------------------------------------------------------- scenario
+class ScenarioConfig(_Model):
+    """A complete scenario; see ``docs`` of each section and the built-in files."""
+
+    name: Str = Field(min_length=1, pattern=r"^[A-Za-z0-9._-]+$")
+    description: Str = ""
+    run: RunConfig = Field(default_factory=RunConfig)
+    vehicles: VehiclesConfig
+    leader: LeaderConfig = Field(default_factory=LeaderConfig)
+    formation: FormationConfig = Field(default_factory=FormationConfig)
+    topology: TopologyConfig = Field(default_factory=TopologyConfig)
+    allocation: AllocationConfig = Field(default_factory=AllocationConfig)
+    field: FieldConfig = Field(default_factory=FieldConfig)
+    control: ControlConfig = Field(default_factory=ControlConfig)
+    escape: EscapeConfig = Field(default_factory=EscapeConfig)
+    obstacles: ObstaclesConfig = Field(default_factory=ObstaclesConfig)
+    sim: SimConfig = Field(default_factory=SimConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
+    randomisation: RandomisationConfig = Field(default_factory=RandomisationConfig)
+    faults: FaultsConfig = Field(default_factory=FaultsConfig)
+
+    @property
+    def n_vehicles(self) -> int:
+        return self.vehicles.n_vehicles
+
+    @property
+    def n_slots(self) -> int:
+        return self.formation.slot_count(self.n_vehicles)
+
+    @model_validator(mode="after")
+    def _check(self) -> ScenarioConfig:
+        self._check_slots()
+        self._check_topology()
+        self._check_radii()
+        p = self.vehicles.positions()
+        check_start_positions(self, p, self.safety.d_min_m)
+        if len(self.obstacles):
+            check_obstacle_clearance(self, p, self.obstacles.to_set())
+        n = self.n_vehicles
+        seen: set[int] = set()
+        for k, f in enumerate(self.faults.vehicle_failures):
+            if f.vehicle >= n:
+                raise FieldError(
+                    f"faults.vehicle_failures[{k}].vehicle",
+                    f"{f.vehicle} is out of range; allowed: 0..{n - 1}",
+                )
+            if f.vehicle in seen:
+                raise FieldError(
+                    f"faults.vehicle_failures[{k}].vehicle", f"vehicle {f.vehicle} fails twice"
+                )
+            seen.add(f.vehicle)
+        return self
+
+    def _check_slots(self) -> None:
+        n, fm = self.n_vehicles, self.formation
+        s = fm.slot_count(n)
+        if fm.shape == "explicit":
+            if s < n:
+                raise FieldError(
+                    "formation.slots_m", f"has {s} slots but there are {n} vehicles; need >= {n}"
+                )
+            return
+        if fm.shape == "paper-square" and s != 8:
+            if fm.n_slots is not None:
+                raise FieldError("formation.n_slots", f"{s}; paper-square has 8 slots; allowed: 8")
+            raise FieldError(
+                "formation.shape",
+                f"paper-square has exactly 8 slots but there are {n} vehicles; allowed: "
+                "8 vehicles, or formation.n_slots = 8 with fewer vehicles",
+            )
+        if s < n:
+            raise FieldError(
+                "formation.n_slots", f"{s} slots but there are {n} vehicles; need >= {n}"
+            )
+
+    def _check_topology(self) -> None:
+        tp = self.topology
+        if tp.kind != "matrix":
+            return
+        s = self.n_slots
+        if len(tp.matrix) != s or any(len(row) != s for row in tp.matrix):
+            shape = f"{len(tp.matrix)} rows of lengths {sorted({len(r) for r in tp.matrix})}"
+            raise FieldError("topology.matrix", f"expected shape ({s}, {s}) (slots), got {shape}")
+        if len(tp.pinned) != s:
+            raise FieldError(
+                "topology.pinned", f"expected {s} booleans (slots), got {len(tp.pinned)}"
+            )
+        for i in range(s):
+            if tp.matrix[i][i]:
+                raise FieldError(f"topology.matrix[{i}][{i}]", "diagonal entries must be 0")
+        try:
+            make_topology("matrix", s, matrix=tp.matrix, pinned=tp.pinned)
+        except ValueError as exc:
+            raise FieldError("topology", _strip_prefix(str(exc))) from None
+
+    def _check_radii(self) -> None:
+        r = self.vehicles.radius_m
+        for name in ("influence_uav_m", "influence_obs_m"):
+            val = getattr(self.field, name)
+            if val <= r:
+                raise FieldError(f"field.{name}", f"{val} m must be > vehicles.radius_m = {r}")
+        d_min = self.safety.d_min_m
+        if d_min <= 2 * r:
+            raise FieldError(
+                "safety.d_min_m",
+                f"{d_min} m must be > 2 * vehicles.radius_m = {2 * r} (UAVs touch at 2 r_o)",
+            )
+
+
+def check_start_positions(
+    cfg: ScenarioConfig, p: np.ndarray, need_m: float, *, what: str = "safety.d_min_m"
+) -> None:
+    """Raise FieldError naming the first pair of starts closer than ``need_m``."""
+    bad = close_pairs(p, need_m)
+    if not bad.size:
+        return
+    i, j = (int(x) for x in bad[0])
+    d = float(np.linalg.norm(p[i] - p[j]))
+    if cfg.vehicles.initial_grid is not None:
+        raise FieldError(
+            "vehicles.initial_grid.spacing_m",
+            f"starts {i} and {j} are {d:.3g} m apart; need >= {what} = {need_m}",
+        )
+    raise FieldError(
+        f"vehicles.initial_positions_m[{i}]",
+        f"is {d:.3g} m from [{j}]; need >= {what} = {need_m}",
+    )
+
+
+def close_pairs(p: np.ndarray, need_m: float) -> np.ndarray:
+    """Pairs (K, 2), i < j, lexicographically sorted, with |p_i - p_j| < need_m."""
+    if len(p) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(need_m, output_type="ndarray")
+    if not len(pairs):
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = np.sort(pairs, axis=1)
+    d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+    pairs = pairs[d < need_m]
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
+def check_obstacle_clearance(cfg: ScenarioConfig, p: np.ndarray, obstacles) -> None:
+    """Raise FieldError for the first start closer than d_min to (or inside) an obstacle."""
+    d_min = cfg.safety.d_min_m
+    dist = obstacles.distance(p)
+    nearest = dist.min(axis=1)
+    bad = np.flatnonzero(nearest < d_min)
+    if not bad.size:
+        return
+    i = int(bad[0])
+    col = int(np.argmin(dist[i]))
+    obs = cfg.obstacles.column_path(col)
+    where = (
+        f"vehicles.initial_positions_m[{i}]"
+        if cfg.vehicles.initial_grid is None
+        else f"vehicles.initial_grid (start {i})"
+    )
+    if nearest[i] < 0:
+        raise FieldError(where, f"is inside {obs}; need >= safety.d_min_m = {d_min} m clearance")
+    raise FieldError(
+        where, f"is {nearest[i]:.3g} m from {obs}; need >= safety.d_min_m = {d_min} m clearance"
+    )
+
+
+_PREFIX = re.compile(r"^[a-z_]+(\.[a-z_]+)*: ")
+
+
+def _strip_prefix(msg: str) -> str:
+    """Core messages start with their own field name ("topology.matrix: ..."); drop it."""
+    return _PREFIX.sub("", msg, count=1)
