@@ -304,7 +304,9 @@ def test_sa_defaults_are_the_paper_schedule():
     assert isinstance(sa, SimulatedAnnealingAllocator)
     assert (sa.t_initial, sa.cooling, sa.inner_iterations, sa.t_min) == (500.0, 0.95, 100, 1e-3)
     assert sa.move_probabilities == pytest.approx((1 / 3, 1 / 3, 1 / 3))
-    res = sa.allocate(_random_problem(np.random.default_rng(0), 8, 8), None, rng=np.random.default_rng(0))
+    res = sa.allocate(
+        _random_problem(np.random.default_rng(0), 8, 8), None, rng=np.random.default_rng(0)
+    )
     # 500 * 0.95**k >= 1e-3  <=>  k <= 255
     assert res.info["outer_steps"] == 256
     assert res.n_evals == 256 * 100
@@ -395,7 +397,7 @@ def test_sa_rectangular_hit_rate():
 
 
 def test_sa_keeps_an_optimal_warm_start_and_ties():
-    """Temporal consistency: an optimal warm start, or any warm start of a tie, is returned unchanged."""
+    """Temporal consistency: an optimal warm start, or any start of a tie, is returned unchanged."""
     sa = make_allocator("sa")
     for seed in range(20):
         rng = np.random.default_rng(seed)
@@ -415,9 +417,7 @@ def test_sa_keeps_an_optimal_warm_start_and_ties():
 def _cost_and_warm_start(draw):
     s = draw(st.integers(1, 7))
     n = draw(st.integers(1, s))
-    cost = draw(
-        hnp.arrays(np.float64, (n, s), elements=st.floats(0.0, 1e3, allow_subnormal=False))
-    )
+    cost = draw(hnp.arrays(np.float64, (n, s), elements=st.floats(0.0, 1e3, allow_subnormal=False)))
     perm = draw(st.permutations(range(s)))
     seed = draw(st.integers(0, 2**32 - 1))
     params = draw(st.sampled_from([{}, SHORT, {**SHORT, "move_probabilities": (0.1, 0.1, 0.8)}]))
@@ -525,19 +525,43 @@ def _anneal_reference(cost, perm, n, t_initial, cooling, iters, t_min, p_swap, c
 )
 def test_sa_kernel_matches_plain_reference(n, s, probs):
     """The compiled kernel's incremental deltas and in-place moves equal a from-scratch chain."""
-    rng = np.random.default_rng(100 * n + s)
-    cost = _random_problem(rng, n, s)
-    perm = _initial_permutation(_random_previous(rng, n, s), n, s)
     sa = SimulatedAnnealingAllocator(**SHORT, move_probabilities=probs)
     p_swap, _, p_ins = sa.move_probabilities
     c_rev = 1.0 - p_ins if p_ins > 0.0 else 1.0
-    seed = int(rng.integers(0, 2**63 - 1))
     args = (n, sa.t_initial, sa.cooling, sa.inner_iterations, sa.t_min, p_swap, c_rev)
-    got = _anneal_kernel(cost, perm.copy(), *args, np.uint64(seed))
-    ref = _anneal_reference(cost, perm, *args, seed)
-    np.testing.assert_array_equal(got[0], ref[0])
-    assert got[1] == pytest.approx(ref[1], rel=1e-12)
-    assert got[2:] == ref[2:]
+    for case in range(4):
+        rng = np.random.default_rng([n, s, case])
+        cost = _random_problem(rng, n, s)
+        perm = _initial_permutation(_random_previous(rng, n, s), n, s)
+        seed = int(rng.integers(0, 2**63 - 1))
+        got = _anneal_kernel(cost, perm.copy(), *args, np.uint64(seed))
+        ref = _anneal_reference(cost, perm, *args, seed)
+        np.testing.assert_array_equal(got[0], ref[0])
+        assert got[1] == pytest.approx(ref[1], rel=1e-12)
+        assert got[2:] == ref[2:]
+
+
+@pytest.mark.parametrize(("n", "s"), [(1, 4), (2, 9), (5, 9), (4, 4)])
+def test_sa_kernel_source_stays_in_bounds(n, s, monkeypatch):
+    """Run the kernel's Python source on numpy arrays, where any out-of-range index raises.
+
+    The compiled kernel skips bounds checks, so a stray read would return
+    garbage silently; the interpreted source must also give the compiled result.
+    """
+    from dpafsa.allocation import annealing
+
+    rng = np.random.default_rng(10 * n + s)
+    cost = _random_problem(rng, n, s)
+    perm = _initial_permutation(_random_previous(rng, n, s), n, s)
+    args = (n, 50.0, 0.8, 20, 1e-2, 0.2, 0.6, np.uint64(rng.integers(0, 2**63 - 1)))
+    # Compile (or load) the kernel before its helpers are swapped for plain Python.
+    compiled = _anneal_kernel(cost, perm.copy(), *args)
+    for helper in ("_splitmix64", "_unit", "_energy"):
+        monkeypatch.setattr(annealing, helper, getattr(annealing, helper).py_func)
+    with np.errstate(over="ignore"):  # uint64 wrap-around is the PRNG's arithmetic
+        interpreted = annealing._anneal_kernel.py_func(cost, perm.copy(), *args)
+    np.testing.assert_array_equal(interpreted[0], compiled[0])
+    assert interpreted[2:] == compiled[2:]
 
 
 def test_sa_golden_run():

@@ -58,8 +58,15 @@ class TrialProgress:
         self.bar = None
         self.task = None
         self.enabled = _cli().err.is_terminal
+        self.executor = ""
+        self.announced = False
 
     def __call__(self, done: int, total: int) -> None:
+        if not self.announced:
+            self.announced = True
+            todo = f"{total - done} of {total} trials to run" if done < total else "all trials done"
+            where = f" on {self.executor}" if done < total and self.executor else ""
+            _cli().err.print(f"{self.label}: {todo}{where}", highlight=False, markup=False)
         if not self.enabled:
             return
         if self.bar is None:
@@ -107,13 +114,13 @@ def _run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str 
     from dpafsa.experiments.run_folder import RunFolderError
     from dpafsa.scenario import ScenarioError
 
-    fail, err = _cli().fail, _cli().err
+    fail = _cli().fail
     bar = TrialProgress(label)
     executor = None
     t0 = time.perf_counter()
     try:
         executor = _executor(workers, scheduler)
-        err.print(f"running on {executor.description}", highlight=False)
+        bar.executor = executor.description
         return call(executor, bar), time.perf_counter() - t0
     except KeyboardInterrupt:
         bar.close()

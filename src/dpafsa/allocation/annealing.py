@@ -126,11 +126,12 @@ def _anneal_kernel(
                     de += cost[b, p_a] - cost[b, p_b]
             elif u_move < c_reversal:
                 kind = 1
-                # Positions i < j exchange entries pairwise, from the outside in.
+                # Positions i < j exchange entries pairwise, from the outside in;
+                # once i reaches the free positions both ends are free.
                 i = min(a, b)
                 j = max(a, b)
                 de = 0.0
-                while i < j:
+                while i < j and i < n:
                     p_i = perm[i]
                     p_j = perm[j]
                     de += cost[i, p_j] - cost[i, p_i]
@@ -202,7 +203,7 @@ def _anneal_kernel(
 
 
 def _initial_permutation(previous: np.ndarray | None, n: int, s: int) -> np.ndarray:
-    """Warm start ``previous`` completed with the free slots in ascending order (identity if None)."""
+    """Warm start: ``previous`` then the free slots in ascending order (identity if None)."""
     if previous is None:
         return np.arange(s, dtype=np.int64)
     free = np.ones(s, dtype=bool)

@@ -42,6 +42,7 @@ def cost_matrix(
     p : (N, 3) float64
         Positions of the vehicles being allocated [m, local ENU].  Pass only
         the vehicles still flying; the centroid is taken over these rows.
+        N may exceed S here, but every allocator requires N <= S.
     offsets : (S, 3) float64
         Slot offsets ``c_j`` relative to the formation centre [m].
     centre : {"centroid", "leader"}

@@ -48,7 +48,7 @@ class HungarianAllocator:
         Returns
         -------
         Assignment
-            The minimum-cost assignment.
+            The minimum-cost assignment; ``n_evals = 1`` (one exact solve).
         """
         cost, _ = check_cost(cost, previous)
         rows, cols = linear_sum_assignment(cost)

@@ -7,9 +7,10 @@ states one precisely; the README section "Local-minimum escape" repeats it.
 For every vehicle i with formation error x_i = p_i - p_0 - c_i:
 
 1. Stall detection.  i is *stalled* when |x_i| > ``stall_error_m`` (far from
-   its slot), |v_i - v_0| < ``stall_speed_mps`` (not moving relative to the
-   formation) and U_i > 0 (inside some repulsive band, so the field is what
-   holds it).  A stall timer accumulates while this holds, else resets to 0.
+   its slot), its closing speed -x_i . (v_i - v_0) / |x_i| < ``stall_speed_mps``
+   (its slot error is not shrinking: it hovers at a local minimum, or falls
+   behind a moving formation) and U_i > 0 (inside some repulsive band, so the
+   field is what holds it).  A stall timer accumulates while this holds, else resets to 0.
 2. Proposal.  When the timer reaches ``stall_time_s`` the vehicle proposes an
    escape direction d = normalise(n + beta (-g)): n is a uniformly random unit
    vector orthogonal to g = -x_i/|x_i| (the direction to the slot), beta ~
@@ -133,12 +134,12 @@ class EscapeState:
                 self.active[i] = False
                 self.pending[i] = True  # still blocked: propose again at once
         self.pending &= alive & (err > prm.stall_error_m)
-        rel_speed = np.linalg.norm(v - leader_v, axis=1)
+        closing = -np.einsum("ij,ij->i", x, v - leader_v) / np.maximum(err, 1e-12)
         stalled = (
             alive
             & ~self.active
             & (err > prm.stall_error_m)
-            & (rel_speed < prm.stall_speed_mps)
+            & (closing < prm.stall_speed_mps)
             & (rep_potential > 0)
         )
         self.timer_s = np.where(stalled, self.timer_s + dt_s, 0.0)

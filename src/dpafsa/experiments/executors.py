@@ -203,11 +203,19 @@ class DaskExecutor:
                 f"{connect_timeout_s:g} s ({_one_line(exc)})"
             ) from None
         self.address = address
-        threads = sum(self._client.nthreads().values())
-        self.workers = max(1, threads)
-        self.max_in_flight = max_in_flight or max(4, 2 * threads)
-        self.description = (
-            f"Dask cluster at {address} ({len(self._client.nthreads())} workers, {threads} threads)"
+        self._max_in_flight = max_in_flight
+
+    @property
+    def workers(self) -> int:
+        """Worker threads connected now (at least 1)."""
+        return max(1, sum(self._client.nthreads().values()))
+
+    @property
+    def description(self) -> str:
+        nthreads = self._client.nthreads()
+        return (
+            f"Dask cluster at {self.address} ({len(nthreads)} workers, "
+            f"{sum(nthreads.values())} threads)"
         )
 
     def wait_for_workers(self, n: int, timeout_s: float = 30.0) -> None:
@@ -218,6 +226,7 @@ class DaskExecutor:
         from distributed import as_completed
 
         client = self._client
+        max_in_flight = self._max_in_flight or max(4, 2 * self.workers)
         it = iter(tasks)
         ids: dict = {}
         pool = as_completed(loop=client.loop)
@@ -226,7 +235,7 @@ class DaskExecutor:
 
             def refill() -> None:
                 nonlocal exhausted
-                while not exhausted and len(ids) < self.max_in_flight:
+                while not exhausted and len(ids) < max_in_flight:
                     try:
                         task_id, payload = next(it)
                     except StopIteration:

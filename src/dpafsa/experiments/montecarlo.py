@@ -294,6 +294,8 @@ def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str
             "use another folder"
         )
     differ = [k for k in compare_keys if old.get(k) != manifest.get(k)]
+    if "scenario_sha256" in differ and {"seed", "field"} & set(differ):
+        differ.remove("scenario_sha256")  # the resolved YAML holds run.seed and run.field
     if differ:
         names = ", ".join("scenario" if k == "scenario_sha256" else k for k in differ)
         raise ExperimentError(

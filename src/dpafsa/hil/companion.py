@@ -237,6 +237,8 @@ class _Link:
     statustext: deque = field(default_factory=lambda: deque(maxlen=20))
     lost: bool = False
     setpoints_sent: int = 0
+    last_sp_t: float = -math.inf
+    stream_since: float = math.inf
     mode_requests: int = 0
     next_mode_request_t: float = -math.inf
 
@@ -274,10 +276,7 @@ class Companion:
         self.n = n
         self.v_max = float(problem.dynamics.v_max_mps)
         self.a_max = float(problem.dynamics.a_max_mps2)
-        if cfg.vel_tau_s > 0:
-            self.t_lead = self.dt / (1.0 - math.exp(-self.dt / cfg.vel_tau_s))
-        else:
-            self.t_lead = self.dt
+        self.t_lead = self._lead(self.dt)
         self.links: list[_Link] = []
         self.events: list[dict[str, Any]] = []
         self.counters = {
@@ -303,6 +302,19 @@ class Companion:
         except BaseException:
             self.close()
             raise
+
+    def _lead(self, interval_s: float) -> float:
+        """Setpoint lead ``T`` in ``v_sp = v + u T`` for a setpoint held ``interval_s``.
+
+        With an ideal velocity loop (``vel_tau_s = 0``) ``T = interval``: the
+        vehicle gains ``u * interval`` before the next setpoint.  With a
+        first-order loop of time constant tau it only covers ``1 - exp(-dt/tau)``
+        of the step, so the lead is stretched by that factor.
+        """
+        tau = self.cfg.vel_tau_s
+        if tau > 0:
+            return interval_s / (1.0 - math.exp(-interval_s / tau))
+        return interval_s
 
     # ------------------------------------------------------------------ plumbing
     def request_stop(self) -> None:
@@ -585,6 +597,9 @@ class Companion:
             0.0, 0.0, 0.0, float(v_ned[0]), float(v_ned[1]), float(v_ned[2]),
             0.0, 0.0, 0.0, float(self._yaw_ned[ln.idx]) if self.cfg.yaw else 0.0, 0.0)
         self._send(ln, msg)
+        if t_tick - ln.last_sp_t > 0.4:  # the stream restarts (PX4 needs > 1 s of it again)
+            ln.stream_since = t_tick
+        ln.last_sp_t = t_tick
         ln.setpoints_sent += 1
         self.counters["setpoints_sent"] += 1
 
@@ -703,10 +718,13 @@ class Companion:
         if self.autopilot == AUTOPILOT_ARDUPILOT:
             pends = []
             for ln in self.links:
+                if p[ln.idx, 2] - ln.origin_enu[2] > 1.0:
+                    continue  # already flying (e.g. --spawn air): GUIDED setpoints take it there
                 rel = float(z_t[ln.idx] - ln.origin_enu[2])
                 pends.append((ln, self._command(ln, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
                                                 math.nan, rel)))
-            self._await_acks(pends, "takeoff")
+            if pends:
+                self._await_acks(pends, "takeoff")
             self._tick_fn = self._hold_tick
         else:
             def climb_tick(t_tick: float) -> None:
@@ -730,6 +748,17 @@ class Companion:
         self._wait_vehicle_time(reached, limit, "every vehicle at its takeoff altitude")
         self._event(None, "takeoff", "all vehicles at altitude: mission starts")
 
+    def _warm_up(self) -> None:
+        """Run a throw-away controller once: JIT compilation (numba) must not stall a live cycle."""
+        from dpafsa.control.controller import FormationController
+
+        t0 = time.perf_counter()
+        scratch = FormationController(self.problem, rng=np.random.default_rng(0))
+        p = np.array(self.problem.p0, dtype=np.float64)
+        for k in range(3):
+            scratch.step(k * self.dt, p, np.zeros_like(p), np.ones(self.n, dtype=bool))
+        self._event(None, "controller ready", f"warm-up {1e3 * (time.perf_counter() - t0):.0f} ms")
+
     def _mission(self, lost: dict) -> tuple[dict[str, list], list[float], list[float]]:
         from dpafsa.control.controller import FormationController
 
@@ -741,6 +770,7 @@ class Companion:
         self._t_start = math.ceil(self._clock_s / self.dt) * self.dt
         self._next_tick = self._t_start
         done = {"flag": False}
+        last_tick = {"t": None}
         t_end = prob.t_end_s
         timeout = self.cfg.telemetry_timeout_s
 
@@ -757,7 +787,8 @@ class Companion:
                     self._mark_lost(ln, f"vehicle reports state {ln.system_status} (emergency)", lost)
                 elif not ln.armed and ln.hb_count:
                     self._mark_lost(ln, "vehicle disarmed in flight", lost)
-                elif not self._in_offboard(ln) and t_tick >= ln.next_mode_request_t:
+                elif (not self._in_offboard(ln) and t_tick >= ln.next_mode_request_t
+                      and (self.autopilot != AUTOPILOT_PX4 or t_tick - ln.stream_since >= 1.2)):
                     # failsafe took the vehicle out of OFFBOARD/GUIDED: ask again, once a second
                     ln.next_mode_request_t = t_tick + 1.0
                     ln.mode_requests += 1
@@ -781,7 +812,12 @@ class Companion:
             if out.reallocated:
                 alloc_times.append(out.alloc_time_s)
             u = np.where(alive[:, None], np.asarray(out.u, dtype=np.float64), 0.0)
-            v_sp = v + u * self.t_lead
+            # a late tick (missed ticks) held the previous setpoint longer: lead by the real
+            # interval, at most three periods, so the average acceleration stays u
+            held = self.dt if last_tick["t"] is None else min(max(t_tick - last_tick["t"], self.dt),
+                                                              3 * self.dt)
+            last_tick["t"] = t_tick
+            v_sp = v + u * self._lead(held)
             for ln in self.links:
                 if not ln.lost:
                     self._send_velocity(ln, v_sp[ln.idx], t_tick)
@@ -847,6 +883,7 @@ class Companion:
         status, message = Status.OK, ""
         end_problems: list[str] = []
         try:
+            self._warm_up()
             self._connect()
             self._configure()
             self._start_stream_and_mode()

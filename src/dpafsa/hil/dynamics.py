@@ -20,9 +20,12 @@ DYNAMICS = ("point-mass", "quadrotor")
 
 
 def _clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
-    n = np.linalg.norm(x, axis=-1, keepdims=True)
-    scale = np.where(n > limit, limit / np.maximum(n, 1e-300), 1.0)
-    return x * scale
+    """Scale rows of ``x`` (..., 3) whose norm exceeds ``limit`` back onto it."""
+    n = np.sqrt(np.einsum("...i,...i->...", x, x))
+    if not (n > limit).any():
+        return x
+    scale = np.minimum(1.0, limit / np.maximum(n, 1e-300))
+    return x * scale[..., None]
 
 
 def attitude_from_accel(a_enu: np.ndarray, yaw_ned_rad: np.ndarray) -> np.ndarray:
@@ -72,34 +75,54 @@ class PointMassDynamics:
         self.yaw_ned = np.zeros(n)
         self.att = np.zeros((n, 3))  # roll, pitch, yaw (NED, rad)
         self.rates = np.zeros((n, 3))
+        self.t = 0.0
+        self._att_t = 0.0
 
     def step(self, v_cmd_enu: np.ndarray, thrust: np.ndarray, h_s: float) -> None:
         """Advance by ``h_s`` seconds towards the velocity setpoints (N, 3) ENU."""
-        v_cmd = _clip_norm(np.nan_to_num(v_cmd_enu, nan=0.0, posinf=0.0, neginf=0.0), self.v_max)
+        v_cmd = v_cmd_enu
+        if not np.isfinite(v_cmd).all():
+            v_cmd = np.where(np.isfinite(v_cmd), v_cmd, 0.0)
+        v_cmd = _clip_norm(v_cmd, self.v_max)
+        v = self.v
         if self.tau > 0:
-            v_goal = v_cmd + (self.v - v_cmd) * np.exp(-h_s / self.tau)
+            v_goal = v_cmd + (v - v_cmd) * np.exp(-h_s / self.tau)
         else:
             v_goal = v_cmd
-        a = _clip_norm((v_goal - self.v) / h_s, self.a_max)
-        off = ~np.asarray(thrust, dtype=bool)
-        if off.any():  # motors off: ballistic with a little drag
-            a[off] = -0.1 * self.v[off]
+        a = _clip_norm((v_goal - v) * (1.0 / h_s), self.a_max)
+        off = ~thrust
+        any_off = off.any()
+        if any_off:  # motors off: ballistic with a little drag
+            a[off] = -0.1 * v[off]
             a[off, 2] -= G_MPS2
-        v_new = self.v + a * h_s
-        v_new[~off] = _clip_norm(v_new[~off], self.v_max)
-        p_new = self.p + 0.5 * (self.v + v_new) * h_s
+        v_new = v + a * h_s
+        if any_off:
+            v_new[~off] = _clip_norm(v_new[~off], self.v_max)
+        else:
+            v_new = _clip_norm(v_new, self.v_max)
+        p_new = self.p + (0.5 * h_s) * (v + v_new)
         ground = p_new[:, 2] <= 0.0
         if ground.any():
             p_new[ground, 2] = 0.0
             v_new[ground, 2] = np.maximum(v_new[ground, 2], 0.0)
             still = ground & (off | (v_cmd[:, 2] <= 0.0))
             v_new[still] = 0.0
-        self.a = (v_new - self.v) / h_s
+        self.a = (v_new - v) * (1.0 / h_s)
         self.v, self.p = v_new, p_new
-        rp = attitude_from_accel(self.a, self.yaw_ned)
-        att = np.column_stack([rp, self.yaw_ned])
-        self.rates = (att - self.att) / h_s
-        self.att = att
+        self.t += h_s
+
+    def attitude(self) -> tuple[np.ndarray, np.ndarray]:
+        """(roll, pitch, yaw) NED [rad] (N, 3) and body rates [rad/s] (N, 3), now.
+
+        The kinematic model tilts the thrust along ``a + g``; rates are the
+        finite difference since the previous call.
+        """
+        att = np.column_stack([attitude_from_accel(self.a, self.yaw_ned), self.yaw_ned])
+        dt = self.t - self._att_t
+        if dt > 0:
+            self.rates = (att - self.att) / dt
+        self.att, self._att_t = att, self.t
+        return self.att, self.rates
 
     def on_ground(self) -> np.ndarray:
         return self.p[:, 2] <= 0.02
@@ -200,6 +223,10 @@ class QuadrotorDynamics:
             self.rates[i] = (w_flu[0], -w_flu[1], -w_flu[2])
         self.yaw_ned = self.att[:, 2].copy()
         self.a = (self.v - v_prev) / h_s
+
+    def attitude(self) -> tuple[np.ndarray, np.ndarray]:
+        """(roll, pitch, yaw) NED [rad] and body rates [rad/s] from RotorPy's state."""
+        return self.att, self.rates
 
     def on_ground(self) -> np.ndarray:
         return self.p[:, 2] <= 0.02

@@ -100,8 +100,10 @@ _EARTH_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
 class SimConfig:
     """Configuration of :class:`VehicleSimulator`.
 
-    spawn_enu : (N, 3) start positions [m] in the scenario's ENU frame; vehicles
-        start on the ground below them (z is ignored).
+    spawn_enu : (N, 3) start positions [m] in the scenario's ENU frame.
+    spawn : ``ground`` (vehicles start landed and disarmed below ``spawn_enu``;
+        the ground points must be at least 1 m apart) or ``air`` (vehicles start
+        armed, hovering in a hold mode at ``spawn_enu``, like a SIL start).
     v_max_mps, a_max_mps2 : limits of the simulated velocity loop.
     speed : vehicle-clock seconds per wall second (``--speed``).
     base_port : companion base port of the profile's layout (None: default).
@@ -118,9 +120,10 @@ class SimConfig:
     a_max_mps2: float
     profile: str = "px4"
     dynamics: str = "point-mass"
+    spawn: str = "ground"
     vel_tau_s: float = 0.02
     speed: float = 1.0
-    physics_hz: float = 200.0
+    physics_hz: float = 100.0
     host: str = "127.0.0.1"
     base_port: int | None = None
     transport: str = "udp"
@@ -143,6 +146,18 @@ class SimConfig:
             raise ValueError(f"spawn_enu must have shape (N, 3) with 1 <= N <= 254, got {sp.shape}")
         if not np.all(np.isfinite(sp)):
             raise ValueError("spawn_enu must be finite")
+        if self.spawn not in ("ground", "air"):
+            raise ValueError(f"--spawn must be ground or air, got {self.spawn!r}")
+        if self.spawn == "ground" and len(sp) > 1:
+            d = np.linalg.norm(sp[:, None, :2] - sp[None, :, :2], axis=-1)
+            d[np.diag_indices(len(sp))] = np.inf
+            i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+            if d[i, j] < 1.0:
+                raise ValueError(
+                    f"vehicles {min(i, j)} and {max(i, j)} would spawn on the same ground point "
+                    f"({sp[i, 0]:g}, {sp[i, 1]:g}); use --spawn air")
+        if self.spawn == "air" and np.any(sp[:, 2] < 0.5):
+            raise ValueError("--spawn air needs every start altitude >= 0.5 m")
         if self.profile not in ("px4", "ardupilot"):
             raise ValueError(f"--profile must be px4 or ardupilot, got {self.profile!r}")
         if not (0.01 <= self.speed <= 100.0):
@@ -192,8 +207,6 @@ class _Vehicle:
     hold_enu: np.ndarray | None = None
     takeoff_z: float | None = None
     landing: bool = False
-    intervals: dict[int, float] = field(default_factory=dict)  # msg id -> period [s], inf = off
-    next_due: dict[int, float] = field(default_factory=dict)
     setpoints: int = 0
     bad_setpoints: int = 0
     clamped_setpoints: int = 0
@@ -221,8 +234,11 @@ class VehicleSimulator:
         n = cfg.n_vehicles
         self.n = n
         spawn = np.array(cfg.spawn_enu, dtype=np.float64)
-        spawn[:, 2] = 0.0
+        if cfg.spawn == "ground":
+            spawn[:, 2] = 0.0
         self.spawn = spawn
+        ground = spawn.copy()
+        ground[:, 2] = 0.0
         self.dyn = make_dynamics(cfg.dynamics, spawn, v_max_mps=cfg.v_max_mps,
                                  a_max_mps2=cfg.a_max_mps2, vel_tau_s=cfg.vel_tau_s)
         self.h = 1.0 / (min(cfg.physics_hz, 100.0) if cfg.dynamics == "quadrotor" else cfg.physics_hz)
@@ -235,7 +251,8 @@ class VehicleSimulator:
         try:
             for i, (spec, peer) in enumerate(links):
                 tr = open_transport(spec, peer)
-                origin = spawn[i].copy() if cfg.local_origin == "spawn" else np.zeros(3)
+                # the local frame starts where the vehicle's estimator started: on the ground
+                origin = ground[i].copy() if cfg.local_origin == "spawn" else np.zeros(3)
                 veh = _Vehicle(
                     idx=i,
                     sysid=i + 1,
@@ -249,14 +266,21 @@ class VehicleSimulator:
                     veh.in_ch = FaultyChannel(fs, streams[2 + 2 * i])
                 veh.mode = (px4_custom_mode(PX4_MAIN_POSCTL) if cfg.profile == "px4"
                             else APM_STABILIZE)
-                for mid, hz in DEFAULT_RATES_HZ.items():
-                    veh.intervals[mid] = 1.0 / hz
-                    # stagger the streams of different vehicles a little
-                    veh.next_due[mid] = (i * 0.0013) % (1.0 / hz)
+                if cfg.spawn == "air":  # launched earlier, now holding at the start point
+                    veh.armed, veh.airborne = True, True
+                    veh.hold_enu = spawn[i].copy()
+                    veh.mode = (px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
+                                if cfg.profile == "px4" else APM_LOITER)
                 self.vehicles.append(veh)
         except BaseException:
             self.close()
             raise
+        self._origins = np.array([v.origin_enu for v in self.vehicles])
+        self._mids = list(STREAM_IDS)
+        self._col = {mid: j for j, mid in enumerate(self._mids)}
+        self._period = np.tile(np.array([1.0 / DEFAULT_RATES_HZ[m] for m in self._mids]), (n, 1))
+        # stagger the vehicles' streams a little, as separate autopilots would be
+        self._due = (np.arange(n)[:, None] * 0.0013) % self._period
         self.autopilot = AUTOPILOT_PX4 if cfg.profile == "px4" else AUTOPILOT_ARDUPILOT
         self.events: list[dict[str, Any]] = []
         self.steps = 0
@@ -437,17 +461,18 @@ class VehicleSimulator:
             if mid not in DEFAULT_RATES_HZ or mid == M.MAVLINK_MSG_ID_HEARTBEAT:
                 self._refuse(veh, cmd, ACK["unsupported"], src, f"message {mid} cannot be streamed")
                 return
+            j = self._col[mid]
             if us == -1:
-                veh.intervals[mid] = math.inf
+                self._period[i, j] = math.inf
             elif us == 0:
-                veh.intervals[mid] = 1.0 / DEFAULT_RATES_HZ[mid]
-            elif math.isfinite(us) and us >= 1e6 / _MAX_RATE_HZ:
-                veh.intervals[mid] = us * 1e-6
+                self._period[i, j] = 1.0 / DEFAULT_RATES_HZ[mid]
+            elif math.isfinite(us) and 1e6 / _MAX_RATE_HZ <= us <= 1e8:
+                self._period[i, j] = us * 1e-6
             else:
                 self._refuse(veh, cmd, ACK["denied"], src,
                              f"interval {us} us out of range (>= {1e6 / _MAX_RATE_HZ:.0f} us, 0 or -1)")
                 return
-            veh.next_due[mid] = self.t
+            self._due[i, j] = self.t if math.isfinite(self._period[i, j]) else math.inf
             self._ack(veh, cmd, ACK["accepted"], src)
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
             mid = int(p[0])
@@ -569,14 +594,24 @@ class VehicleSimulator:
             status = M.MAV_STATE_STANDBY
         return veh.codec.factory.heartbeat_encode(M.MAV_TYPE_QUADROTOR, self.autopilot, base, veh.mode, status)
 
-    def _send_stream(self, veh: _Vehicle, mid: int) -> None:
+    def _snapshot(self) -> dict[str, np.ndarray]:
+        """Everything the telemetry of this instant needs, computed once for all vehicles."""
+        dyn = self.dyn
+        att, rates = dyn.attitude()
+        return {"p_loc": enu_to_ned(dyn.p - self._origins), "v_ned": enu_to_ned(dyn.v),
+                "att": att, "rates": rates}
+
+    def _send_stream(self, veh: _Vehicle, mid: int, snap: dict[str, np.ndarray] | None = None) -> None:
+        if snap is None:
+            snap = self._snapshot()
         i = veh.idx
         f = veh.codec.factory
         t = self.t
         tb = int(t * 1000) & 0xFFFFFFFF
         dyn = self.dyn
-        p_loc = enu_to_ned(dyn.p[i] - veh.origin_enu)
-        v_ned = enu_to_ned(dyn.v[i])
+        p_loc = snap["p_loc"][i]
+        v_ned = snap["v_ned"][i]
+        att, rates = snap["att"][i], snap["rates"][i]
         rng = self.noise_rng
         cfg = self.cfg
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -586,17 +621,17 @@ class VehicleSimulator:
                 p_loc = p_loc + rng.normal(0.0, cfg.lpn_sigma_m, 3)
             msg = f.local_position_ned_encode(tb, *p_loc.tolist(), *v_ned.tolist())
         elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            msg = f.attitude_encode(tb, *dyn.att[i].tolist(), *dyn.rates[i].tolist())
+            msg = f.attitude_encode(tb, *att.tolist(), *rates.tolist())
         elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
-            roll, pitch, yaw = dyn.att[i]
+            roll, pitch, yaw = att
             r = _rot_ned_from_frd(roll, pitch, yaw)
             a_ned = enu_to_ned(dyn.a[i])
-            f_body = r.T @ (a_ned - np.array([0.0, 0.0, 9.80665]))
-            f_body += rng.normal(0.0, cfg.imu_accel_sigma_mps2, 3)
-            gyro = dyn.rates[i] + rng.normal(0.0, cfg.imu_gyro_sigma_rps, 3)
-            mag = r.T @ _EARTH_MAG_NED_GAUSS + rng.normal(0.0, 0.005, 3)
+            z = rng.standard_normal(10)
+            f_body = r.T @ (a_ned - np.array([0.0, 0.0, 9.80665])) + cfg.imu_accel_sigma_mps2 * z[:3]
+            gyro = rates + cfg.imu_gyro_sigma_rps * z[3:6]
+            mag = r.T @ _EARTH_MAG_NED_GAUSS + 0.005 * z[6:9]
             alt = cfg.home.alt_m + dyn.p[i, 2]
-            press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588 + rng.normal(0.0, 0.01)
+            press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588 + 0.01 * z[9]
             msg = f.highres_imu_encode(int(t * 1e6), *f_body.tolist(), *gyro.tolist(), *mag.tolist(),
                                        press, 0.0, alt, 15.0 - 0.0065 * alt, 0x1FFF, 0)
         elif mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
@@ -610,7 +645,7 @@ class VehicleSimulator:
                                        int(cfg.gps_sigma_m * 1500), 100, 0, 0)
         elif mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lla = enu_to_geodetic(dyn.p[i], cfg.home)
-            hdg = int((math.degrees(dyn.att[i, 2]) % 360.0) * 100)
+            hdg = int((math.degrees(att[2]) % 360.0) * 100)
             msg = f.global_position_int_encode(
                 tb, int(lla[0] * 1e7), int(lla[1] * 1e7), int(lla[2] * 1000),
                 int((dyn.p[i, 2] - veh.origin_enu[2]) * 1000),
@@ -646,17 +681,16 @@ class VehicleSimulator:
 
     def _telemetry(self) -> None:
         t = self.t
-        for veh in self.vehicles:
-            nd = veh.next_due
-            for mid, due in nd.items():
-                if due <= t:
-                    period = veh.intervals[mid]
-                    if not math.isfinite(period):
-                        nd[mid] = math.inf
-                        continue
-                    self._send_stream(veh, mid)
-                    nxt = due + period
-                    nd[mid] = nxt if nxt > t else t + period
+        due = self._due
+        if not (due <= t).any():
+            return
+        rows, cols = np.nonzero(due <= t)
+        snap = self._snapshot()
+        mids = self._mids
+        for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
+            self._send_stream(self.vehicles[i], mids[j], snap)
+            nxt = due[i, j] + self._period[i, j]
+            due[i, j] = nxt if nxt > t else t + self._period[i, j]
 
     # ------------------------------------------------------------------ autopilot logic
     def _autopilot_step(self) -> np.ndarray:
@@ -746,16 +780,23 @@ class VehicleSimulator:
 
     # ------------------------------------------------------------------ io
     def _receive(self) -> None:
+        if self._stream_transports:
+            for veh in self.vehicles:
+                veh.transport.poll()
+        try:
+            ready, _, _ = select.select(self._fds, [], [], 0)
+        except (OSError, ValueError):
+            ready = self._fds
+        ready_set = set(ready)
         for veh in self.vehicles:
             tr = veh.transport
-            tr.poll()
-            packets = tr.recv()
-            for data, addr in packets:
-                if veh.in_ch is not None:
-                    veh.in_ch.submit(self.t, data)
-                else:
-                    self._ingest(veh, data, addr)
-            if veh.in_ch is not None:
+            if tr.fileno() in ready_set or tr.stream:
+                for data, addr in tr.recv():
+                    if veh.in_ch is not None:
+                        veh.in_ch.submit(self.t, data)
+                    else:
+                        self._ingest(veh, data, addr)
+            if veh.in_ch is not None and veh.in_ch.pending():
                 for data in veh.in_ch.due(self.t):
                     self._ingest(veh, data, None)
 
@@ -810,6 +851,8 @@ class VehicleSimulator:
         max_lag = max(5 * h, 0.1)
         wall0 = time.monotonic()
         self._wall_start = wall0
+        self._stream_transports = any(v.transport.stream for v in self.vehicles)
+        self._fds = [v.transport.fileno() for v in self.vehicles if v.transport.fileno() >= 0]
         t_base, wall_base = 0.0, wall0
         while not self._stop:
             if stop_event is not None and stop_event.is_set():

@@ -96,8 +96,9 @@ def build_problem(
     cfg : a validated scenario.
     method, field : override ``cfg.run.method`` / ``cfg.run.field`` (a key of
         ``dpafsa.methods.METHODS``; ``"cotangent"`` or ``"classic"``).
-    rng : ``None`` for the nominal scenario; a Generator for a Monte Carlo
-        trial, from which the ``randomisation`` section is drawn (obstacle
+    rng : ``None`` for the nominal scenario (whatever ``cfg.run.trial`` says;
+        :func:`prepare_run` derives the generators from it); a Generator for
+        a Monte Carlo trial, from which the ``randomisation`` section is drawn (obstacle
         jitter first when its sigma > 0, then the starts, see
         :func:`randomised_starts`).  It is used for nothing else: pass a
         separate generator to ``simulate`` (:func:`~dpafsa.scenario.seeding.trial_rngs`).

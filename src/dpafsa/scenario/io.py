@@ -350,7 +350,7 @@ def _is_path(name_or_path: str | os.PathLike) -> bool:
     if isinstance(name_or_path, os.PathLike):
         return True
     s = str(name_or_path)
-    return s.endswith((".yaml", ".yml")) or os.sep in s or "/" in s
+    return s.endswith((".yaml", ".yml")) or os.sep in s or "/" in s or os.path.isfile(s)
 
 
 def load_scenario(

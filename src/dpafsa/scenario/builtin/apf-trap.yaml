@@ -18,8 +18,8 @@
 # Eq. 8 points straight at the slot, so the tangential force is zero: each
 # UAV comes to rest in front of the wall, where k_u3 F balances k_u1 |x_i|
 # (about 2-3 m from the face), and stays there.  That is the local minimum.
-# hungarian-dp and static (no escape) stall; dpaf-sa's escape proposes
-# detours of escape.detour_radius_m around the edge.  The slots are 10 m
+# hungarian-dp and static (no escape) stall; dpaf-sa's escape (MODEL.md
+# sec. 9) has to take the UAVs around an edge.  The slots are 10 m
 # apart (> R_uav = 5 m), so the UAVs do not push one another sideways.
 
 name: apf-trap
@@ -69,15 +69,12 @@ field:
 # control gains: schema defaults, see paper-open.yaml.
 
 # escape: used by dpaf-sa only; not in the paper (dpafsa/control/escape.py).
-# Only the values this geometry needs are set; every other escape parameter
-# keeps the EscapeParams default (dump_scenario shows them all).
-escape:
-  # From the wall's centre line the nearest edge is 20 m away (x = +-20 m, or
-  # z = 20 / 60 m); a 30 m first detour clears it with R_obs = 10 m to spare.
-  detour_radius_m: 30.0
-  # A 30 m detour at a_max = 5 m/s^2, v_max = 10 m/s takes ~5-6 s; the
-  # default hold time (6 s) would end it just before it is complete.
-  hold_time_s: 10.0
+# This file sets no escape parameter: the EscapeParams defaults apply (they
+# are being tuned on this very scenario; dump_scenario shows the values in
+# force).  What the geometry asks of them: from the centre UAV's stall point
+# the nearest wall edge is 20 m away (x = +-20 m, or z = 20 / 60 m), and the
+# line to the slot is clear only once the UAV is past the edge by about
+# R_obs = 10 m; the outer UAVs need 10 m less.
 
 obstacles:
   boxes:

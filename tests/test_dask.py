@@ -1,0 +1,150 @@
+"""The Dask executor on a real local cluster: bit-identical to local worker processes.
+
+Starts ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1
+(the same console scripts a multi-machine cluster uses) and tears them down.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from dpafsa.experiments.executors import DaskExecutor, ExecutorError, ProcessExecutor
+from dpafsa.experiments.montecarlo import deterministic_view, run_compare
+
+pytestmark = pytest.mark.network
+
+SCENARIO = "paper-open"
+OVERRIDES = ["sim.t_end_s=8", "sim.dt_s=0.05"]
+METHODS = ["dpaf-sa", "hungarian-dp", "static"]
+TRIALS = 3
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _dask_cli(name: str) -> list[str]:
+    """The ``dask <name>`` console script of this interpreter's environment."""
+    script = Path(sys.executable).with_name("dask")
+    if script.exists():
+        return [str(script), name]
+    return [sys.executable, "-m", f"distributed.cli.dask_{name}"]
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """Address of a scheduler with two single-threaded workers (started, not yet awaited)."""
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path_factory.mktemp("dask")
+    procs: list[subprocess.Popen] = []
+    common = {"stdin": subprocess.DEVNULL, "cwd": logs}
+    try:
+        with open(logs / "scheduler.log", "w") as log:
+            procs.append(
+                subprocess.Popen(
+                    [
+                        *_dask_cli("scheduler"),
+                        "--host",
+                        "127.0.0.1",
+                        "--port",
+                        str(port),
+                        "--no-dashboard",
+                    ],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    **common,
+                )
+            )
+        for i in range(2):
+            with open(logs / f"worker{i}.log", "w") as log:
+                procs.append(
+                    subprocess.Popen(
+                        [
+                            *_dask_cli("worker"),
+                            address,
+                            "--nthreads",
+                            "1",
+                            "--no-dashboard",
+                            "--local-directory",
+                            str(logs / f"w{i}"),
+                        ],
+                        stdout=log,
+                        stderr=subprocess.STDOUT,
+                        **common,
+                    )
+                )
+        yield address
+    finally:
+        _stop(procs[1:])  # workers first, so they do not reconnect-loop
+        _stop(procs[:1])
+
+
+def test_dask_cluster_bit_identical_to_local_processes(cluster, tmp_path):
+    local = tmp_path / "local"
+    with ProcessExecutor(2) as ex:
+        run_compare(
+            SCENARIO,
+            out=local,
+            methods=METHODS,
+            trials=TRIALS,
+            overrides=OVERRIDES,
+            executor=ex,
+            figures=False,
+        )
+
+    remote = tmp_path / "dask"
+    with DaskExecutor(cluster, connect_timeout_s=30) as ex:
+        ex.wait_for_workers(2, timeout_s=60)
+        assert ex.workers == 2 and "2 workers" in ex.description
+        t0 = time.perf_counter()
+        res = run_compare(
+            SCENARIO,
+            out=remote,
+            methods=METHODS,
+            trials=TRIALS,
+            overrides=OVERRIDES,
+            executor=ex,
+            figures=False,
+        )
+        assert res.ran == len(METHODS) * TRIALS and time.perf_counter() - t0 < 120
+
+    files = sorted(p.relative_to(local) for p in local.glob("trials/*/trial-*.json"))
+    assert len(files) == len(METHODS) * TRIALS
+    assert files == sorted(p.relative_to(remote) for p in remote.glob("trials/*/trial-*.json"))
+    for rel in files:
+        a = deterministic_view(json.loads((local / rel).read_text()))
+        b = deterministic_view(json.loads((remote / rel).read_text()))
+        assert a == b, rel
+    assert (local / "manifest.json").read_text() == (remote / "manifest.json").read_text()
+
+
+def test_unreachable_scheduler_is_one_line_error():
+    port = _free_port()  # nothing listens here
+    t0 = time.perf_counter()
+    with pytest.raises(
+        ExecutorError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1"
+    ):
+        DaskExecutor(f"tcp://127.0.0.1:{port}", connect_timeout_s=2)
+    assert time.perf_counter() - t0 < 15

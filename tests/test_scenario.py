@@ -1,0 +1,632 @@
+"""Scenario files: schema, one-line errors, overrides, dump/load, build, seeding, built-ins."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+import yaml
+
+from dpafsa.allocation import available_allocators
+from dpafsa.control.escape import EscapeParams
+from dpafsa.formation import PAPER_SQUARE
+from dpafsa.methods import METHODS
+from dpafsa.scenario import (
+    ScenarioConfig,
+    ScenarioError,
+    apply_overrides,
+    build_problem,
+    builtin_names,
+    dump_scenario,
+    list_scenarios,
+    load_scenario,
+    prepare_run,
+    run_rng,
+    scenario_text,
+    trial_rngs,
+    validate_scenario,
+)
+from dpafsa.sim import Problem
+
+BUILTINS = builtin_names()
+
+
+def _one_line(err: pytest.ExceptionInfo) -> str:
+    msg = str(err.value)
+    assert "\n" not in msg, msg
+    return msg
+
+
+# ----------------------------------------------------------------------------- built-ins
+def test_expected_builtins_exist():
+    assert {"paper-open", "paper-obstacles", "apf-trap", "large-swarm"} <= set(BUILTINS)
+    listed = dict(list_scenarios())
+    assert set(listed) == set(BUILTINS)
+    assert all(desc and "\n" not in desc for desc in listed.values())
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_builtin_name_matches_file_and_text_is_commented(name):
+    cfg = load_scenario(name)
+    assert cfg.name == name
+    text = scenario_text(name)
+    assert text.lstrip().startswith("#")
+    if name.startswith("paper-"):
+        assert "not in the paper; our default" in text
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("name", BUILTINS)
+def test_every_builtin_builds_for_every_method(name, method):
+    if METHODS[method].allocator not in available_allocators():
+        pytest.skip(f"allocator {METHODS[method].allocator!r} not registered yet")
+    cfg = load_scenario(name)
+    for field in (None, "classic"):
+        prob = build_problem(cfg, method=method, field=field)
+        assert isinstance(prob, Problem)
+        assert prob.p0.shape == (cfg.n_vehicles, 3) and prob.v0.shape == prob.p0.shape
+        assert prob.slots.shape == (cfg.n_slots, 3) and cfg.n_slots >= cfg.n_vehicles
+        assert prob.meta["method"] == method
+        assert prob.meta["field"] == (field or METHODS[method].field)
+        assert (prob.escape is not None) == METHODS[method].escape
+        assert type(prob.field).__name__ == ("ClassicField" if field else "CotangentField")
+        assert prob.fail_time_s.shape == (cfg.n_vehicles,)
+        np.testing.assert_array_equal(prob.p0, cfg.vehicles.positions())
+
+
+def test_paper_values_reach_the_problem():
+    prob = build_problem(load_scenario("paper-open"))
+    np.testing.assert_array_equal(prob.slots, PAPER_SQUARE)
+    np.testing.assert_array_equal(prob.p0[0], [20, -50, 20])
+    p, v = prob.leader.state(10.0)
+    np.testing.assert_allclose(v, [3, 3, 0])
+    np.testing.assert_allclose(p, [30, 30, 40])
+    assert prob.topology.pinned.tolist() == [True] + [False] * 7  # Eq. 9 chain
+    assert prob.allocator.t_initial == 500 and prob.allocator.cooling == 0.95
+    assert prob.allocator.inner_iterations == 100
+    assert prob.r_o_m == 0.06 and prob.d_min_m == 1.0
+    assert prob.field.r_o_m == 0.06
+    assert (prob.dt_s, prob.t_end_s, prob.alloc_period_s) == (0.02, 60.0, 0.1)
+
+
+def test_paper_obstacles_shares_the_paper_open_choices():
+    a = load_scenario("paper-open").model_dump()
+    b = load_scenario("paper-obstacles").model_dump()
+    for key in ("run", "leader", "formation", "topology", "allocation", "field", "control"):
+        assert a[key] == b[key], key
+    for key in ("escape", "safety", "metrics", "randomisation", "faults"):
+        assert a[key] == b[key], key
+    assert {k: v for k, v in a["vehicles"].items() if k != "initial_positions_m"} == {
+        k: v for k, v in b["vehicles"].items() if k != "initial_positions_m"
+    }
+    assert a["sim"]["dt_s"] == b["sim"]["dt_s"] and b["sim"]["t_end_s"] == 100.0
+
+
+# the table in paper-obstacles.yaml: obstacle column path -> {paper slot number: time [s]}
+OBSTACLE_TABLE = {
+    "obstacles.spheres[0]": {1: 28, 7: 38},
+    "obstacles.spheres[1]": {2: 20, 6: 40},
+    "obstacles.spheres[2]": {1: 62, 7: 72},
+    "obstacles.cylinders[0]": {3: 25, 5: 35},
+    "obstacles.cylinders[1]": {1: 22, 7: 32},
+    "obstacles.cylinders[2]": {2: 60, 6: 80},
+    "obstacles.cylinders[3]": {8: 72},
+    "obstacles.boxes[0]": {4: 35},
+    "obstacles.boxes[1]": {3: 60, 4: 70, 5: 70},
+}
+
+
+def test_paper_obstacles_geometry_matches_its_table():
+    cfg = load_scenario("paper-obstacles")
+    prob = build_problem(cfg)
+    t = np.arange(0.0, cfg.sim.t_end_s + 1e-9, 0.05)
+    lead = np.stack([prob.leader.state(x)[0] for x in t])
+    found: dict[str, dict[int, float]] = {}
+    for j, c in enumerate(prob.slots):
+        d = prob.obstacles.distance(lead + c)  # (T, M)
+        for col in range(d.shape[1]):
+            if d[:, col].min() < cfg.field.influence_obs_m:
+                path = cfg.obstacles.column_path(col)
+                # the slot passes through the obstacle (is blocked), not past it
+                assert d[:, col].min() < 0, (path, j + 1)
+                found.setdefault(path, {})[j + 1] = float(t[np.argmin(d[:, col])])
+    assert set(found) == set(OBSTACLE_TABLE)
+    for path, slots in OBSTACLE_TABLE.items():
+        assert set(found[path]) == set(slots), path
+        for slot, t_hit in slots.items():
+            assert abs(found[path][slot] - t_hit) <= 1.0, (path, slot, found[path][slot])
+    times = [x for s in OBSTACLE_TABLE.values() for x in s.values()]
+    assert all(20 <= x <= 40 or 60 <= x <= 80 for x in times)
+    kinds = set(prob.obstacles.kinds())
+    assert kinds == {"sphere", "cylinder", "box"}
+
+
+def test_apf_trap_wall_blocks_every_start_to_slot_line():
+    cfg = load_scenario("apf-trap")
+    prob = build_problem(cfg)
+    lead_p, lead_v = prob.leader.state(0.0)
+    np.testing.assert_array_equal(lead_v, 0.0)
+    assert prob.topology.pinned.all() and len(prob.topology.receivers) == 0
+    goal = lead_p + prob.slots
+    s = np.linspace(0.0, 1.0, 201)[:, None]
+    for i in range(cfg.n_vehicles):
+        seg = prob.p0[i] + s * (goal[i] - prob.p0[i])
+        assert prob.obstacles.distance(seg).min() < 0  # the straight line goes through the wall
+    # the wall's face is flat where the UAVs meet it: its nearest edge is >= 10 m away
+    lo, hi = prob.obstacles.bounding_boxes()
+    assert np.all(prob.p0[:, 0] - lo[0, 0] >= 10) and np.all(hi[0, 0] - prob.p0[:, 0] >= 10)
+
+
+def test_large_swarm_scale():
+    cfg = load_scenario("large-swarm")
+    assert cfg.n_vehicles == 1000 and cfg.vehicles.initial_positions_m is None
+    prob = build_problem(cfg)
+    assert prob.p0.shape == (1000, 3)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(prob.p0).query(prob.p0, k=2)
+    assert d[:, 1].min() >= 2 * cfg.safety.d_min_m
+
+
+# ----------------------------------------------------------------------------- dump / load
+@pytest.mark.parametrize("name", BUILTINS)
+def test_dump_load_round_trip(name, tmp_path):
+    cfg = load_scenario(
+        name, overrides=["run.trial=4", "faults.vehicle_failures=[{vehicle: 0, t_s: 3}]"]
+    )
+    text = dump_scenario(cfg)
+    path = tmp_path / "resolved.yaml"
+    path.write_text(text)
+    back = load_scenario(path)
+    assert back == cfg
+    assert dump_scenario(back) == text
+    plain = yaml.safe_load(text)  # plain PyYAML reads it too (no custom tags)
+    assert plain["control"]["k_u1"] == cfg.control.k_u1
+    assert plain["escape"] == cfg.escape.model_dump()  # every default echoed
+
+
+def test_minimal_file_gets_defaults_and_file_stem_name(tmp_path):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(
+        "vehicles:\n  initial_positions_m: [[0, 0, 0], [5, 0, 0]]\nformation: {shape: line}\n"
+    )
+    cfg = load_scenario(path)
+    assert cfg.name == "tiny" and cfg.run.method == "dpaf-sa"
+    assert cfg.sim.dt_s == 0.02 and cfg.safety.d_min_m == 1.0 and cfg.vehicles.radius_m == 0.06
+    assert cfg.escape.model_dump() == dataclasses.asdict(EscapeParams())
+    assert cfg.allocation.sa.t_min == 1e-3
+    np.testing.assert_array_equal(build_problem(cfg).v0, 0.0)
+
+
+def test_yaml_1e3_is_a_float(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "vehicles: {initial_positions_m: [[0, 0, 0]]}\nformation: {shape: line}\n"
+        "allocation: {sa: {t_min: 1e-4}}\n"
+    )
+    assert load_scenario(path).allocation.sa.t_min == 1e-4
+
+
+# ----------------------------------------------------------------------------- overrides
+def test_overrides_apply():
+    cfg = load_scenario(
+        "paper-open",
+        overrides=[
+            "sim.t_end_s=20",
+            "control.k_u1=0.4",
+            "run.seed=3",
+            "run.field=classic",
+            "allocation.sa.move_probabilities=[0.5, 0.25, 0.25]",
+        ],
+    )
+    assert cfg.sim.t_end_s == 20.0 and cfg.control.k_u1 == 0.4 and cfg.run.seed == 3
+    assert build_problem(cfg).meta["field"] == "classic"
+    one = load_scenario("apf-trap", overrides=["vehicles.initial_positions_m=[[0, -30, 40]]"])
+    assert one.n_vehicles == 1 and one.n_slots == 1
+    obs = load_scenario("paper-obstacles", overrides=["obstacles.spheres[0].radius_m=8"])
+    assert obs.obstacles.spheres[0].radius_m == 8.0
+    grid = load_scenario("large-swarm", overrides=["vehicles.initial_grid.n=50"])
+    assert grid.n_vehicles == 50
+
+
+def test_overrides_create_missing_sections():
+    data = {"vehicles": {"initial_positions_m": [[0, 0, 0]]}, "formation": {"shape": "line"}}
+    out = apply_overrides(data, ["control.k_u2=2", "escape.stall_time_s=4"])
+    assert out["control"] == {"k_u2": 2} and "control" not in data
+    cfg = validate_scenario(out | {"name": "x"})
+    assert cfg.control.k_u2 == 2.0 and cfg.escape.stall_time_s == 4.0
+
+
+@pytest.mark.parametrize(
+    ("override", "path", "fragment"),
+    [
+        ("sim.foo=1", "sim.foo", "allowed: dt_s, t_end_s, record_every"),
+        ("nosuch=1", "nosuch", "unknown key"),
+        ("sim.dt_s.x=1", "sim.dt_s", "no sub-keys"),
+        ("sim.t_end_s=abc", "sim.t_end_s", "expected a number"),
+        ("sim.t_end_s=-5", "sim.t_end_s", "allowed: > 0"),
+        ("run.method=nope", "run.method", "allowed: 'dpaf-sa'"),
+        ("run.seed=1.5", "run.seed", "expected an integer"),
+        ("obstacles.spheres[9].radius_m=1", "obstacles.spheres[9]", "out of range"),
+        ("sim.t_end_s", "override", "dotted.key=value"),
+        ("sim..t_end_s=3", "override", "malformed"),
+        ("sim.t_end_s=[1, 2", "override sim.t_end_s", "YAML syntax error"),
+    ],
+)
+def test_bad_overrides_fail_with_one_line(override, path, fragment):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper-obstacles", overrides=[override])
+    msg = _one_line(err)
+    assert msg.startswith("paper-obstacles: ")
+    assert path in msg and fragment in msg, msg
+
+
+def test_overrides_must_be_a_list_of_strings():
+    with pytest.raises(TypeError):
+        load_scenario("paper-open", overrides="sim.t_end_s=3")
+
+
+# ----------------------------------------------------------------------------- bad files
+BASE = {
+    "name": "base",
+    "vehicles": {"initial_positions_m": [[0, 0, 40], [10, 0, 40], [20, 0, 40]]},
+    "leader": {"start_m": [10, 30, 40], "velocity_mps": [0, 0, 0]},
+    "formation": {"shape": "line", "spacing_m": 10},
+    "obstacles": {"spheres": [{"centre_m": [10, 15, 40], "radius_m": 3}]},
+}
+
+
+def _edit(path: str, value):
+    """A copy of BASE with the dotted ``path`` (list indices as ints after '#') set."""
+    data = copy.deepcopy(BASE)
+    node = data
+    keys = [int(k) if k.isdigit() else k for k in path.split(".")]
+    for k in keys[:-1]:
+        if isinstance(k, str):
+            node = node.setdefault(k, {})
+        else:
+            node = node[k]
+    node[keys[-1]] = value
+    return data
+
+
+BAD_FILES = [
+    # (case id, yaml text or data, expected path, expected fragment)
+    ("unknown top-level key", _edit("colour", "red"), "colour", "allowed: name, description, run"),
+    ("unknown nested key", _edit("sim.dt", 0.1), "sim.dt", "allowed: dt_s"),
+    ("wrong type", _edit("sim.t_end_s", "long"), "sim.t_end_s", "expected a number"),
+    ("float for int", _edit("sim.record_every", 2.5), "sim.record_every", "expected an integer"),
+    ("bool for int", _edit("run.seed", True), "run.seed", "expected an integer"),
+    ("out of range", _edit("vehicles.radius_m", -1.0), "vehicles.radius_m", "allowed: > 0"),
+    ("negative seed", _edit("run.seed", -1), "run.seed", "allowed: >= 0"),
+    ("sa cooling >= 1", _edit("allocation.sa.cooling", 1.0), "allocation.sa.cooling", "< 1"),
+    (
+        "explicit slots < vehicles",
+        _edit("formation", {"shape": "explicit", "slots_m": [[0, 0, 0], [9, 0, 0]]}),
+        "formation.slots_m",
+        "has 2 slots but there are 3 vehicles",
+    ),
+    ("paper-square with 3", _edit("formation.shape", "paper-square"), "formation.shape", "8"),
+    ("n_slots < vehicles", _edit("formation.n_slots", 2), "formation.n_slots", "need >= 3"),
+    ("NaN scalar", "NAN_SCALAR", "sim.dt_s", "finite"),
+    ("NaN in a list", "NAN_LIST", "vehicles.initial_positions_m[1][1]", "finite"),
+    ("inf", "INF", "leader.start_m[2]", "finite"),
+    (
+        "overlapping starts",
+        _edit("vehicles.initial_positions_m", [[0, 0, 40], [10, 0, 40], [10.2, 0, 40]]),
+        "vehicles.initial_positions_m[1]",
+        "0.2 m from [2]; need >= safety.d_min_m = 1.0",
+    ),
+    (
+        "start inside an obstacle",
+        _edit("obstacles.spheres.0.centre_m", [10, 1, 40]),
+        "vehicles.initial_positions_m[1]",
+        "inside obstacles.spheres[0]",
+    ),
+    (
+        "start too close to an obstacle",
+        _edit("obstacles.spheres.0.centre_m", [0, 3.5, 40]),
+        "vehicles.initial_positions_m[0]",
+        "0.5 m from obstacles.spheres[0]",
+    ),
+    ("bad YAML syntax", "name: x\nvehicles: [\n  - a: 1\n b: 2\n", "line", "YAML syntax error"),
+    ("duplicate key", "name: x\nsim: {dt_s: 0.1}\nsim: {dt_s: 0.2}\n", "line 3", "duplicate key"),
+    ("not a mapping", "- 1\n- 2\n", "(top level)", "expected a mapping of sections, got list"),
+    ("empty file", "", "(top level)", "empty file"),
+    ("unknown method", _edit("run.method", "pso"), "run.method", "allowed: 'dpaf-sa'"),
+    ("unknown field", _edit("run.field", "gauss"), "run.field", "allowed: 'cotangent'"),
+    ("unknown shape", _edit("formation.shape", "hexagon"), "formation.shape", "allowed:"),
+    (
+        "topology matrix wrong shape",
+        _edit("topology", {"kind": "matrix", "matrix": [[0, 1], [1, 0]], "pinned": [True] * 3}),
+        "topology.matrix",
+        "expected shape (3, 3)",
+    ),
+    (
+        "topology matrix with kind chain",
+        _edit("topology", {"kind": "chain", "matrix": [[0, 0, 0]] * 3}),
+        "topology.matrix",
+        "only used with topology.kind = matrix",
+    ),
+    (
+        "topology not rooted",
+        _edit(
+            "topology",
+            {
+                "kind": "matrix",
+                "matrix": [[0, 0, 0], [0, 0, 0], [0, 1, 0]],
+                "pinned": [True, False, False],
+            },
+        ),
+        "topology",
+        "cannot be reached from the leader",
+    ),
+    (
+        "matrix entry not 0/1",
+        _edit("topology", {"kind": "matrix", "matrix": [[0, 2, 0]] * 3, "pinned": [True] * 3}),
+        "topology.matrix[0][1]",
+        "allowed: <= 1",
+    ),
+    (
+        "move probabilities",
+        _edit("allocation.sa.move_probabilities", [0.5, 0.5, 0.5]),
+        "allocation.sa.move_probabilities",
+        "must sum to 1",
+    ),
+    (
+        "t_min >= t_initial",
+        _edit("allocation.sa.t_min", 600.0),
+        "allocation.sa.t_min",
+        "< t_initial",
+    ),
+    (
+        "failure out of range",
+        _edit("faults.vehicle_failures", [{"vehicle": 3, "t_s": 5.0}]),
+        "faults.vehicle_failures[0].vehicle",
+        "allowed: 0..2",
+    ),
+    (
+        "failure twice",
+        _edit("faults.vehicle_failures", [{"vehicle": 1, "t_s": 5.0}, {"vehicle": 1, "t_s": 6.0}]),
+        "faults.vehicle_failures[1].vehicle",
+        "fails twice",
+    ),
+    (
+        "influence <= radius",
+        _edit("field.influence_uav_m", 0.05),
+        "field.influence_uav_m",
+        "> vehicles.radius_m",
+    ),
+    ("d_min <= 2 r_o", _edit("safety.d_min_m", 0.1), "safety.d_min_m", "2 * vehicles.radius_m"),
+    ("t_end <= dt", _edit("sim.t_end_s", 0.01), "sim.t_end_s", "> sim.dt_s"),
+    ("vec of 2", _edit("leader.start_m", [0, 0]), "leader.start_m", "allowed: 3 items"),
+    ("missing vehicles", {"name": "x"}, "vehicles", "required field is missing"),
+    (
+        "positions and grid",
+        _edit("vehicles.initial_grid", {"n": 3, "spacing_m": 5}),
+        "vehicles.initial_positions_m",
+        "exactly one of",
+    ),
+    (
+        "velocities count",
+        _edit("vehicles.initial_velocities_m_s", [[0, 0, 0]]),
+        "vehicles.initial_velocities_m_s",
+        "has 1 rows but there are 3 vehicles",
+    ),
+    (
+        "waypoints unused",
+        _edit("leader.waypoints_m", [[0, 0, 0], [1, 0, 0]]),
+        "leader.waypoints_m",
+        "only used",
+    ),
+    ("waypoint leader no speed", _edit("leader.kind", "waypoints"), "leader.waypoints_m", ">= 2"),
+    (
+        "cylinder z",
+        _edit(
+            "obstacles.cylinders",
+            [{"centre_m": [50, 50], "radius_m": 1, "z_min_m": 5, "z_max_m": 5}],
+        ),
+        "obstacles.cylinders[0].z_max_m",
+        "must be > z_min_m",
+    ),
+    (
+        "box inverted",
+        _edit("obstacles.boxes", [{"min_m": [0, 50, 0], "max_m": [1, 40, 1]}]),
+        "obstacles.boxes[0].max_m",
+        "y = 40",
+    ),
+    ("escape rule of the core", _edit("escape.cooling", 1.5), "escape.cooling", "(0, 1)"),
+    ("bad name", _edit("name", "my scenario"), "name", "allowed: letters"),
+]
+
+
+def _bad_text(spec) -> str:
+    if spec == "NAN_SCALAR":
+        return yaml.safe_dump(_edit("sim.dt_s", 0.1)).replace("dt_s: 0.1", "dt_s: .nan")
+    if spec == "NAN_LIST":
+        return yaml.safe_dump(BASE).replace("- 10\n    - 0\n", "- 10\n    - .nan\n", 1)
+    if spec == "INF":
+        return yaml.safe_dump(_edit("leader.start_m", [10, 30, 12345])).replace("12345", ".inf")
+    return spec if isinstance(spec, str) else yaml.safe_dump(spec)
+
+
+def test_base_scenario_is_valid():
+    cfg = validate_scenario(BASE)
+    assert cfg.n_vehicles == 3 and cfg.n_slots == 3
+    build_problem(cfg)
+
+
+@pytest.mark.parametrize(
+    ("case", "spec", "path", "fragment"), BAD_FILES, ids=[c[0] for c in BAD_FILES]
+)
+def test_bad_scenario_file_one_line_error(case, spec, path, fragment, tmp_path):
+    file = tmp_path / "bad.yaml"
+    file.write_text(_bad_text(spec))
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(file)
+    msg = _one_line(err)
+    assert msg.startswith(f"{file}: "), msg
+    assert f": {path}" in msg and fragment in msg, msg
+    assert err.value.source == str(file) and isinstance(err.value, ValueError)
+
+
+def test_missing_file_and_unknown_builtin(tmp_path):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(tmp_path / "nope.yaml")
+    assert "no such file" in _one_line(err)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper-closed")
+    msg = _one_line(err)
+    assert msg.startswith("paper-closed: ") and "allowed: " in msg
+    assert all(name in msg for name in BUILTINS)
+    with pytest.raises(ScenarioError):
+        scenario_text("paper-closed")
+
+
+def test_build_rejects_unknown_method_and_field():
+    cfg = load_scenario("paper-open")
+    with pytest.raises(ScenarioError) as err:
+        build_problem(cfg, method="pso")
+    assert "run.method" in _one_line(err) and "dpaf-sa" in str(err.value)
+    with pytest.raises(ScenarioError) as err:
+        build_problem(cfg, field="gauss")
+    assert "run.field" in _one_line(err)
+    with pytest.raises(TypeError):
+        build_problem(cfg, rng=np.random.RandomState(0))
+
+
+def test_faults_reach_the_problem():
+    cfg = validate_scenario(_edit("faults.vehicle_failures", [{"vehicle": 2, "t_s": 4.5}]))
+    np.testing.assert_array_equal(build_problem(cfg).fail_time_s, [np.inf, np.inf, 4.5])
+
+
+def test_escape_section_mirrors_escape_params():
+    from dpafsa.scenario.schema import EscapeConfig
+
+    assert list(EscapeConfig.model_fields) == [f.name for f in dataclasses.fields(EscapeParams)]
+    cfg = load_scenario("apf-trap")
+    params = build_problem(cfg).escape
+    assert params == EscapeParams(**cfg.escape.model_dump())
+    assert build_problem(cfg, method="hungarian-dp").escape is None
+
+
+# ----------------------------------------------------------------------------- seeding
+def test_trial_rngs_deterministic_and_distinct():
+    a_s, a_r = trial_rngs(7, 3)
+    b_s, b_r = trial_rngs(7, 3)
+    assert a_s.integers(1 << 62) == b_s.integers(1 << 62)
+    assert a_r.integers(1 << 62) == b_r.integers(1 << 62)
+    draws = {trial_rngs(7, t)[k].integers(1 << 62) for t in range(10) for k in (0, 1)}
+    assert len(draws) == 20  # independent per trial and per stream
+    assert trial_rngs(8, 3)[0].integers(1 << 62) != trial_rngs(7, 3)[0].integers(1 << 62)
+
+
+def test_trial_rngs_equal_spawned_children():
+    child = np.random.SeedSequence(11).spawn(5)[4]
+    s, r = (np.random.default_rng(x) for x in child.spawn(2))
+    t_s, t_r = trial_rngs(11, 4)
+    assert s.integers(1 << 62) == t_s.integers(1 << 62)
+    assert r.integers(1 << 62) == t_r.integers(1 << 62)
+
+
+def test_run_rng_and_bad_seeds():
+    assert run_rng(5).integers(1 << 62) == np.random.default_rng(
+        np.random.SeedSequence(5)
+    ).integers(1 << 62)
+    for bad in (-1, 1.5, True, None):
+        with pytest.raises(ValueError):
+            trial_rngs(bad, 0)
+        with pytest.raises(ValueError):
+            trial_rngs(0, bad)
+
+
+# ----------------------------------------------------------------------------- randomisation
+@pytest.mark.parametrize("name", ["paper-open", "paper-obstacles", "apf-trap"])
+def test_randomisation_only_with_rng_and_keeps_separation(name):
+    cfg = load_scenario(name)
+    nominal = build_problem(cfg)
+    np.testing.assert_array_equal(nominal.p0, cfg.vehicles.positions())
+    assert nominal.meta["randomised"] is False
+    a = build_problem(cfg, rng=np.random.default_rng(1))
+    b = build_problem(cfg, rng=np.random.default_rng(1))
+    c = build_problem(cfg, rng=np.random.default_rng(2))
+    np.testing.assert_array_equal(a.p0, b.p0)
+    assert not np.array_equal(a.p0, nominal.p0) and not np.array_equal(a.p0, c.p0)
+    assert a.meta["randomised"] is True
+    for prob in (a, c):
+        d = np.linalg.norm(prob.p0[:, None] - prob.p0[None], axis=2) + np.eye(len(prob.p0)) * 1e9
+        assert d.min() >= 2 * cfg.safety.d_min_m
+        if len(prob.obstacles):
+            assert prob.obstacles.distance(prob.p0).min() >= cfg.safety.d_min_m
+    # the noise has the configured scale
+    noise = np.concatenate(
+        [build_problem(cfg, rng=np.random.default_rng(s)).p0 - nominal.p0 for s in range(40)]
+    )
+    assert 1.5 < noise.std() < 2.5
+
+
+def test_randomisation_redraws_close_starts():
+    pts = [[0, 0, 40], [2.5, 0, 40], [30, 0, 40]]
+    cfg = validate_scenario(
+        _edit("vehicles.initial_positions_m", pts)
+        | {"randomisation": {"initial_position_sigma_m": 1.0}}
+    )
+    for seed in range(20):
+        p0 = build_problem(cfg, rng=np.random.default_rng(seed)).p0
+        assert np.linalg.norm(p0[0] - p0[1]) >= 2.0
+
+
+def test_randomisation_gives_up_with_a_clear_error():
+    pts = [[0, 0, 40], [1.5, 0, 40], [30, 0, 40]]  # valid nominally (>= d_min), never >= 2 d_min
+    cfg = validate_scenario(
+        _edit("vehicles.initial_positions_m", pts)
+        | {"randomisation": {"initial_position_sigma_m": 0.0, "max_redraws": 5}}
+    )
+    build_problem(cfg)
+    with pytest.raises(ScenarioError) as err:
+        build_problem(cfg, rng=np.random.default_rng(0))
+    msg = _one_line(err)
+    assert "randomisation.initial_position_sigma_m" in msg and "5 redraws" in msg
+
+
+def test_obstacle_jitter():
+    cfg = load_scenario("paper-obstacles", overrides=["randomisation.obstacle_jitter_sigma_m=2"])
+    nominal = build_problem(cfg)
+    a = build_problem(cfg, rng=np.random.default_rng(3))
+    moved = a.obstacles.spheres_c - nominal.obstacles.spheres_c
+    assert np.any(moved[:, :2] != 0) and np.all(moved[:, 2] == 0)  # horizontal only
+    np.testing.assert_array_equal(a.obstacles.spheres_r, nominal.obstacles.spheres_r)
+    still = build_problem(load_scenario("paper-obstacles"), rng=np.random.default_rng(3))
+    np.testing.assert_array_equal(still.obstacles.spheres_c, nominal.obstacles.spheres_c)
+
+
+def test_prepare_run_seeding():
+    cfg = load_scenario("paper-open", overrides=["run.seed=9"])
+    prob, rng = prepare_run(cfg)
+    np.testing.assert_array_equal(prob.p0, cfg.vehicles.positions())
+    assert rng.integers(1 << 62) == run_rng(9).integers(1 << 62)
+    prob, rng = prepare_run(cfg, trial=2)
+    scen, sim = trial_rngs(9, 2)
+    np.testing.assert_array_equal(prob.p0, build_problem(cfg, rng=scen).p0)
+    assert rng.integers(1 << 62) == sim.integers(1 << 62)
+    assert prob.meta["trial"] == 2 and prob.meta["seed"] == 9
+    by_cfg, _ = prepare_run(load_scenario("paper-open", overrides=["run.seed=9", "run.trial=2"]))
+    np.testing.assert_array_equal(by_cfg.p0, prob.p0)
+
+
+def test_config_is_closed_and_frozen():
+    cfg = load_scenario("paper-open")
+    with pytest.raises(Exception):  # noqa: B017 - pydantic raises ValidationError on frozen models
+        cfg.sim = None
+    assert isinstance(cfg, ScenarioConfig)
+
+
+def test_short_simulation_smoke():
+    from dpafsa.sim import simulate
+
+    cfg = load_scenario("paper-obstacles", overrides=["sim.t_end_s=0.2"])
+    prob, rng = prepare_run(cfg)
+    res = simulate(prob, rng=rng)
+    assert res.trajectory.p.shape == (11, 8, 3)
