@@ -527,7 +527,7 @@ def test_sa_kernel_matches_plain_reference(n, s, probs):
     """The compiled kernel's incremental deltas and in-place moves equal a from-scratch chain."""
     sa = SimulatedAnnealingAllocator(**SHORT, move_probabilities=probs)
     p_swap, _, p_ins = sa.move_probabilities
-    c_rev = 1.0 - p_ins if p_ins > 0.0 else 1.0
+    c_rev = 1.0 - p_ins
     args = (n, sa.t_initial, sa.cooling, sa.inner_iterations, sa.t_min, p_swap, c_rev)
     for case in range(4):
         rng = np.random.default_rng([n, s, case])

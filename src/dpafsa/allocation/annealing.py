@@ -348,9 +348,9 @@ class SimulatedAnnealingAllocator:
             info = {"accepted": 0, "outer_steps": 0, "t_final": self.t_initial, "seed": seed}
             return Assignment(slot_of=slot_of, cost=assignment_cost(cost, slot_of), info=info)
 
-        p_swap, p_reversal, p_insertion = self.move_probabilities
-        # Insertion threshold from 1 - p_insertion so that p_insertion = 0 is exact.
-        c_reversal = 1.0 - p_insertion if p_insertion > 0.0 else 1.0
+        p_swap, _, p_insertion = self.move_probabilities
+        # Cumulative threshold taken as 1 - p_insertion, so p_insertion = 0 never inserts.
+        c_reversal = 1.0 - p_insertion
         best, _, accepted, outer, t_last = _anneal_kernel(
             np.ascontiguousarray(cost),
             perm,

@@ -83,6 +83,24 @@ def consensus_input(
     fewer vehicles than slots remain) is pinned to the leader, whose trajectory
     every vehicle knows (Sec. 4.1); otherwise its error could never decay.
     """
+    u_pos = position_terms(p, offsets, slot_of, leader_p, topology, gains.k_u1)
+    if gains.saturate_consensus:
+        u_pos = saturate_norm(u_pos, a_max_mps2)
+    u = u_pos - gains.k_u2 * (v - leader_v) + gains.k_u3 * force
+    u[slot_of < 0] = 0.0
+    return saturate_norm(u, a_max_mps2)
+
+
+def position_terms(
+    p: np.ndarray,
+    offsets: np.ndarray,
+    slot_of: np.ndarray,
+    leader_p: np.ndarray,
+    topology: SlotTopology,
+    k_u1: float,
+) -> np.ndarray:
+    """The two k_u1 (position) terms of Eq. 8, unsaturated, (N, 3) [m/s^2]:
+    -k_u1 sum_j a_ij [(p_i - c_i) - (p_j - c_j)] - k_u1 a_i0 (p_i - p_0 - c_i)."""
     n = p.shape[0]
     alive = slot_of >= 0
     x = p - offsets - leader_p  # leader-relative formation error of each vehicle
@@ -97,9 +115,6 @@ def consensus_input(
     pinned = np.zeros(n, dtype=bool)
     pinned[alive] = topology.pinned[slot_of[alive]]
     pinned |= alive & ~has_sender
-    u_pos = -gains.k_u1 * acc - gains.k_u1 * pinned[:, None] * x
-    if gains.saturate_consensus:
-        u_pos = saturate_norm(u_pos, a_max_mps2)
-    u = u_pos - gains.k_u2 * (v - leader_v) + gains.k_u3 * force
-    u[~alive] = 0.0
-    return saturate_norm(u, a_max_mps2)
+    u_pos = -k_u1 * acc - k_u1 * pinned[:, None] * x
+    u_pos[~alive] = 0.0
+    return u_pos

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dpafsa.allocation.cost import cost_matrix
-from dpafsa.control.consensus import consensus_input
+from dpafsa.control.consensus import consensus_input, position_terms
 from dpafsa.control.escape import EscapeState
 from dpafsa.fields import point_potential, repulsive_force
 from dpafsa.types import AllocationContext, Assignment, Status
@@ -131,8 +131,9 @@ class FormationController:
                 seg = a + np.linspace(0.0, 1.0, 16)[:, None] * (b - a)
                 return bool(np.min(prob.obstacles.distance(seg)) > clearance)
 
+            pull = position_terms(p, offsets, self.slot_of, leader_p, prob.topology, k1)
             delta = self.escape.update(
-                t_s, prob.dt_s, p, v, goal, leader_v, rep.potential, alive, fused, self.rng,
+                t_s, prob.dt_s, p, v, goal, leader_v, pull, rep.obstacle_force, alive, fused, self.rng,
                 line_clear=line_clear,
             )
             offsets = offsets + delta

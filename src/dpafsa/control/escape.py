@@ -6,14 +6,16 @@ states one precisely; the README section "Local-minimum escape" repeats it.
 
 For every vehicle i with formation error x_i = p_i - p_0 - c_i:
 
-1. Stall detection.  i is *stalled* when |x_i| > ``stall_error_m`` (far from
-   its slot), its closing speed -x_i . (v_i - v_0) / |x_i| < ``stall_speed_mps``
-   (its slot error is not shrinking: it hovers at a local minimum, or falls
-   behind a moving formation) and U_i > 0 (inside some repulsive band, so the
-   field is what holds it).  A stall timer accumulates while this holds, else resets to 0.
+1. Stall detection.  Let w_i be the position terms of Eq. 8 (the pull towards
+   the formation) and g_i = w_i/|w_i|.  i is *stalled* when |x_i| >
+   ``stall_error_m`` (far from its slot), (v_i - v_0) . g_i <
+   ``stall_speed_mps`` (it does not move the way the formation pulls it: it
+   hovers at a local minimum, or falls behind a moving formation) and
+   F_i . g_i < 0 for the obstacle force F_i (an obstacle pushes against the
+   pull, so the field is what holds it).  A stall timer accumulates while this holds, else resets to 0.
 2. Proposal.  When the timer reaches ``stall_time_s`` the vehicle proposes an
-   escape direction d = normalise(n + beta (-g)): n is a uniformly random unit
-   vector orthogonal to g = -x_i/|x_i| (the direction to the slot), beta ~
+   escape direction d = normalise(n + beta (-g_i)): n is a uniformly random
+   unit vector orthogonal to g_i (the direction of the pull), beta ~
    U(0, ``backward_bias``), both drawn from the run's generator.
 3. Metropolis acceptance (Eq. 5 applied to the fused potential).  The fused
    potential of a vehicle at y is Phi_i(y) = A_i(y) + k_u3 U(y): U the
@@ -29,13 +31,14 @@ For every vehicle i with formation error x_i = p_i - p_0 - c_i:
 4. Jump.  While an escape is active, the offset vehicle i tracks in Eq. 8 is
    c_i + delta_i with delta_i = p_i + ``lookahead_m`` d_i - p_0 - c_i, i.e. a
    sub-goal that stays ``lookahead_m`` ahead of the vehicle along d_i (d_i
-   re-projected orthogonal to the current slot direction each step).  The
+   re-projected orthogonal to the current pull direction each step).  The
    repulsion keeps the vehicle off the obstacle while the sub-goal drags it
    along; this is the jump of the SA state expressed as a control input.
 5. End.  The escape ends when the straight segment from p_i to its slot is
    clear (all 16 sample points farther than ``clearance_m`` from every
-   obstacle surface) or |x_i| <= ``stall_error_m``; then delta_i = 0 and Eq. 8
-   takes over.  After ``hold_time_s`` without a clear line, a new direction is
+   obstacle surface), when no obstacle pushes against the pull any more
+   (F_i . g_i >= 0, checked from ``stall_time_s`` after the jump on), or when
+   |x_i| <= ``stall_error_m``; then delta_i = 0 and Eq. 8 takes over.  After ``hold_time_s`` without a clear line, a new direction is
    proposed at once (and every ``retry_s`` until one is accepted), so the
    vehicle is not pulled straight back into the basin it left.
 """
@@ -107,7 +110,8 @@ class EscapeState:
         v: np.ndarray,
         goal: np.ndarray,
         leader_v: np.ndarray,
-        rep_potential: np.ndarray,
+        pull: np.ndarray,
+        obstacle_force: np.ndarray,
         alive: np.ndarray,
         fused_potential,
         rng: np.random.Generator,
@@ -116,7 +120,8 @@ class EscapeState:
         """Advance timers, propose/accept escapes; return delta (N, 3) [m].
 
         goal : (N, 3) p_0 + c_i, the slot positions now.
-        rep_potential : (N,) U_i at the current positions.
+        pull : (N, 3) w_i, the position terms of Eq. 8 (no detour).
+        obstacle_force : (N, 3) repulsive force of the obstacles alone.
         fused_potential : callable(i, y (3,)) -> Phi_i(y).
         line_clear : callable(a (3,), b (3,)) -> bool, True when the segment is
             clear of obstacles; None treats every line as clear.
@@ -124,9 +129,14 @@ class EscapeState:
         prm = self.params
         x = p - goal
         err = np.linalg.norm(x, axis=1)
-        # end escapes: slot in sight, slot reached, or vehicle lost
+        pull_n = np.linalg.norm(pull, axis=1)
+        gdir = pull / np.maximum(pull_n, 1e-12)[:, None]
+        opposed = np.einsum("ij,ij->i", obstacle_force, gdir) < 0.0
+        # end escapes: slot in sight, obstacle no longer in the way, slot reached, vehicle lost
         for i in np.flatnonzero(self.active):
             clear = line_clear is None or line_clear(p[i], goal[i])
+            if not opposed[i] and t_s - self.active_since_s[i] >= prm.stall_time_s:
+                clear = True
             if not alive[i] or err[i] <= prm.stall_error_m or clear:
                 self.active[i] = False
                 self.pending[i] = False
@@ -134,19 +144,20 @@ class EscapeState:
                 self.active[i] = False
                 self.pending[i] = True  # still blocked: propose again at once
         self.pending &= alive & (err > prm.stall_error_m)
-        closing = -np.einsum("ij,ij->i", x, v - leader_v) / np.maximum(err, 1e-12)
+        along = np.einsum("ij,ij->i", v - leader_v, gdir)
         stalled = (
             alive
             & ~self.active
             & (err > prm.stall_error_m)
-            & (closing < prm.stall_speed_mps)
-            & (rep_potential > 0)
+            & (pull_n > 0)
+            & (along < prm.stall_speed_mps)
+            & opposed
         )
         self.timer_s = np.where(stalled, self.timer_s + dt_s, 0.0)
         self.retry_left_s = np.maximum(self.retry_left_s - dt_s, 0.0)
         due = (self.timer_s >= prm.stall_time_s) | (self.pending & (self.retry_left_s <= 0.0))
         for i in np.flatnonzero(due & ~self.active):
-            g = -x[i] / err[i]
+            g = gdir[i] if pull_n[i] > 0 else -x[i] / err[i]
             n = _orthogonal_unit(rng.standard_normal(3), g)
             beta = rng.uniform(0.0, prm.backward_bias)
             d = n - beta * g
@@ -170,7 +181,7 @@ class EscapeState:
                 self.n_rejected += 1
         delta = np.zeros_like(p)
         for i in np.flatnonzero(self.active):
-            g = -x[i] / max(err[i], 1e-12)
+            g = gdir[i] if pull_n[i] > 0 else -x[i] / max(err[i], 1e-12)
             d = self.direction[i]
             # keep the drag orthogonal to the current slot direction (the slot may move)
             d = _orthogonal_unit(d, g) if abs(d.dot(g)) < 0.999 else d

@@ -39,12 +39,15 @@ class ForceResult:
         UAV-UAV pairs (both alive) within ``field.cutoff("uav")``.
     n_obstacle_pairs : int
         (UAV, obstacle) pairs closer than ``field.cutoff("obstacle")``.
+    obstacle_force : (N, 3) float64 or None
+        The obstacles' share of ``force`` (used by the local-minimum escape).
     """
 
     force: np.ndarray
     potential: np.ndarray
     n_pairs: int
     n_obstacle_pairs: int = 0
+    obstacle_force: np.ndarray | None = None
 
 
 def _alive_mask(alive: np.ndarray | None, n: int) -> np.ndarray:
@@ -137,13 +140,24 @@ def repulsive_force(
         d, g = obstacles.distance_and_gradient(pa)
         n_obs = int(np.count_nonzero(d < field.cutoff("obstacle")))
         pot_a += field.potential(d, pair="obstacle").sum(axis=1)
-        force_a -= np.einsum("nm,nmk->nk", field.dpotential(d, pair="obstacle"), g)
+        f_obs_a = -np.einsum("nm,nmk->nk", field.dpotential(d, pair="obstacle"), g)
+        force_a += f_obs_a
+    else:
+        f_obs_a = np.zeros((na, 3))
 
     force = np.zeros((n, 3))
     potential = np.zeros(n)
+    obstacle_force = np.zeros((n, 3))
     force[idx] = force_a
     potential[idx] = pot_a
-    return ForceResult(force=force, potential=potential, n_pairs=n_pairs, n_obstacle_pairs=n_obs)
+    obstacle_force[idx] = f_obs_a
+    return ForceResult(
+        force=force,
+        potential=potential,
+        n_pairs=n_pairs,
+        n_obstacle_pairs=n_obs,
+        obstacle_force=obstacle_force,
+    )
 
 
 def point_potential(

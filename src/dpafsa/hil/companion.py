@@ -294,6 +294,8 @@ class Companion:
         self._t_start: float | None = None
         self._hold_xy: np.ndarray | None = None
         self._yaw_ned = np.zeros(n)
+        self.lost: dict[int, dict[str, Any]] = {}
+        self._phase = "setup"
         try:
             for i, spec in enumerate(cfg.links):
                 tr = open_transport(spec)
@@ -542,6 +544,8 @@ class Companion:
             res = "no COMMAND_ACK" if p.result is None else _RESULT_NAMES.get(p.result, str(p.result))
             recent = [t for w, _, t in ln.statustext if time.monotonic() - w < 3.0]
             why = f"; autopilot says: {recent[-1]!r}" if recent else ""
+            if p.result is None and self.cfg.signing_key is None and ln.codec.counters.signed_unchecked:
+                why += "; the vehicle signs its messages and may drop unsigned commands (--signing-key-file)"
             problems.append(f"{ln.name} refused {what} ({_CMD_NAMES.get(p.command, p.command)}): {res}{why}")
         for text in problems:
             self._event(None, "refused", text)
@@ -573,13 +577,39 @@ class Companion:
             p[ln.idx], v[ln.idx], age[ln.idx] = pe, ve, a
         return p, v, age
 
-    def _mark_lost(self, ln: _Link, reason: str, lost: dict) -> None:
+    def _mark_lost(self, ln: _Link, reason: str) -> None:
         if ln.lost:
             return
         ln.lost = True
         t = None if self._t_start is None or self._clock_s is None else self._clock_s - self._t_start
-        lost[ln.idx] = {"t_s": None if t is None else round(t, 3), "reason": reason}
+        self.lost[ln.idx] = {"t_s": None if t is None else round(t, 3), "phase": self._phase,
+                             "reason": reason}
         self._event(ln, "LOST", reason)
+
+    def _check_health(self, t_tick: float, age: np.ndarray) -> np.ndarray:
+        """Mark vehicles lost (telemetry age, EMERGENCY, disarmed in flight); re-request lost modes.
+
+        Returns the alive mask (N,).  Used once the vehicles are armed.
+        """
+        timeout = self.cfg.telemetry_timeout_s
+        for ln in self.links:
+            if ln.lost:
+                continue
+            if age[ln.idx] > timeout:
+                self._mark_lost(ln, f"telemetry timeout ({age[ln.idx]:.2f} s > {timeout:g} s)")
+            elif ln.system_status in _LOST_STATES:
+                self._mark_lost(ln, f"vehicle reports MAV_STATE {ln.system_status} (emergency)")
+            elif not ln.armed and ln.hb_count:
+                self._mark_lost(ln, "vehicle disarmed in flight")
+            elif (not self._in_offboard(ln) and t_tick >= ln.next_mode_request_t
+                  and (self.autopilot != AUTOPILOT_PX4 or t_tick - ln.stream_since >= 1.2)):
+                # a failsafe took the vehicle out of OFFBOARD/GUIDED: ask again, once a second
+                ln.next_mode_request_t = t_tick + 1.0
+                ln.mode_requests += 1
+                self.counters["mode_recoveries"] += 1
+                self._event(ln, "mode lost", "requesting the offboard mode again")
+                self._command(ln, M.MAV_CMD_DO_SET_MODE, *self._offboard_mode())
+        return np.array([not ln.lost for ln in self.links])
 
     def _send_velocity(self, ln: _Link, v_enu: np.ndarray, t_tick: float) -> None:
         if not np.all(np.isfinite(v_enu)):
@@ -617,9 +647,18 @@ class Companion:
     # ------------------------------------------------------------------ phases
     def _connect(self) -> None:
         self.log(f"companion sysid {self.cfg.sysid}/{self.cfg.compid}: waiting for {self.n} vehicle heartbeats")
-        self._wait(lambda: all(ln.sysid is not None for ln in self.links), self.cfg.connect_timeout_s,
-                   "vehicle heartbeats (" + ", ".join(ln.spec.url() for ln in self.links if ln.sysid is None)
-                   + ")")
+        try:
+            self._wait(lambda: all(ln.sysid is not None for ln in self.links), self.cfg.connect_timeout_s,
+                       "vehicle heartbeats")
+        except FlightAborted as exc:
+            silent = [ln for ln in self.links if ln.sysid is None]
+            hint = ""
+            sig = sum(ln.codec.counters.bad_signature + ln.codec.counters.unsigned_rejected for ln in silent)
+            if sig:
+                hint = f"; {sig} packets had a bad or no signature: check --signing-key-file"
+            elif any(ln.codec.counters.rx_datagrams for ln in silent):
+                hint = "; packets arrived but none was an autopilot heartbeat"
+            raise FlightAborted(f"{exc} from " + ", ".join(ln.spec.url() for ln in silent) + hint) from None
         kinds = {ln.autopilot for ln in self.links}
         for ln in self.links:
             if ln.autopilot not in AUTOPILOT_NAMES:
@@ -674,7 +713,9 @@ class Companion:
 
     def _hold_tick(self, t_tick: float) -> None:
         """Pre-mission stream: hold the current position (zero velocity on the ground)."""
-        p, v, _ = self._state_enu(t_tick)
+        p, v, age = self._state_enu(t_tick)
+        if self._phase == "takeoff":
+            self._check_health(t_tick, age)
         for ln in self._alive_links():
             vel = np.zeros(3)
             if self._hold_xy is not None and p[ln.idx, 2] > 0.5:
@@ -728,7 +769,8 @@ class Companion:
             self._tick_fn = self._hold_tick
         else:
             def climb_tick(t_tick: float) -> None:
-                p, _, _ = self._state_enu(t_tick)
+                p, _, age = self._state_enu(t_tick)
+                self._check_health(t_tick, age)
                 for ln in self._alive_links():
                     err = self._hold_xy[ln.idx] - p[ln.idx]
                     vel = np.array([0.8 * err[0], 0.8 * err[1], np.clip(0.8 * err[2], -climb, climb)])
@@ -736,7 +778,9 @@ class Companion:
             self._tick_fn = climb_tick
 
         def reached() -> bool:
-            for ln in self.links:
+            if not self._alive_links():
+                raise FlightAborted("all vehicles lost during takeoff")
+            for ln in self._alive_links():
                 if ln.lpn_t is None:
                     return False
                 pe = ned_to_enu(ln.p_ned) + ln.origin_enu
@@ -759,7 +803,7 @@ class Companion:
             scratch.step(k * self.dt, p, np.zeros_like(p), np.ones(self.n, dtype=bool))
         self._event(None, "controller ready", f"warm-up {1e3 * (time.perf_counter() - t0):.0f} ms")
 
-    def _mission(self, lost: dict) -> tuple[dict[str, list], list[float], list[float]]:
+    def _mission(self) -> tuple[dict[str, list], list[float], list[float]]:
         from dpafsa.control.controller import FormationController
 
         prob = self.problem
@@ -772,30 +816,12 @@ class Companion:
         done = {"flag": False}
         last_tick = {"t": None}
         t_end = prob.t_end_s
-        timeout = self.cfg.telemetry_timeout_s
 
         def mission_tick(t_tick: float) -> None:
             w0 = time.perf_counter()
             t = t_tick - self._t_start
             p, v, age = self._state_enu(t_tick)
-            for ln in self.links:
-                if ln.lost:
-                    continue
-                if age[ln.idx] > timeout:
-                    self._mark_lost(ln, f"telemetry timeout ({age[ln.idx]:.2f} s > {timeout:g} s)", lost)
-                elif ln.system_status in _LOST_STATES:
-                    self._mark_lost(ln, f"vehicle reports state {ln.system_status} (emergency)", lost)
-                elif not ln.armed and ln.hb_count:
-                    self._mark_lost(ln, "vehicle disarmed in flight", lost)
-                elif (not self._in_offboard(ln) and t_tick >= ln.next_mode_request_t
-                      and (self.autopilot != AUTOPILOT_PX4 or t_tick - ln.stream_since >= 1.2)):
-                    # failsafe took the vehicle out of OFFBOARD/GUIDED: ask again, once a second
-                    ln.next_mode_request_t = t_tick + 1.0
-                    ln.mode_requests += 1
-                    self.counters["mode_recoveries"] += 1
-                    self._event(ln, "mode lost", "requesting the offboard mode again")
-                    self._command(ln, M.MAV_CMD_DO_SET_MODE, *self._offboard_mode())
-            alive = np.array([not ln.lost for ln in self.links])
+            alive = self._check_health(t_tick, age)
             if not alive.any():
                 done["flag"] = True
                 return
@@ -838,7 +864,7 @@ class Companion:
             self._pump(0.002)
             if time.monotonic() - self._clock_wall > self.cfg.all_lost_wall_s:
                 for ln in self._alive_links():
-                    self._mark_lost(ln, f"no telemetry for {self.cfg.all_lost_wall_s:g} s (wall)", lost)
+                    self._mark_lost(ln, f"no telemetry for {self.cfg.all_lost_wall_s:g} s (wall)")
                 break
             if self.cfg.max_wall_s is not None and time.monotonic() - self._wall0 > self.cfg.max_wall_s:
                 self._event(None, "wall-time limit", f"{self.cfg.max_wall_s:g} s")
@@ -876,7 +902,7 @@ class Companion:
     def fly(self) -> FlightResult:
         """Run the whole sequence; never raises for flight problems (see ``status``)."""
         self._wall0 = time.monotonic()
-        lost: dict[int, dict[str, Any]] = {}
+        lost = self.lost
         rec = None
         alloc_times: list[float] = []
         cycle: list[float] = []
@@ -888,8 +914,10 @@ class Companion:
             self._configure()
             self._start_stream_and_mode()
             self._arm()
+            self._phase = "takeoff"
             self._takeoff()
-            rec, alloc_times, cycle = self._mission(lost)
+            self._phase = "mission"
+            rec, alloc_times, cycle = self._mission()
             end_problems = self._end()
         except FlightAborted as exc:
             status, message = Status.FAILED, str(exc)

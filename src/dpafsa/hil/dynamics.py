@@ -107,6 +107,7 @@ class PointMassDynamics:
             v_new[ground, 2] = np.maximum(v_new[ground, 2], 0.0)
             still = ground & (off | (v_cmd[:, 2] <= 0.0))
             v_new[still] = 0.0
+            p_new[still, :2] = self.p[still, :2]  # landed: no sliding
         self.a = (v_new - v) * (1.0 / h_s)
         self.v, self.p = v_new, p_new
         self.t += h_s

@@ -141,6 +141,7 @@ class LinkCounters:
     unexpected_sysid: int = 0
     wrong_target: int = 0
     ignored: int = 0  # valid messages this side has no use for
+    signed_unchecked: int = 0  # signed messages accepted without a key (signing is off here)
     tx_datagrams: int = 0
     tx_messages: int = 0
     tx_bytes: int = 0
@@ -318,7 +319,10 @@ class MavCodec:
             if msg.get_msgId() < 0:  # MAVLink_unknown / bad data
                 c.unknown_msgid += 1
                 continue
-            if self._key is not None:
+            if self._key is None:
+                if frame[0] == _V2 and frame[2] & _SIGNED:
+                    c.signed_unchecked += 1
+            else:
                 hdr = msg.get_header()
                 reason = self._check_signature(frame, hdr.srcSystem, hdr.srcComponent)
                 if reason is not None:

@@ -836,6 +836,26 @@ class VehicleSimulator:
                         nxt = d
         return nxt
 
+    def schedule_failure(self, vehicle: int, t_s: float | None = None) -> None:
+        """Make ``vehicle`` fail at vehicle time ``t_s`` (default: now); callable while running."""
+        if not (0 <= vehicle < self.n):
+            raise ValueError(f"vehicle must be in 0..{self.n - 1}, got {vehicle}")
+        self._fail_pending[vehicle] = self.t if t_s is None else float(t_s)
+
+    def schedule_link_drop(self, vehicle: int, t_s: float | None = None, restore_s: float | None = None) -> None:
+        """Take ``vehicle``'s link down at ``t_s`` (default: now) until ``restore_s`` (None: for good)."""
+        if not (0 <= vehicle < self.n):
+            raise ValueError(f"vehicle must be in 0..{self.n - 1}, got {vehicle}")
+        veh = self.vehicles[vehicle]
+        t0 = self.t if t_s is None else float(t_s)
+        for attr in ("out_ch", "in_ch"):
+            ch = getattr(veh, attr)
+            if ch is None:
+                spec = FaultSpec(drop_at_s=t0, restore_at_s=restore_s)
+                setattr(veh, attr, FaultyChannel(spec, self.noise_rng.spawn(1)[0]))
+            else:
+                ch.spec = ch.spec.with_updates(drop_at_s=t0, restore_at_s=restore_s)
+
     def stop(self) -> None:
         """Ask :meth:`run` to return (safe from a signal handler)."""
         self._stop = True

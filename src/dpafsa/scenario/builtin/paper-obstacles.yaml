@@ -28,14 +28,14 @@
 #   cylinders[1]    cylinder  axis (66, 96),  r 6, z 0..80 = p0(22)+c1   1 (22), 7 (32)
 #   boxes[0]        box       [130,140]x[70,80]x[0,60]  = p0(35)+c4   4 (35)
 #   --- cluster 2, t = 60-80 s ---
-#   boxes[1]        box/wall  [200,250]x[176,184]x[0,70] (50 m wall, 8 m thick, across lanes -21.2 and -42.4)
-#                                                                    3 (60), 4 (70), 5 (70)
+#   boxes[1]        box       [234,246]x[174,186]x[0,60] = p0(70)+c4   4 (70)
+#   cylinders[4]    cylinder  axis (210, 180), r 6, z 0..80 = p0(60)+c3   3 (60), 5 (70)
 #   cylinders[2]    cylinder  axis (210, 210), r 6, z 0..80 = p0(60)+c2   2 (60), 6 (80)
 #   spheres[2]      sphere    c (186, 216, 40), r 6     = p0(62)+c1   1 (62), 7 (72)
 #   cylinders[3]    cylinder  axis (186, 246), r 7, z 0..80 = p0(72)+c8   8 (72)
 #
 # Cluster 1 (t = 20-40 s) blocks slots 1-7, cluster 2 (t = 60-80 s) all eight.
-# Cylinders (z 0..80 m) and the wall (up to 70 m) span the flight altitude of
+# Cylinders (z 0..80 m) and boxes (up to 60 m) span the flight altitude of
 # 40 m, so they must be passed sideways; the spheres (centred at 40 m) can be
 # passed sideways, over or under.
 
@@ -114,9 +114,10 @@ obstacles:                       # not in the paper; our layout (table above)
     - {centre_m: [66, 96], radius_m: 6, z_min_m: 0, z_max_m: 80}     # slots 1 @22 s, 7 @32 s
     - {centre_m: [210, 210], radius_m: 6, z_min_m: 0, z_max_m: 80}   # slots 2 @60 s, 6 @80 s
     - {centre_m: [186, 246], radius_m: 7, z_min_m: 0, z_max_m: 80}   # slot 8 @72 s
+    - {centre_m: [210, 180], radius_m: 6, z_min_m: 0, z_max_m: 80}   # slots 3 @60 s, 5 @70 s
   boxes:
     - {min_m: [130, 70, 0], max_m: [140, 80, 60]}     # slot 4 @35 s
-    - {min_m: [200, 176, 0], max_m: [250, 184, 70]}   # wall: slots 3 @60 s, 4 and 5 @70 s
+    - {min_m: [234, 174, 0], max_m: [246, 186, 60]}   # slot 4 @70 s
 
 sim:
   dt_s: 0.02                     # not in the paper; our default (as paper-open)
