@@ -115,6 +115,7 @@ def test_folder_layout_and_derived_files(reference):
     )
     rec = json.loads(files["trials/static/trial-0002.json"].read_text())
     assert rec["schema"] == "dpafsa.trial/1" and rec["method"] == "static" and rec["trial"] == 2
+    assert rec["code"] == manifest["code"] and len(manifest["code"]["source_sha256"]) == 64
     curve = rec["error_curve"]
     assert len(curve["t_s"]) == len(curve["E_m"]) == 17 and curve["t_s"][1] == pytest.approx(0.5)
     assert set(SUMMARY_KEYS) <= set(rec["metrics"]) and "timing" in rec
@@ -169,11 +170,8 @@ def test_trial_reruns_alone_with_dpafsa_run(reference, tmp_path):
     k, method = 2, "dpaf-sa"
     rec = json.loads((reference / "trials" / method / f"trial-{k:04d}.json").read_text())
     want = deterministic_view(rec)
-    doc_keys = [
-        key
-        for key in want
-        if key not in ("schema", "seed_sequence", "initial_positions_m", "error_curve")
-    ]
+    extra = ("schema", "seed_sequence", "code", "initial_positions_m", "error_curve")
+    doc_keys = [key for key in want if key not in extra]
 
     cfg = load_scenario(SCENARIO, overrides=[*OVERRIDES, f"run.method={method}", f"run.trial={k}"])
     doc = deterministic_view(run_config(cfg).metrics_document())
@@ -237,6 +235,36 @@ def test_executor_yields_ids_and_reports_failures(kind, pool):
         list(ex.map_unordered(_boom, ((f"t{i}", i) for i in range(6))))
     # the pool is still usable after a failed task
     assert dict(ex.map_unordered(_boom, [("a", 2)])) == {"a": 4}
+
+
+class _OtherInstallExecutor(SerialExecutor):
+    """Pretends the trials ran on a worker with another numpy (a mismatched Dask worker)."""
+
+    def map_unordered(self, fn, tasks):
+        for task_id, rec in super().map_unordered(fn, tasks):
+            yield task_id, {**rec, "code": {**rec["code"], "numpy": "0.0", "sha256": "x"}}
+
+
+def test_trials_from_other_code_are_refused(reference, tmp_path):
+    out = tmp_path / "cmp"
+    with pytest.raises(TaskError, match=r"other numerical code than this machine \(numpy 0\.0 vs"):
+        run_compare(
+            SCENARIO,
+            out=out,
+            methods=["static"],
+            trials=1,
+            overrides=OVERRIDES,
+            executor=_OtherInstallExecutor(),
+        )
+    assert not _trial_files(out)
+
+    other = tmp_path / "other"
+    shutil.copytree(reference, other)
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["code"]["source_sha256"] = "0" * 64
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    res = _invoke(*_compare_args(other))
+    assert res.exit_code == 2 and "(dpafsa code or library versions differ)" in res.output
 
 
 def test_experiments_import_stays_light():

@@ -116,8 +116,8 @@ def test_px4_profile_rules() -> None:
             # OFFBOARD without a setpoint stream is refused (and said why)
             ack = cl.command(1, M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
             assert ack.result == M.MAV_RESULT_DENIED
-            txt = cl.wait_for("STATUSTEXT")
-            assert b"Offboard refused" in txt.text or "Offboard refused" in str(txt.text)
+            texts = [m.text for m in cl.msgs if m.get_type() == "STATUSTEXT"]  # sent before the ack
+            assert any("Offboard refused" in (t.decode() if isinstance(t, bytes) else t) for t in texts)
             # > 1 s of setpoints at > 2 Hz: accepted, armed, climbing
             _stream(cl, sim, (0.0, 0.0, 0.0), 1.2)
             assert cl.command(1, M.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == M.MAV_RESULT_ACCEPTED
@@ -205,15 +205,19 @@ def test_vehicle_clock_runs_at_speed() -> None:
     cl = RawClient(base)
     try:
         with SimThread(_cfg("px4", base)):
-            a = cl.wait_for("LOCAL_POSITION_NED")
-            w0 = time.monotonic()
-            time.sleep(0.5)
-            cl.msgs.clear()
-            b = cl.wait_for("LOCAL_POSITION_NED")
-            wall = time.monotonic() - w0
+            cl.wait_for("LOCAL_POSITION_NED")
+
+            def latest_ms() -> int:
+                while cl.poll(0.0):  # drain what queued up
+                    pass
+                return max(m.time_boot_ms for m in cl.msgs if m.get_type() == "LOCAL_POSITION_NED")
+
+            a, w0 = latest_ms(), time.monotonic()
+            time.sleep(1.0)
+            b, wall = latest_ms(), time.monotonic() - w0
     finally:
         cl.close()
-    ratio = (b.time_boot_ms - a.time_boot_ms) * 1e-3 / wall
+    ratio = (b - a) * 1e-3 / wall
     assert 2.5 < ratio < 4.6  # speed 4 (slower, never faster, if the host is busy)
 
 

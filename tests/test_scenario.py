@@ -101,20 +101,18 @@ def test_paper_obstacles_shares_the_paper_open_choices():
     assert {k: v for k, v in a["vehicles"].items() if k != "initial_positions_m"} == {
         k: v for k, v in b["vehicles"].items() if k != "initial_positions_m"
     }
-    assert a["sim"]["dt_s"] == b["sim"]["dt_s"] and b["sim"]["t_end_s"] == 100.0
+    assert a["sim"]["dt_s"] == b["sim"]["dt_s"] and b["sim"]["t_end_s"] == 120.0
 
 
 # the table in paper-obstacles.yaml: obstacle column path -> {paper slot number: time [s]}
+# obstacle -> {slot it blocks (paper numbering): time of closest approach [s]}, as in the YAML table
 OBSTACLE_TABLE = {
-    "obstacles.spheres[0]": {1: 28, 7: 38},
-    "obstacles.spheres[1]": {2: 20, 6: 40},
-    "obstacles.spheres[2]": {1: 62, 7: 72},
-    "obstacles.cylinders[0]": {3: 25, 5: 35},
-    "obstacles.cylinders[1]": {1: 22, 7: 32},
-    "obstacles.cylinders[2]": {2: 60, 6: 80},
-    "obstacles.cylinders[3]": {8: 72},
-    "obstacles.boxes[0]": {4: 35},
-    "obstacles.boxes[1]": {3: 60, 4: 70, 5: 70},
+    "obstacles.cylinders[0]": {2: 20, 6: 40},
+    "obstacles.spheres[0]": {4: 30},
+    "obstacles.boxes[0]": {8: 35},
+    "obstacles.spheres[1]": {2: 60, 6: 80},
+    "obstacles.cylinders[1]": {1: 65, 7: 75},
+    "obstacles.boxes[1]": {3: 70, 5: 80},
 }
 
 
@@ -123,20 +121,20 @@ def test_paper_obstacles_geometry_matches_its_table():
     prob = build_problem(cfg)
     t = np.arange(0.0, cfg.sim.t_end_s + 1e-9, 0.05)
     lead = np.stack([prob.leader.state(x)[0] for x in t])
-    found: dict[str, dict[int, float]] = {}
+    blocked: dict[str, dict[int, float]] = {}
     for j, c in enumerate(prob.slots):
         d = prob.obstacles.distance(lead + c)  # (T, M)
         for col in range(d.shape[1]):
-            if d[:, col].min() < cfg.field.influence_obs_m:
+            if d[:, col].min() < 0:  # the slot path passes through the obstacle
                 path = cfg.obstacles.column_path(col)
-                # the slot passes through the obstacle (is blocked), not past it
-                assert d[:, col].min() < 0, (path, j + 1)
-                found.setdefault(path, {})[j + 1] = float(t[np.argmin(d[:, col])])
-    assert set(found) == set(OBSTACLE_TABLE)
+                blocked.setdefault(path, {})[j + 1] = float(t[np.argmin(d[:, col])])
+            else:  # any other slot keeps well clear of its surface
+                assert d[:, col].min() > 8.0, (cfg.obstacles.column_path(col), j + 1)
+    assert set(blocked) == set(OBSTACLE_TABLE)
     for path, slots in OBSTACLE_TABLE.items():
-        assert set(found[path]) == set(slots), path
+        assert set(blocked[path]) == set(slots), path
         for slot, t_hit in slots.items():
-            assert abs(found[path][slot] - t_hit) <= 1.0, (path, slot, found[path][slot])
+            assert abs(blocked[path][slot] - t_hit) <= 1.0, (path, slot, blocked[path][slot])
     times = [x for s in OBSTACLE_TABLE.values() for x in s.values()]
     assert all(20 <= x <= 40 or 60 <= x <= 80 for x in times)
     kinds = set(prob.obstacles.kinds())

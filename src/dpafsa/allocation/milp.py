@@ -103,6 +103,7 @@ __all__ = ["MilpAllocator", "MilpParams", "MilpPlan", "plan"]
 
 _SEPARATION_PAIRS = ("near", "all", "none")
 _TERMINAL = ("soft", "hard")
+_COLLISION_CHECK = ("points", "segments")
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,7 @@ class MilpParams:
     speed_polygon_sides: int = 8
     vertical_share: float = 0.5
     terminal: str = "soft"
+    collision_check: str = "points"
     w_assign: float = 1.0
     w_terminal: float = 1.0
     w_terminal_velocity: float = 0.1
@@ -172,6 +174,10 @@ class MilpParams:
             raise ValueError(
                 f"separation_pairs: must be one of {_SEPARATION_PAIRS}, "
                 f"got {self.separation_pairs!r}"
+            )
+        if self.collision_check not in _COLLISION_CHECK:
+            raise ValueError(
+                f"collision_check: must be one of {_COLLISION_CHECK}, got {self.collision_check!r}"
             )
         if self.terminal not in _TERMINAL:
             raise ValueError(f"terminal: must be one of {_TERMINAL}, got {self.terminal!r}")
@@ -616,11 +622,20 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     skipped: list[tuple[str, int, int]] = []
     blocked: list[str] = []  # disjunctions the reachable bounds already prove unsatisfiable
     if len(ctx.box_lo):
-        sk, why = _obstacle_disjunctions(rows, binaries, idx_p, p_lo, p_hi, ctx, margin)
+        sk, why = _obstacle_disjunctions(
+            rows, binaries, idx_p, p_lo, p_hi, ctx, margin, prm.collision_check == "segments"
+        )
         skipped, blocked = skipped + sk, blocked + why
     if prm.separation_pairs != "none" and n > 1:
         sk, why = _separation_disjunctions(
-            rows, binaries, idx_p, p_lo, p_hi, sep, screen=prm.separation_pairs == "near"
+            rows,
+            binaries,
+            idx_p,
+            p_lo,
+            p_hi,
+            sep,
+            screen=prm.separation_pairs == "near",
+            segments=prm.collision_check == "segments",
         )
         skipped, blocked = skipped + sk, blocked + why
 
@@ -681,20 +696,35 @@ def _add_disjunctions(
 ) -> np.ndarray:
     """Add "at least one face" disjunctions; return those with no possible face.
 
-    Face f of disjunction d reads ``sum_t signs[d, f, t] * x[cols[d, f, t]] <= rhs[d, f]``;
-    where ``keep[d, f]`` it gets a binary b (``... + M b <= rhs + M``), and
-    ``sum_f b >= 1``.  A disjunction without any kept face cannot be satisfied.
+    Face f of disjunction d holds when, for every end e (one sample, or both ends
+    of a segment), ``sum_t signs[d, f, e, t] * x[cols[d, f, e, t]] <= rhs[d, f, e]``.
+    Where ``keep[d, f]`` the face gets one binary b shared by its ends
+    (``... + M b <= rhs + M``), and ``sum_f b >= 1``.
     """
     d_idx, f_idx = np.nonzero(keep)  # row-major: faces of one disjunction are contiguous
     if len(d_idx):
         b = binaries.take(len(d_idx))
-        big = binaries.m(tight_m[d_idx, f_idx])
-        face_cols = np.concatenate([cols[d_idx, f_idx], b[:, None]], axis=1)
-        face_vals = np.concatenate([signs[d_idx, f_idx], big[:, None]], axis=1)
-        rows.dense(face_cols, face_vals, -np.inf, rhs[d_idx, f_idx] + big)
+        n_end = cols.shape[2]
+        big = binaries.m(tight_m[d_idx, f_idx])  # (B, E)
+        face_cols = np.concatenate(
+            [cols[d_idx, f_idx], np.broadcast_to(b[:, None, None], (len(b), n_end, 1))], axis=-1
+        )
+        face_vals = np.concatenate([signs[d_idx, f_idx], big[..., None]], axis=-1)
+        t = face_cols.shape[-1]
+        rows.dense(
+            face_cols.reshape(-1, t),
+            face_vals.reshape(-1, t),
+            -np.inf,
+            (rhs[d_idx, f_idx] + big).ravel(),
+        )
         _, local = np.unique(d_idx, return_inverse=True)
         rows.coo(local, b, 1.0, 1.0, np.inf)
     return np.nonzero(~np.any(keep, axis=1))[0]
+
+
+def _ends(k_first: np.ndarray, segments: bool) -> np.ndarray:
+    """Sample indices checked by each collision disjunction: (D, 1) points or (D, 2) segments."""
+    return np.stack([k_first, k_first + 1], axis=1) if segments else (k_first + 1)[:, None]
 
 
 def _obstacle_disjunctions(
@@ -705,24 +735,35 @@ def _obstacle_disjunctions(
     p_hi: np.ndarray,
     ctx: _Ctx,
     margin: float,
+    segments: bool,
 ) -> tuple[list[tuple[str, int, int]], list[str]]:
     lo, hi = ctx.box_lo - margin, ctx.box_hi + margin  # (M, 3)
     inside0 = np.all((ctx.p[:, None] > lo[None]) & (ctx.p[:, None] < hi[None]), axis=-1)  # (N, M)
-    # faces per (k, i, m): axis a low side (p_a <= lo_a) then high side (p_a >= hi_a)
-    plo, phi = p_lo[1:, :, None, :], p_hi[1:, :, None, :]  # (H, N, 1, 3)
-    always = np.concatenate([phi <= lo, plo >= hi], axis=-1)  # (H, N, M, 6)
-    possible = np.concatenate([plo <= lo, phi >= hi], axis=-1)
+    h = p_lo.shape[0] - 1
+    # one disjunction per (k, i, m); ends: sample k+1, or samples k and k+1 (segment)
+    ends = _ends(np.arange(h), segments)  # (H, E)
+    plo, phi = p_lo[ends][:, :, :, None, :], p_hi[ends][:, :, :, None, :]  # (H, E, N, 1, 3)
+    # faces: axis a low side (p_a <= lo_a), then high side (p_a >= hi_a); all ends must hold
+    always = np.all(np.concatenate([phi <= lo, plo >= hi], axis=-1), axis=1)  # (H, N, M, 6)
+    possible = np.all(np.concatenate([plo <= lo, phi >= hi], axis=-1), axis=1)
     need = ~np.any(always, axis=-1) & ~inside0[None]
     kk, ii, mm = np.nonzero(need)
+    kend = ends[kk]  # (D, E)
     axis = np.tile(np.arange(3), 2)
-    cols = idx_p[1:][kk, ii][:, axis][..., None]  # (D, 6, 1)
-    signs = np.broadcast_to(np.repeat([1.0, -1.0], 3), (len(kk), 6))[..., None]
-    rhs = np.concatenate([lo[mm], -hi[mm]], axis=-1)
-    tight = np.concatenate([p_hi[1:][kk, ii] - lo[mm], hi[mm] - p_lo[1:][kk, ii]], axis=-1)
+    cols = idx_p[kend, ii[:, None]][:, None, :, :].repeat(6, axis=1)  # (D, 6, E, 3)
+    cols = np.take_along_axis(cols, axis[None, :, None, None], axis=-1)  # (D, 6, E, 1)
+    e = kend.shape[1]
+    signs = np.broadcast_to(np.repeat([1.0, -1.0], 3)[None, :, None, None], (len(kk), 6, e, 1))
+    rhs = np.broadcast_to(np.concatenate([lo[mm], -hi[mm]], axis=-1)[:, :, None], (len(kk), 6, e))
+    up, dn = p_hi[kend, ii[:, None]], p_lo[kend, ii[:, None]]  # (D, E, 3)
+    tight = np.concatenate([up - lo[mm][:, None], hi[mm][:, None] - dn], axis=-1).transpose(
+        0, 2, 1
+    )  # (D, 6, E)
     blocked = _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, ii, mm])
     skipped = [("obstacle", int(i), int(m)) for i, m in zip(*np.nonzero(inside0), strict=True)]
+    what = "segment" if segments else "step"
     why = [
-        f"vehicle {ii[d]} cannot stay out of inflated obstacle box {mm[d]} at step {kk[d] + 1}"
+        f"vehicle {ii[d]} cannot stay out of inflated obstacle box {mm[d]} at {what} {kk[d] + 1}"
         for d in blocked
     ]
     return skipped, why
@@ -737,34 +778,42 @@ def _separation_disjunctions(
     sep: float,
     *,
     screen: bool,
+    segments: bool,
 ) -> tuple[list[tuple[str, int, int]], list[str]]:
-    n = idx_p.shape[1]
+    h, n = p_lo.shape[0] - 1, p_lo.shape[1]
     ia, ib = np.triu_indices(n, 1)
     p0 = p_lo[0]
     close0 = np.max(np.abs(p0[ia] - p0[ib]), axis=-1) < sep  # (P,)
-    # bounds of D = p_i - p_l per (k, pair, axis)
-    d_lo = p_lo[1:, ia] - p_hi[1:, ib]
-    d_hi = p_hi[1:, ia] - p_lo[1:, ib]
-    always = np.concatenate([d_lo >= sep, d_hi <= -sep], axis=-1)  # (H, P, 6)
-    possible = np.concatenate([d_hi >= sep, d_lo <= -sep], axis=-1)
+    ends = _ends(np.arange(h), segments)  # (H, E)
+    # bounds of D = p_i - p_l per (k, end, pair, axis)
+    d_lo = p_lo[ends][:, :, ia] - p_hi[ends][:, :, ib]
+    d_hi = p_hi[ends][:, :, ia] - p_lo[ends][:, :, ib]
+    # faces: +a (D_a >= sep), then -a (D_a <= -sep); all ends must hold
+    always = np.all(np.concatenate([d_lo >= sep, d_hi <= -sep], axis=-1), axis=1)  # (H, P, 6)
+    possible = np.all(np.concatenate([d_hi >= sep, d_lo <= -sep], axis=-1), axis=1)
     need = ~close0[None] & ~np.any(always, axis=-1)
     if not screen:  # cross-check mode: every pair and step, every face a binary
         need = np.broadcast_to(~close0[None], need.shape)
         possible = possible | always
     kk, pp = np.nonzero(need)
+    kend = ends[kk]  # (D, E)
+    e = kend.shape[1]
     axis = np.tile(np.arange(3), 2)
-    k1 = kk + 1
-    ci, cl = idx_p[k1, ia[pp]][:, axis], idx_p[k1, ib[pp]][:, axis]  # (D, 6)
-    cols = np.stack([ci, cl], axis=-1)
-    # face +a: -(p_i - p_l)_a <= -sep; face -a: (p_i - p_l)_a <= -sep
-    s = np.repeat([-1.0, 1.0], 3)[None, :, None] * np.array([1.0, -1.0])
-    signs = np.broadcast_to(s, (len(kk), 6, 2))
-    rhs = np.full((len(kk), 6), -sep)
-    tight = np.concatenate([sep - d_lo[kk, pp], sep + d_hi[kk, pp]], axis=-1)
+    ci = idx_p[kend, ia[pp][:, None]][:, :, axis].transpose(0, 2, 1)  # (D, 6, E)
+    cl = idx_p[kend, ib[pp][:, None]][:, :, axis].transpose(0, 2, 1)
+    cols = np.stack([ci, cl], axis=-1)  # (D, 6, E, 2)
+    # face +a: -(p_i - p_l)_a <= -sep;  face -a: (p_i - p_l)_a <= -sep
+    sgn = np.repeat([-1.0, 1.0], 3)[:, None] * np.array([1.0, -1.0])  # (6, 2)
+    signs = np.broadcast_to(sgn[None, :, None, :], (len(kk), 6, e, 2))
+    rhs = np.full((len(kk), 6, e), -sep)
+    dl = d_lo.transpose(0, 2, 1, 3)[kk, pp]  # (D, E, 3)
+    dh = d_hi.transpose(0, 2, 1, 3)[kk, pp]
+    tight = np.concatenate([sep - dl, sep + dh], axis=-1).transpose(0, 2, 1)  # (D, 6, E)
     blocked = _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, pp])
     skipped = [("separation", int(ia[q]), int(ib[q])) for q in np.nonzero(close0)[0]]
+    what = "segment" if segments else "step"
     why = [
-        f"vehicles {ia[pp[d]]} and {ib[pp[d]]} cannot keep {sep} m apart at step {kk[d] + 1}"
+        f"vehicles {ia[pp[d]]} and {ib[pp[d]]} cannot keep {sep} m apart at {what} {kk[d] + 1}"
         for d in blocked
     ]
     return skipped, why

@@ -8,11 +8,11 @@ For every vehicle i with formation error x_i = p_i - p_0 - c_i:
 
 1. Stall detection.  Let w_i be the position terms of Eq. 8 (the pull towards
    the formation) and g_i = w_i/|w_i|.  i is *stalled* when |x_i| >
-   ``stall_error_m`` (far from its slot), (v_i - v_0) . g_i <
-   ``stall_speed_mps`` (it does not move the way the formation pulls it: it
-   hovers at a local minimum, or falls behind a moving formation) and
-   F_i . g_i < 0 for the obstacle force F_i (an obstacle pushes against the
-   pull, so the field is what holds it).  A stall timer accumulates while this holds, else resets to 0.
+   ``stall_error_m`` (far from its slot), |v_i| < ``stall_speed_mps`` (it
+   hovers: obstacles are static, so a vehicle that slides around one keeps
+   moving, one held at a local minimum does not, whether or not the formation
+   flies on) and F_i . g_i < 0 for the obstacle force F_i (an obstacle pushes
+   against the pull, so the field is what holds it).  A stall timer accumulates while this holds, else resets to 0.
 2. Proposal.  When the timer reaches ``stall_time_s`` the vehicle proposes an
    escape direction d = normalise(n + beta (-g_i)): n is a uniformly random
    unit vector orthogonal to g_i (the direction of the pull), beta ~
@@ -30,15 +30,15 @@ For every vehicle i with formation error x_i = p_i - p_0 - c_i:
    On rejection the next proposal comes ``retry_s`` later.
 4. Jump.  While an escape is active, the offset vehicle i tracks in Eq. 8 is
    c_i + delta_i with delta_i = p_i + ``lookahead_m`` d_i - p_0 - c_i, i.e. a
-   sub-goal that stays ``lookahead_m`` ahead of the vehicle along d_i (d_i
-   re-projected orthogonal to the current pull direction each step).  The
+   sub-goal that stays ``lookahead_m`` ahead of the vehicle along d_i (where
+   d_i points into an obstacle, i.e. against the obstacle force, its component
+   along that force is removed, so the vehicle slides along the surface).  The
    repulsion keeps the vehicle off the obstacle while the sub-goal drags it
    along; this is the jump of the SA state expressed as a control input.
 5. End.  The escape ends when the straight segment from p_i to its slot is
    clear (all 16 sample points farther than ``clearance_m`` from every
-   obstacle surface), when no obstacle pushes against the pull any more
-   (F_i . g_i >= 0, checked from ``stall_time_s`` after the jump on), or when
-   |x_i| <= ``stall_error_m``; then delta_i = 0 and Eq. 8 takes over.  After ``hold_time_s`` without a clear line, a new direction is
+   obstacle surface) or |x_i| <= ``stall_error_m``; then delta_i = 0 and
+   Eq. 8 takes over.  After ``hold_time_s`` without a clear line, a new direction is
    proposed at once (and every ``retry_s`` until one is accepted), so the
    vehicle is not pulled straight back into the basin it left.
 """
@@ -55,7 +55,7 @@ class EscapeParams:
     """Parameters of the local-minimum escape (see the module docstring)."""
 
     stall_error_m: float = 2.0
-    stall_speed_mps: float = 0.3
+    stall_speed_mps: float = 0.5
     stall_time_s: float = 2.0
     lookahead_m: float = 10.0
     backward_bias: float = 0.3
@@ -132,11 +132,9 @@ class EscapeState:
         pull_n = np.linalg.norm(pull, axis=1)
         gdir = pull / np.maximum(pull_n, 1e-12)[:, None]
         opposed = np.einsum("ij,ij->i", obstacle_force, gdir) < 0.0
-        # end escapes: slot in sight, obstacle no longer in the way, slot reached, vehicle lost
+        # end escapes: slot in sight, slot reached, or vehicle lost
         for i in np.flatnonzero(self.active):
             clear = line_clear is None or line_clear(p[i], goal[i])
-            if not opposed[i] and t_s - self.active_since_s[i] >= prm.stall_time_s:
-                clear = True
             if not alive[i] or err[i] <= prm.stall_error_m or clear:
                 self.active[i] = False
                 self.pending[i] = False
@@ -144,13 +142,13 @@ class EscapeState:
                 self.active[i] = False
                 self.pending[i] = True  # still blocked: propose again at once
         self.pending &= alive & (err > prm.stall_error_m)
-        along = np.einsum("ij,ij->i", v - leader_v, gdir)
+        speed = np.linalg.norm(v, axis=1)
         stalled = (
             alive
             & ~self.active
             & (err > prm.stall_error_m)
             & (pull_n > 0)
-            & (along < prm.stall_speed_mps)
+            & (speed < prm.stall_speed_mps)
             & opposed
         )
         self.timer_s = np.where(stalled, self.timer_s + dt_s, 0.0)
@@ -181,9 +179,11 @@ class EscapeState:
                 self.n_rejected += 1
         delta = np.zeros_like(p)
         for i in np.flatnonzero(self.active):
-            g = gdir[i] if pull_n[i] > 0 else -x[i] / max(err[i], 1e-12)
             d = self.direction[i]
-            # keep the drag orthogonal to the current slot direction (the slot may move)
-            d = _orthogonal_unit(d, g) if abs(d.dot(g)) < 0.999 else d
+            f = obstacle_force[i]
+            fn = np.linalg.norm(f)
+            if fn > 0 and d.dot(f) < 0:
+                # slide along the obstacle instead of pushing into it
+                d = _orthogonal_unit(d, f / fn)
             delta[i] = p[i] + prm.lookahead_m * d - goal[i]
         return delta

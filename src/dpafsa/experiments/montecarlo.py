@@ -18,7 +18,7 @@ Results folder (``--out DIR``)
 
     manifest.json            {"schema": "dpafsa.compare/1", "kind": "compare", "scenario",
                               "scenario_sha256" (of scenario.yaml), "methods", "field",
-                              "trials", "seed", "version"}
+                              "trials", "seed", "version", "code": code_fingerprint()}
     scenario.yaml            the resolved scenario (run.seed = seed, run.trial = null)
     trials/<method>/trial-<k:04d>.json
                              one finished trial: the metrics document of
@@ -26,6 +26,7 @@ Results folder (``--out DIR``)
                              seed, trial, version, status, sim_status, sim_message, metrics,
                              allocator_status_counts, escape, timing) plus "schema":
                              "dpafsa.trial/1", "seed_sequence": {"entropy", "spawn_key"},
+                             "code" (code_fingerprint() of the process that ran it),
                              "initial_positions_m" (N x 3) and "error_curve":
                              {"t_s": [...], "E_m": [...]} (E(t) every ~0.5 s; null where
                              no vehicle is alive)
@@ -46,9 +47,17 @@ for every pair in ``--methods`` order (the first method is ``a`` against
 all later ones).
 
 Resume: an existing folder must hold a manifest of this schema and kind with
-the same scenario, methods, seed and field (the trial count may grow); its
+the same scenario, methods, seed, field and code fingerprint (the trial
+count may grow); its
 trial files must all be readable and consistent; then only the missing
 trials run.  Stale temporary files of a killed run are removed.
+
+Code fingerprint: bit-identical results need identical numerical code, so
+every trial records :func:`code_fingerprint` (a hash of the dpafsa sources
+that compute numbers, plus the Python, numpy, scipy and numba versions).  A
+trial computed by a worker whose fingerprint differs from this process's
+stops the run (a Dask worker with another install), and a folder written by
+other code is not resumed.
 
 This module imports neither dask nor matplotlib at import time.
 """
@@ -56,10 +65,12 @@ This module imports neither dask nor matplotlib at import time.
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import io
 import json
 import os
+import platform
 import re
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -71,7 +82,7 @@ from typing import Any
 import numpy as np
 
 from dpafsa import __version__
-from dpafsa.experiments.executors import Executor, SerialExecutor
+from dpafsa.experiments.executors import Executor, SerialExecutor, TaskError
 from dpafsa.experiments.run_folder import write_json
 from dpafsa.experiments.stats import DESCRIBE_KEYS, PAIRED_KEYS, describe, paired_comparison
 from dpafsa.metrics import SUMMARY_KEYS
@@ -138,6 +149,7 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
         "schema": TRIAL_SCHEMA,
         **doc,
         "seed_sequence": {"entropy": int(task.seed), "spawn_key": [int(task.trial)]},
+        "code": code_fingerprint(),
         "initial_positions_m": np.asarray(traj.p[0], dtype=float).tolist(),
         "error_curve": {
             "t_s": t[idx].tolist(),
@@ -169,6 +181,54 @@ def deterministic_view(record: dict) -> dict:
             k: v for k, v in out["metrics"].items() if k not in NONDETERMINISTIC_METRICS
         }
     return out
+
+
+#: Parts of the package that never change a number (edits there keep results resumable).
+_PRESENTATION = ("viz/", "hil/", "cli.py", "cli_experiments.py")
+
+
+@functools.cache
+def code_fingerprint() -> dict[str, str]:
+    """What the numbers of a trial depend on besides its task, computed once per process.
+
+    Returns ``{"dpafsa", "source_sha256", "python", "numpy", "scipy", "numba",
+    "sha256"}``: the package version, a SHA-256 over the dpafsa ``.py`` sources
+    (except presentation: ``viz/``, ``hil/``, the CLI), the library versions,
+    and one hash over all of them.
+    """
+    import numba
+    import scipy
+
+    import dpafsa
+
+    root = Path(dpafsa.__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith(_PRESENTATION):
+            continue
+        h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
+    parts = {
+        "dpafsa": __version__,
+        "source_sha256": h.hexdigest(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+    }
+    parts["sha256"] = sha256_text(json.dumps(parts, sort_keys=True))
+    return parts
+
+
+def _code_mismatch(theirs: Any, ours: dict) -> str | None:
+    """Which parts of two fingerprints differ, as text (None if equal)."""
+    if not isinstance(theirs, dict):
+        return "no code fingerprint"
+    if theirs.get("sha256") == ours["sha256"]:
+        return None
+    keys = [k for k in ours if k != "sha256" and theirs.get(k) != ours[k]]
+    labels = {"source_sha256": "dpafsa sources"}
+    return ", ".join(f"{labels.get(k, k)} {theirs.get(k)!s:.12} vs {ours[k]!s:.12}" for k in keys)
 
 
 # ----------------------------------------------------------------------------- resolving
@@ -297,7 +357,8 @@ def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str
     if "scenario_sha256" in differ and {"seed", "field"} & set(differ):
         differ.remove("scenario_sha256")  # the resolved YAML holds run.seed and run.field
     if differ:
-        names = ", ".join("scenario" if k == "scenario_sha256" else k for k in differ)
+        labels = {"scenario_sha256": "scenario", "code": "dpafsa code or library versions"}
+        names = ", ".join(labels.get(k, k) for k in differ)
         raise ExperimentError(
             f"--out: {out} holds results of a different experiment ({names} differ); "
             "use another folder"
@@ -306,7 +367,7 @@ def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str
 
 
 #: Manifest keys that must match for a compare folder to be resumed.
-COMPARE_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed")
+COMPARE_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed", "code")
 
 
 @dataclass
@@ -335,6 +396,7 @@ class Experiment:
             "trials": self.trials,
             "seed": self.seed,
             "version": __version__,
+            "code": code_fingerprint(),
             **self.extra,
         }
 
@@ -362,7 +424,7 @@ class Experiment:
             )
         if old is None or not spath.exists():
             atomic_write_text(spath, self.yaml_text)
-        if old is None or old.get("trials") != self.trials or old.get("version") != __version__:
+        if old != manifest:
             write_json(self.out / "manifest.json", manifest)
         _remove_temp_files(self.out)
         self.done = {}
@@ -628,8 +690,16 @@ def run_experiments(
             for m, k in e.missing():
                 yield (i, m, k), e.task(m, k)
 
+    ours = code_fingerprint()
     ran = 0
     for (i, m, k), record in executor.map_unordered(run_trial, tasks()):
+        mismatch = _code_mismatch(record.get("code"), ours)
+        if mismatch:  # e.g. a Dask worker with another install: not bit-identical, not stored
+            raise TaskError(
+                (i, m, k),
+                f"the worker runs other numerical code than this machine ({mismatch}); "
+                "install the same dpafsa and library versions everywhere",
+            )
         experiments[i].store(m, k, record)
         ran += 1
         if progress is not None:

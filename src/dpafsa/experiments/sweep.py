@@ -13,7 +13,7 @@ Results folder
 
     manifest.json     {"schema": "dpafsa.compare/1", "kind": "sweep", "scenario",
                        "scenario_sha256" (of the base scenario.yaml), "methods", "field",
-                       "trials", "seed", "version", "grid": {key: [values]},
+                       "trials", "seed", "version", "code", "grid": {key: [values]},
                        "points": [{"index", "folder", "overrides": {key: value}}]}
     scenario.yaml     the resolved base scenario (without the grid overrides)
     points/<index:04d>-<slug>/
@@ -24,7 +24,7 @@ Results folder
                       ci95_high, median
 
 Resume works as for compare: the top-level manifest must match (scenario,
-methods, field, seed and grid), then every point folder is checked and only
+methods, field, seed, code fingerprint and grid), then every point folder is checked and only
 missing trials run.
 """
 
@@ -49,6 +49,7 @@ from dpafsa.experiments.montecarlo import (
     _check_builds,
     _check_trials,
     atomic_write_text,
+    code_fingerprint,
     open_results_folder,
     parse_methods,
     resolve_scenario,
@@ -58,7 +59,7 @@ from dpafsa.experiments.montecarlo import (
 from dpafsa.experiments.run_folder import write_json
 from dpafsa.metrics import SUMMARY_KEYS
 
-SWEEP_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed", "grid")
+SWEEP_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed", "code", "grid")
 SWEEP_STATS = ("n", "n_missing", "mean", "std", "ci95_low", "ci95_high", "median")
 
 
@@ -178,6 +179,7 @@ def run_sweep(
         "trials": trials,
         "seed": seed,
         "version": __version__,
+        "code": code_fingerprint(),
         "grid": grid,
         "points": [
             {"index": i, "folder": e.out.relative_to(out).as_posix(), "overrides": p}

@@ -331,6 +331,9 @@ class Companion:
                 pass
 
     def _event(self, link: _Link | None, kind: str, detail: str = "") -> None:
+        if len(self.events) >= 2000:
+            self.counters["events_dropped"] = self.counters.get("events_dropped", 0) + 1
+            return
         t = None if self._t_start is None or self._clock_s is None else self._clock_s - self._t_start
         self.events.append({"t_mission_s": None if t is None else round(t, 4),
                             "vehicle": None if link is None else link.idx, "event": kind, "detail": detail})
@@ -424,8 +427,10 @@ class Companion:
         if hdr.srcComponent != ln.compid:
             c.ignored += 1
             return
-        if not ln.transport.stream and addr is not None and getattr(ln.transport, "peer", None) != addr:
-            ln.transport.set_peer(addr)  # the vehicle moved to another port (restart)
+        if (mtype == "HEARTBEAT" and not ln.transport.stream and addr is not None
+                and getattr(ln.transport, "peer", None) != addr):
+            ln.transport.set_peer(addr)  # the vehicle moved to another port (a restart)
+            self._event(ln, "vehicle moved", str(addr))
         self._track_seq(ln, hdr.seq)
         ln.msg_counts[mtype] = ln.msg_counts.get(mtype, 0) + 1
         if mtype == "LOCAL_POSITION_NED":
@@ -436,6 +441,9 @@ class Companion:
             t = msg.time_boot_ms * 1e-3
             if ln.lpn_t is not None:
                 if t <= ln.lpn_t:  # old or duplicated sample: keep the newest
+                    return
+                if t - ln.lpn_t > 30.0:  # a clock jump no real vehicle makes: do not follow it
+                    c.bad_data += 1
                     return
                 ln.lpn_gaps.append(t - ln.lpn_t)
             else:
@@ -680,11 +688,14 @@ class Companion:
             M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
         }
-        warnings = []
+        deaf: set[int] = set()  # vehicles that did not answer the first request: do not insist
         for mid, hz in rates.items():
-            pends = [(ln, self._command(ln, M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz)) for ln in self.links]
-            problems = self._await_acks(pends, f"message interval {mid} at {hz:g} Hz", fatal=False)
-            warnings += problems
+            pends = [(ln, self._command(ln, M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz))
+                     for ln in self.links if ln.idx not in deaf]
+            if not pends:
+                break
+            self._await_acks(pends, f"message interval {mid} at {hz:g} Hz", fatal=False)
+            deaf |= {ln.idx for ln, p in pends if p.result is None}
         # LOCAL_POSITION_NED is the controller's only input: it must flow
         self._wait(lambda: all(ln.lpn_t is not None for ln in self.links), self.cfg.connect_timeout_s,
                    "LOCAL_POSITION_NED from every vehicle")
@@ -773,7 +784,9 @@ class Companion:
                 self._check_health(t_tick, age)
                 for ln in self._alive_links():
                     err = self._hold_xy[ln.idx] - p[ln.idx]
-                    vel = np.array([0.8 * err[0], 0.8 * err[1], np.clip(0.8 * err[2], -climb, climb)])
+                    # climb at `climb`, then brake within half the acceleration limit
+                    vz = min(climb, 1.5 * abs(err[2]), math.sqrt(self.a_max * abs(err[2])))
+                    vel = np.array([0.8 * err[0], 0.8 * err[1], math.copysign(vz, err[2])])
                     self._send_velocity(ln, vel, t_tick)
             self._tick_fn = climb_tick
 

@@ -94,6 +94,7 @@ AUTO_DISARM_S = 10.0  # COM_DISARM_PRFLT / DISARM_DELAY
 PX4_TAKEOFF_DEFAULT_M = 2.5  # MIS_TAKEOFF_ALT
 _HOLD_KP = 1.0  # 1/s, position-hold gain of the simulated autopilot
 _EARTH_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
+_MAX_EVENTS = 2000
 
 
 @dataclass(frozen=True)
@@ -211,10 +212,11 @@ class _Vehicle:
     bad_setpoints: int = 0
     clamped_setpoints: int = 0
     ignored_setpoints: int = 0
+    type_masks: dict[int, int] = field(default_factory=dict)
     commands: dict[str, int] = field(default_factory=dict)
     refusals: list[str] = field(default_factory=list)
     failsafes: int = 0
-    peer_learned: bool = False
+    peer_identity: tuple[int, int] | None = None
 
 
 class VehicleSimulator:
@@ -283,6 +285,7 @@ class VehicleSimulator:
         self._due = (np.arange(n)[:, None] * 0.0013) % self._period
         self.autopilot = AUTOPILOT_PX4 if cfg.profile == "px4" else AUTOPILOT_ARDUPILOT
         self.events: list[dict[str, Any]] = []
+        self.events_dropped = 0
         self.steps = 0
         self.slowdowns = 0
         self._wall_start = 0.0
@@ -311,6 +314,9 @@ class VehicleSimulator:
         return out
 
     def _event(self, veh: _Vehicle | None, kind: str, detail: str = "") -> None:
+        if len(self.events) >= _MAX_EVENTS:
+            self.events_dropped += 1
+            return
         e = {"t_s": round(self.t, 4), "vehicle": None if veh is None else veh.idx, "event": kind,
              "detail": detail}
         self.events.append(e)
@@ -373,6 +379,12 @@ class VehicleSimulator:
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
              float(msg.z) if msg.get_type() == "COMMAND_INT" else msg.param7]
+        # integer-valued parameters: a NaN or a huge value must be refused, not crash int()
+        if cmd in (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
+                   M.MAV_CMD_COMPONENT_ARM_DISARM) and not all(
+                       math.isfinite(x) and abs(x) < 1e9 for x in p[:3]):
+            self._ack(veh, cmd, ACK["denied"], src)
+            return
         i = veh.idx
         cfg = self.cfg
         if veh.failed:
@@ -492,6 +504,7 @@ class VehicleSimulator:
 
     def _handle_setpoint(self, veh: _Vehicle, msg: Any) -> None:
         cfg = self.cfg
+        veh.type_masks[int(msg.type_mask)] = veh.type_masks.get(int(msg.type_mask), 0) + 1
         used = type_mask_fields(int(msg.type_mask))
         frame = int(msg.coordinate_frame)
         allowed = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED) if cfg.profile == "px4" else (
@@ -793,12 +806,12 @@ class VehicleSimulator:
             if tr.fileno() in ready_set or tr.stream:
                 for data, addr in tr.recv():
                     if veh.in_ch is not None:
-                        veh.in_ch.submit(self.t, data)
+                        veh.in_ch.submit(self.t, (data, addr))
                     else:
                         self._ingest(veh, data, addr)
             if veh.in_ch is not None and veh.in_ch.pending():
-                for data in veh.in_ch.due(self.t):
-                    self._ingest(veh, data, None)
+                for data, addr in veh.in_ch.due(self.t):
+                    self._ingest(veh, data, addr)
 
     def _ingest(self, veh: _Vehicle, data: bytes, addr: object) -> None:
         if veh.transport.stream:
@@ -806,18 +819,32 @@ class VehicleSimulator:
         else:
             msgs = veh.codec.decode_datagram(data)
         if msgs and addr is not None and not veh.transport.stream:
-            # like PX4/ArduPilot UDP: answer whoever talks to us with valid MAVLink
-            if veh.transport.peer != addr:
-                veh.transport.set_peer(addr)
-                if veh.peer_learned:
-                    self._event(veh, "peer changed", str(addr))
-                veh.peer_learned = True
+            self._learn_peer(veh, msgs, addr)
         for m in msgs:
             try:
                 self._handle(veh, m)
             except Exception as exc:  # noqa: BLE001 - a bad message never stops the vehicles
                 veh.codec.counters.bad_data += 1
                 self._event(veh, "message error", f"{m.get_type()}: {type(exc).__name__}: {exc}")
+
+    def _learn_peer(self, veh: _Vehicle, msgs: list, addr: object) -> None:
+        """UDP partner: the first system that sends us a HEARTBEAT; it may move to a new address
+        (a restarted companion) but nobody else can take its place."""
+        tr = veh.transport
+        for m in msgs:
+            if m.get_type() != "HEARTBEAT":
+                continue
+            hdr = m.get_header()
+            ident = (hdr.srcSystem, hdr.srcComponent)
+            if veh.peer_identity is None or veh.peer_identity == ident:
+                if tr.peer != addr:
+                    if veh.peer_identity is not None:
+                        self._event(veh, "peer moved", str(addr))
+                    tr.set_peer(addr)
+                veh.peer_identity = ident
+            return
+        if tr.peer is None:
+            tr.set_peer(addr)
 
     def _flush(self) -> None:
         for veh in self.vehicles:
@@ -951,6 +978,7 @@ class VehicleSimulator:
                 "bad_setpoints": veh.bad_setpoints,
                 "clamped_setpoints": veh.clamped_setpoints,
                 "ignored_setpoints": veh.ignored_setpoints,
+                "type_masks": {str(k): v for k, v in veh.type_masks.items()},
                 "commands": dict(veh.commands),
                 "refusals": list(veh.refusals),
                 "failsafes": veh.failsafes,
@@ -973,6 +1001,7 @@ class VehicleSimulator:
             "signing": self.cfg.signing_key is not None,
             "vehicles": per,
             "events": list(self.events),
+            "events_dropped": self.events_dropped,
         }
 
 

@@ -131,7 +131,7 @@ class VehiclesConfig(_Model):
         None, description="start velocity of each vehicle [m/s]; null = all zero"
     )
     radius_m: PosFloat = Field(0.06, description="UAV radius r_o [m] (Table 2)")
-    v_max_mps: PosFloat = Field(10.0, description="speed limit [m/s]; not in the paper")
+    v_max_mps: PosFloat = Field(8.0, description="speed limit [m/s]; not in the paper")
     a_max_mps2: PosFloat = Field(5.0, description="acceleration limit [m/s^2]; not in the paper")
 
     @model_validator(mode="after")
@@ -381,18 +381,18 @@ class AllocationConfig(_Model):
 
 # ----------------------------------------------------------------------------- field
 class ClassicParams(_Model):
-    k_r: PosFloat = Field(50.0, description="Eq. 6 gain k_r; not in the paper")
+    k_r: PosFloat = Field(1000.0, description="Eq. 6 gain k_r; not in the paper")
 
 
 class CotangentParams(_Model):
-    k: PosFloat = Field(1.0, description="Eq. 7 gain k; not in the paper")
+    k: PosFloat = Field(5.0, description="Eq. 7 gain k; not in the paper")
 
 
 class FieldConfig(_Model):
     """Repulsive potential fields (Eq. 6, Eq. 7); influence distances R_o (Sec. 3.2)."""
 
-    influence_uav_m: PosFloat = Field(5.0, description="R_o for UAV pairs [m]; not in the paper")
-    influence_obs_m: PosFloat = Field(10.0, description="R_o for obstacles [m]; not in the paper")
+    influence_uav_m: PosFloat = Field(8.0, description="R_o for UAV pairs [m]; not in the paper")
+    influence_obs_m: PosFloat = Field(15.0, description="R_o for obstacles [m]; not in the paper")
     classic: ClassicParams = Field(default_factory=ClassicParams)
     cotangent: CotangentParams = Field(default_factory=CotangentParams)
 
@@ -406,8 +406,8 @@ class _ControlBase(_Model):
     :class:`dpafsa.control.consensus.ConsensusGains` (e.g. ``saturate_consensus``).
     """
 
-    k_u1: PosFloat = Field(0.3, description="position consensus / pinning gain; not in the paper")
-    k_u2: PosFloat = Field(1.2, description="velocity damping gain; not in the paper")
+    k_u1: PosFloat = Field(0.5, description="position consensus / pinning gain; not in the paper")
+    k_u2: PosFloat = Field(1.4, description="velocity damping gain; not in the paper")
     k_u3: NonNegFloat = Field(3.0, description="repulsive-force gain; not in the paper")
 
     @model_validator(mode="after")

@@ -24,7 +24,7 @@ vehicles:
     spacing_m: 6.0              # > 2 d_min, so Monte Carlo start noise rarely needs a redraw
     origin_m: [-93, -93, 30]
   radius_m: 0.06                # paper, Table 2
-  v_max_mps: 10.0               # as paper-open
+  v_max_mps: 8.0                 # not in the paper; our default: a small multirotor cruise limit, ~2x the leader speed to catch up
   a_max_mps2: 5.0               # as paper-open
 
 leader:
@@ -46,10 +46,20 @@ allocation:
   planar_centre: false
 
 field:
-  influence_uav_m: 5.0          # as paper-open
-  influence_obs_m: 10.0         # as paper-open
+  influence_uav_m: 8.0           # not in the paper; our default: R_o between UAVs, > braking distance 6.4 m, well below the 30 m slot spacing
+  influence_obs_m: 15.0          # not in the paper; our default: R_o to obstacles, > 2x braking distance (v_max^2/2a_max = 6.4 m)
 
-# control and escape: schema defaults, see paper-open.yaml.
+
+control:
+  # not in the paper (MODEL.md sec. 10); our defaults.  k_u2 = 2 sqrt(k_u1)
+  # (critically damped slot-error dynamics e'' = -k_u1 e - k_u2 e'; also
+  # k_u2^2 >= 2 k_u1, so the Eq. 9 chain does not amplify errors down the
+  # string).  k_u3 scales the field so that it wins against the (saturated)
+  # formation pull within the braking distance v_max^2 / (2 a_max) = 6.4 m.
+  k_u1: 0.5
+  k_u2: 1.4
+  k_u3: 3.0
+  saturate_consensus: true       # not in the paper; see README "Saturated position terms"
 
 obstacles:                      # none: a pure scale test
   spheres: []

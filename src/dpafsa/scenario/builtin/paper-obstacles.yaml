@@ -14,27 +14,24 @@
 #   lane +42.4 m: slot 8          lane +21.2 m: slots 1, 7 (7 trails 1 by 10 s)
 #   lane   0   : slots 2, 6 (6 trails 2 by 20 s)
 #   lane -21.2 m: slots 3, 5 (5 trails 3 by 10 s)    lane -42.4 m: slot 4
-# Each obstacle is centred on a lane, at the point a slot reaches at a chosen
-# time, i.e. at p_0(t) + c_j.  Lanes are 21.2 m apart, so an obstacle of
-# radius <= 7 m leaves >= 14 m to the neighbouring lanes (> R_obs = 10 m):
-# only the listed slots feel it.  The slot passes through the obstacle's
-# centre, so it must be avoided, not grazed.  (Checked numerically in
-# tests/test_scenario.py: no other slot path comes within 10 m.)
+# Each obstacle sits near a lane, at the point a slot reaches at a chosen
+# time (p_0(t) + c_j), moved 4 m sideways (perpendicular to the flight
+# direction), so the slot path still passes through the obstacle but not
+# through its centre: the UAV must avoid it, and the field deflects it to one
+# side instead of holding it at the symmetric point in front (that pure
+# local-minimum case is what the apf-trap scenario is for).  Six obstacles,
+# three per cluster, each blocking one lane:
 #
-#   obstacle        kind      where (m)                              blocks slot (time s)
-#   spheres[0]      sphere    c (84, 114, 40), r 7      = p0(28)+c1   1 (28), 7 (38)
-#   spheres[1]      sphere    c (90, 90, 40),  r 6      = p0(20)+c2   2 (20), 6 (40)
-#   cylinders[0]    cylinder  axis (105, 75), r 6, z 0..80 = p0(25)+c3   3 (25), 5 (35)
-#   cylinders[1]    cylinder  axis (66, 96),  r 6, z 0..80 = p0(22)+c1   1 (22), 7 (32)
-#   boxes[0]        box       [130,140]x[70,80]x[0,60]  = p0(35)+c4   4 (35)
-#   --- cluster 2, t = 60-80 s ---
-#   boxes[1]        box       [234,246]x[174,186]x[0,60] = p0(70)+c4   4 (70)
-#   cylinders[4]    cylinder  axis (210, 180), r 6, z 0..80 = p0(60)+c3   3 (60), 5 (70)
-#   cylinders[2]    cylinder  axis (210, 210), r 6, z 0..80 = p0(60)+c2   2 (60), 6 (80)
-#   spheres[2]      sphere    c (186, 216, 40), r 6     = p0(62)+c1   1 (62), 7 (72)
-#   cylinders[3]    cylinder  axis (186, 246), r 7, z 0..80 = p0(72)+c8   8 (72)
+#   obstacle       kind      where (m)                                   blocks slot (time s)   grazes (< R_obs = 15 m)
+#   cylinders[0]   cylinder  axis (92.8, 87.2), r 6, z 0..80  ~ p0(20)+c2   2 (20), 6 (40)         3, 5 (~11 m)
+#   spheres[0]     sphere    c (117.2, 62.8, 40), r 7          ~ p0(30)+c4   4 (30)                 3, 5 (~10 m)
+#   boxes[0]       box       [77.8 +- 5, 132.2 +- 5] x [0, 60]  ~ p0(35)+c8   8 (35)                 1, 7 (~10 m)
+#   --- cluster 2 ---
+#   spheres[1]     sphere    c (212.8, 207.2, 40), r 7         ~ p0(60)+c2   2 (60), 6 (80)         3, 5 (~10 m)
+#   cylinders[1]   cylinder  axis (192.2, 227.8), r 6          ~ p0(65)+c1   1 (65), 7 (75)         8 (~11 m)
+#   boxes[1]       box       [242.8 +- 6, 207.2 +- 6] x [0, 60] ~ p0(70)+c3   3 (70), 5 (80)         4 (~9 m)
 #
-# Cluster 1 (t = 20-40 s) blocks slots 1-7, cluster 2 (t = 60-80 s) all eight.
+# (tests/test_scenario.py recomputes this table from the file.)
 # Cylinders (z 0..80 m) and boxes (up to 60 m) span the flight altitude of
 # 40 m, so they must be passed sideways; the spheres (centred at 40 m) can be
 # passed sideways, over or under.
@@ -61,7 +58,7 @@ vehicles:
     - [30, 30, 70]
   initial_velocities_m_s: null   # not in the paper; our default: start at rest
   radius_m: 0.06                 # paper, Table 2
-  v_max_mps: 10.0                # not in the paper; our default (as paper-open)
+  v_max_mps: 8.0                 # not in the paper; our default: a small multirotor cruise limit, ~2x the leader speed to catch up
   a_max_mps2: 5.0                # not in the paper; our default (as paper-open)
 
 leader:
@@ -95,33 +92,38 @@ allocation:
   # not in the paper (ref. [18] gives no horizon); override e.g. --set allocation.milp.horizon_steps=20
 
 field:
-  influence_uav_m: 5.0           # not in the paper; our default (as paper-open)
-  influence_obs_m: 10.0          # not in the paper; our default (as paper-open)
+  influence_uav_m: 8.0           # not in the paper; our default: R_o between UAVs, > braking distance 6.4 m, well below the 30 m slot spacing
+  influence_obs_m: 15.0          # not in the paper; our default: R_o to obstacles, > 2x braking distance (v_max^2/2a_max = 6.4 m)
   classic:
-    k_r: 50.0                    # not in the paper; our default
+    k_r: 1000.0                  # not in the paper; our default: Eq. 6 gain, equal to the Eq. 7 force at mid-band (7.5 m) for obstacles
   cotangent:
-    k: 1.0                       # not in the paper; our default
+    k: 5.0                      # not in the paper; our default: Eq. 7 gain (k_u3 k pi / (2 w) = 1 m/s^2 at the band edge)
 
-# control (Eq. 8 gains) and escape: schema defaults, see paper-open.yaml.
+control:
+  # not in the paper (MODEL.md sec. 10); our defaults.  k_u2 = 2 sqrt(k_u1)
+  # (critically damped slot-error dynamics e'' = -k_u1 e - k_u2 e'; also
+  # k_u2^2 >= 2 k_u1, so the Eq. 9 chain does not amplify errors down the
+  # string).  k_u3 scales the field so that it wins against the (saturated)
+  # formation pull within the braking distance v_max^2 / (2 a_max) = 6.4 m.
+  k_u1: 0.5
+  k_u2: 1.4
+  k_u3: 3.0
+  saturate_consensus: true       # not in the paper; see README "Saturated position terms"
 
 obstacles:                       # not in the paper; our layout (table above)
   spheres:
-    - {centre_m: [84, 114, 40], radius_m: 7}     # slots 1 @28 s, 7 @38 s
-    - {centre_m: [90, 90, 40], radius_m: 6}      # slots 2 @20 s, 6 @40 s
-    - {centre_m: [186, 216, 40], radius_m: 6}    # slots 1 @62 s, 7 @72 s
+    - {centre_m: [117.17, 62.83, 40], radius_m: 7}     # slot 4 @30 s
+    - {centre_m: [212.83, 207.17, 40], radius_m: 7}    # slots 2 @60 s, 6 @80 s
   cylinders:
-    - {centre_m: [105, 75], radius_m: 6, z_min_m: 0, z_max_m: 80}    # slots 3 @25 s, 5 @35 s
-    - {centre_m: [66, 96], radius_m: 6, z_min_m: 0, z_max_m: 80}     # slots 1 @22 s, 7 @32 s
-    - {centre_m: [210, 210], radius_m: 6, z_min_m: 0, z_max_m: 80}   # slots 2 @60 s, 6 @80 s
-    - {centre_m: [186, 246], radius_m: 7, z_min_m: 0, z_max_m: 80}   # slot 8 @72 s
-    - {centre_m: [210, 180], radius_m: 6, z_min_m: 0, z_max_m: 80}   # slots 3 @60 s, 5 @70 s
+    - {centre_m: [92.83, 87.17], radius_m: 6, z_min_m: 0, z_max_m: 80}   # slots 2 @20 s, 6 @40 s
+    - {centre_m: [192.17, 227.83], radius_m: 6, z_min_m: 0, z_max_m: 80}   # slots 1 @65 s, 7 @75 s
   boxes:
-    - {min_m: [130, 70, 0], max_m: [140, 80, 60]}     # slot 4 @35 s
-    - {min_m: [234, 174, 0], max_m: [246, 186, 60]}   # slot 4 @70 s
+    - {min_m: [72.83, 127.17, 0], max_m: [82.83, 137.17, 60]}      # slot 8 @35 s
+    - {min_m: [236.83, 201.17, 0], max_m: [248.83, 213.17, 60]}    # slot 3 @70 s
 
 sim:
   dt_s: 0.02                     # not in the paper; our default (as paper-open)
-  t_end_s: 100.0                 # not in the paper; our default: the paper's error curves settle by ~85-88 s
+  t_end_s: 120.0                 # not in the paper; our default: the paper's error curves settle by ~85-88 s; ours need ~105 s
   record_every: 1
 
 safety:

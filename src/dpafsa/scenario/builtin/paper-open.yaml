@@ -29,7 +29,7 @@ vehicles:
     - [30, 30, 70]
   initial_velocities_m_s: null   # not in the paper; our default: start at rest
   radius_m: 0.06                 # paper, Table 2: UAV radius r_o
-  v_max_mps: 10.0                # not in the paper; our default: a small multirotor's cruise limit
+  v_max_mps: 8.0                 # not in the paper; our default: a small multirotor cruise limit, ~2x the leader speed to catch up
   a_max_mps2: 5.0                # not in the paper; our default: ~0.5 g, a common multirotor limit
 
 leader:
@@ -67,17 +67,23 @@ allocation:
   # not in the paper (ref. [18] gives no horizon); override e.g. --set allocation.milp.horizon_steps=20
 
 field:
-  influence_uav_m: 5.0           # not in the paper; our default: R_o between UAVs, 5x d_min, below the 30 m slot spacing
-  influence_obs_m: 10.0          # not in the paper; our default: R_o to obstacles, ~2 s of flight at 4.2 m/s
+  influence_uav_m: 8.0           # not in the paper; our default: R_o between UAVs, > braking distance 6.4 m, well below the 30 m slot spacing
+  influence_obs_m: 15.0          # not in the paper; our default: R_o to obstacles, > 2x braking distance (v_max^2/2a_max = 6.4 m)
   classic:
-    k_r: 50.0                    # not in the paper; our default: Eq. 6 gain, force ~k_u2*v at 2 m
+    k_r: 1000.0                  # not in the paper; our default: Eq. 6 gain, equal to the Eq. 7 force at mid-band (7.5 m) for obstacles
   cotangent:
-    k: 1.0                       # not in the paper; our default: Eq. 7 gain
+    k: 5.0                      # not in the paper; our default: Eq. 7 gain (k_u3 k pi / (2 w) = 1 m/s^2 at the band edge)
 
-# control: the Eq. 8 gains k_u1, k_u2, k_u3 are not in the paper.  They are
-# placeholders kept in ONE place, the schema defaults (ControlConfig in
-# dpafsa/scenario/schema.py), so every built-in scenario uses the same tuned
-# values; override per run with --set control.k_u1=...
+control:
+  # not in the paper (MODEL.md sec. 10); our defaults.  k_u2 = 2 sqrt(k_u1)
+  # (critically damped slot-error dynamics e'' = -k_u1 e - k_u2 e'; also
+  # k_u2^2 >= 2 k_u1, so the Eq. 9 chain does not amplify errors down the
+  # string).  k_u3 scales the field so that it wins against the (saturated)
+  # formation pull within the braking distance v_max^2 / (2 a_max) = 6.4 m.
+  k_u1: 0.5
+  k_u2: 1.4
+  k_u3: 3.0
+  saturate_consensus: true       # not in the paper; see README "Saturated position terms"
 
 # escape: local-minimum escape (used by dpaf-sa only), not in the paper; the
 # defaults of dpafsa.control.escape.EscapeParams apply.  Nothing to escape here.

@@ -1,0 +1,179 @@
+"""The companion against the simulator over real loopback links (threads in one process).
+
+Flights use the 4-vehicle test scenario, short missions and ``speed`` > 1 so
+the suite stays short; the controller only ever sees received telemetry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_hil_helpers import SimThread, free_base, mini_problem
+
+from dpafsa.hil.companion import Companion, CompanionConfig
+from dpafsa.hil.links import FaultSpec, parse_connections
+from dpafsa.hil.mavlink import TYPE_MASK_VELOCITY
+from dpafsa.hil.vehicle_sim import SimConfig
+from dpafsa.types import Status
+
+pytestmark = pytest.mark.network
+SPEED = 5.0
+
+
+def _fly(problem, *, profile="px4", transport="udp", spawn="ground", t_end=None, sim_kw=None, comp_kw=None,
+         on_event=None):
+    sim_kw, comp_kw = dict(sim_kw or {}), dict(comp_kw or {})
+    n = problem.n_vehicles
+    base = free_base(profile, n, transport)
+    layout = profile if transport == "udp" else "ardupilot-tcp"
+    scfg = SimConfig(spawn_enu=np.asarray(problem.p0), v_max_mps=problem.dynamics.v_max_mps,
+                     a_max_mps2=problem.dynamics.a_max_mps2, profile=profile, speed=sim_kw.pop("speed", SPEED),
+                     base_port=base, transport=transport, spawn=spawn, **sim_kw)
+    with SimThread(scfg) as st:
+        events = []
+
+        def log(line: str) -> None:
+            events.append(line)
+            if on_event is not None:
+                on_event(line, st.sim)
+
+        ccfg = CompanionConfig(links=tuple(parse_connections(f"{layout}://127.0.0.1:{base}", n)),
+                               rate_hz=50.0, t_end_s=t_end, connect_timeout_s=15.0, **comp_kw)
+        comp = Companion(problem, ccfg, rng=np.random.default_rng(0), log=log)
+        res = comp.fly()
+    return res, st.stats, events
+
+
+def test_px4_flight_from_telemetry_only(tmp_path) -> None:
+    cfg, problem = mini_problem(tmp_path, t_end=4.0)
+    res, stats, _ = _fly(problem)
+    assert res.status == Status.OK, res.message
+    assert res.autopilot == "px4"
+    tr = res.trajectory
+    assert tr.p.shape[1:] == (4, 3) and tr.alive.all()
+    assert np.median(np.diff(tr.t)) == pytest.approx(0.02, abs=1e-9)  # vehicle clock, 50 Hz
+    assert tr.t[-1] == pytest.approx(4.0, abs=0.05) and len(tr.t) > 150
+    # takeoff "initial": the mission starts where `dpafsa run` starts (per-vehicle origins applied)
+    np.testing.assert_allclose(tr.p[0], problem.p0, atol=0.6)
+    for v in stats["vehicles"]:
+        assert v["bad_setpoints"] == 0 and v["clamped_setpoints"] == 0  # never NaN, never > v_max
+        assert set(v["type_masks"]) == {str(TYPE_MASK_VELOCITY)}
+        assert v["commands"]["511:accepted"] >= 5  # telemetry rates requested
+        assert v["commands"]["176:accepted"] >= 1 and v["commands"]["400:accepted"] == 1
+        assert v["mode"] == "AUTO.LOITER"  # --end hold
+    assert res.counters["nonfinite_setpoints"] == 0
+    links = res.link_stats
+    assert all(ln["origin_source"] == "GPS_GLOBAL_ORIGIN" for ln in links)
+    assert all(40 < ln["rates_hz"]["LOCAL_POSITION_NED"] < 55 for ln in links)
+    assert len(res.cycle_time_s) == len(tr.t)
+
+
+def test_ardupilot_over_tcp_with_takeoff_command_and_land(tmp_path) -> None:
+    _, problem = mini_problem(tmp_path, t_end=2.0)
+    res, stats, events = _fly(problem, profile="ardupilot", transport="tcp", comp_kw={"end": "land"},
+                              sim_kw={"land_speed_mps": 4.0})
+    assert res.status == Status.OK, res.message
+    assert res.autopilot == "ardupilot"
+    for v in stats["vehicles"]:
+        assert v["commands"]["22:accepted"] == 1  # MAV_CMD_NAV_TAKEOFF
+        assert v["commands"]["21:accepted"] == 1  # MAV_CMD_NAV_LAND
+        assert not v["armed"] and v["p_enu"][2] == pytest.approx(0.0, abs=0.05)
+    assert any("landed and disarmed" in e for e in events)
+
+
+def test_lost_link_vehicle_is_dropped_and_slots_reallocated(tmp_path) -> None:
+    _, problem = mini_problem(tmp_path, t_end=5.0)
+    fired = {}
+
+    def on_event(line, sim):
+        if "mission - flying" in line and not fired:
+            fired["t"] = sim.t
+            sim.schedule_link_drop(1, sim.t + 1.0)
+
+    res, _, _ = _fly(problem, spawn="air", on_event=on_event, comp_kw={"telemetry_timeout_s": 0.5})
+    assert res.status == Status.OK, res.message
+    assert set(res.lost) == {1} and "telemetry timeout" in res.lost[1]["reason"]
+    assert 1.0 <= res.lost[1]["t_s"] <= 2.0
+    tr = res.trajectory
+    k = int(np.argmax(~tr.alive[:, 1]))
+    assert k > 0 and not tr.alive[k:, 1].any() and tr.alive[:, [0, 2, 3]].all()
+    assert (tr.slot_of[k:, 1] == -1).all()
+    for row in tr.slot_of[k:]:  # the survivors hold distinct slots
+        alive_slots = row[[0, 2, 3]]
+        assert len(set(alive_slots.tolist())) == 3 and (alive_slots >= 0).all()
+    assert tr.t[-1] == pytest.approx(5.0, abs=0.05)  # and kept flying to the end
+    assert "1 vehicle(s) lost" in res.message
+
+
+def test_failed_vehicle_is_detected_from_its_heartbeat(tmp_path) -> None:
+    _, problem = mini_problem(tmp_path, t_end=4.0)
+
+    def on_event(line, sim):
+        if "mission - flying" in line:
+            sim.schedule_failure(2, sim.t + 1.0)
+
+    res, stats, _ = _fly(problem, spawn="air", on_event=on_event)
+    assert res.status == Status.OK, res.message
+    assert set(res.lost) == {2}
+    assert "emergency" in res.lost[2]["reason"] or "disarmed" in res.lost[2]["reason"]
+    assert stats["vehicles"][2]["failed"]
+
+
+def test_ten_percent_loss_and_50ms_latency(tmp_path) -> None:
+    _, problem = mini_problem(tmp_path, t_end=4.0)
+    faults = tuple(FaultSpec(latency_s=0.05, loss=0.1) for _ in range(4))
+    res, stats, _ = _fly(problem, spawn="air", sim_kw={"faults": faults}, comp_kw={"command_timeout_s": 0.3})
+    assert res.status == Status.OK, res.message
+    assert not res.lost
+    loss = [ln["loss_fraction"] for ln in res.link_stats]
+    assert all(0.05 < x < 0.16 for x in loss), loss  # what the companion saw in the MAVLink seq numbers
+    dropped = sum(v["counters"]["fault_dropped"] for v in stats["vehicles"])
+    assert dropped > 100
+    assert res.counters["stale_extrapolations"] > 0
+
+
+def test_nan_from_the_controller_becomes_a_hold_setpoint(tmp_path, monkeypatch) -> None:
+    from dpafsa.control import controller as ctl
+
+    real = ctl.FormationController.step
+
+    def poisoned(self, t_s, p, v, alive):
+        out = real(self, t_s, p, v, alive)
+        u = out.u.copy()
+        u[0] = np.nan
+        return type(out)(u, out.slot_of, out.reallocated, out.alloc_time_s, out.assignment, out.escaping)
+
+    monkeypatch.setattr(ctl.FormationController, "step", poisoned)
+    _, problem = mini_problem(tmp_path, t_end=1.0)
+    res, stats, _ = _fly(problem, spawn="air")
+    assert res.counters["nonfinite_setpoints"] >= len(res.trajectory.t) > 10  # every cycle, vehicle 0
+    assert all(v["bad_setpoints"] == 0 for v in stats["vehicles"])  # nothing non-finite went out
+
+
+def test_refusal_is_reported_with_vehicle_and_reason(tmp_path) -> None:
+    _, problem = mini_problem(tmp_path, t_end=1.0)
+    res, _, _ = _fly(problem, sim_kw={"fail_at_s": {0: 0.0}})
+    assert res.status == Status.FAILED
+    assert "vehicle 0 (sysid 1) refused mode OFFBOARD (DO_SET_MODE): FAILED" in res.message
+    assert res.trajectory is None
+
+
+def test_signing_end_to_end_and_missing_key_hint(tmp_path) -> None:
+    key = bytes(range(100, 132))
+    _, problem = mini_problem(tmp_path, t_end=1.0)
+    res, stats, _ = _fly(problem, spawn="air", sim_kw={"signing_key": key}, comp_kw={"signing_key": key})
+    assert res.status == Status.OK, res.message
+    assert all(v["counters"]["unsigned_rejected"] == 0 for v in stats["vehicles"])
+    res, stats, _ = _fly(problem, spawn="air", sim_kw={"signing_key": key},
+                         comp_kw={"command_timeout_s": 0.3, "command_retries": 1})
+    assert res.status == Status.FAILED
+    assert "no COMMAND_ACK" in res.message and "--signing-key-file" in res.message
+    assert all(v["counters"]["unsigned_rejected"] > 0 for v in stats["vehicles"])
+
+
+def test_config_validation() -> None:
+    links = tuple(parse_connections("px4", 2))
+    with pytest.raises(ValueError, match="--rate"):
+        CompanionConfig(links=links, rate_hz=100.0)
+    with pytest.raises(ValueError, match="--end"):
+        CompanionConfig(links=links, end="crash")
