@@ -20,15 +20,32 @@ pytestmark = pytest.mark.network
 SPEED = 5.0
 
 
-def _fly(problem, *, profile="px4", transport="udp", spawn="ground", t_end=None, sim_kw=None, comp_kw=None,
-         on_event=None):
+def _fly(
+    problem,
+    *,
+    profile="px4",
+    transport="udp",
+    spawn="ground",
+    t_end=None,
+    sim_kw=None,
+    comp_kw=None,
+    on_event=None,
+):
     sim_kw, comp_kw = dict(sim_kw or {}), dict(comp_kw or {})
     n = problem.n_vehicles
     base = free_base(profile, n, transport)
     layout = profile if transport == "udp" else "ardupilot-tcp"
-    scfg = SimConfig(spawn_enu=np.asarray(problem.p0), v_max_mps=problem.dynamics.v_max_mps,
-                     a_max_mps2=problem.dynamics.a_max_mps2, profile=profile, speed=sim_kw.pop("speed", SPEED),
-                     base_port=base, transport=transport, spawn=spawn, **sim_kw)
+    scfg = SimConfig(
+        spawn_enu=np.asarray(problem.p0),
+        v_max_mps=problem.dynamics.v_max_mps,
+        a_max_mps2=problem.dynamics.a_max_mps2,
+        profile=profile,
+        speed=sim_kw.pop("speed", SPEED),
+        base_port=base,
+        transport=transport,
+        spawn=spawn,
+        **sim_kw,
+    )
     with SimThread(scfg) as st:
         events = []
 
@@ -37,8 +54,13 @@ def _fly(problem, *, profile="px4", transport="udp", spawn="ground", t_end=None,
             if on_event is not None:
                 on_event(line, st.sim)
 
-        ccfg = CompanionConfig(links=tuple(parse_connections(f"{layout}://127.0.0.1:{base}", n)),
-                               rate_hz=50.0, t_end_s=t_end, connect_timeout_s=15.0, **comp_kw)
+        ccfg = CompanionConfig(
+            links=tuple(parse_connections(f"{layout}://127.0.0.1:{base}", n)),
+            rate_hz=50.0,
+            t_end_s=t_end,
+            connect_timeout_s=15.0,
+            **comp_kw,
+        )
         comp = Companion(problem, ccfg, rng=np.random.default_rng(0), log=log)
         res = comp.fly()
     return res, st.stats, events
@@ -70,8 +92,13 @@ def test_px4_flight_from_telemetry_only(tmp_path) -> None:
 
 def test_ardupilot_over_tcp_with_takeoff_command_and_land(tmp_path) -> None:
     _, problem = mini_problem(tmp_path, t_end=2.0)
-    res, stats, events = _fly(problem, profile="ardupilot", transport="tcp", comp_kw={"end": "land"},
-                              sim_kw={"land_speed_mps": 4.0})
+    res, stats, events = _fly(
+        problem,
+        profile="ardupilot",
+        transport="tcp",
+        comp_kw={"end": "land"},
+        sim_kw={"land_speed_mps": 4.0},
+    )
     assert res.status == Status.OK, res.message
     assert res.autopilot == "ardupilot"
     for v in stats["vehicles"]:
@@ -122,11 +149,15 @@ def test_failed_vehicle_is_detected_from_its_heartbeat(tmp_path) -> None:
 def test_ten_percent_loss_and_50ms_latency(tmp_path) -> None:
     _, problem = mini_problem(tmp_path, t_end=4.0)
     faults = tuple(FaultSpec(latency_s=0.05, loss=0.1) for _ in range(4))
-    res, stats, _ = _fly(problem, spawn="air", sim_kw={"faults": faults}, comp_kw={"command_timeout_s": 0.3})
+    res, stats, _ = _fly(
+        problem, spawn="air", sim_kw={"faults": faults}, comp_kw={"command_timeout_s": 0.3}
+    )
     assert res.status == Status.OK, res.message
     assert not res.lost
     loss = [ln["loss_fraction"] for ln in res.link_stats]
-    assert all(0.05 < x < 0.16 for x in loss), loss  # what the companion saw in the MAVLink seq numbers
+    assert all(0.05 < x < 0.16 for x in loss), (
+        loss
+    )  # what the companion saw in the MAVLink seq numbers
     dropped = sum(v["counters"]["fault_dropped"] for v in stats["vehicles"])
     assert dropped > 100
     assert res.counters["stale_extrapolations"] > 0
@@ -141,12 +172,16 @@ def test_nan_from_the_controller_becomes_a_hold_setpoint(tmp_path, monkeypatch) 
         out = real(self, t_s, p, v, alive)
         u = out.u.copy()
         u[0] = np.nan
-        return type(out)(u, out.slot_of, out.reallocated, out.alloc_time_s, out.assignment, out.escaping)
+        return type(out)(
+            u, out.slot_of, out.reallocated, out.alloc_time_s, out.assignment, out.escaping
+        )
 
     monkeypatch.setattr(ctl.FormationController, "step", poisoned)
     _, problem = mini_problem(tmp_path, t_end=1.0)
     res, stats, _ = _fly(problem, spawn="air")
-    assert res.counters["nonfinite_setpoints"] >= len(res.trajectory.t) > 10  # every cycle, vehicle 0
+    assert (
+        res.counters["nonfinite_setpoints"] >= len(res.trajectory.t) > 10
+    )  # every cycle, vehicle 0
     assert all(v["bad_setpoints"] == 0 for v in stats["vehicles"])  # nothing non-finite went out
 
 
@@ -161,11 +196,17 @@ def test_refusal_is_reported_with_vehicle_and_reason(tmp_path) -> None:
 def test_signing_end_to_end_and_missing_key_hint(tmp_path) -> None:
     key = bytes(range(100, 132))
     _, problem = mini_problem(tmp_path, t_end=1.0)
-    res, stats, _ = _fly(problem, spawn="air", sim_kw={"signing_key": key}, comp_kw={"signing_key": key})
+    res, stats, _ = _fly(
+        problem, spawn="air", sim_kw={"signing_key": key}, comp_kw={"signing_key": key}
+    )
     assert res.status == Status.OK, res.message
     assert all(v["counters"]["unsigned_rejected"] == 0 for v in stats["vehicles"])
-    res, stats, _ = _fly(problem, spawn="air", sim_kw={"signing_key": key},
-                         comp_kw={"command_timeout_s": 0.3, "command_retries": 1})
+    res, stats, _ = _fly(
+        problem,
+        spawn="air",
+        sim_kw={"signing_key": key},
+        comp_kw={"command_timeout_s": 0.3, "command_retries": 1},
+    )
     assert res.status == Status.FAILED
     assert "no COMMAND_ACK" in res.message and "--signing-key-file" in res.message
     assert all(v["counters"]["unsigned_rejected"] > 0 for v in stats["vehicles"])
@@ -177,3 +218,17 @@ def test_config_validation() -> None:
         CompanionConfig(links=links, rate_hz=100.0)
     with pytest.raises(ValueError, match="--end"):
         CompanionConfig(links=links, end="crash")
+
+
+def test_quadrotor_dynamics_flight(tmp_path) -> None:
+    pytest.importorskip("rotorpy")
+    _, problem = mini_problem(tmp_path, t_end=1.5)
+    res, stats, _ = _fly(problem, spawn="air", sim_kw={"dynamics": "quadrotor", "speed": 2.0})
+    assert res.status == Status.OK, res.message
+    assert stats["dynamics"] == "quadrotor"
+    tr = res.trajectory
+    assert np.all(np.isfinite(tr.p)) and len(tr.t) > 30
+    np.testing.assert_allclose(tr.p[0], problem.p0, atol=0.5)  # hovering where it started
+    moved = np.linalg.norm(tr.p[-1] - tr.p[0], axis=1)
+    assert moved.mean() > 0.5  # RotorPy's rigid bodies followed the velocity setpoints
+    assert all(v["bad_setpoints"] == 0 for v in stats["vehicles"])

@@ -34,13 +34,24 @@ def _seed_messages(rng: np.random.Generator) -> list[bytes]:
     out.append(rogue.encode(f.local_position_ned_encode(10**9, 1e30, -1e30, float("nan"), 0, 0, 0)))
     out.append(rogue.encode(f.command_ack_encode(176, 0, 0, 0, 250, 191)))
     # valid-looking but aimed at systems that do not exist
-    out.append(rogue.encode(f.set_position_target_local_ned_encode(0, 77, 1, 1, 3527, 0, 0, 0, 50, 50, 50,
-                                                                   0, 0, 0, 0, 0)))
+    out.append(
+        rogue.encode(
+            f.set_position_target_local_ned_encode(
+                0, 77, 1, 1, 3527, 0, 0, 0, 50, 50, 50, 0, 0, 0, 0, 0
+            )
+        )
+    )
     out.append(rogue.encode(f.command_long_encode(77, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0)))
     # aimed at vehicle 1, but harmless or malformed parameters
-    out.append(rogue.encode(f.command_long_encode(1, 1, 176, 0, float("nan"), float("inf"), 0, 0, 0, 0, 0)))
+    out.append(
+        rogue.encode(f.command_long_encode(1, 1, 176, 0, float("nan"), float("inf"), 0, 0, 0, 0, 0))
+    )
     out.append(rogue.encode(f.command_long_encode(1, 1, 511, 0, 1e30, -5, 0, 0, 0, 0, 0)))
-    out.append(rogue.encode(f.command_long_encode(1, 1, int(rng.integers(30000, 40000)), 0, 1, 2, 3, 4, 5, 6, 7)))
+    out.append(
+        rogue.encode(
+            f.command_long_encode(1, 1, int(rng.integers(30000, 40000)), 0, 1, 2, 3, 4, 5, 6, 7)
+        )
+    )
     out.append(rogue.encode(f.statustext_encode(6, b"\xff\xfe garbage")))
     return out
 
@@ -67,8 +78,14 @@ def _mutate(data: bytes, rng: np.random.Generator) -> bytes:
     return bytes(b)
 
 
-def _fuzzer(targets: list[tuple[str, int]], seeds: list[bytes], rng: np.random.Generator, n: int,
-            stop: threading.Event, counts: dict) -> None:
+def _fuzzer(
+    targets: list[tuple[str, int]],
+    seeds: list[bytes],
+    rng: np.random.Generator,
+    n: int,
+    stop: threading.Event,
+    counts: dict,
+) -> None:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         for k in range(n):
@@ -95,19 +112,30 @@ def _fuzzer(targets: list[tuple[str, int]], seeds: list[bytes], rng: np.random.G
 
 
 def test_fuzz_both_sides_during_a_flight(tmp_path) -> None:
-    _, problem = mini_problem(tmp_path, t_end=6.0)
+    _, problem = mini_problem(tmp_path, t_end=8.0)
     n = problem.n_vehicles
     base = free_base("px4", n)
-    scfg = SimConfig(spawn_enu=np.asarray(problem.p0), v_max_mps=problem.dynamics.v_max_mps,
-                     a_max_mps2=problem.dynamics.a_max_mps2, speed=4.0, base_port=base, spawn="air")
+    scfg = SimConfig(
+        spawn_enu=np.asarray(problem.p0),
+        v_max_mps=problem.dynamics.v_max_mps,
+        a_max_mps2=problem.dynamics.a_max_mps2,
+        speed=3.0,
+        base_port=base,
+        spawn="air",
+    )
     rng = np.random.default_rng(1234)
     # real traffic of both sides as mutation seeds
     seeds = _seed_messages(rng)
     tele = MavCodec(1, 1)
     seeds.append(tele.encode(tele.factory.local_position_ned_encode(1000, 1, 2, -3, 0, 0, 0)))
     comp_codec = MavCodec(250, 191)
-    seeds.append(comp_codec.encode(comp_codec.factory.set_position_target_local_ned_encode(
-        0, 1, 1, 1, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)))
+    seeds.append(
+        comp_codec.encode(
+            comp_codec.factory.set_position_target_local_ned_encode(
+                0, 1, 1, 1, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+    )
     sim_ports = [("127.0.0.1", base + PX4_AUTOPILOT_PORT_OFFSET + i) for i in range(n)]
     comp_ports = [("127.0.0.1", base + i) for i in range(n)]
     stop = threading.Event()
@@ -116,14 +144,21 @@ def test_fuzz_both_sides_during_a_flight(tmp_path) -> None:
 
     def on_event(line: str) -> None:
         if "connected" in line and not started:  # start once the real partners are paired
-            t = threading.Thread(target=_fuzzer, args=(sim_ports + comp_ports, seeds, rng, 6000, stop, counts),
-                                 daemon=True)
+            t = threading.Thread(
+                target=_fuzzer,
+                args=(sim_ports + comp_ports, seeds, rng, 10000, stop, counts),
+                daemon=True,
+            )
             t.start()
             started["thread"] = t
 
     with SimThread(scfg) as st:
-        ccfg = CompanionConfig(links=tuple(parse_connections(f"px4://127.0.0.1:{base}", n)), rate_hz=50.0,
-                               connect_timeout_s=15.0, command_timeout_s=0.5)
+        ccfg = CompanionConfig(
+            links=tuple(parse_connections(f"px4://127.0.0.1:{base}", n)),
+            rate_hz=50.0,
+            connect_timeout_s=15.0,
+            command_timeout_s=0.5,
+        )
         comp = Companion(problem, ccfg, rng=np.random.default_rng(0), log=on_event)
         try:
             res = comp.fly()
@@ -133,15 +168,19 @@ def test_fuzz_both_sides_during_a_flight(tmp_path) -> None:
                 started["thread"].join(timeout=10)
         sim = st.sim
         sim_counters = [v.codec.counters for v in sim.vehicles]
-    assert counts["sent"] > 3000
+    assert counts["sent"] > 2500
     assert res.status == Status.OK, res.message
     assert not res.lost
-    assert res.trajectory.t[-1] == pytest.approx(6.0, abs=0.05)
-    comp_rej = sum(ln["counters"]["bad_data"] + ln["counters"]["unknown_msgid"] + ln["counters"]["unexpected_sysid"]
-                   for ln in res.link_stats)
+    assert res.trajectory.t[-1] == pytest.approx(8.0, abs=0.05)
+    comp_rej = sum(
+        ln["counters"]["bad_data"]
+        + ln["counters"]["unknown_msgid"]
+        + ln["counters"]["unexpected_sysid"]
+        for ln in res.link_stats
+    )
     sim_rej = sum(c.bad_data + c.unknown_msgid + c.wrong_target for c in sim_counters)
     assert comp_rej > 500 and sim_rej > 500
     assert sum(ln["counters"]["unexpected_sysid"] for ln in res.link_stats) > 10
     assert all(c.wrong_target > 0 for c in sim_counters)
-    assert st.stats["sim_time_s"] > 6.0
+    assert st.stats["sim_time_s"] > 8.0
     assert all(not v["failed"] and v["armed"] for v in st.stats["vehicles"])

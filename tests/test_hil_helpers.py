@@ -1,4 +1,4 @@
-"""Shared helpers of the HIL tests (no tests here): a small scenario, a simulator thread, a raw client."""
+"""Helpers of the HIL tests (no tests here): a small scenario, a simulator thread, a raw client."""
 
 from __future__ import annotations
 
@@ -79,8 +79,15 @@ class SimThread:
 class RawClient:
     """A minimal ground station on one PX4-layout link (binds the companion port)."""
 
-    def __init__(self, port: int, *, sysid: int = 255, compid: int = 190, key: bytes | None = None,
-                 sign: bool = True) -> None:
+    def __init__(
+        self,
+        port: int,
+        *,
+        sysid: int = 255,
+        compid: int = 190,
+        key: bytes | None = None,
+        sign: bool = True,
+    ) -> None:
         from dpafsa.hil.links import UdpTransport
         from dpafsa.hil.mavlink import MavCodec
 

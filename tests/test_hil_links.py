@@ -72,7 +72,9 @@ def test_autopilot_side_pairs_with_companion_side() -> None:
         autopilot_links("inav", 1)
 
 
-def _run_channel(spec: FaultSpec, n: int = 20000, seed: int = 1) -> tuple[FaultyChannel, list[bytes]]:
+def _run_channel(
+    spec: FaultSpec, n: int = 20000, seed: int = 1
+) -> tuple[FaultyChannel, list[bytes]]:
     ch = FaultyChannel(spec, np.random.default_rng(seed))
     out = []
     for k in range(n):
@@ -93,7 +95,9 @@ def test_latency_jitter_and_reordering() -> None:
     ch = FaultyChannel(FaultSpec(latency_s=0.05), np.random.default_rng(0))
     ch.submit(1.0, b"x")
     assert ch.due(1.049) == [] and ch.due(1.0501) == [b"x"]
-    _, out = _run_channel(FaultSpec(latency_s=0.01, jitter_s=0.002, reorder=0.1, reorder_delay_s=0.02))
+    _, out = _run_channel(
+        FaultSpec(latency_s=0.01, jitter_s=0.002, reorder=0.1, reorder_delay_s=0.02)
+    )
     seq = [int.from_bytes(b, "little") for b in out]
     assert sorted(seq) == list(range(20000))  # nothing lost
     assert sum(b < a for a, b in zip(seq, seq[1:], strict=False)) > 1000  # but reordered
@@ -110,7 +114,11 @@ def test_link_down_window_and_determinism() -> None:
 
 @pytest.mark.parametrize(
     ("kw", "message"),
-    [({"loss": 1.5}, "probability"), ({"latency_s": -1}, "latency_s"), ({"restore_at_s": 3.0}, "restore_at_s")],
+    [
+        ({"loss": 1.5}, "probability"),
+        ({"latency_s": -1}, "latency_s"),
+        ({"restore_at_s": 3.0}, "restore_at_s"),
+    ],
 )
 def test_fault_spec_validation(kw, message) -> None:
     with pytest.raises(ValueError, match=message):
@@ -119,7 +127,12 @@ def test_fault_spec_validation(kw, message) -> None:
 
 def test_parse_link_fault_and_at() -> None:
     i, spec = parse_link_fault("2:loss=0.3,latency=80,dup=0.1", FaultSpec(), 4)
-    assert i == 2 and spec.loss == 0.3 and spec.latency_s == pytest.approx(0.08) and spec.duplicate == 0.1
+    assert (
+        i == 2
+        and spec.loss == 0.3
+        and spec.latency_s == pytest.approx(0.08)
+        and spec.duplicate == 0.1
+    )
     assert parse_at("1@12.5", 4, "--drop-link") == (1, 12.5, None)
     assert parse_at("1@12:20", 4, "--drop-link") == (1, 12.0, 20.0)
     for bad in ("x:loss=1", "9:loss=0.1", "1:speed=3", "1:loss=abc"):

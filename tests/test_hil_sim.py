@@ -20,7 +20,9 @@ SPAWN = np.array([[0.0, 0.0, 10.0], [20.0, 5.0, 10.0]])
 
 # ------------------------------------------------------------------------ dynamics
 def test_point_mass_respects_acceleration_and_speed_limits() -> None:
-    d = PointMassDynamics(np.array([[0.0, 0.0, 10.0]]), v_max_mps=5.0, a_max_mps2=2.0, vel_tau_s=0.0)
+    d = PointMassDynamics(
+        np.array([[0.0, 0.0, 10.0]]), v_max_mps=5.0, a_max_mps2=2.0, vel_tau_s=0.0
+    )
     thrust = np.array([True])
     acc = []
     for _ in range(300):
@@ -74,14 +76,38 @@ def test_unknown_dynamics_and_bad_config() -> None:
 
 # ------------------------------------------------------------------------ protocol
 def _cfg(profile: str, base: int, **kw) -> SimConfig:
-    return SimConfig(spawn_enu=SPAWN, v_max_mps=8.0, a_max_mps2=4.0, profile=profile, speed=4.0,
-                     base_port=base, **kw)
+    return SimConfig(
+        spawn_enu=SPAWN,
+        v_max_mps=8.0,
+        a_max_mps2=4.0,
+        profile=profile,
+        speed=4.0,
+        base_port=base,
+        **kw,
+    )
 
 
-def _setpoint(cl: RawClient, sysid: int, v_ned, mask: int = TYPE_MASK_VELOCITY, target: int | None = None):
-    cl.send(cl.f.set_position_target_local_ned_encode(
-        0, sysid if target is None else target, 1, M.MAV_FRAME_LOCAL_NED, mask,
-        0, 0, 0, *v_ned, 0, 0, 0, 0, 0))
+def _setpoint(
+    cl: RawClient, sysid: int, v_ned, mask: int = TYPE_MASK_VELOCITY, target: int | None = None
+):
+    cl.send(
+        cl.f.set_position_target_local_ned_encode(
+            0,
+            sysid if target is None else target,
+            1,
+            M.MAV_FRAME_LOCAL_NED,
+            mask,
+            0,
+            0,
+            0,
+            *v_ned,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    )
 
 
 def _stream(cl: RawClient, sim, v_ned, vehicle_s: float, sysid: int = 1) -> None:
@@ -104,37 +130,50 @@ def test_px4_profile_rules() -> None:
             assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
             assert hb.get_header().srcSystem == 1 and hb.get_header().srcComponent == 1
             # message interval: accepted, and the stream follows it
-            ack = cl.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / 50)
+            ack = cl.command(
+                1, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / 50
+            )
             assert ack.result == M.MAV_RESULT_ACCEPTED and ack.target_system == 255
             t0, n0 = sim.t, sum(m.get_type() == "LOCAL_POSITION_NED" for m in cl.msgs)
             while sim.t - t0 < 2.0:
                 cl.poll()
             n1 = sum(m.get_type() == "LOCAL_POSITION_NED" for m in cl.msgs)
             assert 85 <= (n1 - n0) <= 115  # ~50 Hz of vehicle time
-            assert cl.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 10.0).result == M.MAV_RESULT_DENIED
+            assert (
+                cl.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 10.0).result
+                == M.MAV_RESULT_DENIED
+            )
             assert cl.command(1, 31000).result == M.MAV_RESULT_UNSUPPORTED
             # OFFBOARD without a setpoint stream is refused (and said why)
             ack = cl.command(1, M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
             assert ack.result == M.MAV_RESULT_DENIED
             texts = [m.text for m in cl.msgs if m.get_type() == "STATUSTEXT"]  # sent before the ack
-            assert any("Offboard refused" in (t.decode() if isinstance(t, bytes) else t) for t in texts)
+            assert any(
+                "Offboard refused" in (t.decode() if isinstance(t, bytes) else t) for t in texts
+            )
             # > 1 s of setpoints at > 2 Hz: accepted, armed, climbing
             _stream(cl, sim, (0.0, 0.0, 0.0), 1.2)
-            assert cl.command(1, M.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == M.MAV_RESULT_ACCEPTED
+            assert (
+                cl.command(1, M.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == M.MAV_RESULT_ACCEPTED
+            )
             assert cl.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
             hb = cl.wait_for("HEARTBEAT", lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             assert hb.custom_mode == px4_custom_mode(6)
             _stream(cl, sim, (0.0, 0.0, -2.0), 2.0)
             lpn = cl.wait_for("LOCAL_POSITION_NED")
             assert lpn.z < -2.0 and lpn.vz < -1.5  # NED: up is negative
-            assert cl.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_DENIED  # in the air
+            assert (
+                cl.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_DENIED
+            )  # in the air
             # a NaN setpoint is dropped and counted, a setpoint for sysid 9 is not ours
             _setpoint(cl, 1, (math.nan, 0.0, 0.0))
             _setpoint(cl, 1, (0.0, 0.0, 0.0), target=9)
             cl.poll(0.1)
             # silence: PX4 fails safe to Hold (AUTO.LOITER) after 1 s
             t0 = sim.t
-            hb = cl.wait_for("HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode(4, 3), timeout_s=3.0)
+            hb = cl.wait_for(
+                "HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode(4, 3), timeout_s=3.0
+            )
             assert 1.0 <= sim.t - t0 <= 3.0
             veh = sim.vehicles[0]
             assert veh.bad_setpoints == 1 and veh.failsafes == 1
@@ -154,13 +193,23 @@ def test_ardupilot_profile_guided_takeoff_and_timeout() -> None:
         with SimThread(_cfg("ardupilot", base)) as st:
             sim = st.sim
             hb = cl.wait_for("HEARTBEAT")
-            assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0  # STABILIZE
+            assert (
+                hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
+            )  # STABILIZE
             # takeoff needs GUIDED and armed
-            assert cl.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result == M.MAV_RESULT_DENIED
+            assert (
+                cl.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result
+                == M.MAV_RESULT_DENIED
+            )
             assert cl.command(1, M.MAV_CMD_DO_SET_MODE, 1, 4).result == M.MAV_RESULT_ACCEPTED
             assert cl.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-            assert cl.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result == M.MAV_RESULT_ACCEPTED
-            cl.wait_for("LOCAL_POSITION_NED", lambda m: m.z < -4.9 and abs(m.vz) < 0.2, timeout_s=10)
+            assert (
+                cl.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result
+                == M.MAV_RESULT_ACCEPTED
+            )
+            cl.wait_for(
+                "LOCAL_POSITION_NED", lambda m: m.z < -4.9 and abs(m.vz) < 0.2, timeout_s=10
+            )
             # a velocity setpoint is followed, then 3 s without one stops the vehicle
             _stream(cl, sim, (2.0, 0.0, 0.0), 1.5)
             assert sim.dyn.v[0, 1] == pytest.approx(2.0, abs=0.2)  # north = ENU y
@@ -230,15 +279,23 @@ def test_signing_rejects_unsigned_commands() -> None:
         with SimThread(_cfg("px4", base, signing_key=key)) as st:
             hb = plain.wait_for("HEARTBEAT")
             assert hb.get_header() is not None
-            plain.send(plain.f.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            plain.send(
+                plain.f.command_long_encode(
+                    1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+                )
+            )
             with pytest.raises(AssertionError):
                 plain.wait_for("COMMAND_ACK", timeout_s=0.7)
             c = st.sim.vehicles[0].codec.counters
             assert c.unsigned_rejected >= 1 and c.rx_messages == 0
             plain.codec = type(plain.codec)(255, 190, signing_key=key)  # now sign
-            assert plain.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+            assert (
+                plain.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+            )
             wrong = type(plain.codec)(255, 190, signing_key=bytes(32))
-            plain.send_raw(wrong.encode(wrong.factory.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)))
+            plain.send_raw(
+                wrong.encode(wrong.factory.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0))
+            )
             plain.poll(0.3)
             assert c.bad_signature >= 1
             assert st.sim.vehicles[0].armed  # the forged disarm was not obeyed

@@ -12,20 +12,20 @@ Model over steps k = 0..H of length dt (``plan_dt_s``), vehicles i, slots j
   the current state;
 * exact zero-order-hold double integrator (Eq. 1 discretised):
   ``p+ = p + v dt + u dt^2 / 2``, ``v+ = v + u dt``;
-* polyhedral speed and acceleration limits (see *Conservatism* below) on
-  v_ik (k >= 1) and u_ik;
+* polyhedral speed and acceleration limits (see *Conservatism*) on v_ik
+  (k >= 1) and u_ik;
 * binary x_ij: every vehicle takes exactly one slot, every slot at most one
   vehicle (N <= S);
-* terminal formation: the target of vehicle i is ``sum_j x_ij T_j``, which is
-  linear because x_i is a one-hot row, so ``|p_iH - sum_j x_ij T_j| <= e_i``
-  (L1, per axis, slack e_i >= 0 penalised) is exactly the big-M constraint
-  "x_ij = 1  =>  |p_iH - T_j| <= e_i" for integral x, needs no M and has a
-  tighter LP relaxation.  ``terminal="hard"`` fixes e_i = 0.  The terminal
-  velocity is pulled to the leader's velocity the same way (soft only);
+* terminal formation: the target of vehicle i is ``sum_j x_ij T_j``, linear
+  because row x_i is one-hot, so ``|p_iH - sum_j x_ij T_j| <= e_i`` (per axis,
+  slack e_i >= 0, L1-penalised) is exactly the big-M implication
+  "x_ij = 1  =>  |p_iH - T_j| <= e_i" for integral x, without an M and with
+  a tighter LP relaxation.  ``terminal="hard"`` fixes e_i = 0.  The terminal
+  velocity is pulled to the leader's the same way (always soft);
 * obstacles: each obstacle's axis-aligned bounding box inflated by
-  ``obstacle_margin_m``; per vehicle, obstacle and step k >= 1 six face
-  binaries, at least one face active, big-M per constraint;
-* separation: per vehicle pair and step k >= 1, at least one of the six axis
+  ``obstacle_margin_m``; per vehicle, obstacle and step six face binaries,
+  at least one face active (big-M);
+* separation: per vehicle pair and step, at least one of the six axis
   separations ``+-(p_i - p_l)_a >= separation_m`` (big-M);
 * objective ``w_assign sum cost_ij x_ij + w_terminal sum e + w_terminal_velocity
   sum e_v + w_effort sum |u|`` (|u| through auxiliary variables).
@@ -34,51 +34,62 @@ Terminal targets are leader-relative
 ------------------------------------
 The cost matrix (Eq. 4) is built around the dynamic virtual centre, but the
 controller (Eq. 8) tracks the *leader*-relative slot of the assigned index,
-so the trajectories are planned towards where those slots will be at the end
-of the horizon: ``T_j = leader_p + leader_v H dt + offsets_j`` (constant
-leader velocity over the horizon).
+so trajectories are planned to where those slots are at the end of the
+horizon: ``T_j = leader_p + leader_v H dt + offsets_j`` (constant leader
+velocity over the horizon).  The cost matrix enters only through the
+assignment term of the objective.
 
-Keeping the programme small (all reductions are lossless)
----------------------------------------------------------
-Per-axis bounds on p_ik and v_ik follow from the initial state and the
-speed/acceleration limits.  A disjunction whose bounds already guarantee one
-face for every feasible trajectory (the obstacle or the other vehicle is out
-of reach at that step) gets no binaries, a face the bounds make impossible
-gets no binary, and every big-M is the smallest value valid under the bounds.
-``separation_pairs="all"`` switches the screening off for pairs (cross-check).
+Keeping it small and fast (all reductions are exact)
+----------------------------------------------------
+* Per-axis bounds on p_ik and v_ik follow from the initial state and the
+  limits.  A disjunction the bounds already satisfy (obstacle or other
+  vehicle out of reach at that step) is dropped, a face the bounds make
+  impossible gets no binary, and every big-M is the smallest valid value.
+* Valid inequalities ``e_i >= sum_j g_ij x_ij`` (g_ij: distance of T_j from
+  what vehicle i can reach, per axis and along each polygon normal) close
+  most of the LP-relaxation gap when slots are out of reach.
+* Lazy collision constraints (``lazy_collisions=True``): the programme is
+  first solved without collision disjunctions; the plan is checked against
+  every candidate disjunction, the violated (vehicle, obstacle) and
+  (vehicle, vehicle) pairs are added for all steps, and it is solved again
+  until the plan violates none.  The last programme is a relaxation of the
+  full one whose optimum satisfies the full one, so the result and its gap
+  are those of the full programme; most pairs never need binaries.
 
-Conservatism (documented, deliberate)
+Conservatism (deliberate, documented)
 -------------------------------------
 * Speed and acceleration use the same polytope: a regular polygon with
-  ``speed_polygon_sides`` sides in x-y whose vertices lie on a circle of
-  radius ``sqrt(1 - vertical_share^2) * limit``, times a box
+  ``speed_polygon_sides`` sides in x-y whose vertices lie on the circle of
+  radius ``sqrt(1 - vertical_share^2) * limit``, times the box
   ``|z| <= vertical_share * limit``.  Every vertex lies on the sphere of radius
-  ``limit``, so the polytope is inside the Euclidean ball of Eq. 1 and every
-  planned v, u is admissible for :class:`DoubleIntegrator`.  It loses the
-  polygon's apothem factor ``cos(pi / sides)`` in x-y (7.6 % for 8 sides) and
-  the split between horizontal and vertical motion.
+  ``limit``, so the polytope is inside the Euclidean ball of Eq. 1 and planned
+  v, u are admissible for the double integrator.  It gives up the polygon's
+  apothem factor ``cos(pi / sides)`` in x-y (7.6 % for 8 sides) and the
+  freedom to trade horizontal for vertical speed.
 * A current velocity outside the polytope (legal under the ball) would make
-  the programme infeasible at step 1, so the speed limit is relaxed to the
-  scaled polytope ``s_ik P`` with ``s_ik = max(1, g_i - k a_max dt / v_max)``,
-  g_i the polytope gauge of v_i0: braking along the velocity ray reaches it,
-  and after a few steps the nominal limit applies.
-* Separation uses the L-infinity distance (max-axis), which under-estimates
-  the Euclidean distance, so it is conservative; obstacles use bounding
-  boxes, conservative for spheres and cylinders.
-* Collision constraints act only at the sample times k dt (a straight segment
-  between samples may clip a box corner), and not at k = 0 (the state is
-  given).  A vehicle already inside an inflated box, or a pair already closer
-  than the separation at k = 0, would make the programme infeasible whatever
-  the allocation; those (vehicle, obstacle) and (vehicle, vehicle) pairs are
-  left out and listed in ``MilpPlan.skipped`` (and the allocator's ``info``).
+  step 1 infeasible, so the speed limit at step k is the scaled polytope
+  ``s_ik P`` with ``s_ik = max(1, g_i - k a_max dt / v_max)``, g_i the gauge of
+  v_i0: braking along the velocity ray achieves it, and the nominal limit
+  applies after a few steps.
+* Separation is the max-axis (L-infinity) distance, which never exceeds the
+  Euclidean distance; obstacles are bounding boxes, larger than spheres and
+  cylinders.  Face rows are tightened by ``2e-6 M + 1e-7`` so HiGHS'
+  integrality and feasibility tolerances cannot let a planned point into a box.
+* ``collision_check="points"`` constrains the samples k = 1..H only: the path
+  between samples may clip a box corner.  ``"segments"`` puts both ends of
+  each step on the same face, so the chord between samples stays outside
+  (the ZOH parabola can still bulge by at most ``a_max dt^2 / 8``).
+* A vehicle already inside an inflated box, or a pair already closer than the
+  separation at k = 0, would make the programme infeasible whatever the
+  allocation; those pairs are left out and listed in ``MilpPlan.skipped``.
 
 Failures are statuses, never silent
 -----------------------------------
-:func:`plan` returns a :class:`MilpPlan` whose status is OK, TIME_LIMIT (with
-or without an incumbent), INFEASIBLE or FAILED.  :class:`MilpAllocator`
-returns the plan's assignment for OK and TIME_LIMIT-with-incumbent, and
-otherwise FALLBACK to ``previous`` (or the Hungarian assignment of the cost
-matrix) with a message saying why.
+:func:`plan` returns a :class:`MilpPlan` with status OK, TIME_LIMIT (with or
+without a solution), INFEASIBLE or FAILED.  :class:`MilpAllocator` returns the
+plan's assignment for OK and TIME_LIMIT-with-solution and otherwise FALLBACK
+to ``previous`` (or the Hungarian assignment of the cost matrix) with a
+message saying why.
 
 Determinism: the model is built without randomness and HiGHS runs with its
 fixed default seed, so equal inputs give equal results unless the wall-clock
@@ -104,6 +115,8 @@ __all__ = ["MilpAllocator", "MilpParams", "MilpPlan", "plan"]
 _SEPARATION_PAIRS = ("near", "all", "none")
 _TERMINAL = ("soft", "hard")
 _COLLISION_CHECK = ("points", "segments")
+# HiGHS defaults: integrality tolerance 1e-6 (a binary may be 1 - 1e-6), row tolerance 1e-7
+_INT_TOL, _ROW_TOL = 2e-6, 1e-7
 
 
 @dataclass(frozen=True)
@@ -112,24 +125,29 @@ class MilpParams:
 
     horizon_steps : H, number of planning steps (>= 1).
     plan_dt_s : planning step [s] (> 0); independent of the control step.
-    time_limit_s : HiGHS wall-clock limit [s] (> 0).
+    time_limit_s : wall-clock budget of one plan [s] (> 0), shared by all
+        lazy rounds.
     mip_rel_gap : HiGHS relative optimality gap at which to stop (>= 0).
-    node_limit : HiGHS branch-and-bound node budget, or None (no limit).
+    node_limit : HiGHS branch-and-bound node budget per round, or None.
     big_m : constant big-M [m] for every disjunction, or None for the smallest
-        valid value per constraint, derived from the reachable position bounds.
-        A constant smaller than that cuts off feasible trajectories.
+        valid value per constraint from the reachable position bounds.  A
+        constant below that value cuts off feasible trajectories.
     separation_m : pairwise max-axis separation [m]; None -> ``context.d_min_m``.
     obstacle_margin_m : inflation of every obstacle bounding box [m];
         None -> ``context.d_min_m``.
-    separation_pairs : "near" (pairs and steps within reach of each other get
-        binaries; lossless), "all" (every pair and step), "none" (no
-        separation constraints).
+    separation_pairs : "near" (only pairs and steps within reach of each
+        other are candidates; exact), "all" (every pair and step, for
+        cross-checks), "none" (no separation constraints).
+    collision_check : "points" (samples k = 1..H) or "segments" (both ends of
+        each step on one face).
+    lazy_collisions : add collision disjunctions only when a plan violates
+        them (exact, much faster); False builds them all at once.
     speed_polygon_sides : sides of the x-y polygon of the speed and
         acceleration polytope (>= 3).
     vertical_share : z half-height of the polytope as a fraction of the limit,
-        in (0, 1); the x-y circumradius is ``sqrt(1 - share^2)`` of the limit.
+        in (0, 1); the x-y circumradius is ``sqrt(1 - share^2)`` times the limit.
     terminal : "soft" (L1 slack, penalised) or "hard" (p_iH on the target).
-    w_assign : weight of ``sum cost_ij x_ij`` [1/m of cost].
+    w_assign : weight of ``sum cost_ij x_ij`` [1/m].
     w_terminal : weight of the L1 terminal position error [1/m].
     w_terminal_velocity : weight of the L1 terminal velocity error [s/m].
     w_effort : weight of ``sum_k sum_i |u_ik|_1`` [s^2/m].
@@ -144,10 +162,11 @@ class MilpParams:
     separation_m: float | None = None
     obstacle_margin_m: float | None = None
     separation_pairs: str = "near"
+    collision_check: str = "points"
+    lazy_collisions: bool = True
     speed_polygon_sides: int = 8
     vertical_share: float = 0.5
     terminal: str = "soft"
-    collision_check: str = "points"
     w_assign: float = 1.0
     w_terminal: float = 1.0
     w_terminal_velocity: float = 0.1
@@ -168,28 +187,26 @@ class MilpParams:
                 _check_float(name, getattr(self, name))
         if self.big_m is not None:
             _check_float("big_m", self.big_m, positive=True)
-        if not (isinstance(self.vertical_share, int | float) and 0 < self.vertical_share < 1):
+        if not isinstance(self.vertical_share, int | float) or not 0 < self.vertical_share < 1:
             raise ValueError(f"vertical_share: must be in (0, 1), got {self.vertical_share!r}")
-        if self.separation_pairs not in _SEPARATION_PAIRS:
-            raise ValueError(
-                f"separation_pairs: must be one of {_SEPARATION_PAIRS}, "
-                f"got {self.separation_pairs!r}"
-            )
-        if self.collision_check not in _COLLISION_CHECK:
-            raise ValueError(
-                f"collision_check: must be one of {_COLLISION_CHECK}, got {self.collision_check!r}"
-            )
-        if self.terminal not in _TERMINAL:
-            raise ValueError(f"terminal: must be one of {_TERMINAL}, got {self.terminal!r}")
+        if not isinstance(self.lazy_collisions, bool):
+            raise ValueError(f"lazy_collisions: must be a bool, got {self.lazy_collisions!r}")
+        for name, allowed in (
+            ("separation_pairs", _SEPARATION_PAIRS),
+            ("collision_check", _COLLISION_CHECK),
+            ("terminal", _TERMINAL),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}: must be one of {allowed}, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
 class MilpPlan:
-    """Result of one MILP solve.
+    """Result of one MILP plan.
 
     status : OK (optimal within ``mip_rel_gap``), TIME_LIMIT (time or node
-        limit; ``slot_of`` is None when no incumbent was found), INFEASIBLE,
-        or FAILED (solver error or unexpected solver status).
+        limit; ``slot_of`` is None when no collision-free solution was found),
+        INFEASIBLE, or FAILED (solver error or unexpected solver status).
     message : why, for anything but OK.
     slot_of : (N,) int64 slot of each vehicle, or None without a solution.
     p, v : (H+1, N, 3) planned positions [m] and velocities [m/s], or None.
@@ -198,13 +215,17 @@ class MilpPlan:
     terminal_error_m : (N,) L1 distance of p_iH from its slot's target, or None.
     objective : objective value of the returned solution (nan without one).
     mip_gap : HiGHS relative gap of the returned solution (nan without one).
-    solve_time_s : wall-clock time of the HiGHS call [s].
-    solver_status : :func:`scipy.optimize.milp` status code (-1: not called).
-    solver_message : HiGHS message.
-    n_variables, n_binaries, n_constraints : model size.
-    n_nodes : branch-and-bound nodes explored.
-    skipped : ``(kind, a, b)`` tuples of constraints left out because they
-        are already violated at k = 0: ``("obstacle", vehicle, obstacle)`` or
+    solve_time_s : wall-clock time of all HiGHS calls [s].
+    solver_status : :func:`scipy.optimize.milp` status of the last call
+        (-1: not called).
+    solver_message : HiGHS message of the last call.
+    n_variables, n_binaries, n_constraints : size of the last programme solved.
+    n_candidate_binaries : binaries of the full programme (every candidate
+        disjunction), what ``lazy_collisions=False`` would solve.
+    n_nodes : branch-and-bound nodes over all rounds.
+    rounds : HiGHS calls (lazy-constraint rounds).
+    skipped : ``(kind, a, b)`` constraints left out because they are already
+        violated at k = 0: ``("obstacle", vehicle, obstacle)`` or
         ``("separation", vehicle, vehicle)``.
     """
 
@@ -224,21 +245,24 @@ class MilpPlan:
     n_variables: int
     n_binaries: int
     n_constraints: int
+    n_candidate_binaries: int
     n_nodes: int
+    rounds: int
     skipped: tuple[tuple[str, int, int], ...] = field(default_factory=tuple)
 
 
 def plan(
     cost: np.ndarray, context: AllocationContext, params: MilpParams | None = None
 ) -> MilpPlan:
-    """Solve the joint allocation / trajectory MILP once.
+    """Plan the allocation and the trajectories of the horizon with one MILP.
 
     Parameters
     ----------
     cost : (N, S) float64, N <= S; assignment cost d_ij of Eq. 4 [m].
-    context : vehicle states (N, 3), slot offsets (S, 3), leader state,
-        obstacles (any object with ``bounding_boxes() -> (lo (M,3), hi (M,3))``
-        and ``len()``, or None), ``v_max_mps``, ``a_max_mps2``, ``d_min_m``.
+    context : vehicle states p, v (N, 3), slot ``offsets`` (S, 3), leader state,
+        ``obstacles`` (any object with ``bounding_boxes() -> (lo (M, 3),
+        hi (M, 3))`` and ``len()``, or None), ``v_max_mps``, ``a_max_mps2``,
+        ``d_min_m``.
     params : :class:`MilpParams`; defaults if None.
 
     Returns
@@ -249,42 +273,36 @@ def plan(
     params = MilpParams() if params is None else params
     cost, _ = check_cost(cost, None)
     ctx = _check_context(context, cost.shape)
+    core = _core(cost, ctx, params)
     if cost.shape[0] == 0:
-        h, targets = params.horizon_steps, ctx.leader_p + ctx.offsets
-        targets = targets + ctx.leader_v * (h * params.plan_dt_s)
-        return MilpPlan(
-            status=Status.OK,
-            message="",
+        h = params.horizon_steps
+        return _no_solution(
+            core,
+            Status.OK,
+            "",
             slot_of=np.zeros(0, dtype=np.int64),
             p=np.zeros((h + 1, 0, 3)),
             v=np.zeros((h + 1, 0, 3)),
             u=np.zeros((h, 0, 3)),
-            targets=targets,
             terminal_error_m=np.zeros(0),
             objective=0.0,
             mip_gap=0.0,
-            solve_time_s=0.0,
-            solver_status=-1,
             solver_message="no vehicles: solver not called",
-            n_variables=0,
-            n_binaries=0,
-            n_constraints=0,
-            n_nodes=0,
         )
-    return _solve(_build(cost, ctx, params), params)
+    return _solve(core, _candidates(core, ctx, params), params)
 
 
 @register_allocator("milp")
 class MilpAllocator:
     """Receding-horizon MILP allocator (paper Sec. 4.1, ref. [18]).
 
-    Keyword arguments are those of :class:`MilpParams`.  ``allocate`` needs an
-    :class:`AllocationContext`; see the module docstring for the model.
-    ``info`` of the returned :class:`Assignment` holds ``mip_gap``,
-    ``solve_time_s``, ``solver_status``, ``solver_message``, ``plan_p``
-    (H+1, N, 3), ``plan_v`` (H+1, N, 3), ``plan_u`` (H, N, 3) (None on
-    fallback), ``targets`` (S, 3), ``terminal_error_m`` (N,), ``n_variables``,
-    ``n_binaries``, ``n_constraints``, ``skipped`` and ``plan_status``.
+    Keyword arguments are those of :class:`MilpParams`; see the module
+    docstring for the model.  ``info`` of the returned :class:`Assignment`:
+    ``plan_status``, ``mip_gap``, ``solve_time_s``, ``solver_status``,
+    ``solver_message``, ``objective``, ``plan_p`` (H+1, N, 3), ``plan_v``
+    (H+1, N, 3), ``plan_u`` (H, N, 3) (None on fallback), ``targets`` (S, 3),
+    ``terminal_error_m`` (N,), ``n_variables``, ``n_binaries``,
+    ``n_constraints``, ``n_candidate_binaries``, ``rounds``, ``skipped``.
     """
 
     name = "milp"
@@ -306,9 +324,10 @@ class MilpAllocator:
     ) -> Assignment:
         """Allocate slots by solving the MILP; ``rng`` is unused (deterministic).
 
-        Returns the plan's assignment when it is optimal (OK) or the incumbent
-        at the time limit (TIME_LIMIT); otherwise FALLBACK to ``previous`` or,
-        on the first call, to the Hungarian assignment of ``cost``.
+        Returns the plan's assignment when it is optimal (OK) or the best
+        collision-free solution at the limit (TIME_LIMIT); otherwise FALLBACK
+        to ``previous`` or, on the first call, the Hungarian assignment of
+        ``cost``, with the reason in ``message``.
         """
         cost, previous = check_cost(cost, previous)
         if context is None:
@@ -342,6 +361,8 @@ class MilpAllocator:
             "n_variables": result.n_variables,
             "n_binaries": result.n_binaries,
             "n_constraints": result.n_constraints,
+            "n_candidate_binaries": result.n_candidate_binaries,
+            "rounds": result.rounds,
             "skipped": result.skipped,
         }
         return Assignment(
@@ -363,7 +384,7 @@ def _check_int(name: str, value: Any, minimum: int) -> None:
 
 
 def _check_float(name: str, value: Any, *, positive: bool = False) -> None:
-    ok = isinstance(value, int | float | np.floating) and not isinstance(value, bool)
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
     ok = ok and math.isfinite(value) and (value > 0 if positive else value >= 0)
     if not ok:
         rule = "> 0" if positive else ">= 0"
@@ -372,6 +393,8 @@ def _check_float(name: str, value: Any, *, positive: bool = False) -> None:
 
 @dataclass(frozen=True)
 class _Ctx:
+    """The parts of the AllocationContext the MILP uses, validated."""
+
     p: np.ndarray
     v: np.ndarray
     offsets: np.ndarray
@@ -385,8 +408,6 @@ class _Ctx:
 
 
 def _check_context(context: Any, shape: tuple[int, int]) -> _Ctx:
-    if context is None:
-        raise ValueError("context: the MILP needs an AllocationContext; got None")
     n, s = shape
 
     def arr(name: str, want: tuple[int, ...]) -> np.ndarray:
@@ -395,10 +416,9 @@ def _check_context(context: Any, shape: tuple[int, int]) -> _Ctx:
             raise ValueError(f"context.{name}: expected finite shape {want}, got {a.shape}")
         return a
 
-    v_max, a_max, d_min = context.v_max_mps, context.a_max_mps2, context.d_min_m
-    _check_float("context.v_max_mps", v_max, positive=True)
-    _check_float("context.a_max_mps2", a_max, positive=True)
-    _check_float("context.d_min_m", d_min)
+    _check_float("context.v_max_mps", context.v_max_mps, positive=True)
+    _check_float("context.a_max_mps2", context.a_max_mps2, positive=True)
+    _check_float("context.d_min_m", context.d_min_m)
     obstacles = context.obstacles
     if obstacles is None or len(obstacles) == 0:
         lo = hi = np.zeros((0, 3))
@@ -417,9 +437,9 @@ def _check_context(context: Any, shape: tuple[int, int]) -> _Ctx:
         leader_v=arr("leader_v", (3,)),
         box_lo=lo,
         box_hi=hi,
-        v_max=float(v_max),
-        a_max=float(a_max),
-        d_min=float(d_min),
+        v_max=float(context.v_max_mps),
+        a_max=float(context.a_max_mps2),
+        d_min=float(context.d_min_m),
     )
 
 
@@ -427,7 +447,7 @@ def _check_context(context: Any, shape: tuple[int, int]) -> _Ctx:
 
 
 class _Rows:
-    """Accumulates sparse constraint rows ``lb <= A x <= ub`` (COO triplets)."""
+    """Accumulates sparse constraint rows ``lb <= A x <= ub`` as COO triplets."""
 
     def __init__(self) -> None:
         self.rows: list[np.ndarray] = []
@@ -437,25 +457,30 @@ class _Rows:
         self.ub: list[np.ndarray] = []
         self.n = 0
 
+    def copy(self) -> _Rows:
+        out = _Rows()
+        out.rows, out.cols, out.vals = list(self.rows), list(self.cols), list(self.vals)
+        out.lb, out.ub, out.n = list(self.lb), list(self.ub), self.n
+        return out
+
     def dense(self, cols: np.ndarray, vals: Any, lb: Any, ub: Any) -> None:
         """Add one row per leading index of ``cols`` (R, K) with ``vals`` (R, K)."""
         cols = np.asarray(cols, dtype=np.int64)
         r, k = cols.shape
         vals = np.broadcast_to(np.asarray(vals, dtype=np.float64), (r, k))
-        self.coo(np.repeat(np.arange(r), k), cols.ravel(), vals.ravel(), lb, ub)
+        self.coo(np.repeat(np.arange(r), k), cols.ravel(), vals.ravel(), lb, ub, n_rows=r)
 
-    def coo(self, row: np.ndarray, cols: np.ndarray, vals: Any, lb: Any, ub: Any) -> None:
-        """Add rows given by local row index ``row`` (0..R-1) of each triplet."""
-        r = int(np.max(row)) + 1 if len(row) else 0
-        if r == 0:
+    def coo(self, row: np.ndarray, cols: np.ndarray, vals: Any, lb: Any, ub: Any, *, n_rows: int):
+        """Add ``n_rows`` rows; triplet t sits in local row ``row[t]``."""
+        if n_rows == 0:
             return
-        self.rows.append(self.n + np.asarray(row, dtype=np.int64))
         cols = np.asarray(cols, dtype=np.int64)
+        self.rows.append(self.n + np.asarray(row, dtype=np.int64))
         self.cols.append(cols)
         self.vals.append(np.broadcast_to(np.asarray(vals, dtype=np.float64), cols.shape).ravel())
-        self.lb.append(np.broadcast_to(np.asarray(lb, dtype=np.float64), (r,)))
-        self.ub.append(np.broadcast_to(np.asarray(ub, dtype=np.float64), (r,)))
-        self.n += r
+        self.lb.append(np.broadcast_to(np.asarray(lb, dtype=np.float64), (n_rows,)).ravel())
+        self.ub.append(np.broadcast_to(np.asarray(ub, dtype=np.float64), (n_rows,)).ravel())
+        self.n += n_rows
 
     def matrix(self, n_vars: int) -> tuple[sp.csr_array, np.ndarray, np.ndarray]:
         a = sp.coo_array(
@@ -466,22 +491,57 @@ class _Rows:
 
 
 @dataclass(frozen=True)
-class _Model:
+class _Core:
+    """Everything but the collision disjunctions; variables 0..n_cont-1."""
+
+    rows: _Rows
     c: np.ndarray
     integrality: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
-    a: sp.csr_array
-    row_lb: np.ndarray
-    row_ub: np.ndarray
     idx_p: np.ndarray
     idx_v: np.ndarray
     idx_u: np.ndarray
     idx_x: np.ndarray
     targets: np.ndarray
-    n_binaries: int
+    p_lo: np.ndarray
+    p_hi: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Disjunctions:
+    """Candidate "at least one face" disjunctions of one kind.
+
+    Face f of disjunction d holds when, for every end e (one sample, or both
+    ends of a segment), ``sum_t signs[d,f,e,t] * x[cols[d,f,e,t]] <= rhs[d,f,e]``.
+    ``keep[d, f]``: the face is possible under the bounds (gets a binary);
+    ``tight[d, f, e]``: smallest valid big-M; ``group[d]``: index into ``keys``
+    ((vehicle, obstacle) or (vehicle, vehicle)), the unit of lazy activation.
+    """
+
+    kind: str
+    cols: np.ndarray
+    signs: np.ndarray
+    rhs: np.ndarray
+    tight: np.ndarray
+    keep: np.ndarray
+    group: np.ndarray
+    keys: np.ndarray
+    step: np.ndarray
     skipped: tuple[tuple[str, int, int], ...]
-    blocked: tuple[str, ...]
+
+    def satisfied(self, x: np.ndarray) -> np.ndarray:
+        """(D,) bool: some possible face holds at every end for the point ``x``."""
+        lhs = np.einsum("dfet,dfet->dfe", self.signs, x[self.cols])
+        return np.any(np.all(lhs <= self.rhs + 1e-9, axis=2) & self.keep, axis=1)
+
+    def blocked(self) -> list[str]:
+        """Messages for disjunctions no face can satisfy (programme infeasible)."""
+        names = {"obstacle": "vehicle {} / obstacle box {}", "separation": "vehicles {} and {}"}
+        return [
+            f"{names[self.kind].format(*self.keys[self.group[d]])} at step {self.step[d]}"
+            for d in np.nonzero(~np.any(self.keep, axis=1))[0]
+        ]
 
 
 def _polytope(sides: int, share: float) -> tuple[np.ndarray, float, np.ndarray]:
@@ -497,14 +557,13 @@ def _polytope(sides: int, share: float) -> tuple[np.ndarray, float, np.ndarray]:
     return normals, r_xy * math.cos(np.pi / sides), extent
 
 
-def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
+def _core(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Core:
     n, s = cost.shape
     h, dt = prm.horizon_steps, prm.plan_dt_s
     normals, apothem, extent = _polytope(prm.speed_polygon_sides, prm.vertical_share)
-    sep = ctx.d_min if prm.separation_m is None else prm.separation_m
-    margin = ctx.d_min if prm.obstacle_margin_m is None else prm.obstacle_margin_m
+    f = len(normals)
 
-    # variable layout: p, v (H+1, N, 3); u, |u| (H, N, 3); x (N, S); e, e_v (N, 3); binaries
+    # variable layout: p, v (H+1, N, 3); u, |u| (H, N, 3); x (N, S); e, e_v (N, 3)
     sizes = {"p": (h + 1, n, 3), "v": (h + 1, n, 3), "u": (h, n, 3), "a": (h, n, 3),
              "x": (n, s), "e": (n, 3), "ev": (n, 3)}  # fmt: skip
     idx, n_cont = {}, 0
@@ -514,26 +573,25 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     idx_p, idx_v, idx_u, idx_a = idx["p"], idx["v"], idx["u"], idx["a"]
     idx_x, idx_e, idx_ev = idx["x"], idx["e"], idx["ev"]
 
-    # speed gauge of v0 w.r.t. the v_max polytope, and the relaxed limit scale s_ik (doc above)
+    # gauge of v0 w.r.t. the v_max polytope and the relaxed speed-limit scale s_ik
     gauge = np.maximum(
-        np.max(ctx.v[:, :2] @ normals.T, axis=1) / (apothem * ctx.v_max),
+        np.max(ctx.v[:, :2] @ normals.T, axis=1, initial=0.0) / (apothem * ctx.v_max),
         np.abs(ctx.v[:, 2]) / (prm.vertical_share * ctx.v_max),
     )
     k = np.arange(h + 1)[:, None]
     scale = np.maximum(1.0, gauge[None, :] - k * ctx.a_max * dt / ctx.v_max)  # (H+1, N)
 
-    # implied per-axis bounds on v and p (exact consequences of the limits, used for big-M)
+    # implied per-axis bounds on v and p (exact consequences of the limits)
     v_ext, a_ext = ctx.v_max * extent, ctx.a_max * extent
     v_lo = np.maximum(-scale[..., None] * v_ext, ctx.v[None] - k[..., None] * a_ext * dt)
     v_hi = np.minimum(scale[..., None] * v_ext, ctx.v[None] + k[..., None] * a_ext * dt)
     v_lo[0] = v_hi[0] = ctx.v
     v_hi = np.maximum(v_hi, v_lo)
-    step_lo, step_hi = 0.5 * dt * (v_lo[:-1] + v_lo[1:]), 0.5 * dt * (v_hi[:-1] + v_hi[1:])
-    p_lo = ctx.p[None] + np.concatenate([np.zeros((1, n, 3)), np.cumsum(step_lo, axis=0)])
-    p_hi = ctx.p[None] + np.concatenate([np.zeros((1, n, 3)), np.cumsum(step_hi, axis=0)])
+    zero = np.zeros((1, n, 3))
+    p_lo = ctx.p + np.concatenate([zero, np.cumsum(0.5 * dt * (v_lo[:-1] + v_lo[1:]), axis=0)])
+    p_hi = ctx.p + np.concatenate([zero, np.cumsum(0.5 * dt * (v_hi[:-1] + v_hi[1:]), axis=0)])
 
-    lb = np.zeros(n_cont)
-    ub = np.full(n_cont, np.inf)
+    lb, ub = np.zeros(n_cont), np.full(n_cont, np.inf)
     lb[idx_p], ub[idx_p] = p_lo, p_hi
     lb[idx_v], ub[idx_v] = v_lo, v_hi
     lb[idx_u], ub[idx_u] = -a_ext, a_ext
@@ -553,15 +611,10 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     rows.dense(
         np.stack([idx_v[1:], idx_v[:-1], idx_u], axis=-1).reshape(-1, 3), [1.0, -1.0, -dt], 0, 0
     )
-    # x-y polygon of speed (k >= 1, limit scaled by s_ik) and acceleration
-    f = len(normals)
+    # x-y polygons of speed (k >= 1, scaled by s_ik) and acceleration; z is in the bounds
     vel_cols = np.broadcast_to(idx_v[1:, :, None, :2], (h, n, f, 2)).reshape(-1, 2)
-    rows.dense(
-        vel_cols,
-        np.tile(normals, (h * n, 1)),
-        -np.inf,
-        (scale[1:, :, None] * apothem * ctx.v_max).repeat(f, axis=-1).ravel(),
-    )
+    speed_ub = np.repeat(scale[1:, :, None] * apothem * ctx.v_max, f, axis=-1).ravel()
+    rows.dense(vel_cols, np.tile(normals, (h * n, 1)), -np.inf, speed_ub)
     acc_cols = np.broadcast_to(idx_u[:, :, None, :2], (h, n, f, 2)).reshape(-1, 2)
     rows.dense(acc_cols, np.tile(normals, (h * n, 1)), -np.inf, apothem * ctx.a_max)
     # |u| >= u and |u| >= -u
@@ -571,32 +624,32 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
     # assignment: one slot per vehicle, at most one vehicle per slot
     rows.dense(idx_x, 1.0, 1.0, 1.0)
     rows.dense(idx_x.T, 1.0, -np.inf, 1.0)
+
     # terminal: |p_iH - sum_j x_ij T_j| <= e_i per axis (exact for one-hot x, no big-M)
     targets = ctx.leader_p + ctx.leader_v * (h * dt) + ctx.offsets
-    cols = np.concatenate(
-        [idx_p[h][..., None], np.broadcast_to(idx_x[:, None, :], (n, 3, s)), idx_e[..., None]],
-        axis=-1,
-    ).reshape(-1, s + 2)
+    x_rep = np.broadcast_to(idx_x[:, None, :], (n, 3, s))
+    cols = np.concatenate([idx_p[h][..., None], x_rep, idx_e[..., None]], axis=-1)
+    cols = cols.reshape(-1, s + 2)
     t_vals = np.broadcast_to(-targets.T[None], (n, 3, s)).reshape(-1, s)
     one = np.ones((n * 3, 1))
     rows.dense(cols, np.hstack([one, t_vals, -one]), -np.inf, 0.0)
     rows.dense(cols, np.hstack([one, t_vals, one]), 0.0, np.inf)
-    # valid cut e_ia >= sum_j gap_ija x_ij, gap = distance of T_ja from the reachable
-    # interval of p_iHa: without it the LP relaxation aims fractional x at slot averages
-    gap = np.maximum(targets[None] - p_hi[h][:, None], 0) + np.maximum(
-        p_lo[h][:, None] - targets[None], 0
-    )  # (N, S, 3)
-    cut_cols = np.concatenate(
-        [idx_e[..., None], np.broadcast_to(idx_x[:, None, :], (n, 3, s))], axis=-1
-    ).reshape(-1, s + 1)
-    cut_vals = np.hstack([one, -gap.transpose(0, 2, 1).reshape(-1, s)])
-    rows.dense(cut_cols, cut_vals, 0.0, np.inf)
-    # same along each polygon normal d (the box misses diagonals): w = d.v obeys
-    # w_k <= s_k apothem v_max and w_k - w_0 <= k apothem a_max dt, so d.(p_H - p_0) <= reach;
-    # Hoelder gives e_x + e_y >= d.(T_j - p_iH) / |d|_inf
+    ev_cols = np.stack([idx_v[h], idx_ev], axis=-1).reshape(-1, 2)
+    v_target = np.tile(ctx.leader_v, n)
+    rows.dense(ev_cols, [1.0, -1.0], -np.inf, v_target)
+    rows.dense(ev_cols, [1.0, 1.0], v_target, np.inf)
+
+    # valid cuts e_ia >= sum_j g_ija x_ij, g = distance of T_ja from the reachable interval
+    # of p_iHa; without them the LP relaxation aims fractional x at averages of far slots
+    gap = np.maximum(targets - p_hi[h][:, None], 0) + np.maximum(p_lo[h][:, None] - targets, 0)
+    cut_cols = np.concatenate([idx_e[..., None], x_rep], axis=-1).reshape(-1, s + 1)
+    rows.dense(cut_cols, np.hstack([one, -gap.transpose(0, 2, 1).reshape(-1, s)]), 0.0, np.inf)
+    # the same along each polygon normal d (boxes miss diagonals): w = d.v obeys
+    # w_k <= s_k apothem v_max and w_k <= w_0 + k apothem a_max dt, which bounds d.(p_H - p_0);
+    # Hoelder: e_x + e_y >= |d.(T_j - p_iH)| / |d|_inf
     w0 = ctx.v[:, :2] @ normals.T  # (N, F)
     w_hi = np.minimum(
-        scale[..., None] * apothem * ctx.v_max, w0[None] + k[..., None] * apothem * ctx.a_max * dt
+        scale[..., None] * apothem * ctx.v_max, w0 + k[..., None] * apothem * ctx.a_max * dt
     )
     w_hi[0] = w0
     reach = 0.5 * dt * (w_hi[:-1] + w_hi[1:]).sum(axis=0)  # (N, F)
@@ -608,192 +661,126 @@ def _build(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Model:
             np.broadcast_to(idx_x[:, None, :], (n, f, s)),
         ],
         axis=-1,
-    ).reshape(-1, s + 2)
-    dir_vals = np.concatenate([np.ones((n, f, 2)), -gap_d.transpose(0, 2, 1)], axis=-1).reshape(
-        -1, s + 2
     )
-    rows.dense(dir_cols, dir_vals, 0.0, np.inf)
-    ev_cols = np.stack([idx_v[h], idx_ev], axis=-1).reshape(-1, 2)
-    v_target = np.tile(ctx.leader_v, n)
-    rows.dense(ev_cols, [1.0, -1.0], -np.inf, v_target)
-    rows.dense(ev_cols, [1.0, 1.0], v_target, np.inf)
+    dir_vals = np.concatenate([np.ones((n, f, 2)), -gap_d.transpose(0, 2, 1)], axis=-1)
+    rows.dense(dir_cols.reshape(-1, s + 2), dir_vals.reshape(-1, s + 2), 0.0, np.inf)
 
-    binaries = _Binaries(n_cont, prm.big_m)
-    skipped: list[tuple[str, int, int]] = []
-    blocked: list[str] = []  # disjunctions the reachable bounds already prove unsatisfiable
-    if len(ctx.box_lo):
-        sk, why = _obstacle_disjunctions(
-            rows, binaries, idx_p, p_lo, p_hi, ctx, margin, prm.collision_check == "segments"
-        )
-        skipped, blocked = skipped + sk, blocked + why
-    if prm.separation_pairs != "none" and n > 1:
-        sk, why = _separation_disjunctions(
-            rows,
-            binaries,
-            idx_p,
-            p_lo,
-            p_hi,
-            sep,
-            screen=prm.separation_pairs == "near",
-            segments=prm.collision_check == "segments",
-        )
-        skipped, blocked = skipped + sk, blocked + why
-
-    n_vars = n_cont + binaries.count
-    c = np.zeros(n_vars)
+    c = np.zeros(n_cont)
     c[idx_x] = prm.w_assign * cost
     c[idx_e] = prm.w_terminal
     c[idx_ev] = prm.w_terminal_velocity
     c[idx_a] = prm.w_effort
-    integrality = np.zeros(n_vars, dtype=np.uint8)
+    integrality = np.zeros(n_cont, dtype=np.uint8)
     integrality[idx_x] = 1
-    integrality[n_cont:] = 1
-    lb = np.concatenate([lb, np.zeros(binaries.count)])
-    ub = np.concatenate([ub, np.ones(binaries.count)])
-    a, row_lb, row_ub = rows.matrix(n_vars)
-    return _Model(
+    return _Core(
+        rows=rows,
         c=c,
         integrality=integrality,
         lb=lb,
         ub=ub,
-        a=a,
-        row_lb=row_lb,
-        row_ub=row_ub,
         idx_p=idx_p,
         idx_v=idx_v,
         idx_u=idx_u,
         idx_x=idx_x,
         targets=targets,
-        n_binaries=n * s + binaries.count,
-        skipped=tuple(skipped),
-        blocked=tuple(blocked),
+        p_lo=p_lo,
+        p_hi=p_hi,
     )
 
 
-class _Binaries:
-    """Allocates disjunction binaries after the continuous variables."""
-
-    def __init__(self, first: int, big_m: float | None) -> None:
-        self.first, self.count, self.big_m = first, 0, big_m
-
-    def take(self, k: int) -> np.ndarray:
-        out = self.first + self.count + np.arange(k)
-        self.count += k
-        return out
-
-    def m(self, tight: np.ndarray) -> np.ndarray:
-        return np.maximum(tight, 0.0) if self.big_m is None else np.full_like(tight, self.big_m)
+def _ends(h: int, segments: bool) -> np.ndarray:
+    """(H, E) samples checked by disjunction k: point k+1, or segment (k, k+1)."""
+    k = np.arange(h)
+    return np.stack([k, k + 1], axis=1) if segments else (k + 1)[:, None]
 
 
-def _add_disjunctions(
-    rows: _Rows,
-    binaries: _Binaries,
-    cols: np.ndarray,
-    signs: np.ndarray,
-    rhs: np.ndarray,
-    tight_m: np.ndarray,
-    keep: np.ndarray,
-) -> np.ndarray:
-    """Add "at least one face" disjunctions; return those with no possible face.
-
-    Face f of disjunction d holds when, for every end e (one sample, or both ends
-    of a segment), ``sum_t signs[d, f, e, t] * x[cols[d, f, e, t]] <= rhs[d, f, e]``.
-    Where ``keep[d, f]`` the face gets one binary b shared by its ends
-    (``... + M b <= rhs + M``), and ``sum_f b >= 1``.
-    """
-    d_idx, f_idx = np.nonzero(keep)  # row-major: faces of one disjunction are contiguous
-    if len(d_idx):
-        b = binaries.take(len(d_idx))
-        n_end = cols.shape[2]
-        big = binaries.m(tight_m[d_idx, f_idx])  # (B, E)
-        face_cols = np.concatenate(
-            [cols[d_idx, f_idx], np.broadcast_to(b[:, None, None], (len(b), n_end, 1))], axis=-1
+def _candidates(core: _Core, ctx: _Ctx, prm: MilpParams) -> list[_Disjunctions]:
+    segments = prm.collision_check == "segments"
+    out = []
+    if len(ctx.box_lo):
+        margin = ctx.d_min if prm.obstacle_margin_m is None else prm.obstacle_margin_m
+        out.append(_obstacle_candidates(core, ctx.box_lo - margin, ctx.box_hi + margin, segments))
+    if prm.separation_pairs != "none" and core.idx_p.shape[1] > 1:
+        sep = ctx.d_min if prm.separation_m is None else prm.separation_m
+        out.append(
+            _separation_candidates(
+                core, sep, screen=prm.separation_pairs == "near", segments=segments
+            )
         )
-        face_vals = np.concatenate([signs[d_idx, f_idx], big[..., None]], axis=-1)
-        t = face_cols.shape[-1]
-        rows.dense(
-            face_cols.reshape(-1, t),
-            face_vals.reshape(-1, t),
-            -np.inf,
-            (rhs[d_idx, f_idx] + big).ravel(),
-        )
-        _, local = np.unique(d_idx, return_inverse=True)
-        rows.coo(local, b, 1.0, 1.0, np.inf)
-    return np.nonzero(~np.any(keep, axis=1))[0]
+    return out
 
 
-def _ends(k_first: np.ndarray, segments: bool) -> np.ndarray:
-    """Sample indices checked by each collision disjunction: (D, 1) points or (D, 2) segments."""
-    return np.stack([k_first, k_first + 1], axis=1) if segments else (k_first + 1)[:, None]
+def _grouped(kind, cols, signs, rhs, tight, keep, key_a, key_b, step, skipped) -> _Disjunctions:
+    keys, group = np.unique(np.stack([key_a, key_b], axis=1), axis=0, return_inverse=True)
+    return _Disjunctions(
+        kind=kind,
+        cols=cols,
+        signs=np.ascontiguousarray(signs),
+        rhs=np.ascontiguousarray(rhs),
+        tight=tight,
+        keep=keep,
+        group=group.ravel(),
+        keys=keys.reshape(-1, 2),
+        step=step,
+        skipped=tuple(skipped),
+    )
 
 
-def _obstacle_disjunctions(
-    rows: _Rows,
-    binaries: _Binaries,
-    idx_p: np.ndarray,
-    p_lo: np.ndarray,
-    p_hi: np.ndarray,
-    ctx: _Ctx,
-    margin: float,
-    segments: bool,
-) -> tuple[list[tuple[str, int, int]], list[str]]:
-    lo, hi = ctx.box_lo - margin, ctx.box_hi + margin  # (M, 3)
-    inside0 = np.all((ctx.p[:, None] > lo[None]) & (ctx.p[:, None] < hi[None]), axis=-1)  # (N, M)
+def _obstacle_candidates(
+    core: _Core, lo: np.ndarray, hi: np.ndarray, segments: bool
+) -> _Disjunctions:
+    """Vehicle i keeps out of inflated box m (lo, hi (M, 3)) at each step."""
+    idx_p, p_lo, p_hi = core.idx_p, core.p_lo, core.p_hi
     h = p_lo.shape[0] - 1
-    # one disjunction per (k, i, m); ends: sample k+1, or samples k and k+1 (segment)
-    ends = _ends(np.arange(h), segments)  # (H, E)
-    plo, phi = p_lo[ends][:, :, :, None, :], p_hi[ends][:, :, :, None, :]  # (H, E, N, 1, 3)
+    p0 = p_lo[0]
+    inside0 = np.all((p0[:, None] > lo) & (p0[:, None] < hi), axis=-1)  # (N, M)
+    ends = _ends(h, segments)  # (H, E)
+    plo, phi = p_lo[ends][:, :, :, None], p_hi[ends][:, :, :, None]  # (H, E, N, 1, 3)
     # faces: axis a low side (p_a <= lo_a), then high side (p_a >= hi_a); all ends must hold
     always = np.all(np.concatenate([phi <= lo, plo >= hi], axis=-1), axis=1)  # (H, N, M, 6)
     possible = np.all(np.concatenate([plo <= lo, phi >= hi], axis=-1), axis=1)
-    need = ~np.any(always, axis=-1) & ~inside0[None]
-    kk, ii, mm = np.nonzero(need)
+    kk, ii, mm = np.nonzero(~np.any(always, axis=-1) & ~inside0)
     kend = ends[kk]  # (D, E)
-    axis = np.tile(np.arange(3), 2)
-    cols = idx_p[kend, ii[:, None]][:, None, :, :].repeat(6, axis=1)  # (D, 6, E, 3)
-    cols = np.take_along_axis(cols, axis[None, :, None, None], axis=-1)  # (D, 6, E, 1)
     e = kend.shape[1]
-    signs = np.broadcast_to(np.repeat([1.0, -1.0], 3)[None, :, None, None], (len(kk), 6, e, 1))
+    axis = np.tile(np.arange(3), 2)
+    cols = idx_p[kend, ii[:, None]][:, :, axis].transpose(0, 2, 1)[..., None]  # (D, 6, E, 1)
+    signs = np.broadcast_to(np.repeat([1.0, -1.0], 3)[None, :, None, None], cols.shape)
     rhs = np.broadcast_to(np.concatenate([lo[mm], -hi[mm]], axis=-1)[:, :, None], (len(kk), 6, e))
     up, dn = p_hi[kend, ii[:, None]], p_lo[kend, ii[:, None]]  # (D, E, 3)
-    tight = np.concatenate([up - lo[mm][:, None], hi[mm][:, None] - dn], axis=-1).transpose(
-        0, 2, 1
-    )  # (D, 6, E)
-    blocked = _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, ii, mm])
+    tight = np.concatenate([up - lo[mm][:, None], hi[mm][:, None] - dn], axis=-1)
     skipped = [("obstacle", int(i), int(m)) for i, m in zip(*np.nonzero(inside0), strict=True)]
-    what = "segment" if segments else "step"
-    why = [
-        f"vehicle {ii[d]} cannot stay out of inflated obstacle box {mm[d]} at {what} {kk[d] + 1}"
-        for d in blocked
-    ]
-    return skipped, why
+    return _grouped(
+        "obstacle",
+        cols,
+        signs,
+        rhs,
+        tight.transpose(0, 2, 1),
+        possible[kk, ii, mm],
+        ii,
+        mm,
+        kk + 1,
+        skipped,
+    )
 
 
-def _separation_disjunctions(
-    rows: _Rows,
-    binaries: _Binaries,
-    idx_p: np.ndarray,
-    p_lo: np.ndarray,
-    p_hi: np.ndarray,
-    sep: float,
-    *,
-    screen: bool,
-    segments: bool,
-) -> tuple[list[tuple[str, int, int]], list[str]]:
+def _separation_candidates(
+    core: _Core, sep: float, *, screen: bool, segments: bool
+) -> _Disjunctions:
+    """Vehicles i < l keep a max-axis distance >= sep at each step."""
+    idx_p, p_lo, p_hi = core.idx_p, core.p_lo, core.p_hi
     h, n = p_lo.shape[0] - 1, p_lo.shape[1]
     ia, ib = np.triu_indices(n, 1)
     p0 = p_lo[0]
     close0 = np.max(np.abs(p0[ia] - p0[ib]), axis=-1) < sep  # (P,)
-    ends = _ends(np.arange(h), segments)  # (H, E)
-    # bounds of D = p_i - p_l per (k, end, pair, axis)
-    d_lo = p_lo[ends][:, :, ia] - p_hi[ends][:, :, ib]
+    ends = _ends(h, segments)  # (H, E)
+    d_lo = p_lo[ends][:, :, ia] - p_hi[ends][:, :, ib]  # bounds of p_i - p_l: (H, E, P, 3)
     d_hi = p_hi[ends][:, :, ia] - p_lo[ends][:, :, ib]
     # faces: +a (D_a >= sep), then -a (D_a <= -sep); all ends must hold
     always = np.all(np.concatenate([d_lo >= sep, d_hi <= -sep], axis=-1), axis=1)  # (H, P, 6)
     possible = np.all(np.concatenate([d_hi >= sep, d_lo <= -sep], axis=-1), axis=1)
-    need = ~close0[None] & ~np.any(always, axis=-1)
+    need = ~close0 & ~np.any(always, axis=-1)
     if not screen:  # cross-check mode: every pair and step, every face a binary
-        need = np.broadcast_to(~close0[None], need.shape)
+        need = np.broadcast_to(~close0, need.shape)
         possible = possible | always
     kk, pp = np.nonzero(need)
     kend = ends[kk]  # (D, E)
@@ -804,111 +791,223 @@ def _separation_disjunctions(
     cols = np.stack([ci, cl], axis=-1)  # (D, 6, E, 2)
     # face +a: -(p_i - p_l)_a <= -sep;  face -a: (p_i - p_l)_a <= -sep
     sgn = np.repeat([-1.0, 1.0], 3)[:, None] * np.array([1.0, -1.0])  # (6, 2)
-    signs = np.broadcast_to(sgn[None, :, None, :], (len(kk), 6, e, 2))
+    signs = np.broadcast_to(sgn[None, :, None, :], cols.shape)
     rhs = np.full((len(kk), 6, e), -sep)
     dl = d_lo.transpose(0, 2, 1, 3)[kk, pp]  # (D, E, 3)
     dh = d_hi.transpose(0, 2, 1, 3)[kk, pp]
     tight = np.concatenate([sep - dl, sep + dh], axis=-1).transpose(0, 2, 1)  # (D, 6, E)
-    blocked = _add_disjunctions(rows, binaries, cols, signs, rhs, tight, possible[kk, pp])
     skipped = [("separation", int(ia[q]), int(ib[q])) for q in np.nonzero(close0)[0]]
-    what = "segment" if segments else "step"
-    why = [
-        f"vehicles {ia[pp[d]]} and {ib[pp[d]]} cannot keep {sep} m apart at {what} {kk[d] + 1}"
-        for d in blocked
-    ]
-    return skipped, why
+    return _grouped(
+        "separation", cols, signs, rhs, tight, possible[kk, pp], ia[pp], ib[pp], kk + 1, skipped
+    )
+
+
+@dataclass(frozen=True)
+class _Model:
+    c: np.ndarray
+    integrality: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    a: sp.csr_array
+    row_lb: np.ndarray
+    row_ub: np.ndarray
+    n_binaries: int
+
+
+def _assemble(
+    core: _Core, cands: list[_Disjunctions], active: list[np.ndarray], big_m: float | None
+) -> _Model:
+    """Core plus the disjunctions of the active groups: ``... + M b <= rhs + M - eps``."""
+    rows = core.rows.copy()
+    n_cont = len(core.c)
+    n_bin = 0
+    for cand, act in zip(cands, active, strict=True):
+        d_idx, f_idx = np.nonzero(cand.keep & act[cand.group][:, None])
+        if len(d_idx) == 0:
+            continue
+        b = n_cont + n_bin + np.arange(len(d_idx))
+        n_bin += len(d_idx)
+        tight = cand.tight[d_idx, f_idx]  # (B, E)
+        # slightly loose M, tightened rhs: a binary at 1 - 1e-6 cannot open the face
+        big = np.maximum(tight, 0.0) + 1e-3 if big_m is None else np.full_like(tight, big_m)
+        eps = _INT_TOL * big + _ROW_TOL
+        n_end, t = cand.cols.shape[2], cand.cols.shape[3] + 1
+        face_cols = np.concatenate(
+            [cand.cols[d_idx, f_idx], np.broadcast_to(b[:, None, None], (len(b), n_end, 1))],
+            axis=-1,
+        )
+        face_vals = np.concatenate([cand.signs[d_idx, f_idx], big[..., None]], axis=-1)
+        face_ub = cand.rhs[d_idx, f_idx] + big - eps
+        rows.dense(face_cols.reshape(-1, t), face_vals.reshape(-1, t), -np.inf, face_ub.ravel())
+        _, local = np.unique(d_idx, return_inverse=True)  # one "sum_f b >= 1" row per d
+        rows.coo(local, b, 1.0, 1.0, np.inf, n_rows=int(local.max()) + 1)
+    a, row_lb, row_ub = rows.matrix(n_cont + n_bin)
+    return _Model(
+        c=np.concatenate([core.c, np.zeros(n_bin)]),
+        integrality=np.concatenate([core.integrality, np.ones(n_bin, dtype=np.uint8)]),
+        lb=np.concatenate([core.lb, np.zeros(n_bin)]),
+        ub=np.concatenate([core.ub, np.ones(n_bin)]),
+        a=a,
+        row_lb=row_lb,
+        row_ub=row_ub,
+        n_binaries=core.idx_x.size + n_bin,
+    )
 
 
 # --------------------------------------------------------------------------- solve
 
 
-def _solve(model: _Model, prm: MilpParams) -> MilpPlan:
-    size = {
-        "targets": model.targets,
-        "n_variables": len(model.c),
-        "n_binaries": model.n_binaries,
-        "n_constraints": model.a.shape[0],
-        "skipped": model.skipped,
+def _no_solution(core: _Core, status: Status, message: str, **fields_: Any) -> MilpPlan:
+    """A MilpPlan without a solution; ``fields_`` override the defaults."""
+    defaults: dict[str, Any] = {
+        "slot_of": None,
+        "p": None,
+        "v": None,
+        "u": None,
+        "targets": core.targets,
+        "terminal_error_m": None,
+        "objective": math.nan,
+        "mip_gap": math.nan,
+        "solve_time_s": 0.0,
+        "solver_status": -1,
+        "solver_message": "not called",
+        "n_variables": len(core.c),
+        "n_binaries": core.idx_x.size,
+        "n_constraints": core.rows.n,
+        "n_candidate_binaries": core.idx_x.size,
+        "n_nodes": 0,
+        "rounds": 0,
+        "skipped": (),
     }
-    no_solution = {"slot_of": None, "p": None, "v": None, "u": None, "terminal_error_m": None,
-                   "objective": math.nan, "mip_gap": math.nan}  # fmt: skip
-    if model.blocked:
-        shown = "; ".join(model.blocked[:3]) + (" ..." if len(model.blocked) > 3 else "")
-        return MilpPlan(
-            status=Status.INFEASIBLE,
-            message=f"the MILP is infeasible before solving (reachable bounds): {shown}",
-            solve_time_s=0.0,
-            solver_status=-1,
-            solver_message="not called",
-            n_nodes=0,
-            **no_solution,
-            **size,
+    return MilpPlan(status=status, message=message, **{**defaults, **fields_})
+
+
+def _solve(core: _Core, cands: list[_Disjunctions], prm: MilpParams) -> MilpPlan:
+    skipped = tuple(s for cand in cands for s in cand.skipped)
+    n_cand = core.idx_x.size + sum(int(cand.keep.sum()) for cand in cands)
+    blocked = [msg for cand in cands for msg in cand.blocked()]
+    if blocked:  # the bounds alone prove some disjunction unsatisfiable
+        more = f" (+{len(blocked) - 3} more)" if len(blocked) > 3 else ""
+        shown = "; ".join(blocked[:3]) + more
+        return _no_solution(
+            core,
+            Status.INFEASIBLE,
+            f"the MILP is infeasible: within its speed and acceleration limits no plan "
+            f"keeps clear of {shown}",
+            n_candidate_binaries=n_cand,
+            skipped=skipped,
         )
-    options: dict[str, Any] = {
-        "disp": False,
-        "time_limit": prm.time_limit_s,
-        "mip_rel_gap": prm.mip_rel_gap,
-    }
+    active = [np.full(len(c.keys), not prm.lazy_collisions) for c in cands]
+    options: dict[str, Any] = {"disp": False, "mip_rel_gap": prm.mip_rel_gap}
     if prm.node_limit is not None:
         options["node_limit"] = prm.node_limit
     t0 = time.perf_counter()
-    try:
-        res = milp(
-            model.c,
-            integrality=model.integrality,
-            bounds=Bounds(model.lb, model.ub),
-            constraints=LinearConstraint(model.a, model.row_lb, model.row_ub),
-            options=options,
-        )
-    except (ValueError, RuntimeError, MemoryError) as exc:  # a solver failure is a status
-        return MilpPlan(
-            status=Status.FAILED,
-            message=f"HiGHS raised {type(exc).__name__}: {exc}",
-            solve_time_s=time.perf_counter() - t0,
-            solver_status=-1,
-            solver_message=str(exc),
-            n_nodes=0,
-            **no_solution,
-            **size,
-        )
-    nodes = getattr(res, "mip_node_count", None)
-    solver = {
-        "solve_time_s": time.perf_counter() - t0,
-        "solver_status": int(res.status),
-        "solver_message": str(res.message),
-        "n_nodes": int(nodes) if nodes is not None else 0,
-    }
-    if res.status == 0:
-        status, message = Status.OK, ""
-    elif res.status == 1:
-        status = Status.TIME_LIMIT
-        found = "with an incumbent" if res.x is not None else "without a feasible solution"
-        message = (
-            f"HiGHS stopped at the time/node limit (time_limit_s={prm.time_limit_s}, "
-            f"node_limit={prm.node_limit}) {found}: {res.message}"
-        )
-    elif res.status == 2:
-        status = Status.INFEASIBLE
-        message = f"the MILP is infeasible (terminal={prm.terminal!r}): {res.message}"
-    else:
-        status, message = Status.FAILED, f"HiGHS status {res.status}: {res.message}"
-    if res.x is None or status in (Status.INFEASIBLE, Status.FAILED):
-        return MilpPlan(status=status, message=message, **no_solution, **solver, **size)
-    x = res.x
+    rounds = nodes = 0
+    while True:
+        model = _assemble(core, cands, active, prm.big_m)
+        size = {
+            "n_variables": len(model.c),
+            "n_binaries": model.n_binaries,
+            "n_constraints": model.a.shape[0],
+        }
+        remaining = prm.time_limit_s - (time.perf_counter() - t0)
+        if remaining <= 0.0:
+            return _no_solution(
+                core,
+                Status.TIME_LIMIT,
+                f"time limit ({prm.time_limit_s} s) spent after {rounds} lazy rounds "
+                f"without a collision-free plan",
+                n_candidate_binaries=n_cand,
+                **size,
+                solve_time_s=time.perf_counter() - t0,
+                rounds=rounds,
+                n_nodes=nodes,
+                skipped=skipped,
+            )
+        rounds += 1
+        try:
+            res = milp(
+                model.c,
+                integrality=model.integrality,
+                bounds=Bounds(model.lb, model.ub),
+                constraints=LinearConstraint(model.a, model.row_lb, model.row_ub),
+                options={**options, "time_limit": remaining},
+            )
+        except (ValueError, RuntimeError, MemoryError) as exc:  # a solver failure is a status
+            return _no_solution(
+                core,
+                Status.FAILED,
+                f"HiGHS raised {type(exc).__name__}: {exc}",
+                n_candidate_binaries=n_cand,
+                solver_message=str(exc),
+                **size,
+                solve_time_s=time.perf_counter() - t0,
+                rounds=rounds,
+                skipped=skipped,
+            )
+        nodes += int(getattr(res, "mip_node_count", 0) or 0)
+        solver = {
+            "solve_time_s": time.perf_counter() - t0,
+            "solver_status": int(res.status),
+            "solver_message": str(res.message),
+            "n_nodes": nodes,
+            "rounds": rounds,
+            "skipped": skipped,
+        }
+        if res.status == 0:
+            status, message = Status.OK, ""
+        elif res.status == 1:
+            status = Status.TIME_LIMIT
+            found = "with a solution" if res.x is not None else "without a feasible solution"
+            message = (
+                f"HiGHS stopped at the limit (time_limit_s={prm.time_limit_s}, "
+                f"node_limit={prm.node_limit}) in round {rounds} {found}: {res.message}"
+            )
+        elif res.status == 2:
+            status = Status.INFEASIBLE
+            message = f"the MILP is infeasible (terminal={prm.terminal!r}): {res.message}"
+        else:
+            status, message = Status.FAILED, f"HiGHS status {res.status}: {res.message}"
+        if res.x is None or status in (Status.INFEASIBLE, Status.FAILED):
+            return _no_solution(
+                core, status, message, n_candidate_binaries=n_cand, **size, **solver
+            )
+        x = res.x
+        new = []
+        for cand, act in zip(cands, active, strict=True):
+            hit = np.zeros(len(cand.keys), dtype=bool)
+            hit[cand.group[~cand.satisfied(x)]] = True
+            new.append(hit & ~act)
+        if not any(nw.any() for nw in new):
+            break
+        if time.perf_counter() - t0 >= prm.time_limit_s:
+            n_new = sum(int(nw.sum()) for nw in new)
+            return _no_solution(
+                core,
+                Status.TIME_LIMIT,
+                f"time limit ({prm.time_limit_s} s) reached in lazy round {rounds}; its plan "
+                f"still collides for {n_new} pairs not yet in the model",
+                n_candidate_binaries=n_cand,
+                **size,
+                **solver,
+            )
+        active = [act | nw for act, nw in zip(active, new, strict=True)]
     # nearest permutation to the assignment block (integral up to HiGHS tolerances)
-    slot_of = linear_sum_assignment(-x[model.idx_x])[1].astype(np.int64)
-    p = x[model.idx_p]
+    slot_of = linear_sum_assignment(-x[core.idx_x])[1].astype(np.int64)
+    p = x[core.idx_p]
     gap = getattr(res, "mip_gap", None)
     return MilpPlan(
         status=status,
         message=message,
         slot_of=slot_of,
         p=p,
-        v=x[model.idx_v],
-        u=x[model.idx_u],
-        terminal_error_m=np.abs(p[-1] - model.targets[slot_of]).sum(axis=1),
+        v=x[core.idx_v],
+        u=x[core.idx_u],
+        targets=core.targets,
+        terminal_error_m=np.abs(p[-1] - core.targets[slot_of]).sum(axis=1),
         objective=float(res.fun),
         mip_gap=float(gap) if gap is not None else math.nan,
-        **solver,
+        n_candidate_binaries=n_cand,
         **size,
+        **solver,
     )

@@ -59,6 +59,8 @@ def consensus_input(
     gains: ConsensusGains,
     force: np.ndarray,
     a_max_mps2: float,
+    *,
+    position: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. 8, then saturation |u_i| <= a_max (see ``ConsensusGains.saturate_consensus``).
 
@@ -75,6 +77,8 @@ def consensus_input(
     topology : slot graph; a_ij is taken through the current assignment
         (vehicle i listens to the vehicles now in the slots its slot listens to).
     force : (N, 3) F_i, the repulsive force -grad U (Eq. 6 or Eq. 7).
+    position : (N, 3) the position terms if already computed by
+        :func:`position_terms` for the same arguments (saves recomputing them).
 
     Notes
     -----
@@ -83,7 +87,9 @@ def consensus_input(
     fewer vehicles than slots remain) is pinned to the leader, whose trajectory
     every vehicle knows (Sec. 4.1); otherwise its error could never decay.
     """
-    u_pos = position_terms(p, offsets, slot_of, leader_p, topology, gains.k_u1)
+    if position is None:
+        position = position_terms(p, offsets, slot_of, leader_p, topology, gains.k_u1)
+    u_pos = position
     if gains.saturate_consensus:
         u_pos = saturate_norm(u_pos, a_max_mps2)
     u = u_pos - gains.k_u2 * (v - leader_v) + gains.k_u3 * force

@@ -87,6 +87,28 @@ class FormationController:
         self.last_status = res.status
         return res, elapsed
 
+    def _fused_potential(self, i: int, y: np.ndarray, p, alive, goal) -> float:
+        """Phi_i(y) of the escape's Metropolis test (control/escape.py, step 3)."""
+        prob = self.problem
+        k1, k3, a_max = prob.gains.k_u1, prob.gains.k_u3, prob.dynamics.a_max_mps2
+        others = p[alive & (np.arange(len(p)) != i)]
+        u_rep = point_potential(y[None, :], prob.field, prob.obstacles, others)[0]
+        dist = float(np.linalg.norm(y - goal[i]))
+        r_sat = a_max / k1  # where the saturated pull stops growing
+        if prob.gains.saturate_consensus and dist > r_sat:
+            att = a_max * (dist - 0.5 * r_sat)  # potential of the saturated pull
+        else:
+            att = 0.5 * k1 * dist * dist
+        return att + k3 * float(u_rep)
+
+    def _line_clear(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """No obstacle within the escape's clearance along the segment a -> b (16 samples)."""
+        obstacles = self.problem.obstacles
+        if len(obstacles) == 0:
+            return True
+        seg = a + np.linspace(0.0, 1.0, 16)[:, None] * (b - a)
+        return bool(np.min(obstacles.distance(seg)) > self.problem.escape.clearance_m)
+
     def step(self, t_s: float, p: np.ndarray, v: np.ndarray, alive: np.ndarray) -> ControlOutput:
         """Compute the input for every vehicle at time ``t_s``.
 
@@ -105,39 +127,29 @@ class FormationController:
         rep = repulsive_force(p, prob.field, prob.obstacles, alive=alive)
         offsets = np.zeros_like(p)
         offsets[alive] = prob.slots[self.slot_of[alive]]
+        k1 = prob.gains.k_u1
+        pull = position_terms(p, offsets, self.slot_of, leader_p, prob.topology, k1)
         escaping = np.zeros(len(p), dtype=bool)
         if self.escape is not None:
             goal = leader_p + offsets
-            k1, k3 = prob.gains.k_u1, prob.gains.k_u3
-
-            sat = prob.gains.saturate_consensus
-            r_sat = prob.dynamics.a_max_mps2 / k1  # where the saturated pull stops growing
-
-            def fused(i: int, y: np.ndarray) -> float:
-                others = p[alive & (np.arange(len(p)) != i)]
-                u_rep = point_potential(y[None, :], prob.field, prob.obstacles, others)[0]
-                dist = float(np.linalg.norm(y - goal[i]))
-                if sat and dist > r_sat:  # potential of the saturated pull: linear beyond r_sat
-                    att = prob.dynamics.a_max_mps2 * (dist - 0.5 * r_sat)
-                else:
-                    att = 0.5 * k1 * dist * dist
-                return att + k3 * float(u_rep)
-
-            clearance = prob.escape.clearance_m
-
-            def line_clear(a: np.ndarray, b: np.ndarray) -> bool:
-                if len(prob.obstacles) == 0:
-                    return True
-                seg = a + np.linspace(0.0, 1.0, 16)[:, None] * (b - a)
-                return bool(np.min(prob.obstacles.distance(seg)) > clearance)
-
-            pull = position_terms(p, offsets, self.slot_of, leader_p, prob.topology, k1)
             delta = self.escape.update(
-                t_s, prob.dt_s, p, v, goal, leader_v, pull, rep.obstacle_force, alive, fused, self.rng,
-                line_clear=line_clear,
+                t_s,
+                prob.dt_s,
+                p,
+                v,
+                goal,
+                leader_v,
+                pull,
+                rep.obstacle_force,
+                alive,
+                lambda i, y: self._fused_potential(i, y, p, alive, goal),
+                self.rng,
+                line_clear=self._line_clear,
             )
-            offsets = offsets + delta
             escaping = self.escape.active.copy()
+            if escaping.any():  # the detour changes what the vehicles track
+                offsets = offsets + delta
+                pull = position_terms(p, offsets, self.slot_of, leader_p, prob.topology, k1)
         u = consensus_input(
             p,
             v,
@@ -149,5 +161,6 @@ class FormationController:
             prob.gains,
             rep.force,
             prob.dynamics.a_max_mps2,
+            position=pull,
         )
         return ControlOutput(u, self.slot_of.copy(), reallocated, elapsed, res, escaping)

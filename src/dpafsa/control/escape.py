@@ -127,6 +127,11 @@ class EscapeState:
             clear of obstacles; None treats every line as clear.
         """
         prm = self.params
+        speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+        if not (self.active.any() or self.pending.any() or self.timer_s.any()) and np.all(
+            speed >= prm.stall_speed_mps
+        ):
+            return np.zeros_like(p)  # fast path: nobody hovers, nothing in progress
         x = p - goal
         err = np.linalg.norm(x, axis=1)
         pull_n = np.linalg.norm(pull, axis=1)
@@ -142,7 +147,6 @@ class EscapeState:
                 self.active[i] = False
                 self.pending[i] = True  # still blocked: propose again at once
         self.pending &= alive & (err > prm.stall_error_m)
-        speed = np.linalg.norm(v, axis=1)
         stalled = (
             alive
             & ~self.active

@@ -187,15 +187,21 @@ def deterministic_view(record: dict) -> dict:
 _PRESENTATION = ("viz/", "hil/", "cli.py", "cli_experiments.py")
 
 
-@functools.cache
 def code_fingerprint() -> dict[str, str]:
     """What the numbers of a trial depend on besides its task, computed once per process.
 
     Returns ``{"dpafsa", "source_sha256", "python", "numpy", "scipy", "numba",
     "sha256"}``: the package version, a SHA-256 over the dpafsa ``.py`` sources
     (except presentation: ``viz/``, ``hil/``, the CLI), the library versions,
-    and one hash over all of them.
+    and one hash over all of them.  The sources are read from disk once, so
+    editing them while a run is going on can go unnoticed (fingerprints are
+    meant to catch different installs, e.g. on Dask workers).
     """
+    return dict(_code_fingerprint())
+
+
+@functools.cache
+def _code_fingerprint() -> dict[str, str]:
     import numba
     import scipy
 

@@ -18,7 +18,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    help="Hardware-in-the-loop over MAVLink: vehicle simulator (sim), companion (fly), both (demo).",
+    help="Hardware-in-the-loop over MAVLink: vehicle simulator (sim), companion (fly), demo.",
 )
 
 
@@ -40,8 +40,13 @@ def _first_line(exc: BaseException) -> str:
     return s.splitlines()[0] if s else type(exc).__name__
 
 
-def _load(scenario: str, overrides: list[str], method: str | None = None, field: str | None = None,
-          seed: int | None = None):
+def _load(
+    scenario: str,
+    overrides: list[str],
+    method: str | None = None,
+    field: str | None = None,
+    seed: int | None = None,
+):
     from dpafsa.scenario import build_problem, load_scenario
 
     ov = list(overrides)
@@ -61,12 +66,25 @@ def _key(path: Path | None) -> bytes | None:
     return load_signing_key(path)
 
 
-def _faults(n: int, latency_ms: float, jitter_ms: float, loss: float, duplicate: float, reorder: float,
-            link_fault: list[str], drop_link: list[str]):
+def _faults(
+    n: int,
+    latency_ms: float,
+    jitter_ms: float,
+    loss: float,
+    duplicate: float,
+    reorder: float,
+    link_fault: list[str],
+    drop_link: list[str],
+):
     from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
 
-    base = FaultSpec(latency_s=latency_ms * 1e-3, jitter_s=jitter_ms * 1e-3, loss=loss,
-                     duplicate=duplicate, reorder=reorder)
+    base = FaultSpec(
+        latency_s=latency_ms * 1e-3,
+        jitter_s=jitter_ms * 1e-3,
+        loss=loss,
+        duplicate=duplicate,
+        reorder=reorder,
+    )
     specs = [base] * n
     for text in link_fault:
         i, spec = parse_link_fault(text, base, n)
@@ -90,31 +108,53 @@ def _install_stop(handler) -> None:
 def sim(
     scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
     profile: str = typer.Option("px4", help="px4 | ardupilot: protocol rules and port layout"),
-    dynamics: str = typer.Option("point-mass", help="point-mass | quadrotor (RotorPy, optional extra)"),
+    dynamics: str = typer.Option(
+        "point-mass", help="point-mass | quadrotor (RotorPy, optional extra)"
+    ),
     speed: float = typer.Option(1.0, help="vehicle-clock seconds per wall second"),
-    spawn: str = typer.Option("ground", help="ground (landed, disarmed) | air (hovering at the scenario starts)"),
+    spawn: str = typer.Option(
+        "ground", help="ground (landed, disarmed) | air (hovering at the scenario starts)"
+    ),
     host: str = typer.Option("127.0.0.1", help="address to bind and send to"),
-    base_port: int | None = typer.Option(None, help="companion base port of the layout (px4 14540, ardupilot 14550 / tcp 5760)"),
-    transport: str = typer.Option("udp", help="udp | tcp (tcp: ArduPilot SITL's 5760+10i server ports)"),
+    base_port: int | None = typer.Option(
+        None, help="companion base port of the layout (px4 14540, ardupilot 14550 / tcp 5760)"
+    ),
+    transport: str = typer.Option(
+        "udp", help="udp | tcp (tcp: ArduPilot SITL's 5760+10i server ports)"
+    ),
     latency_ms: float = typer.Option(0.0, help="one-way latency per link [ms of vehicle time]"),
     jitter_ms: float = typer.Option(0.0, help="latency jitter, std of a half-normal [ms]"),
     loss: float = typer.Option(0.0, help="probability a datagram is lost (both ways)"),
     duplicate: float = typer.Option(0.0, help="probability a datagram is delivered twice"),
     reorder: float = typer.Option(0.0, help="probability a datagram is delayed past later ones"),
     link_fault: list[str] = typer.Option([], help="per-link faults, e.g. 2:loss=0.3,latency=80"),
-    drop_link: list[str] = typer.Option([], help="link of vehicle I goes down at vehicle time T: I@T or I@T:T_END"),
-    fail_vehicle: list[str] = typer.Option([], help="vehicle I fails (motors stop, EMERGENCY) at time T: I@T"),
-    signing_key_file: Path | None = typer.Option(None, help="MAVLink 2 signing key (32 bytes or 64 hex digits)"),
+    drop_link: list[str] = typer.Option(
+        [], help="link of vehicle I goes down at vehicle time T: I@T or I@T:T_END"
+    ),
+    fail_vehicle: list[str] = typer.Option(
+        [], help="vehicle I fails (motors stop, EMERGENCY) at time T: I@T"
+    ),
+    signing_key_file: Path | None = typer.Option(
+        None, help="MAVLink 2 signing key (32 bytes or 64 hex digits)"
+    ),
     seed: int = typer.Option(0, min=0, help="seed of sensor noise and fault injection"),
     duration: float | None = typer.Option(None, help="stop after this much vehicle time [s]"),
-    home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT of the scenario origin"),
-    local_origin: str = typer.Option("spawn", help="spawn (per-vehicle local frames, like SITL) | shared"),
+    home: str = typer.Option(
+        "47.397742,8.545594,488.0", help="home LAT,LON,ALT of the scenario origin"
+    ),
+    local_origin: str = typer.Option(
+        "spawn", help="spawn (per-vehicle local frames, like SITL) | shared"
+    ),
     vel_tau: float = typer.Option(0.02, help="time constant of the simulated velocity loop [s]"),
     gps_sigma: float = typer.Option(0.5, help="GPS position noise std [m]"),
     physics_hz: float = typer.Option(100.0, help="physics rate (quadrotor: at most 100)"),
     stats_out: Path | None = typer.Option(None, help="write statistics (JSON) here on exit"),
-    truth_out: Path | None = typer.Option(None, help="write ground-truth positions (npz) here on exit"),
-    set_: list[str] = typer.Option([], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"),
+    truth_out: Path | None = typer.Option(
+        None, help="write ground-truth positions (npz) here on exit"
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"
+    ),
     quiet: bool = typer.Option(False, help="no event log on stderr"),
 ) -> None:
     """Simulate N autopilots (system ids 1..N) speaking MAVLink on the profile's ports."""
@@ -134,14 +174,29 @@ def sim(
             fail_at[i] = t0
         faults = _faults(n, latency_ms, jitter_ms, loss, duplicate, reorder, link_fault, drop_link)
         scfg = SimConfig(
-            spawn_enu=np.asarray(problem.p0), v_max_mps=problem.dynamics.v_max_mps,
-            a_max_mps2=problem.dynamics.a_max_mps2, profile=profile, dynamics=dynamics, spawn=spawn,
-            vel_tau_s=vel_tau, speed=speed, physics_hz=physics_hz, host=host, base_port=base_port,
-            transport=transport, home=GeoPoint.parse(home), local_origin=local_origin,
-            gps_sigma_m=gps_sigma, faults=faults if any(f.active for f in faults) else (),
-            fail_at_s=fail_at, signing_key=_key(signing_key_file), duration_s=duration,
+            spawn_enu=np.asarray(problem.p0),
+            v_max_mps=problem.dynamics.v_max_mps,
+            a_max_mps2=problem.dynamics.a_max_mps2,
+            profile=profile,
+            dynamics=dynamics,
+            spawn=spawn,
+            vel_tau_s=vel_tau,
+            speed=speed,
+            physics_hz=physics_hz,
+            host=host,
+            base_port=base_port,
+            transport=transport,
+            home=GeoPoint.parse(home),
+            local_origin=local_origin,
+            gps_sigma_m=gps_sigma,
+            faults=faults if any(f.active for f in faults) else (),
+            fail_at_s=fail_at,
+            signing_key=_key(signing_key_file),
+            duration_s=duration,
         )
-        simulator = VehicleSimulator(scfg, rng=np.random.default_rng(np.random.SeedSequence(seed)), log=log)
+        simulator = VehicleSimulator(
+            scfg, rng=np.random.default_rng(np.random.SeedSequence(seed)), log=log
+        )
     except (ValueError, OSError) as exc:
         _fail(_first_line(exc))
     _install_stop(simulator.stop)
@@ -160,35 +215,68 @@ def sim(
     if truth_out is not None:
         tr = simulator.truth()
         np.savez_compressed(truth_out, t=tr["t"], p=tr["p"])
-    log(f"hil sim: stopped at vehicle time {stats['sim_time_s']:.2f} s "
-        f"(achieved {stats['speed_achieved']:.2f}x)")
+    log(
+        f"hil sim: stopped at vehicle time {stats['sim_time_s']:.2f} s "
+        f"(achieved {stats['speed_achieved']:.2f}x)"
+    )
 
 
 # --------------------------------------------------------------------------- fly
 @app.command()
 def fly(
     scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
-    method: str | None = typer.Option(None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's)"),
+    method: str | None = typer.Option(
+        None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's)"
+    ),
     field: str | None = typer.Option(None, help="cotangent | classic (default: the method's)"),
-    connect: list[str] = typer.Option(["px4"], help="px4[://HOST:BASE] | ardupilot[...] | ardupilot-tcp[...] | udpin://H:P,... (one per vehicle)"),
-    rate: float | None = typer.Option(None, help="setpoint/control rate, 10-50 Hz (default 1/sim.dt_s, clipped)"),
+    connect: list[str] = typer.Option(
+        ["px4"],
+        help="px4[://HOST:BASE] | ardupilot[...] | ardupilot-tcp[...] | udpin://H:P,...",
+    ),
+    rate: float | None = typer.Option(
+        None, help="setpoint/control rate, 10-50 Hz (default 1/sim.dt_s, clipped)"
+    ),
     sysid: int = typer.Option(250, help="the companion's MAVLink system id"),
-    signing_key_file: Path | None = typer.Option(None, help="MAVLink 2 signing key (32 bytes or 64 hex digits)"),
-    telemetry_timeout: float = typer.Option(1.0, help="mark a vehicle lost after this telemetry age [s, vehicle time]"),
+    signing_key_file: Path | None = typer.Option(
+        None, help="MAVLink 2 signing key (32 bytes or 64 hex digits)"
+    ),
+    telemetry_timeout: float = typer.Option(
+        1.0, help="mark a vehicle lost after this telemetry age [s, vehicle time]"
+    ),
     connect_timeout: float = typer.Option(30.0, help="wait this long for heartbeats [s]"),
-    takeoff: str = typer.Option("initial", help="initial (each vehicle to its start altitude) | formation"),
+    takeoff: str = typer.Option(
+        "initial", help="initial (each vehicle to its start altitude) | formation"
+    ),
     end: str = typer.Option("hold", help="hold | land after the scenario"),
-    yaw: bool = typer.Option(False, help="send velocity + yaw (type_mask 2503) instead of velocity only (3527)"),
+    yaw: bool = typer.Option(
+        False, help="send velocity + yaw (type_mask 2503) instead of velocity only (3527)"
+    ),
     origin: str = typer.Option("auto", help="auto (GPS_GLOBAL_ORIGIN per vehicle) | shared"),
-    home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT of the scenario origin"),
-    vel_tau: float = typer.Option(0.0, help="autopilot velocity-loop time constant to lead for [s]; 0: v_sp = v + u dt"),
-    t_end: float | None = typer.Option(None, help="mission length [s] (default: the scenario's sim.t_end_s)"),
-    seed: int | None = typer.Option(None, min=0, help="controller seed (default: the file's run.seed)"),
-    out_dir: Path | None = typer.Option(None, "--out", help="write a run folder (metrics.json, trajectory.npz, figures, hil.json)"),
-    result_out: Path | None = typer.Option(None, help="write raw flight results (flight.json, flight.npz)"),
+    home: str = typer.Option(
+        "47.397742,8.545594,488.0", help="home LAT,LON,ALT of the scenario origin"
+    ),
+    vel_tau: float = typer.Option(
+        0.0, help="autopilot velocity-loop time constant to lead for [s]; 0: v_sp = v + u dt"
+    ),
+    t_end: float | None = typer.Option(
+        None, help="mission length [s] (default: the scenario's sim.t_end_s)"
+    ),
+    seed: int | None = typer.Option(
+        None, min=0, help="controller seed (default: the file's run.seed)"
+    ),
+    out_dir: Path | None = typer.Option(
+        None, "--out", help="write a run folder (metrics.json, trajectory.npz, figures, hil.json)"
+    ),
+    result_out: Path | None = typer.Option(
+        None, help="write raw flight results (flight.json, flight.npz)"
+    ),
     figures: bool = typer.Option(True, help="render PNG figures into the run folder"),
-    force: bool = typer.Option(False, help="replace an existing --out folder even if it is not a run folder"),
-    set_: list[str] = typer.Option([], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"),
+    force: bool = typer.Option(
+        False, help="replace an existing --out folder even if it is not a run folder"
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"
+    ),
     quiet: bool = typer.Option(False, help="no event log on stderr"),
 ) -> None:
     """Fly a scenario as a companion computer over MAVLink (PX4 SITL ports by default)."""
@@ -200,14 +288,32 @@ def fly(
     log = _say(quiet)
     try:
         cfg, problem = _load(scenario, set_, method, field, seed)
-        if out_dir is not None and out_dir.exists() and not force and not (out_dir / "metrics.json").is_file():
-            raise ValueError(f"--out: {out_dir} exists and is not a dpafsa run folder; choose another or pass --force")
+        if (
+            out_dir is not None
+            and out_dir.exists()
+            and not force
+            and not (out_dir / "metrics.json").is_file()
+        ):
+            raise ValueError(
+                f"--out: {out_dir} exists and is not a dpafsa run folder; "
+                "choose another or pass --force"
+            )
         links = parse_connections(connect, problem.n_vehicles)
         hz = rate if rate is not None else float(np.clip(1.0 / problem.dt_s, 10.0, 50.0))
         ccfg = CompanionConfig(
-            links=tuple(links), rate_hz=hz, sysid=sysid, signing_key=_key(signing_key_file),
-            telemetry_timeout_s=telemetry_timeout, connect_timeout_s=connect_timeout, takeoff=takeoff,
-            end=end, yaw=yaw, home=GeoPoint.parse(home), origin=origin, vel_tau_s=vel_tau, t_end_s=t_end,
+            links=tuple(links),
+            rate_hz=hz,
+            sysid=sysid,
+            signing_key=_key(signing_key_file),
+            telemetry_timeout_s=telemetry_timeout,
+            connect_timeout_s=connect_timeout,
+            takeoff=takeoff,
+            end=end,
+            yaw=yaw,
+            home=GeoPoint.parse(home),
+            origin=origin,
+            vel_tau_s=vel_tau,
+            t_end_s=t_end,
         )
         rng = np.random.default_rng(np.random.SeedSequence(cfg.run.seed))
         comp = Companion(problem, ccfg, rng=rng, log=log)
@@ -219,20 +325,33 @@ def fly(
     if result_out is not None:
         from dpafsa.hil.report import save_flight
 
-        save_flight(res, result_out, extra={"scenario": cfg.name, "method": cfg.run.method,
-                                            "rate_hz": ccfg.rate_hz})
+        save_flight(
+            res,
+            result_out,
+            extra={"scenario": cfg.name, "method": cfg.run.method, "rate_hz": ccfg.rate_hz},
+        )
     if out_dir is not None and res.trajectory is not None:
         from dpafsa.hil.report import write_hil_run_folder
 
-        write_hil_run_folder(out_dir, cfg=cfg, problem=problem, flight=summary, trajectory=res.trajectory,
-                             alloc_times_s=res.alloc_times_s, cycle_time_s=res.cycle_time_s,
-                             figures=figures, overwrite=True)
+        write_hil_run_folder(
+            out_dir,
+            cfg=cfg,
+            problem=problem,
+            flight=summary,
+            trajectory=res.trajectory,
+            alloc_times_s=res.alloc_times_s,
+            cycle_time_s=res.cycle_time_s,
+            figures=figures,
+            overwrite=True,
+        )
         log(f"run folder: {out_dir}")
     ct = summary
     typer.echo(f"hil fly: {res.status}: {res.message}")
     if ct["n_cycles"]:
-        typer.echo(f"  cycle time median {ct['cycle_ms_median']:.2f} ms, p99 {ct['cycle_ms_p99']:.2f} ms "
-                   f"over {ct['n_cycles']} cycles at {ccfg.rate_hz:g} Hz")
+        typer.echo(
+            f"  cycle time median {ct['cycle_ms_median']:.2f} ms, p99 {ct['cycle_ms_p99']:.2f} ms "
+            f"over {ct['n_cycles']} cycles at {ccfg.rate_hz:g} Hz"
+        )
     if res.status != Status.OK:
         raise typer.Exit(1)
 
@@ -241,12 +360,16 @@ def fly(
 @app.command()
 def demo(
     scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
-    method: str | None = typer.Option(None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's)"),
+    method: str | None = typer.Option(
+        None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's)"
+    ),
     field: str | None = typer.Option(None, help="cotangent | classic (default: the method's)"),
     profile: str = typer.Option("px4", help="px4 | ardupilot"),
     dynamics: str = typer.Option("point-mass", help="point-mass | quadrotor"),
     speed: float = typer.Option(5.0, help="simulator speed-up (vehicle seconds per wall second)"),
-    spawn: str = typer.Option("auto", help="auto | ground | air (auto: ground unless two starts share a ground point)"),
+    spawn: str = typer.Option(
+        "auto", help="auto | ground | air (auto: ground unless two starts share a ground point)"
+    ),
     rate: float | None = typer.Option(None, help="companion rate, 10-50 Hz"),
     t_end: float | None = typer.Option(None, help="mission length [s] (default: the scenario's)"),
     latency_ms: float = typer.Option(0.0, help="one-way latency per link [ms]"),
@@ -255,29 +378,59 @@ def demo(
     duplicate: float = typer.Option(0.0, help="duplication probability"),
     reorder: float = typer.Option(0.0, help="reordering probability"),
     link_fault: list[str] = typer.Option([], help="per-link faults, e.g. 2:loss=0.3"),
-    drop_link: list[str] = typer.Option([], help="I@T[:T_END]: vehicle I's link goes down (vehicle time since boot)"),
-    fail_vehicle: list[str] = typer.Option([], help="I@T: vehicle I fails at vehicle time T since boot"),
-    signing_key_file: Path | None = typer.Option(None, help="sign every link with this MAVLink 2 key"),
+    drop_link: list[str] = typer.Option(
+        [], help="I@T[:T_END]: vehicle I's link goes down (vehicle time since boot)"
+    ),
+    fail_vehicle: list[str] = typer.Option(
+        [], help="I@T: vehicle I fails at vehicle time T since boot"
+    ),
+    signing_key_file: Path | None = typer.Option(
+        None, help="sign every link with this MAVLink 2 key"
+    ),
     seed: int | None = typer.Option(None, min=0, help="seed (default: the file's run.seed)"),
-    out_dir: Path | None = typer.Option(None, "--out", help="run folder (default runs/<scenario>-<method>-hil-s<seed>)"),
+    out_dir: Path | None = typer.Option(
+        None, "--out", help="run folder (default runs/<scenario>-<method>-hil-s<seed>)"
+    ),
     figures: bool = typer.Option(True, help="render PNG figures"),
-    sil: bool = typer.Option(True, help="also run the scenario through `dpafsa run` (SIL) and compare"),
-    force: bool = typer.Option(False, help="replace an existing folder even if it is not a run folder"),
+    sil: bool = typer.Option(
+        True, help="also run the scenario through `dpafsa run` (SIL) and compare"
+    ),
+    force: bool = typer.Option(
+        False, help="replace an existing folder even if it is not a run folder"
+    ),
     set_: list[str] = typer.Option([], "--set", help="override a scenario value"),
     quiet: bool = typer.Option(False, help="no event log"),
 ) -> None:
-    """Start `hil sim` and `hil fly` on 127.0.0.1, fly, stop both, write a run folder with SIL vs HIL."""
+    """Start `hil sim` and `hil fly` on 127.0.0.1, fly, stop both, write a run folder."""
     from dpafsa.hil.demo import DemoOptions, run_demo
 
     log = _say(quiet)
     try:
         opts = DemoOptions(
-            scenario=scenario, method=method, field=field, profile=profile, dynamics=dynamics,
-            speed=speed, spawn=spawn, rate_hz=rate, t_end_s=t_end, latency_ms=latency_ms,
-            jitter_ms=jitter_ms, loss=loss, duplicate=duplicate, reorder=reorder,
-            link_fault=tuple(link_fault), drop_link=tuple(drop_link), fail_vehicle=tuple(fail_vehicle),
-            signing_key_file=signing_key_file, seed=seed, out_dir=out_dir, figures=figures, sil=sil,
-            force=force, overrides=tuple(set_),
+            scenario=scenario,
+            method=method,
+            field=field,
+            profile=profile,
+            dynamics=dynamics,
+            speed=speed,
+            spawn=spawn,
+            rate_hz=rate,
+            t_end_s=t_end,
+            latency_ms=latency_ms,
+            jitter_ms=jitter_ms,
+            loss=loss,
+            duplicate=duplicate,
+            reorder=reorder,
+            link_fault=tuple(link_fault),
+            drop_link=tuple(drop_link),
+            fail_vehicle=tuple(fail_vehicle),
+            signing_key_file=signing_key_file,
+            seed=seed,
+            out_dir=out_dir,
+            figures=figures,
+            sil=sil,
+            force=force,
+            overrides=tuple(set_),
         )
         res = run_demo(opts, log=log)
     except (ValueError, OSError) as exc:

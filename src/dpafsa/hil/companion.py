@@ -54,19 +54,26 @@ from dpafsa.hil.mavlink import (
     LinkCounters,
     MavCodec,
     mavlink,
-    px4_custom_mode,
 )
 from dpafsa.types import Status, Trajectory
 
 M = mavlink
 _RESULT_NAMES = {
-    0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-    5: "IN_PROGRESS", 6: "CANCELLED",
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
 }
 _CMD_NAMES = {
-    M.MAV_CMD_DO_SET_MODE: "DO_SET_MODE", M.MAV_CMD_COMPONENT_ARM_DISARM: "ARM_DISARM",
-    M.MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF", M.MAV_CMD_NAV_LAND: "NAV_LAND",
-    M.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL", M.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
+    M.MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
+    M.MAV_CMD_COMPONENT_ARM_DISARM: "ARM_DISARM",
+    M.MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
+    M.MAV_CMD_NAV_LAND: "NAV_LAND",
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
+    M.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
 }
 AUTOPILOT_NAMES = {AUTOPILOT_PX4: "px4", AUTOPILOT_ARDUPILOT: "ardupilot"}
 _LOST_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_POWEROFF, M.MAV_STATE_FLIGHT_TERMINATION)
@@ -130,7 +137,9 @@ class CompanionConfig:
             if not (1 <= int(val) <= 255):
                 raise ValueError(f"--{name} must be in 1..255, got {val}")
         if not (0.05 <= self.telemetry_timeout_s <= 60.0):
-            raise ValueError(f"--telemetry-timeout must be in [0.05, 60] s, got {self.telemetry_timeout_s}")
+            raise ValueError(
+                f"--telemetry-timeout must be in [0.05, 60] s, got {self.telemetry_timeout_s}"
+            )
         if self.takeoff not in ("initial", "formation"):
             raise ValueError(f"--takeoff must be initial or formation, got {self.takeoff!r}")
         if self.end not in ("hold", "land"):
@@ -262,7 +271,9 @@ class Companion:
     log : callable taking one-line progress strings.
     """
 
-    def __init__(self, problem: Any, cfg: CompanionConfig, *, rng: np.random.Generator, log=None) -> None:
+    def __init__(
+        self, problem: Any, cfg: CompanionConfig, *, rng: np.random.Generator, log=None
+    ) -> None:
         n = problem.n_vehicles
         if len(cfg.links) != n:
             raise ValueError(f"{len(cfg.links)} links given for {n} vehicles of the scenario")
@@ -280,8 +291,13 @@ class Companion:
         self.links: list[_Link] = []
         self.events: list[dict[str, Any]] = []
         self.counters = {
-            "setpoints_sent": 0, "nonfinite_setpoints": 0, "clipped_setpoints": 0,
-            "missed_ticks": 0, "ticks": 0, "mode_recoveries": 0, "stale_extrapolations": 0,
+            "setpoints_sent": 0,
+            "nonfinite_setpoints": 0,
+            "clipped_setpoints": 0,
+            "missed_ticks": 0,
+            "ticks": 0,
+            "mode_recoveries": 0,
+            "stale_extrapolations": 0,
         }
         self.autopilot: int | None = None
         self._clock_s: float | None = None  # aligned vehicle clock [s]
@@ -334,9 +350,19 @@ class Companion:
         if len(self.events) >= 2000:
             self.counters["events_dropped"] = self.counters.get("events_dropped", 0) + 1
             return
-        t = None if self._t_start is None or self._clock_s is None else self._clock_s - self._t_start
-        self.events.append({"t_mission_s": None if t is None else round(t, 4),
-                            "vehicle": None if link is None else link.idx, "event": kind, "detail": detail})
+        t = (
+            None
+            if self._t_start is None or self._clock_s is None
+            else self._clock_s - self._t_start
+        )
+        self.events.append(
+            {
+                "t_mission_s": None if t is None else round(t, 4),
+                "vehicle": None if link is None else link.idx,
+                "event": kind,
+                "detail": detail,
+            }
+        )
         who = "companion" if link is None else link.name
         ts = f"t={t:8.3f}" if t is not None else "t=   -    "
         self.log(f"[{ts}] {who}: {kind}{' - ' + detail if detail else ''}")
@@ -348,8 +374,11 @@ class Companion:
 
     def _heartbeats(self) -> None:
         now = time.monotonic()
-        due = (now - self._last_hb_wall >= 1.0) if self._clock_s is None else (
-            self._clock_s - self._last_hb_clock >= 1.0 or now - self._last_hb_wall >= 2.0)
+        due = (
+            (now - self._last_hb_wall >= 1.0)
+            if self._clock_s is None
+            else (self._clock_s - self._last_hb_clock >= 1.0 or now - self._last_hb_wall >= 2.0)
+        )
         if not due:
             return
         self._last_hb_wall = now
@@ -357,7 +386,8 @@ class Companion:
             self._last_hb_clock = self._clock_s
         for ln in self.links:
             msg = ln.codec.factory.heartbeat_encode(
-                M.MAV_TYPE_ONBOARD_CONTROLLER, AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+                M.MAV_TYPE_ONBOARD_CONTROLLER, AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
+            )
             self._send(ln, msg)
 
     def _command(self, link: _Link, command: int, *params: float) -> _Pending:
@@ -368,8 +398,9 @@ class Companion:
         return pend
 
     def _send_command(self, link: _Link, pend: _Pending, confirmation: int) -> None:
-        msg = link.codec.factory.command_long_encode(link.sysid or 0, link.compid, pend.command,
-                                                      confirmation, *pend.params)
+        msg = link.codec.factory.command_long_encode(
+            link.sysid or 0, link.compid, pend.command, confirmation, *pend.params
+        )
         self._send(link, msg)
 
     def _retry_commands(self) -> None:
@@ -411,13 +442,18 @@ class Companion:
                 if others:
                     raise FlightAborted(
                         f"links {others[0].idx} and {ln.idx} both reach system id {hdr.srcSystem}; "
-                        "each vehicle needs its own link and system id")
+                        "each vehicle needs its own link and system id"
+                    )
                 ln.sysid, ln.compid = hdr.srcSystem, hdr.srcComponent
                 ln.autopilot = int(msg.autopilot)
                 if not ln.transport.stream:
                     ln.transport.set_peer(addr)
-                self._event(ln, "heartbeat", f"autopilot {AUTOPILOT_NAMES.get(ln.autopilot, ln.autopilot)} "
-                            f"via {ln.spec.url()}")
+                self._event(
+                    ln,
+                    "heartbeat",
+                    f"autopilot {AUTOPILOT_NAMES.get(ln.autopilot, ln.autopilot)} "
+                    f"via {ln.spec.url()}",
+                )
             else:
                 c.unexpected_sysid += 1
                 return
@@ -427,8 +463,12 @@ class Companion:
         if hdr.srcComponent != ln.compid:
             c.ignored += 1
             return
-        if (mtype == "HEARTBEAT" and not ln.transport.stream and addr is not None
-                and getattr(ln.transport, "peer", None) != addr):
+        if (
+            mtype == "HEARTBEAT"
+            and not ln.transport.stream
+            and addr is not None
+            and getattr(ln.transport, "peer", None) != addr
+        ):
             ln.transport.set_peer(addr)  # the vehicle moved to another port (a restart)
             self._event(ln, "vehicle moved", str(addr))
         self._track_seq(ln, hdr.seq)
@@ -458,7 +498,11 @@ class Companion:
                 self._clock_wall = ln.lpn_wall
         elif mtype == "HEARTBEAT":
             ln.hb_count += 1
-            ln.base_mode, ln.custom_mode, ln.system_status = msg.base_mode, msg.custom_mode, msg.system_status
+            ln.base_mode, ln.custom_mode, ln.system_status = (
+                msg.base_mode,
+                msg.custom_mode,
+                msg.system_status,
+            )
         elif mtype == "COMMAND_ACK":
             tgt = getattr(msg, "target_system", 0)
             if tgt not in (0, self.cfg.sysid):
@@ -476,7 +520,9 @@ class Companion:
                     ln.origin_enu = o
                     ln.origin_source = "GPS_GLOBAL_ORIGIN"
         elif mtype == "STATUSTEXT":
-            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+            text = (
+                msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+            )
             ln.statustext.append((time.monotonic(), int(msg.severity), text))
             if msg.severity <= M.MAV_SEVERITY_WARNING:
                 self._event(ln, "statustext", text)
@@ -493,7 +539,11 @@ class Companion:
         for ln in self.links:
             ln.transport.poll()
             for data, addr in ln.transport.recv():
-                msgs = ln.codec.decode_stream(data) if ln.transport.stream else ln.codec.decode_datagram(data)
+                msgs = (
+                    ln.codec.decode_stream(data)
+                    if ln.transport.stream
+                    else ln.codec.decode_datagram(data)
+                )
                 for msg in msgs:
                     try:
                         self._handle(ln, msg, addr)
@@ -535,13 +585,26 @@ class Companion:
         while not cond():
             if self._stop:
                 raise FlightAborted(f"interrupted while waiting for {what}")
-            if self._clock_s is not None and t0 is not None and self._clock_s - t0 > timeout_vehicle_s:
-                raise FlightAborted(f"timed out after {timeout_vehicle_s:.0f} s (vehicle time) waiting for {what}")
-            if time.monotonic() - self._clock_wall > self.cfg.all_lost_wall_s and time.monotonic() - w0 > 1:
-                raise FlightAborted(f"no telemetry for {self.cfg.all_lost_wall_s:.0f} s while waiting for {what}")
+            if (
+                self._clock_s is not None
+                and t0 is not None
+                and self._clock_s - t0 > timeout_vehicle_s
+            ):
+                raise FlightAborted(
+                    f"timed out after {timeout_vehicle_s:.0f} s (vehicle time) waiting for {what}"
+                )
+            if (
+                time.monotonic() - self._clock_wall > self.cfg.all_lost_wall_s
+                and time.monotonic() - w0 > 1
+            ):
+                raise FlightAborted(
+                    f"no telemetry for {self.cfg.all_lost_wall_s:.0f} s while waiting for {what}"
+                )
             self._pump(0.002)
 
-    def _await_acks(self, pends: list[tuple[_Link, _Pending]], what: str, *, fatal: bool = True) -> list[str]:
+    def _await_acks(
+        self, pends: list[tuple[_Link, _Pending]], what: str, *, fatal: bool = True
+    ) -> list[str]:
         """Wait for every COMMAND_ACK; refusals raise (``fatal``) or are returned."""
         timeout = self.cfg.command_timeout_s * (self.cfg.command_retries + 1) + 1.0
         self._wait(lambda: all(p.done for _, p in pends), timeout, f"{what} acknowledgements")
@@ -549,12 +612,23 @@ class Companion:
         for ln, p in pends:
             if p.result == M.MAV_RESULT_ACCEPTED:
                 continue
-            res = "no COMMAND_ACK" if p.result is None else _RESULT_NAMES.get(p.result, str(p.result))
+            res = (
+                "no COMMAND_ACK" if p.result is None else _RESULT_NAMES.get(p.result, str(p.result))
+            )
             recent = [t for w, _, t in ln.statustext if time.monotonic() - w < 3.0]
             why = f"; autopilot says: {recent[-1]!r}" if recent else ""
-            if p.result is None and self.cfg.signing_key is None and ln.codec.counters.signed_unchecked:
-                why += "; the vehicle signs its messages and may drop unsigned commands (--signing-key-file)"
-            problems.append(f"{ln.name} refused {what} ({_CMD_NAMES.get(p.command, p.command)}): {res}{why}")
+            if (
+                p.result is None
+                and self.cfg.signing_key is None
+                and ln.codec.counters.signed_unchecked
+            ):
+                why += (
+                    "; the vehicle signs its messages and may drop unsigned commands"
+                    " (--signing-key-file)"
+                )
+            problems.append(
+                f"{ln.name} refused {what} ({_CMD_NAMES.get(p.command, p.command)}): {res}{why}"
+            )
         for text in problems:
             self._event(None, "refused", text)
         if problems and fatal:
@@ -589,9 +663,16 @@ class Companion:
         if ln.lost:
             return
         ln.lost = True
-        t = None if self._t_start is None or self._clock_s is None else self._clock_s - self._t_start
-        self.lost[ln.idx] = {"t_s": None if t is None else round(t, 3), "phase": self._phase,
-                             "reason": reason}
+        t = (
+            None
+            if self._t_start is None or self._clock_s is None
+            else self._clock_s - self._t_start
+        )
+        self.lost[ln.idx] = {
+            "t_s": None if t is None else round(t, 3),
+            "phase": self._phase,
+            "reason": reason,
+        }
         self._event(ln, "LOST", reason)
 
     def _check_health(self, t_tick: float, age: np.ndarray) -> np.ndarray:
@@ -609,8 +690,11 @@ class Companion:
                 self._mark_lost(ln, f"vehicle reports MAV_STATE {ln.system_status} (emergency)")
             elif not ln.armed and ln.hb_count:
                 self._mark_lost(ln, "vehicle disarmed in flight")
-            elif (not self._in_offboard(ln) and t_tick >= ln.next_mode_request_t
-                  and (self.autopilot != AUTOPILOT_PX4 or t_tick - ln.stream_since >= 1.2)):
+            elif (
+                not self._in_offboard(ln)
+                and t_tick >= ln.next_mode_request_t
+                and (self.autopilot != AUTOPILOT_PX4 or t_tick - ln.stream_since >= 1.2)
+            ):
                 # a failsafe took the vehicle out of OFFBOARD/GUIDED: ask again, once a second
                 ln.next_mode_request_t = t_tick + 1.0
                 ln.mode_requests += 1
@@ -631,9 +715,23 @@ class Companion:
         tb = int((t_tick + ln.clock_offset_s) * 1000) & 0xFFFFFFFF
         mask = TYPE_MASK_VELOCITY_YAW if self.cfg.yaw else TYPE_MASK_VELOCITY
         msg = ln.codec.factory.set_position_target_local_ned_encode(
-            tb, ln.sysid, ln.compid, M.MAV_FRAME_LOCAL_NED, mask,
-            0.0, 0.0, 0.0, float(v_ned[0]), float(v_ned[1]), float(v_ned[2]),
-            0.0, 0.0, 0.0, float(self._yaw_ned[ln.idx]) if self.cfg.yaw else 0.0, 0.0)
+            tb,
+            ln.sysid,
+            ln.compid,
+            M.MAV_FRAME_LOCAL_NED,
+            mask,
+            0.0,
+            0.0,
+            0.0,
+            float(v_ned[0]),
+            float(v_ned[1]),
+            float(v_ned[2]),
+            0.0,
+            0.0,
+            0.0,
+            float(self._yaw_ned[ln.idx]) if self.cfg.yaw else 0.0,
+            0.0,
+        )
         self._send(ln, msg)
         if t_tick - ln.last_sp_t > 0.4:  # the stream restarts (PX4 needs > 1 s of it again)
             ln.stream_since = t_tick
@@ -654,26 +752,41 @@ class Companion:
 
     # ------------------------------------------------------------------ phases
     def _connect(self) -> None:
-        self.log(f"companion sysid {self.cfg.sysid}/{self.cfg.compid}: waiting for {self.n} vehicle heartbeats")
+        self.log(
+            f"companion sysid {self.cfg.sysid}/{self.cfg.compid}: "
+            f"waiting for {self.n} vehicle heartbeats"
+        )
         try:
-            self._wait(lambda: all(ln.sysid is not None for ln in self.links), self.cfg.connect_timeout_s,
-                       "vehicle heartbeats")
+            self._wait(
+                lambda: all(ln.sysid is not None for ln in self.links),
+                self.cfg.connect_timeout_s,
+                "vehicle heartbeats",
+            )
         except FlightAborted as exc:
             silent = [ln for ln in self.links if ln.sysid is None]
             hint = ""
-            sig = sum(ln.codec.counters.bad_signature + ln.codec.counters.unsigned_rejected for ln in silent)
+            sig = sum(
+                ln.codec.counters.bad_signature + ln.codec.counters.unsigned_rejected
+                for ln in silent
+            )
             if sig:
                 hint = f"; {sig} packets had a bad or no signature: check --signing-key-file"
             elif any(ln.codec.counters.rx_datagrams for ln in silent):
                 hint = "; packets arrived but none was an autopilot heartbeat"
-            raise FlightAborted(f"{exc} from " + ", ".join(ln.spec.url() for ln in silent) + hint) from None
+            raise FlightAborted(
+                f"{exc} from " + ", ".join(ln.spec.url() for ln in silent) + hint
+            ) from None
         kinds = {ln.autopilot for ln in self.links}
         for ln in self.links:
             if ln.autopilot not in AUTOPILOT_NAMES:
-                raise FlightAborted(f"{ln.name} reports autopilot type {ln.autopilot}; supported: "
-                                    f"PX4 ({AUTOPILOT_PX4}), ArduPilot ({AUTOPILOT_ARDUPILOT})")
+                raise FlightAborted(
+                    f"{ln.name} reports autopilot type {ln.autopilot}; supported: "
+                    f"PX4 ({AUTOPILOT_PX4}), ArduPilot ({AUTOPILOT_ARDUPILOT})"
+                )
         if len(kinds) != 1:
-            raise FlightAborted("vehicles run different autopilots (PX4 and ArduPilot); fly them separately")
+            raise FlightAborted(
+                "vehicles run different autopilots (PX4 and ArduPilot); fly them separately"
+            )
         self.autopilot = kinds.pop()
         self._event(None, "connected", f"{self.n} x {AUTOPILOT_NAMES[self.autopilot]}")
 
@@ -690,15 +803,21 @@ class Companion:
         }
         deaf: set[int] = set()  # vehicles that did not answer the first request: do not insist
         for mid, hz in rates.items():
-            pends = [(ln, self._command(ln, M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz))
-                     for ln in self.links if ln.idx not in deaf]
+            pends = [
+                (ln, self._command(ln, M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz))
+                for ln in self.links
+                if ln.idx not in deaf
+            ]
             if not pends:
                 break
             self._await_acks(pends, f"message interval {mid} at {hz:g} Hz", fatal=False)
             deaf |= {ln.idx for ln, p in pends if p.result is None}
         # LOCAL_POSITION_NED is the controller's only input: it must flow
-        self._wait(lambda: all(ln.lpn_t is not None for ln in self.links), self.cfg.connect_timeout_s,
-                   "LOCAL_POSITION_NED from every vehicle")
+        self._wait(
+            lambda: all(ln.lpn_t is not None for ln in self.links),
+            self.cfg.connect_timeout_s,
+            "LOCAL_POSITION_NED from every vehicle",
+        )
         if self.cfg.origin == "auto":
             deadline = time.monotonic() + max(3.0, 2 * self.cfg.command_timeout_s)
             for ln in self.links:
@@ -739,12 +858,18 @@ class Companion:
         if self.autopilot == AUTOPILOT_PX4:
             # PX4 accepts OFFBOARD only after > 1 s of setpoints at > 2 Hz
             t0 = self._clock_s
-            self._wait_vehicle_time(lambda: self._clock_s - t0 >= 1.5, 30.0, "the pre-offboard setpoint stream")
+            self._wait_vehicle_time(
+                lambda: self._clock_s - t0 >= 1.5, 30.0, "the pre-offboard setpoint stream"
+            )
         mode = self._offboard_mode()
         name = "OFFBOARD" if self.autopilot == AUTOPILOT_PX4 else "GUIDED"
         pends = [(ln, self._command(ln, M.MAV_CMD_DO_SET_MODE, *mode)) for ln in self.links]
         self._await_acks(pends, f"mode {name}")
-        self._wait(lambda: all(self._in_offboard(ln) for ln in self.links), 10.0, f"{name} in the heartbeats")
+        self._wait(
+            lambda: all(self._in_offboard(ln) for ln in self.links),
+            10.0,
+            f"{name} in the heartbeats",
+        )
         self._event(None, "mode", f"all vehicles in {name}")
 
     def _arm(self) -> None:
@@ -773,12 +898,19 @@ class Companion:
                 if p[ln.idx, 2] - ln.origin_enu[2] > 1.0:
                     continue  # already flying (e.g. --spawn air): GUIDED setpoints take it there
                 rel = float(z_t[ln.idx] - ln.origin_enu[2])
-                pends.append((ln, self._command(ln, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
-                                                math.nan, rel)))
+                pends.append(
+                    (
+                        ln,
+                        self._command(
+                            ln, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, rel
+                        ),
+                    )
+                )
             if pends:
                 self._await_acks(pends, "takeoff")
             self._tick_fn = self._hold_tick
         else:
+
             def climb_tick(t_tick: float) -> None:
                 p, _, age = self._state_enu(t_tick)
                 self._check_health(t_tick, age)
@@ -788,6 +920,7 @@ class Companion:
                     vz = min(climb, 1.5 * abs(err[2]), math.sqrt(self.a_max * abs(err[2])))
                     vel = np.array([0.8 * err[0], 0.8 * err[1], math.copysign(vz, err[2])])
                     self._send_velocity(ln, vel, t_tick)
+
             self._tick_fn = climb_tick
 
         def reached() -> bool:
@@ -853,8 +986,11 @@ class Companion:
             u = np.where(alive[:, None], np.asarray(out.u, dtype=np.float64), 0.0)
             # a late tick (missed ticks) held the previous setpoint longer: lead by the real
             # interval, at most three periods, so the average acceleration stays u
-            held = self.dt if last_tick["t"] is None else min(max(t_tick - last_tick["t"], self.dt),
-                                                              3 * self.dt)
+            held = (
+                self.dt
+                if last_tick["t"] is None
+                else min(max(t_tick - last_tick["t"], self.dt), 3 * self.dt)
+            )
             last_tick["t"] = t_tick
             v_sp = v + u * self._lead(held)
             for ln in self.links:
@@ -872,14 +1008,21 @@ class Companion:
             cycle.append(time.perf_counter() - w0)
 
         self._tick_fn = mission_tick
-        self._event(None, "mission", f"flying {prob.name or 'scenario'} for {t_end:g} s at {self.cfg.rate_hz:g} Hz")
+        self._event(
+            None,
+            "mission",
+            f"flying {prob.name or 'scenario'} for {t_end:g} s at {self.cfg.rate_hz:g} Hz",
+        )
         while not done["flag"]:
             self._pump(0.002)
             if time.monotonic() - self._clock_wall > self.cfg.all_lost_wall_s:
                 for ln in self._alive_links():
                     self._mark_lost(ln, f"no telemetry for {self.cfg.all_lost_wall_s:g} s (wall)")
                 break
-            if self.cfg.max_wall_s is not None and time.monotonic() - self._wall0 > self.cfg.max_wall_s:
+            if (
+                self.cfg.max_wall_s is not None
+                and time.monotonic() - self._wall0 > self.cfg.max_wall_s
+            ):
                 self._event(None, "wall-time limit", f"{self.cfg.max_wall_s:g} s")
                 break
         self._tick_fn = None
@@ -898,13 +1041,16 @@ class Companion:
             problems = self._await_acks(pends, "hold mode", fatal=False)
             self._event(None, "end", "vehicles holding position")
             return problems
-        pends = [(ln, self._command(ln, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0))
-                 for ln in alive]
+        pends = [
+            (ln, self._command(ln, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0))
+            for ln in alive
+        ]
         problems = self._await_acks(pends, "landing", fatal=False)
         top = max((-ln.p_ned[2] for ln in alive), default=0.0)
         try:
-            self._wait_vehicle_time(lambda: all(not ln.armed for ln in alive), top / 0.5 + 30.0,
-                                    "landing and disarm")
+            self._wait_vehicle_time(
+                lambda: all(not ln.armed for ln in alive), top / 0.5 + 30.0, "landing and disarm"
+            )
             self._event(None, "end", "all vehicles landed and disarmed")
         except FlightAborted as exc:
             problems.append(str(exc))
@@ -954,7 +1100,10 @@ class Companion:
             else:
                 message = f"flown: {len(rec['t'])} control cycles"
             if lost and status == Status.OK:
-                parts = [f"vehicle {k} at t={v['t_s']} s ({v['reason']})" for k, v in sorted(lost.items())]
+                parts = [
+                    f"vehicle {k} at t={v['t_s']} s ({v['reason']})"
+                    for k, v in sorted(lost.items())
+                ]
                 message += f"; {len(lost)} vehicle(s) lost: " + "; ".join(parts)
             if end_problems:
                 message += "; end: " + "; ".join(end_problems)
@@ -989,33 +1138,41 @@ class Companion:
     def _link_stats(self) -> list[dict[str, Any]]:
         out = []
         for ln in self.links:
-            span = (ln.lpn_t - ln.lpn_first_t) if (ln.lpn_t is not None and ln.lpn_first_t is not None) else 0.0
+            span = (
+                (ln.lpn_t - ln.lpn_first_t)
+                if (ln.lpn_t is not None and ln.lpn_first_t is not None)
+                else 0.0
+            )
             gaps = np.asarray(ln.lpn_gaps) if ln.lpn_gaps else np.zeros(1)
             rates = {k: (n / span if span > 0 else None) for k, n in sorted(ln.msg_counts.items())}
             total = ln.seq_received + ln.seq_lost
-            out.append({
-                "vehicle": ln.idx,
-                "sysid": ln.sysid,
-                "url": ln.spec.url(),
-                "autopilot": AUTOPILOT_NAMES.get(ln.autopilot, ln.autopilot),
-                "origin_enu_m": None if ln.origin_enu is None else [float(x) for x in ln.origin_enu],
-                "origin_source": ln.origin_source,
-                "clock_offset_s": ln.clock_offset_s,
-                "messages": dict(sorted(ln.msg_counts.items())),
-                "rates_hz": rates,
-                "lpn_gap_median_s": float(np.median(gaps)),
-                "lpn_gap_max_s": float(np.max(gaps)),
-                "seq_received": ln.seq_received,
-                "seq_lost": ln.seq_lost,
-                "seq_duplicates": ln.seq_dup,
-                "seq_late": ln.seq_late,
-                "loss_fraction": (ln.seq_lost / total) if total else None,
-                "setpoints_sent": ln.setpoints_sent,
-                "mode_requests": ln.mode_requests,
-                "lost": ln.lost,
-                "counters": ln.codec.counters.to_dict(),
-                "statustext": [t for _, _, t in ln.statustext],
-            })
+            out.append(
+                {
+                    "vehicle": ln.idx,
+                    "sysid": ln.sysid,
+                    "url": ln.spec.url(),
+                    "autopilot": AUTOPILOT_NAMES.get(ln.autopilot, ln.autopilot),
+                    "origin_enu_m": None
+                    if ln.origin_enu is None
+                    else [float(x) for x in ln.origin_enu],
+                    "origin_source": ln.origin_source,
+                    "clock_offset_s": ln.clock_offset_s,
+                    "messages": dict(sorted(ln.msg_counts.items())),
+                    "rates_hz": rates,
+                    "lpn_gap_median_s": float(np.median(gaps)),
+                    "lpn_gap_max_s": float(np.max(gaps)),
+                    "seq_received": ln.seq_received,
+                    "seq_lost": ln.seq_lost,
+                    "seq_duplicates": ln.seq_dup,
+                    "seq_late": ln.seq_late,
+                    "loss_fraction": (ln.seq_lost / total) if total else None,
+                    "setpoints_sent": ln.setpoints_sent,
+                    "mode_requests": ln.mode_requests,
+                    "lost": ln.lost,
+                    "counters": ln.codec.counters.to_dict(),
+                    "statustext": [t for _, _, t in ln.statustext],
+                }
+            )
         return out
 
 

@@ -80,7 +80,9 @@ def _ports_free(ports: list[int], kind: str, host: str = "127.0.0.1") -> bool:
     socks = []
     try:
         for p in ports:
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM)
+            s = socket.socket(
+                socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM
+            )
             socks.append(s)
             s.bind((host, p))
         return True
@@ -91,7 +93,9 @@ def _ports_free(ports: list[int], kind: str, host: str = "127.0.0.1") -> bool:
             s.close()
 
 
-def free_base_port(profile: str, n: int, *, transport: str = "udp", rng: random.Random | None = None) -> int:
+def free_base_port(
+    profile: str, n: int, *, transport: str = "udp", rng: random.Random | None = None
+) -> int:
     """A companion base port whose whole layout is free on 127.0.0.1 (probed, then released)."""
     layout = "px4" if profile == "px4" else ("ardupilot" if transport == "udp" else "ardupilot-tcp")
     r = rng or random.Random()
@@ -139,8 +143,12 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
 
     log = log or (lambda s: None)
     overrides = list(opts.overrides)
-    for key, val in (("run.method", opts.method), ("run.field", opts.field), ("run.seed", opts.seed),
-                     ("sim.t_end_s", opts.t_end_s)):
+    for key, val in (
+        ("run.method", opts.method),
+        ("run.field", opts.field),
+        ("run.seed", opts.seed),
+        ("sim.t_end_s", opts.t_end_s),
+    ):
         if val is not None:
             overrides.append(f"{key}={val}")
     cfg = load_scenario(opts.scenario, overrides=overrides)
@@ -153,30 +161,70 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         raise ValueError(f"--profile must be px4 or ardupilot, got {opts.profile!r}")
     if not (0.05 <= opts.speed <= 100):
         raise ValueError(f"--speed must be in [0.05, 100], got {opts.speed}")
-    dest = opts.out_dir or Path("runs") / f"{cfg.name}-{cfg.run.method}-hil-{opts.profile}-s{cfg.run.seed}"
+    dest = (
+        opts.out_dir
+        or Path("runs") / f"{cfg.name}-{cfg.run.method}-hil-{opts.profile}-s{cfg.run.seed}"
+    )
     if dest.exists() and not opts.force and not (dest / "metrics.json").is_file():
-        raise ValueError(f"--out: {dest} exists and is not a dpafsa run folder; choose another or pass --force")
+        raise ValueError(
+            f"--out: {dest} exists and is not a dpafsa run folder; choose another or pass --force"
+        )
     base = free_base_port(opts.profile, n)
     layout = opts.profile
     tmp = Path(tempfile.mkdtemp(prefix="dpafsa-hil-"))
     scen_args = [opts.scenario] + [a for o in overrides for a in ("--set", o)]
     key_args = ["--signing-key-file", str(opts.signing_key_file)] if opts.signing_key_file else []
     fault_args: list[str] = []
-    for name, val in (("--latency-ms", opts.latency_ms), ("--jitter-ms", opts.jitter_ms), ("--loss", opts.loss),
-                      ("--duplicate", opts.duplicate), ("--reorder", opts.reorder)):
+    for name, val in (
+        ("--latency-ms", opts.latency_ms),
+        ("--jitter-ms", opts.jitter_ms),
+        ("--loss", opts.loss),
+        ("--duplicate", opts.duplicate),
+        ("--reorder", opts.reorder),
+    ):
         if val:
             fault_args += [name, repr(float(val))]
-    for name, vals in (("--link-fault", opts.link_fault), ("--drop-link", opts.drop_link),
-                       ("--fail-vehicle", opts.fail_vehicle)):
+    for name, vals in (
+        ("--link-fault", opts.link_fault),
+        ("--drop-link", opts.drop_link),
+        ("--fail-vehicle", opts.fail_vehicle),
+    ):
         for v in vals:
             fault_args += [name, v]
     py = [sys.executable, "-m", "dpafsa.hil.cli"]
-    sim_cmd = py + ["sim", *scen_args, "--profile", opts.profile, "--dynamics", opts.dynamics,
-                    "--speed", repr(float(opts.speed)), "--spawn", spawn, "--host", "127.0.0.1",
-                    "--base-port", str(base), "--stats-out", str(tmp / "sim.json"),
-                    "--seed", str(cfg.run.seed), *fault_args, *key_args, *opts.extra_sim_args]
-    fly_cmd = py + ["fly", *scen_args, "--connect", f"{layout}://127.0.0.1:{base}",
-                    "--result-out", str(tmp / "flight"), *key_args, *opts.extra_fly_args]
+    sim_cmd = py + [
+        "sim",
+        *scen_args,
+        "--profile",
+        opts.profile,
+        "--dynamics",
+        opts.dynamics,
+        "--speed",
+        repr(float(opts.speed)),
+        "--spawn",
+        spawn,
+        "--host",
+        "127.0.0.1",
+        "--base-port",
+        str(base),
+        "--stats-out",
+        str(tmp / "sim.json"),
+        "--seed",
+        str(cfg.run.seed),
+        *fault_args,
+        *key_args,
+        *opts.extra_sim_args,
+    ]
+    fly_cmd = py + [
+        "fly",
+        *scen_args,
+        "--connect",
+        f"{layout}://127.0.0.1:{base}",
+        "--result-out",
+        str(tmp / "flight"),
+        *key_args,
+        *opts.extra_fly_args,
+    ]
     if opts.rate_hz is not None:
         fly_cmd += ["--rate", repr(float(opts.rate_hz))]
     if opts.telemetry_timeout_s is not None:
@@ -185,15 +233,22 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     climb = min(problem.dynamics.v_max_mps, 5.0)
     vehicle_s = problem.t_end_s + float(np.max(problem.p0[:, 2])) / min(climb, 2.5) + 20.0
     timeout = opts.timeout_s or (vehicle_s / opts.speed * 3.0 + 60.0)
-    log(f"hil demo: {cfg.name} / {cfg.run.method}, {n} x {opts.profile} ({opts.dynamics}, spawn {spawn}) "
-        f"at {opts.speed:g}x on 127.0.0.1:{base}")
+    log(
+        f"hil demo: {cfg.name} / {cfg.run.method}, {n} x {opts.profile} "
+        f"({opts.dynamics}, spawn {spawn}) "
+        f"at {opts.speed:g}x on 127.0.0.1:{base}"
+    )
     sim_log, fly_log = tmp / "sim.log", tmp / "fly.log"
     t0 = time.monotonic()
     with open(sim_log, "wb") as sl, open(fly_log, "wb") as fl:
-        sim_p = subprocess.Popen(sim_cmd, stdout=sl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        sim_p = subprocess.Popen(
+            sim_cmd, stdout=sl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
         fly_p = None
         try:
-            fly_p = subprocess.Popen(fly_cmd, stdout=fl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+            fly_p = subprocess.Popen(
+                fly_cmd, stdout=fl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+            )
             try:
                 fly_rc = fly_p.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
@@ -210,15 +265,20 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     if (tmp / "sim.json").is_file():
         sim_stats = json.loads((tmp / "sim.json").read_text())
     if not (flight_dir / "flight.json").is_file():
-        report = (f"hil demo: the companion wrote no result (exit {fly_rc}).\n--- companion log ---\n"
-                  f"{_tail(fly_log)}\n--- simulator log ---\n{_tail(sim_log)}")
+        report = (
+            f"hil demo: the companion wrote no result (exit {fly_rc}).\n--- companion log ---\n"
+            f"{_tail(fly_log)}\n--- simulator log ---\n{_tail(sim_log)}"
+        )
         return DemoResult(False, None, report, sim_stats=sim_stats)
     from dpafsa.hil.report import load_flight, table_markdown, write_hil_run_folder
 
     flight, traj, alloc, cycle = load_flight(flight_dir)
     if traj is None:
-        report = (f"hil demo: flight failed: {flight.get('message')}\n--- companion log ---\n{_tail(fly_log)}"
-                  f"\n--- simulator log ---\n{_tail(sim_log)}")
+        report = (
+            f"hil demo: flight failed: {flight.get('message')}\n"
+            f"--- companion log ---\n{_tail(fly_log)}"
+            f"\n--- simulator log ---\n{_tail(sim_log)}"
+        )
         shutil.copy(fly_log, tmp / "fly-failed.log")
         return DemoResult(False, None, report, flight=flight, sim_stats=sim_stats)
     sil_doc = None
@@ -227,12 +287,29 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
 
         log("hil demo: running the SIL reference (dpafsa run)")
         sil_doc = run_config(cfg).metrics_document()
-    flight["demo"] = {"wall_time_s": wall, "base_port": base, "spawn": spawn, "speed": opts.speed,
-                      "profile": opts.profile, "dynamics": opts.dynamics, "sim_cmd": sim_cmd[3:],
-                      "fly_cmd": fly_cmd[3:]}
-    out, doc = write_hil_run_folder(dest, cfg=cfg, problem=problem, flight=flight, trajectory=traj,
-                                    alloc_times_s=alloc, cycle_time_s=cycle, sim_stats=sim_stats,
-                                    sil_doc=sil_doc, figures=opts.figures, overwrite=True)
+    flight["demo"] = {
+        "wall_time_s": wall,
+        "base_port": base,
+        "spawn": spawn,
+        "speed": opts.speed,
+        "profile": opts.profile,
+        "dynamics": opts.dynamics,
+        "sim_cmd": sim_cmd[3:],
+        "fly_cmd": fly_cmd[3:],
+    }
+    out, doc = write_hil_run_folder(
+        dest,
+        cfg=cfg,
+        problem=problem,
+        flight=flight,
+        trajectory=traj,
+        alloc_times_s=alloc,
+        cycle_time_s=cycle,
+        sim_stats=sim_stats,
+        sil_doc=sil_doc,
+        figures=opts.figures,
+        overwrite=True,
+    )
     for name in ("sim.log", "fly.log"):
         shutil.copy(tmp / name, out / f"hil-{name}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -240,16 +317,34 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     lines = [f"hil demo: {flight.get('status')}: {flight.get('message')}"]
     tm = doc["timing"]
     if tm.get("cycle_ms_median") is not None:
-        lines.append(f"  companion cycle time: median {tm['cycle_ms_median']:.2f} ms, p99 {tm['cycle_ms_p99']:.2f} ms "
-                     f"({tm['n_cycles']} cycles)")
+        lines.append(
+            f"  companion cycle time: median {tm['cycle_ms_median']:.2f} ms, "
+            f"p99 {tm['cycle_ms_p99']:.2f} ms "
+            f"({tm['n_cycles']} cycles)"
+        )
     if sim_stats:
-        lines.append(f"  simulator: {sim_stats['sim_time_s']:.1f} s vehicle time at "
-                     f"{sim_stats['speed_achieved']:.2f}x (requested {sim_stats['speed_requested']:g}x)")
-    loss = [ln.get("loss_fraction") for ln in flight.get("links", []) if ln.get("loss_fraction") is not None]
+        lines.append(
+            f"  simulator: {sim_stats['sim_time_s']:.1f} s vehicle time at "
+            f"{sim_stats['speed_achieved']:.2f}x (requested {sim_stats['speed_requested']:g}x)"
+        )
+    loss = [
+        ln.get("loss_fraction")
+        for ln in flight.get("links", [])
+        if ln.get("loss_fraction") is not None
+    ]
     if loss:
-        lines.append(f"  telemetry loss seen by the companion: mean {100 * float(np.mean(loss)):.1f} %")
+        lines.append(
+            f"  telemetry loss seen by the companion: mean {100 * float(np.mean(loss)):.1f} %"
+        )
     if doc.get("sil_vs_hil"):
         lines.append(table_markdown(doc["sil_vs_hil"], f"{cfg.name}: SIL vs HIL").rstrip())
     lines.append(f"run folder: {out}")
-    return DemoResult(ok, out, "\n".join(lines), flight=flight, sim_stats=sim_stats, metrics=doc,
-                      table=doc.get("sil_vs_hil"))
+    return DemoResult(
+        ok,
+        out,
+        "\n".join(lines),
+        flight=flight,
+        sim_stats=sim_stats,
+        metrics=doc,
+        table=doc.get("sil_vs_hil"),
+    )

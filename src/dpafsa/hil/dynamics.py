@@ -59,8 +59,9 @@ class PointMassDynamics:
 
     name = "point-mass"
 
-    def __init__(self, p0_enu: np.ndarray, *, v_max_mps: float, a_max_mps2: float,
-                 vel_tau_s: float = 0.02) -> None:
+    def __init__(
+        self, p0_enu: np.ndarray, *, v_max_mps: float, a_max_mps2: float, vel_tau_s: float = 0.02
+    ) -> None:
         if not (v_max_mps > 0 and a_max_mps2 > 0):
             raise ValueError("v_max_mps and a_max_mps2 must be > 0")
         if not (vel_tau_s >= 0):
@@ -139,8 +140,14 @@ class QuadrotorDynamics:
 
     name = "quadrotor"
 
-    def __init__(self, p0_enu: np.ndarray, *, v_max_mps: float, a_max_mps2: float,
-                 params: str = "hummingbird") -> None:
+    def __init__(
+        self,
+        p0_enu: np.ndarray,
+        *,
+        v_max_mps: float,
+        a_max_mps2: float,
+        params: str = "hummingbird",
+    ) -> None:
         try:
             from rotorpy.vehicles.multirotor import Multirotor
         except ImportError:
@@ -170,8 +177,9 @@ class QuadrotorDynamics:
                 "wind": np.zeros(3),
                 "rotor_speeds": np.zeros(4),
             }
-            m = Multirotor(qp, initial_state=st, control_abstraction="cmd_vel", aero=True,
-                           enable_ground=True)
+            m = Multirotor(
+                qp, initial_state=st, control_abstraction="cmd_vel", aero=True, enable_ground=True
+            )
             self._models.append(m)
             self._states.append(st)
         self.p = p0.copy()
@@ -181,6 +189,9 @@ class QuadrotorDynamics:
         self.att = np.zeros((n, 3))
         self.rates = np.zeros((n, 3))
         self._hover = float(np.sqrt(qp["mass"] * G_MPS2 / (qp["num_rotors"] * qp["k_eta"])))
+        for st in self._states:  # a vehicle that starts in the air starts hovering
+            if st["x"][2] > 0.05:
+                st["rotor_speeds"][:] = self._hover
 
     def step(self, v_cmd_enu: np.ndarray, thrust: np.ndarray, h_s: float) -> None:
         from scipy.spatial.transform import Rotation
@@ -233,11 +244,14 @@ class QuadrotorDynamics:
         return self.p[:, 2] <= 0.02
 
 
-def make_dynamics(name: str, p0_enu: np.ndarray, *, v_max_mps: float, a_max_mps2: float,
-                  vel_tau_s: float = 0.02):
+def make_dynamics(
+    name: str, p0_enu: np.ndarray, *, v_max_mps: float, a_max_mps2: float, vel_tau_s: float = 0.02
+):
     """Build the dynamics named ``point-mass`` or ``quadrotor``."""
     if name == "point-mass":
-        return PointMassDynamics(p0_enu, v_max_mps=v_max_mps, a_max_mps2=a_max_mps2, vel_tau_s=vel_tau_s)
+        return PointMassDynamics(
+            p0_enu, v_max_mps=v_max_mps, a_max_mps2=a_max_mps2, vel_tau_s=vel_tau_s
+        )
     if name == "quadrotor":
         return QuadrotorDynamics(p0_enu, v_max_mps=v_max_mps, a_max_mps2=a_max_mps2)
     raise ValueError(f"unknown dynamics {name!r}; known: {', '.join(DYNAMICS)}")

@@ -133,7 +133,7 @@ def enu_to_geodetic(p_enu: np.ndarray, home: GeoPoint) -> np.ndarray:
 
 
 def geodetic_to_enu(lla: np.ndarray, home: GeoPoint) -> np.ndarray:
-    """(lat_deg, lon_deg, alt_m) to local ENU [m] around ``home``; inverse of :func:`enu_to_geodetic`."""
+    """(lat_deg, lon_deg, alt_m) to local ENU [m] around ``home`` (inverse of enu_to_geodetic)."""
     g = np.asarray(lla, dtype=np.float64)
     r_n, r_e = home._radii_m()
     out = np.empty_like(g)

@@ -76,7 +76,9 @@ def _parse_hostport(rest: str, default_host: str, original: str) -> tuple[str, i
     return host, port
 
 
-def layout_links(name: str, n: int, *, host: str = "127.0.0.1", base_port: int | None = None) -> list[LinkSpec]:
+def layout_links(
+    name: str, n: int, *, host: str = "127.0.0.1", base_port: int | None = None
+) -> list[LinkSpec]:
     """Companion-side links of a named port layout for ``n`` vehicles."""
     if name not in _LAYOUTS:
         raise ValueError(f"unknown port layout {name!r}; known: {', '.join(_LAYOUTS)}")
@@ -137,8 +139,14 @@ def parse_connections(urls: list[str] | tuple[str, ...] | str, n: int) -> list[L
     return specs
 
 
-def autopilot_links(profile: str, n: int, *, host: str = "127.0.0.1", base_port: int | None = None,
-                    transport: str = "udp") -> list[tuple[LinkSpec, tuple[str, int] | None]]:
+def autopilot_links(
+    profile: str,
+    n: int,
+    *,
+    host: str = "127.0.0.1",
+    base_port: int | None = None,
+    transport: str = "udp",
+) -> list[tuple[LinkSpec, tuple[str, int] | None]]:
     """Simulator-side endpoints: (what vehicle i opens, where it sends first).
 
     ``base_port`` is the *companion* base port of the layout, so that
@@ -155,7 +163,9 @@ def autopilot_links(profile: str, n: int, *, host: str = "127.0.0.1", base_port:
     out: list[tuple[LinkSpec, tuple[str, int] | None]] = []
     for spec in comp:
         if layout == "px4":
-            out.append((LinkSpec("udpin", host, spec.port + PX4_AUTOPILOT_PORT_OFFSET), (host, spec.port)))
+            out.append(
+                (LinkSpec("udpin", host, spec.port + PX4_AUTOPILOT_PORT_OFFSET), (host, spec.port))
+            )
         elif layout == "ardupilot":
             out.append((LinkSpec("udpin", host, 0), (host, spec.port)))
         else:
@@ -458,7 +468,11 @@ class FaultSpec:
     @property
     def active(self) -> bool:
         return bool(
-            self.latency_s or self.jitter_s or self.loss or self.duplicate or self.reorder
+            self.latency_s
+            or self.jitter_s
+            or self.loss
+            or self.duplicate
+            or self.reorder
             or self.drop_at_s is not None
         )
 
@@ -491,7 +505,9 @@ def parse_link_fault(text: str, base: FaultSpec, n: int) -> tuple[int, FaultSpec
     try:
         idx = int(idx_s)
     except ValueError:
-        raise ValueError(f"link fault {text!r} must start with a vehicle index, e.g. '2:loss=0.3'") from None
+        raise ValueError(
+            f"link fault {text!r} must start with a vehicle index, e.g. '2:loss=0.3'"
+        ) from None
     if not sep or not (0 <= idx < n):
         raise ValueError(f"link fault {text!r}: vehicle index must be in 0..{n - 1}")
     kw: dict[str, float] = {}
@@ -501,7 +517,9 @@ def parse_link_fault(text: str, base: FaultSpec, n: int) -> tuple[int, FaultSpec
         k, eq, v = item.partition("=")
         k = k.strip().replace("-", "_")
         if not eq or k not in _FAULT_KEYS:
-            raise ValueError(f"link fault {text!r}: unknown key {k!r}; known: {', '.join(sorted(_FAULT_KEYS))}")
+            raise ValueError(
+                f"link fault {text!r}: unknown key {k!r}; known: {', '.join(sorted(_FAULT_KEYS))}"
+            )
         field, scale = _FAULT_KEYS[k]
         try:
             kw[field] = float(v) * scale

@@ -13,8 +13,17 @@ from dpafsa.types import Status, Trajectory
 
 #: metrics compared between SIL (``dpafsa run``) and HIL, in table order
 COMPARE_KEYS = (
-    "f_rmse_m", "d_min_m", "t_conv_s", "t_settle_s", "final_error_m", "d_min_uav_m",
-    "d_min_obs_m", "collisions", "switches", "path_length_mean_m", "effort_m2ps3",
+    "f_rmse_m",
+    "d_min_m",
+    "t_conv_s",
+    "t_settle_s",
+    "final_error_m",
+    "d_min_uav_m",
+    "d_min_obs_m",
+    "collisions",
+    "switches",
+    "path_length_mean_m",
+    "effort_m2ps3",
 )
 
 
@@ -40,7 +49,7 @@ def save_flight(result: Any, out_dir: str | Path, *, extra: dict | None = None) 
 
 
 def load_flight(out_dir: str | Path) -> tuple[dict, Trajectory | None, np.ndarray, np.ndarray]:
-    """Read what :func:`save_flight` wrote: (summary, trajectory or None, alloc_times_s, cycle_time_s)."""
+    """Read save_flight's files: (summary, trajectory or None, alloc_times_s, cycle_time_s)."""
     out = Path(out_dir)
     doc = json.loads((out / "flight.json").read_text())
     with np.load(out / "flight.npz") as z:
@@ -79,14 +88,29 @@ def table_markdown(rows: list[dict[str, Any]], title: str) -> str:
             return "-"
         return f"{100 * x:+.1f} %" if pct else f"{x:.3f}"
 
-    lines = [f"# {title}", "", "| metric | SIL | HIL | HIL - SIL | relative |", "|---|---:|---:|---:|---:|"]
+    lines = [
+        f"# {title}",
+        "",
+        "| metric | SIL | HIL | HIL - SIL | relative |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for r in rows:
-        lines.append(f"| {r['metric']} | {f(r['sil'])} | {f(r['hil'])} | {f(r['diff'])} | {f(r['rel_diff'], True)} |")
+        lines.append(
+            f"| {r['metric']} | {f(r['sil'])} | {f(r['hil'])} | {f(r['diff'])} "
+            f"| {f(r['rel_diff'], True)} |"
+        )
     return "\n".join(lines) + "\n"
 
 
-def hil_metrics_document(cfg: Any, problem: Any, flight: dict, metrics: Any, *,
-                         alloc_times_s: np.ndarray, cycle_time_s: np.ndarray) -> dict:
+def hil_metrics_document(
+    cfg: Any,
+    problem: Any,
+    flight: dict,
+    metrics: Any,
+    *,
+    alloc_times_s: np.ndarray,
+    cycle_time_s: np.ndarray,
+) -> dict:
     """The ``metrics.json`` document of a HIL flight (same layout as ``dpafsa run``'s)."""
     from dpafsa import __version__
 
@@ -117,10 +141,20 @@ def hil_metrics_document(cfg: Any, problem: Any, flight: dict, metrics: Any, *,
     }
 
 
-def write_hil_run_folder(out_dir: str | Path, *, cfg: Any, problem: Any, flight: dict,
-                         trajectory: Trajectory, alloc_times_s: np.ndarray, cycle_time_s: np.ndarray,
-                         sim_stats: dict | None = None, sil_doc: dict | None = None,
-                         figures: bool = True, overwrite: bool = True) -> tuple[Path, dict]:
+def write_hil_run_folder(
+    out_dir: str | Path,
+    *,
+    cfg: Any,
+    problem: Any,
+    flight: dict,
+    trajectory: Trajectory,
+    alloc_times_s: np.ndarray,
+    cycle_time_s: np.ndarray,
+    sim_stats: dict | None = None,
+    sil_doc: dict | None = None,
+    figures: bool = True,
+    overwrite: bool = True,
+) -> tuple[Path, dict]:
     """Metrics of a HIL flight + run folder (``metrics.json``, ``trajectory.npz``, figures).
 
     Also writes ``hil.json`` (link statistics, simulator statistics, events) and,
@@ -131,10 +165,17 @@ def write_hil_run_folder(out_dir: str | Path, *, cfg: Any, problem: Any, flight:
     from dpafsa.metrics import compute_metrics
     from dpafsa.scenario import dump_scenario
 
-    m = compute_metrics(trajectory, obstacles=problem.obstacles, r_o_m=problem.r_o_m,
-                        d_min_m=problem.d_min_m, eps_m=problem.eps_m, alloc_times_s=alloc_times_s)
-    doc = hil_metrics_document(cfg, problem, flight, m, alloc_times_s=alloc_times_s,
-                               cycle_time_s=cycle_time_s)
+    m = compute_metrics(
+        trajectory,
+        obstacles=problem.obstacles,
+        r_o_m=problem.r_o_m,
+        d_min_m=problem.d_min_m,
+        eps_m=problem.eps_m,
+        alloc_times_s=alloc_times_s,
+    )
+    doc = hil_metrics_document(
+        cfg, problem, flight, m, alloc_times_s=alloc_times_s, cycle_time_s=cycle_time_s
+    )
     hil_info = {
         "flight": {k: v for k, v in flight.items() if k not in ("links", "events")},
         "links": flight.get("links", []),
@@ -144,8 +185,11 @@ def write_hil_run_folder(out_dir: str | Path, *, cfg: Any, problem: Any, flight:
     rows = None
     if sil_doc is not None:
         rows = sil_vs_hil(sil_doc["metrics"], doc["metrics"])
-        doc["sil"] = {"status": sil_doc.get("status"), "metrics": sil_doc["metrics"],
-                      "timing": sil_doc.get("timing")}
+        doc["sil"] = {
+            "status": sil_doc.get("status"),
+            "metrics": sil_doc["metrics"],
+            "timing": sil_doc.get("timing"),
+        }
         doc["sil_vs_hil"] = rows
     doc["hil"] = {
         "autopilot": flight.get("autopilot"),
@@ -154,11 +198,19 @@ def write_hil_run_folder(out_dir: str | Path, *, cfg: Any, problem: Any, flight:
         "loss_fraction_telemetry": [ln.get("loss_fraction") for ln in flight.get("links", [])],
     }
     out = write_run_folder(
-        out_dir, scenario_yaml=dump_scenario(cfg), trajectory=trajectory, metrics=doc,
-        obstacles=problem.obstacles, figures=figures, overwrite=overwrite,
-        title=f"{cfg.name} - {doc['method']} (HIL)", eps_m=problem.eps_m,
+        out_dir,
+        scenario_yaml=dump_scenario(cfg),
+        trajectory=trajectory,
+        metrics=doc,
+        obstacles=problem.obstacles,
+        figures=figures,
+        overwrite=overwrite,
+        title=f"{cfg.name} - {doc['method']} (HIL)",
+        eps_m=problem.eps_m,
     )
     write_json(out / "hil.json", hil_info)
     if rows is not None:
-        (out / "sil_vs_hil.md").write_text(table_markdown(rows, f"{cfg.name}: SIL (dpafsa run) vs HIL"))
+        (out / "sil_vs_hil.md").write_text(
+            table_markdown(rows, f"{cfg.name}: SIL (dpafsa run) vs HIL")
+        )
     return out, doc

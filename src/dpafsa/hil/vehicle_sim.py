@@ -156,7 +156,8 @@ class SimConfig:
             if d[i, j] < 1.0:
                 raise ValueError(
                     f"vehicles {min(i, j)} and {max(i, j)} would spawn on the same ground point "
-                    f"({sp[i, 0]:g}, {sp[i, 1]:g}); use --spawn air")
+                    f"({sp[i, 0]:g}, {sp[i, 1]:g}); use --spawn air"
+                )
         if self.spawn == "air" and np.any(sp[:, 2] < 0.5):
             raise ValueError("--spawn air needs every start altitude >= 0.5 m")
         if self.profile not in ("px4", "ardupilot"):
@@ -168,7 +169,9 @@ class SimConfig:
         if self.local_origin not in ("spawn", "shared"):
             raise ValueError(f"--local-origin must be spawn or shared, got {self.local_origin!r}")
         if self.faults and len(self.faults) != len(sp):
-            raise ValueError(f"faults: need one FaultSpec per vehicle ({len(sp)}), got {len(self.faults)}")
+            raise ValueError(
+                f"faults: need one FaultSpec per vehicle ({len(sp)}), got {len(self.faults)}"
+            )
         for i, t in self.fail_at_s.items():
             if not (0 <= int(i) < len(sp)) or not (t >= 0):
                 raise ValueError(f"--fail-vehicle: bad vehicle {i} or time {t}")
@@ -241,13 +244,21 @@ class VehicleSimulator:
         self.spawn = spawn
         ground = spawn.copy()
         ground[:, 2] = 0.0
-        self.dyn = make_dynamics(cfg.dynamics, spawn, v_max_mps=cfg.v_max_mps,
-                                 a_max_mps2=cfg.a_max_mps2, vel_tau_s=cfg.vel_tau_s)
-        self.h = 1.0 / (min(cfg.physics_hz, 100.0) if cfg.dynamics == "quadrotor" else cfg.physics_hz)
+        self.dyn = make_dynamics(
+            cfg.dynamics,
+            spawn,
+            v_max_mps=cfg.v_max_mps,
+            a_max_mps2=cfg.a_max_mps2,
+            vel_tau_s=cfg.vel_tau_s,
+        )
+        self.h = 1.0 / (
+            min(cfg.physics_hz, 100.0) if cfg.dynamics == "quadrotor" else cfg.physics_hz
+        )
         streams = rng.spawn(2 * n + 1)  # independent, reproducible: noise + two per link
         self.noise_rng = streams[0]
-        links = autopilot_links(cfg.profile, n, host=cfg.host, base_port=cfg.base_port,
-                                transport=cfg.transport)
+        links = autopilot_links(
+            cfg.profile, n, host=cfg.host, base_port=cfg.base_port, transport=cfg.transport
+        )
         self.vehicles: list[_Vehicle] = []
         self.t = 0.0
         try:
@@ -266,13 +277,17 @@ class VehicleSimulator:
                 if fs.active:
                     veh.out_ch = FaultyChannel(fs, streams[1 + 2 * i])
                     veh.in_ch = FaultyChannel(fs, streams[2 + 2 * i])
-                veh.mode = (px4_custom_mode(PX4_MAIN_POSCTL) if cfg.profile == "px4"
-                            else APM_STABILIZE)
+                veh.mode = (
+                    px4_custom_mode(PX4_MAIN_POSCTL) if cfg.profile == "px4" else APM_STABILIZE
+                )
                 if cfg.spawn == "air":  # launched earlier, now holding at the start point
                     veh.armed, veh.airborne = True, True
                     veh.hold_enu = spawn[i].copy()
-                    veh.mode = (px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
-                                if cfg.profile == "px4" else APM_LOITER)
+                    veh.mode = (
+                        px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
+                        if cfg.profile == "px4"
+                        else APM_LOITER
+                    )
                 self.vehicles.append(veh)
         except BaseException:
             self.close()
@@ -307,18 +322,27 @@ class VehicleSimulator:
             if hasattr(tr, "local_address"):
                 h, p = tr.local_address
                 peer = getattr(tr, "peer", None)
-                out.append(f"sysid {v.sysid}: udp {h}:{p} -> {peer[0]}:{peer[1]}" if peer
-                           else f"sysid {v.sysid}: udp {h}:{p}")
+                out.append(
+                    f"sysid {v.sysid}: udp {h}:{p} -> {peer[0]}:{peer[1]}"
+                    if peer
+                    else f"sysid {v.sysid}: udp {h}:{p}"
+                )
             else:
-                out.append(f"sysid {v.sysid}: tcp listen {tr.lsock.getsockname()[0]}:{tr.lsock.getsockname()[1]}")
+                out.append(
+                    "sysid {}: tcp listen {}:{}".format(v.sysid, *tr.lsock.getsockname()[:2])
+                )
         return out
 
     def _event(self, veh: _Vehicle | None, kind: str, detail: str = "") -> None:
         if len(self.events) >= _MAX_EVENTS:
             self.events_dropped += 1
             return
-        e = {"t_s": round(self.t, 4), "vehicle": None if veh is None else veh.idx, "event": kind,
-             "detail": detail}
+        e = {
+            "t_s": round(self.t, 4),
+            "vehicle": None if veh is None else veh.idx,
+            "event": kind,
+            "detail": detail,
+        }
         self.events.append(e)
         who = "sim" if veh is None else f"vehicle {veh.idx} (sysid {veh.sysid})"
         self.log(f"[t={self.t:8.3f}] {who}: {kind}{' - ' + detail if detail else ''}")
@@ -342,8 +366,15 @@ class VehicleSimulator:
     def mode_name(self, mode: int) -> str:
         if self.cfg.profile == "px4":
             main, sub = px4_mode_parts(mode)
-            names = {(1, 0): "MANUAL", (3, 0): "POSCTL", (6, 0): "OFFBOARD", (4, 2): "AUTO.TAKEOFF",
-                     (4, 3): "AUTO.LOITER", (4, 6): "AUTO.LAND", (4, 0): "AUTO"}
+            names = {
+                (1, 0): "MANUAL",
+                (3, 0): "POSCTL",
+                (6, 0): "OFFBOARD",
+                (4, 2): "AUTO.TAKEOFF",
+                (4, 3): "AUTO.LOITER",
+                (4, 6): "AUTO.LAND",
+                (4, 0): "AUTO",
+            }
             return names.get((main, sub), f"main {main} sub {sub}")
         names = {0: "STABILIZE", 4: "GUIDED", 5: "LOITER", 9: "LAND", 17: "BRAKE"}
         return names.get(mode, f"mode {mode}")
@@ -364,27 +395,45 @@ class VehicleSimulator:
         veh.commands[key] = veh.commands.get(key, 0) + 1
 
     def _refuse(self, veh: _Vehicle, command: int, result: int, src, text: str) -> None:
-        veh.refusals.append(f"t={self.t:.2f} cmd {command}: {_ACK_NAME.get(result, result)}: {text}")
+        veh.refusals.append(
+            f"t={self.t:.2f} cmd {command}: {_ACK_NAME.get(result, result)}: {text}"
+        )
         self._event(veh, "refused", f"command {command}: {text}")
         self._statustext(veh, M.MAV_SEVERITY_CRITICAL, text)
         self._ack(veh, command, result, src)
 
     def _stream_ok(self, veh: _Vehicle) -> bool:
         """PX4's rule: setpoints at > 2 Hz for > 1 s before OFFBOARD."""
-        return (self.t - veh.sp_last <= PX4_STREAM_GAP_S
-                and self.t - veh.sp_stream_start >= PX4_STREAM_MIN_S)
+        return (
+            self.t - veh.sp_last <= PX4_STREAM_GAP_S
+            and self.t - veh.sp_stream_start >= PX4_STREAM_MIN_S
+        )
 
     # ------------------------------------------------------------------ commands
     def _handle_command(self, veh: _Vehicle, msg: Any, src: tuple[int, int]) -> None:
         cmd = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-             float(msg.z) if msg.get_type() == "COMMAND_INT" else msg.param7]
-        # integer-valued parameters: a NaN or a huge value must be refused, not crash int()
-        if cmd in (M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
-                   M.MAV_CMD_COMPONENT_ARM_DISARM) and not all(
-                       math.isfinite(x) and abs(x) < 1e9 for x in p[:3]):
+        p = [
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            float(msg.z) if msg.get_type() == "COMMAND_INT" else msg.param7,
+        ]
+        # integer-valued parameters: a NaN or a huge value must be refused, not crash int();
+        # optional ones may be NaN ("unused", as MAVSDK sends them) and then read as 0
+        needed = {
+            M.MAV_CMD_DO_SET_MODE: 2,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: 2,
+            M.MAV_CMD_REQUEST_MESSAGE: 1,
+            M.MAV_CMD_COMPONENT_ARM_DISARM: 1,
+        }.get(cmd, 0)
+        if not all(math.isfinite(x) and abs(x) < 1e9 for x in p[:needed]):
             self._ack(veh, cmd, ACK["denied"], src)
             return
+        if needed:
+            p[needed:6] = [x if math.isfinite(x) and abs(x) < 1e9 else 0.0 for x in p[needed:6]]
         i = veh.idx
         cfg = self.cfg
         if veh.failed:
@@ -397,20 +446,35 @@ class VehicleSimulator:
             if cfg.profile == "px4":
                 main, sub = int(p[1]), int(p[2])
                 if (main, sub) not in {(1, 0), (3, 0), (6, 0), (4, 2), (4, 3), (4, 6)}:
-                    self._refuse(veh, cmd, ACK["denied"], src, f"PX4 mode main {main} sub {sub} not available")
+                    self._refuse(
+                        veh,
+                        cmd,
+                        ACK["denied"],
+                        src,
+                        f"PX4 mode main {main} sub {sub} not available",
+                    )
                     return
                 if main == PX4_MAIN_OFFBOARD and not self._stream_ok(veh):
-                    self._refuse(veh, cmd, ACK["denied"], src,
-                                 "Offboard refused: no setpoint stream (> 2 Hz for > 1 s)")
+                    self._refuse(
+                        veh,
+                        cmd,
+                        ACK["denied"],
+                        src,
+                        "Offboard refused: no setpoint stream (> 2 Hz for > 1 s)",
+                    )
                     return
                 self._set_mode(veh, px4_custom_mode(main, sub), "commanded")
                 takeoff = (main, sub) == (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF)
-                veh.takeoff_z = max(self.dyn.p[i, 2], 0.0) + PX4_TAKEOFF_DEFAULT_M if takeoff else None
+                veh.takeoff_z = (
+                    max(self.dyn.p[i, 2], 0.0) + PX4_TAKEOFF_DEFAULT_M if takeoff else None
+                )
                 veh.landing = (main, sub) == (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
             else:
                 mode = int(p[1])
                 if mode not in (APM_STABILIZE, APM_GUIDED, APM_LOITER, APM_LAND, APM_BRAKE):
-                    self._refuse(veh, cmd, ACK["denied"], src, f"ArduCopter mode {mode} not available")
+                    self._refuse(
+                        veh, cmd, ACK["denied"], src, f"ArduCopter mode {mode} not available"
+                    )
                     return
                 self._set_mode(veh, mode, "commanded")
                 veh.landing = mode == APM_LAND
@@ -423,9 +487,15 @@ class VehicleSimulator:
                     self._ack(veh, cmd, ACK["accepted"], src)
                     return
                 if cfg.profile == "px4" and self._in_offboard(veh) and not self._stream_ok(veh):
-                    self._refuse(veh, cmd, ACK["denied"], src, "Arming denied: no offboard setpoints")
+                    self._refuse(
+                        veh, cmd, ACK["denied"], src, "Arming denied: no offboard setpoints"
+                    )
                     return
-                if cfg.profile == "ardupilot" and veh.mode not in (APM_STABILIZE, APM_GUIDED, APM_LOITER):
+                if cfg.profile == "ardupilot" and veh.mode not in (
+                    APM_STABILIZE,
+                    APM_GUIDED,
+                    APM_LOITER,
+                ):
                     self._refuse(veh, cmd, ACK["failed"], src, "Arm: mode not armable")
                     return
                 if not bool(self.dyn.on_ground()[i]) and not force:
@@ -446,7 +516,9 @@ class VehicleSimulator:
                 self._refuse(veh, cmd, ACK["denied"], src, "Takeoff denied: disarmed")
                 return
             if cfg.profile == "px4":
-                z_t = (p[6] - cfg.home.alt_m - veh.origin_enu[2]) if math.isfinite(p[6]) else math.nan
+                z_t = (
+                    (p[6] - cfg.home.alt_m - veh.origin_enu[2]) if math.isfinite(p[6]) else math.nan
+                )
                 if not math.isfinite(z_t) or z_t <= self.dyn.p[i, 2]:
                     z_t = self.dyn.p[i, 2] + PX4_TAKEOFF_DEFAULT_M
                 self._set_mode(veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF), "takeoff")
@@ -481,8 +553,13 @@ class VehicleSimulator:
             elif math.isfinite(us) and 1e6 / _MAX_RATE_HZ <= us <= 1e8:
                 self._period[i, j] = us * 1e-6
             else:
-                self._refuse(veh, cmd, ACK["denied"], src,
-                             f"interval {us} us out of range (>= {1e6 / _MAX_RATE_HZ:.0f} us, 0 or -1)")
+                self._refuse(
+                    veh,
+                    cmd,
+                    ACK["denied"],
+                    src,
+                    f"interval {us} us out of range (>= {1e6 / _MAX_RATE_HZ:.0f} us, 0 or -1)",
+                )
                 return
             self._due[i, j] = self.t if math.isfinite(self._period[i, j]) else math.inf
             self._ack(veh, cmd, ACK["accepted"], src)
@@ -507,17 +584,26 @@ class VehicleSimulator:
         veh.type_masks[int(msg.type_mask)] = veh.type_masks.get(int(msg.type_mask), 0) + 1
         used = type_mask_fields(int(msg.type_mask))
         frame = int(msg.coordinate_frame)
-        allowed = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED) if cfg.profile == "px4" else (
-            M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
-            M.MAV_FRAME_BODY_OFFSET_NED)
+        allowed = (
+            (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED)
+            if cfg.profile == "px4"
+            else (
+                M.MAV_FRAME_LOCAL_NED,
+                M.MAV_FRAME_LOCAL_OFFSET_NED,
+                M.MAV_FRAME_BODY_NED,
+                M.MAV_FRAME_BODY_OFFSET_NED,
+            )
+        )
         vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
         pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
         if frame not in allowed or not (used["velocity"] or used["position"]):
             veh.bad_setpoints += 1
             return
-        if (used["velocity"] and not np.all(np.isfinite(vel))) or (
-                used["position"] and not np.all(np.isfinite(pos))) or (
-                used["yaw"] and not math.isfinite(msg.yaw)):
+        if (
+            (used["velocity"] and not np.all(np.isfinite(vel)))
+            or (used["position"] and not np.all(np.isfinite(pos)))
+            or (used["yaw"] and not math.isfinite(msg.yaw))
+        ):
             veh.bad_setpoints += 1
             return
         # the stream counts for PX4's "proof of life" whatever the mode
@@ -569,11 +655,21 @@ class VehicleSimulator:
             if not veh.failed:
                 self._handle_setpoint(veh, msg)
         elif mtype == "SET_MODE":
-            fake = M.MAVLink_command_long_message(veh.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0,
-                                                  float(msg.base_mode),
-                                                  float(px4_mode_parts(msg.custom_mode)[0])
-                                                  if self.cfg.profile == "px4" else float(msg.custom_mode),
-                                                  float(px4_mode_parts(msg.custom_mode)[1]), 0, 0, 0, 0)
+            fake = M.MAVLink_command_long_message(
+                veh.sysid,
+                1,
+                M.MAV_CMD_DO_SET_MODE,
+                0,
+                float(msg.base_mode),
+                float(px4_mode_parts(msg.custom_mode)[0])
+                if self.cfg.profile == "px4"
+                else float(msg.custom_mode),
+                float(px4_mode_parts(msg.custom_mode)[1]),
+                0,
+                0,
+                0,
+                0,
+            )
             self._handle_command(veh, fake, src)
         elif mtype == "TIMESYNC":
             if msg.tc1 == 0:
@@ -586,18 +682,30 @@ class VehicleSimulator:
 
     # ------------------------------------------------------------------ telemetry
     def _send_autopilot_version(self, veh: _Vehicle) -> None:
-        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        caps = (
+            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
         if self.cfg.signing_key is not None:
-            caps |= M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | getattr(M, "MAV_PROTOCOL_CAPABILITY_SIGNING", 0)
-        sw = (1 << 24) | (15 << 16) | (0 << 8) | 255 if self.cfg.profile == "px4" else (4 << 24) | (5 << 16)
+            caps |= M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | getattr(
+                M, "MAV_PROTOCOL_CAPABILITY_SIGNING", 0
+            )
+        sw = (
+            (1 << 24) | (15 << 16) | (0 << 8) | 255
+            if self.cfg.profile == "px4"
+            else (4 << 24) | (5 << 16)
+        )
         msg = veh.codec.factory.autopilot_version_encode(
-            caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011, 1000 + veh.sysid)
+            caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011, 1000 + veh.sysid
+        )
         self._send(veh, msg)
 
     def _heartbeat(self, veh: _Vehicle) -> Any:
         base = MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if veh.armed else 0)
-        if self._in_offboard(veh) or (self.cfg.profile == "px4" and px4_mode_parts(veh.mode)[0] == PX4_MAIN_AUTO):
+        if self._in_offboard(veh) or (
+            self.cfg.profile == "px4" and px4_mode_parts(veh.mode)[0] == PX4_MAIN_AUTO
+        ):
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
         if veh.failed:
             status = M.MAV_STATE_EMERGENCY
@@ -605,16 +713,24 @@ class VehicleSimulator:
             status = M.MAV_STATE_ACTIVE
         else:
             status = M.MAV_STATE_STANDBY
-        return veh.codec.factory.heartbeat_encode(M.MAV_TYPE_QUADROTOR, self.autopilot, base, veh.mode, status)
+        return veh.codec.factory.heartbeat_encode(
+            M.MAV_TYPE_QUADROTOR, self.autopilot, base, veh.mode, status
+        )
 
     def _snapshot(self) -> dict[str, np.ndarray]:
         """Everything the telemetry of this instant needs, computed once for all vehicles."""
         dyn = self.dyn
         att, rates = dyn.attitude()
-        return {"p_loc": enu_to_ned(dyn.p - self._origins), "v_ned": enu_to_ned(dyn.v),
-                "att": att, "rates": rates}
+        return {
+            "p_loc": enu_to_ned(dyn.p - self._origins),
+            "v_ned": enu_to_ned(dyn.v),
+            "att": att,
+            "rates": rates,
+        }
 
-    def _send_stream(self, veh: _Vehicle, mid: int, snap: dict[str, np.ndarray] | None = None) -> None:
+    def _send_stream(
+        self, veh: _Vehicle, mid: int, snap: dict[str, np.ndarray] | None = None
+    ) -> None:
         if snap is None:
             snap = self._snapshot()
         i = veh.idx
@@ -640,38 +756,83 @@ class VehicleSimulator:
             r = _rot_ned_from_frd(roll, pitch, yaw)
             a_ned = enu_to_ned(dyn.a[i])
             z = rng.standard_normal(10)
-            f_body = r.T @ (a_ned - np.array([0.0, 0.0, 9.80665])) + cfg.imu_accel_sigma_mps2 * z[:3]
+            f_body = (
+                r.T @ (a_ned - np.array([0.0, 0.0, 9.80665])) + cfg.imu_accel_sigma_mps2 * z[:3]
+            )
             gyro = rates + cfg.imu_gyro_sigma_rps * z[3:6]
             mag = r.T @ _EARTH_MAG_NED_GAUSS + 0.005 * z[6:9]
             alt = cfg.home.alt_m + dyn.p[i, 2]
             press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588 + 0.01 * z[9]
-            msg = f.highres_imu_encode(int(t * 1e6), *f_body.tolist(), *gyro.tolist(), *mag.tolist(),
-                                       press, 0.0, alt, 15.0 - 0.0065 * alt, 0x1FFF, 0)
+            msg = f.highres_imu_encode(
+                int(t * 1e6),
+                *f_body.tolist(),
+                *gyro.tolist(),
+                *mag.tolist(),
+                press,
+                0.0,
+                alt,
+                15.0 - 0.0065 * alt,
+                0x1FFF,
+                0,
+            )
         elif mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
             noise = rng.normal(0.0, cfg.gps_sigma_m, 3) * np.array([1.0, 1.0, 1.5])
             lla = enu_to_geodetic(dyn.p[i] + noise, cfg.home)
             gs = float(np.hypot(v_ned[0], v_ned[1]))
-            cog = (math.degrees(math.atan2(v_ned[1], v_ned[0])) % 360.0) * 100 if gs > 0.2 else 65535
-            msg = f.gps_raw_int_encode(int(t * 1e6), 3, int(lla[0] * 1e7), int(lla[1] * 1e7),
-                                       int(lla[2] * 1000), 80, 120, int(gs * 100), int(cog), 14,
-                                       int(lla[2] * 1000), int(cfg.gps_sigma_m * 1000),
-                                       int(cfg.gps_sigma_m * 1500), 100, 0, 0)
+            cog = (
+                (math.degrees(math.atan2(v_ned[1], v_ned[0])) % 360.0) * 100 if gs > 0.2 else 65535
+            )
+            msg = f.gps_raw_int_encode(
+                int(t * 1e6),
+                3,
+                int(lla[0] * 1e7),
+                int(lla[1] * 1e7),
+                int(lla[2] * 1000),
+                80,
+                120,
+                int(gs * 100),
+                int(cog),
+                14,
+                int(lla[2] * 1000),
+                int(cfg.gps_sigma_m * 1000),
+                int(cfg.gps_sigma_m * 1500),
+                100,
+                0,
+                0,
+            )
         elif mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lla = enu_to_geodetic(dyn.p[i], cfg.home)
             hdg = int((math.degrees(att[2]) % 360.0) * 100)
             msg = f.global_position_int_encode(
-                tb, int(lla[0] * 1e7), int(lla[1] * 1e7), int(lla[2] * 1000),
+                tb,
+                int(lla[0] * 1e7),
+                int(lla[1] * 1e7),
+                int(lla[2] * 1000),
                 int((dyn.p[i, 2] - veh.origin_enu[2]) * 1000),
-                *[int(np.clip(x * 100, -32767, 32767)) for x in v_ned], hdg)
+                *[int(np.clip(x * 100, -32767, 32767)) for x in v_ned],
+                hdg,
+            )
         elif mid == M.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = 0b1111 | M.MAV_SYS_STATUS_SENSOR_GPS
             c = veh.codec.counters
             rx = max(1, c.rx_messages + c.rejected)
             drop = int(min(10000, 10000 * c.rejected / rx))
             batt = self._battery[i]
-            msg = f.sys_status_encode(sensors, sensors, 0 if veh.failed else sensors, 200,
-                                      int(14800 + 2000 * batt), 1500 if veh.armed else 50,
-                                      int(100 * batt), drop, min(c.rejected, 65535), 0, 0, 0, 0)
+            msg = f.sys_status_encode(
+                sensors,
+                sensors,
+                0 if veh.failed else sensors,
+                200,
+                int(14800 + 2000 * batt),
+                1500 if veh.armed else 50,
+                int(100 * batt),
+                drop,
+                min(c.rejected, 65535),
+                0,
+                0,
+                0,
+                0,
+            )
         elif mid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             msg = f.system_time_encode(self._boot_unix_us + int(t * 1e6), tb)
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
@@ -686,8 +847,12 @@ class VehicleSimulator:
             msg = f.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
         elif mid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
             lla = enu_to_geodetic(veh.origin_enu, cfg.home)
-            msg = f.gps_global_origin_encode(int(round(lla[0] * 1e7)), int(round(lla[1] * 1e7)),
-                                             int(round(lla[2] * 1000)), int(t * 1e6))
+            msg = f.gps_global_origin_encode(
+                int(round(lla[0] * 1e7)),
+                int(round(lla[1] * 1e7)),
+                int(round(lla[2] * 1000)),
+                int(t * 1e6),
+            )
         else:  # pragma: no cover - guarded by DEFAULT_RATES_HZ
             return
         self._send(veh, msg)
@@ -734,8 +899,11 @@ class VehicleSimulator:
             offboard = self._in_offboard(veh)
             if px4 and offboard and t - veh.sp_last > PX4_OFFBOARD_LOSS_S:
                 veh.failsafes += 1
-                self._set_mode(veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER),
-                               "failsafe: offboard setpoints lost")
+                self._set_mode(
+                    veh,
+                    px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER),
+                    "failsafe: offboard setpoints lost",
+                )
                 self._statustext(veh, M.MAV_SEVERITY_WARNING, "Failsafe: offboard lost, Hold")
                 offboard = False
                 main, sub = PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER
@@ -748,7 +916,9 @@ class VehicleSimulator:
                     veh.hold_enu = np.array([p[0], p[1], p[2] + dz])
                     self._event(veh, "takeoff complete", f"z = {p[2]:.1f} m")
                     if px4 and (main, sub) == (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF):
-                        self._set_mode(veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER), "takeoff done")
+                        self._set_mode(
+                            veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER), "takeoff done"
+                        )
                         veh.hold_enu = np.array([p[0], p[1], p[2] + dz])
             elif veh.landing:
                 speed = cfg.land_speed_mps if p[2] < 5.0 else max(cfg.land_speed_mps, 1.5)
@@ -785,7 +955,9 @@ class VehicleSimulator:
                 elif not veh.airborne and v[2] <= 0.05 and t - veh.armed_at > AUTO_DISARM_S:
                     veh.armed = False
                     self._event(veh, "disarmed", "auto-disarm: no takeoff within 10 s")
-                    self._statustext(veh, M.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
+                    self._statustext(
+                        veh, M.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming"
+                    )
             elif dyn.p[i, 2] > 0.3:
                 veh.airborne = True
                 veh.landed_since = None
@@ -869,8 +1041,10 @@ class VehicleSimulator:
             raise ValueError(f"vehicle must be in 0..{self.n - 1}, got {vehicle}")
         self._fail_pending[vehicle] = self.t if t_s is None else float(t_s)
 
-    def schedule_link_drop(self, vehicle: int, t_s: float | None = None, restore_s: float | None = None) -> None:
-        """Take ``vehicle``'s link down at ``t_s`` (default: now) until ``restore_s`` (None: for good)."""
+    def schedule_link_drop(
+        self, vehicle: int, t_s: float | None = None, restore_s: float | None = None
+    ) -> None:
+        """Take the link of ``vehicle`` down from ``t_s`` (None: now) until ``restore_s``."""
         if not (0 <= vehicle < self.n):
             raise ValueError(f"vehicle must be in 0..{self.n - 1}, got {vehicle}")
         veh = self.vehicles[vehicle]
@@ -969,25 +1143,27 @@ class VehicleSimulator:
                     c.fault_dropped += ch.dropped + ch.down_dropped
                     c.fault_duplicated += ch.duplicated
                     c.fault_reordered += ch.reordered
-            per.append({
-                "vehicle": veh.idx,
-                "sysid": veh.sysid,
-                "counters": c.to_dict(),
-                "setpoints": veh.setpoints,
-                "setpoint_rate_hz": veh.setpoints / self.t if self.t > 0 else 0.0,
-                "bad_setpoints": veh.bad_setpoints,
-                "clamped_setpoints": veh.clamped_setpoints,
-                "ignored_setpoints": veh.ignored_setpoints,
-                "type_masks": {str(k): v for k, v in veh.type_masks.items()},
-                "commands": dict(veh.commands),
-                "refusals": list(veh.refusals),
-                "failsafes": veh.failsafes,
-                "mode": self.mode_name(veh.mode),
-                "armed": veh.armed,
-                "failed": veh.failed,
-                "p_enu": self.dyn.p[veh.idx].tolist(),
-                "v_enu": self.dyn.v[veh.idx].tolist(),
-            })
+            per.append(
+                {
+                    "vehicle": veh.idx,
+                    "sysid": veh.sysid,
+                    "counters": c.to_dict(),
+                    "setpoints": veh.setpoints,
+                    "setpoint_rate_hz": veh.setpoints / self.t if self.t > 0 else 0.0,
+                    "bad_setpoints": veh.bad_setpoints,
+                    "clamped_setpoints": veh.clamped_setpoints,
+                    "ignored_setpoints": veh.ignored_setpoints,
+                    "type_masks": {str(k): v for k, v in veh.type_masks.items()},
+                    "commands": dict(veh.commands),
+                    "refusals": list(veh.refusals),
+                    "failsafes": veh.failsafes,
+                    "mode": self.mode_name(veh.mode),
+                    "armed": veh.armed,
+                    "failed": veh.failed,
+                    "p_enu": self.dyn.p[veh.idx].tolist(),
+                    "v_enu": self.dyn.v[veh.idx].tolist(),
+                }
+            )
         return {
             "profile": self.cfg.profile,
             "dynamics": self.cfg.dynamics,
@@ -1009,8 +1185,10 @@ def _rot_ned_from_frd(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )

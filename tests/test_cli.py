@@ -1,0 +1,133 @@
+"""The CLI end to end: run folders, reproduction from scenario.yaml, one-line errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SHORT = ["--set", "sim.t_end_s=4"]
+
+
+def dpafsa(*args, cwd=None, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", "dpafsa.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=timeout,
+    )
+
+
+def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path):
+    out = tmp_path / "run1"
+    r = dpafsa("run", "paper-obstacles", "--method", "dpaf-sa", "--seed", "3", "--out", str(out), *SHORT)
+    assert r.returncode == 0, r.stderr
+    assert "F_RMSE" in r.stdout and "D_Min" in r.stdout
+    for name in ("scenario.yaml", "metrics.json", "trajectory.npz"):
+        assert (out / name).is_file()
+    pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert pngs == ["axis_errors.png", "formation_error.png", "trajectories_3d.png"]
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["method"] == "dpaf-sa" and doc["seed"] == 3 and doc["version"]
+    for key in ("f_rmse_m", "d_min_m", "t_conv_s", "collisions", "switches"):
+        assert key in doc["metrics"]
+    z = np.load(out / "trajectory.npz")
+    t = z["t"]
+    assert z["p"].shape == (len(t), 8, 3) and z["slot_of"].shape == (len(t), 8)
+    assert z["leader_p"].shape == (len(t), 3) and z["slots"].shape == (8, 3)
+
+    # the resolved scenario alone reproduces the run bit for bit
+    out2 = tmp_path / "run2"
+    r2 = dpafsa("run", str(out / "scenario.yaml"), "--out", str(out2), "--no-figures")
+    assert r2.returncode == 0, r2.stderr
+    z2 = np.load(out2 / "trajectory.npz")
+    for key in z.files:
+        np.testing.assert_array_equal(z[key], z2[key], err_msg=key)
+    doc2 = json.loads((out2 / "metrics.json").read_text())
+    doc.pop("timing"), doc2.pop("timing")
+    doc["metrics"].pop("alloc_ms_median"), doc["metrics"].pop("alloc_ms_p99")
+    doc2["metrics"].pop("alloc_ms_median"), doc2["metrics"].pop("alloc_ms_p99")
+    assert doc == doc2
+
+
+def test_trial_rerun_alone_matches(tmp_path):
+    a = dpafsa("run", "paper-open", "--trial", "2", "--out", str(tmp_path / "a"), "--no-figures", *SHORT)
+    b = dpafsa("run", "paper-open", "--trial", "2", "--out", str(tmp_path / "b"), "--no-figures", *SHORT)
+    c = dpafsa("run", "paper-open", "--trial", "3", "--out", str(tmp_path / "c"), "--no-figures", *SHORT)
+    assert a.returncode == b.returncode == c.returncode == 0
+    pa, pb, pc = (np.load(tmp_path / k / "trajectory.npz")["p"] for k in "abc")
+    np.testing.assert_array_equal(pa, pb)
+    assert not np.array_equal(pa[0], pc[0])  # another trial starts from other noisy positions
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["run", "no-such-scenario"], "no-such-scenario"),
+        (["run", "paper-open", "--method", "magic"], "run.method"),
+        (["run", "paper-open", "--field", "vortex"], "run.field"),
+        (["run", "paper-open", "--set", "sim.dt_s=-1"], "sim.dt_s"),
+        (["run", "paper-open", "--set", "sim.nope=1"], "sim.nope"),
+        (["run", "paper-open", "--set", "garbage"], "key=value"),
+        (["run", "paper-open", "--set", "control.k_u1=nan"], "control.k_u1"),
+        (["scenarios", "show", "nope"], "nope"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args, needle):
+    r = dpafsa(*args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr
+    assert needle in lines[0] and "Traceback" not in r.stderr
+
+
+def test_bad_scenario_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "name: x\nformation: {shape: line}\nvehicles:\n  initial_positions_m: [[0, 0, 0], [0, 0, 0.1]]\n"
+    )
+    r = dpafsa("run", str(bad))
+    assert r.returncode == 2
+    assert "vehicles.initial_positions_m" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_refuses_a_foreign_folder(tmp_path):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("precious")
+    r = dpafsa("run", "paper-open", "--out", str(foreign), *SHORT)
+    assert r.returncode == 2 and "not a dpafsa run folder" in r.stderr
+    assert (foreign / "thesis.tex").read_text() == "precious"
+
+
+def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dpafsa.cli", "run", "paper-obstacles", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(4.0)  # mid-simulation (imports + JIT done, the 120 s run not finished)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not out.exists() or not (out / "metrics.json").exists()
+
+
+def test_scenarios_list_and_show():
+    r = dpafsa("scenarios")
+    assert r.returncode == 0
+    for name in ("paper-open", "paper-obstacles", "apf-trap"):
+        assert name in r.stdout
+    r = dpafsa("scenarios", "show", "paper-obstacles")
+    assert r.returncode == 0 and "not in the paper" in r.stdout and "obstacles:" in r.stdout
+
+
+def test_console_script_is_installed():
+    exe = Path(sys.executable).with_name("dpafsa")
+    assert exe.exists() and os.access(exe, os.X_OK)

@@ -1,0 +1,102 @@
+"""``dpafsa hil``: one-line errors with exit status 2; ``hil demo`` end to end (two processes)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_hil_helpers import mini_scenario
+from typer.testing import CliRunner
+
+from dpafsa.hil.cli import app
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["fly", "paper-open", "--connect", "bogus"], "bad connection string 'bogus'"),
+        (
+            ["fly", "paper-open", "--connect", "udpin://127.0.0.1:1"],
+            "1 connection strings given for 8 vehicles",
+        ),
+        (["fly", "paper-open", "--rate", "200"], "--rate must be in [10, 50] Hz"),
+        (["fly", "no-such-scenario"], "unknown built-in scenario"),
+        (["sim", "paper-open", "--profile", "inav"], "--profile must be px4 or ardupilot"),
+        (["sim", "paper-open", "--loss", "2"], "loss must be a probability"),
+        (["sim", "paper-open", "--link-fault", "9:loss=0.1"], "vehicle index must be in 0..7"),
+        (["sim", "paper-open", "--drop-link", "1@x"], "must look like 'I@T'"),
+        (["sim", "paper-obstacles"], "would spawn on the same ground point"),
+        (["sim", "paper-open", "--signing-key-file", "/nonexistent/key"], "cannot be read"),
+        (["sim", "paper-open", "--dynamics", "jet"], "unknown dynamics"),
+        (["sim", "paper-open", "--home", "1,2"], "LAT,LON,ALT"),
+        (["demo", "paper-open", "--speed", "0"], "--speed must be in"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args, message) -> None:
+    res = runner.invoke(app, [*args, "--quiet"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], res.output
+    assert "Traceback" not in res.output
+
+
+def test_mounted_under_dpafsa_hil() -> None:
+    from dpafsa.cli import app as main_app
+
+    res = runner.invoke(main_app, ["hil", "--help"])
+    assert res.exit_code == 0
+    for cmd in ("sim", "fly", "demo"):
+        assert cmd in res.output
+
+
+@pytest.mark.network
+def test_demo_end_to_end_run_folder(tmp_path) -> None:
+    scen = mini_scenario(tmp_path, t_end=4.0)
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "dpafsa.hil.cli",
+        "demo",
+        str(scen),
+        "--speed",
+        "5",
+        "--out",
+        str(out),
+        "--latency-ms",
+        "20",
+        "--loss",
+        "0.02",
+    ]
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "SIL vs HIL" in proc.stdout and "run folder:" in proc.stdout
+    for name in (
+        "metrics.json",
+        "trajectory.npz",
+        "scenario.yaml",
+        "hil.json",
+        "sil_vs_hil.md",
+        "hil-sim.log",
+        "hil-fly.log",
+    ):
+        assert (out / name).is_file(), name
+    assert list((out / "figures").glob("*.png"))
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["mode"] == "hil" and doc["sim_status"] == "ok"
+    assert {r["metric"] for r in doc["sil_vs_hil"]} >= {"f_rmse_m", "d_min_m", "t_conv_s"}
+    assert doc["sil"]["metrics"]["n_uav"] == doc["metrics"]["n_uav"] == 4
+    hil = json.loads((out / "hil.json").read_text())
+    assert hil["simulator"]["profile"] == "px4" and len(hil["links"]) == 4
+    assert hil["simulator"]["speed_requested"] == 5.0
+    assert all(v["counters"]["fault_dropped"] > 0 for v in hil["simulator"]["vehicles"])
+    with np.load(out / "trajectory.npz") as z:
+        assert z["p"].shape[1:] == (4, 3) and np.all(np.isfinite(z["p"]))
+        assert z["t"][-1] == pytest.approx(4.0, abs=0.05)

@@ -1,0 +1,44 @@
+"""apf-trap: the traditional field stalls at a local minimum; DPAF-SA's escape gets out."""
+
+import numpy as np
+import pytest
+
+from dpafsa.experiments.runner import run_config
+from dpafsa.metrics import formation_error
+from dpafsa.scenario import load_scenario
+
+
+def _run(method, field=None, seed=0):
+    sets = [f"run.method={method}", f"run.seed={seed}"]
+    if field:
+        sets.append(f"run.field={field}")
+    return run_config(load_scenario("apf-trap", overrides=sets))
+
+
+def test_classic_static_stalls_in_front_of_the_wall():
+    out = _run("static", "classic")
+    traj = out.result.trajectory
+    _, err = formation_error(traj)
+    last = traj.t >= traj.t[-1] - 30.0
+    assert out.metrics.t_conv_s is None
+    assert np.all(err[last] > 15.0)  # far from the slots for the whole last 30 s ...
+    speed = np.linalg.norm(traj.v[last], axis=2)
+    assert speed.max() < 0.05  # ... and not moving: a stall, not a slow approach
+    d = out.problem.obstacles.distance(traj.p[-1])
+    assert np.all((d > 0) & (d < out.problem.field.cutoff("obstacle")))  # held by the field
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_dpaf_sa_escapes_and_converges(seed):
+    out = _run("dpaf-sa", seed=seed)
+    assert out.result.escape["accepted"] >= 1
+    assert out.metrics.t_conv_s is not None
+    assert out.metrics.collisions == 0
+    _, err = formation_error(out.result.trajectory)
+    assert err[-1] < 1.0
+
+
+def test_escape_is_what_frees_them():
+    """Same field as dpaf-sa with the escape off (hungarian-dp): still stuck."""
+    out = _run("hungarian-dp")
+    assert out.metrics.t_conv_s is None
