@@ -198,6 +198,21 @@ def bench(
         json_path.write_text(json.dumps(results, indent=2) + "\n")
 
 
+def _register_experiments() -> None:
+    from dpafsa.cli_experiments import compare, sweep
+
+    app.command("compare")(compare)
+    app.command("sweep")(sweep)
+    try:
+        from dpafsa.cli_reproduce import reproduce
+    except ImportError:  # pragma: no cover - being written
+        return
+    app.command("reproduce")(reproduce)
+
+
+_register_experiments()
+
+
 def _mount_optional() -> None:
     try:
         from dpafsa.hil.cli import app as hil_app

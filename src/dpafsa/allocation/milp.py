@@ -100,7 +100,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -127,7 +127,13 @@ class MilpParams:
     plan_dt_s : planning step [s] (> 0); independent of the control step.
     time_limit_s : wall-clock budget of one plan [s] (> 0), shared by all
         lazy rounds.
-    mip_rel_gap : HiGHS relative optimality gap at which to stop (>= 0).
+    mip_rel_gap : HiGHS relative optimality gap at which to stop (>= 0),
+        relative to ``objective + mip_gap_offset``.
+    mip_gap_offset : constant added to the objective (a variable fixed at 1)
+        so that the relative gap does not vanish with the objective: a
+        converged formation has cost and terminal error near 0, and HiGHS would
+        otherwise have to prove micro-optimal detours.  None -> N (about 1 m of
+        cost or terminal error per vehicle); not included in ``objective``.
     node_limit : HiGHS branch-and-bound node budget per round, or None.
     big_m : constant big-M [m] for every disjunction, or None for the smallest
         valid value per constraint from the reachable position bounds.  A
@@ -151,12 +157,17 @@ class MilpParams:
     w_terminal : weight of the L1 terminal position error [1/m].
     w_terminal_velocity : weight of the L1 terminal velocity error [s/m].
     w_effort : weight of ``sum_k sum_i |u_ik|_1`` [s^2/m].
+        The last two only regularise the plan; they are small so that the
+        relative gap is spent on the allocation and the terminal error, not on
+        shaving acceleration around obstacles (10x larger weights made the
+        N = 8 obstacle cases hit the time limit most of the time).
     """
 
     horizon_steps: int = 10
     plan_dt_s: float = 1.0
     time_limit_s: float = 2.0
     mip_rel_gap: float = 1e-3
+    mip_gap_offset: float | None = None
     node_limit: int | None = None
     big_m: float | None = None
     separation_m: float | None = None
@@ -169,8 +180,8 @@ class MilpParams:
     terminal: str = "soft"
     w_assign: float = 1.0
     w_terminal: float = 1.0
-    w_terminal_velocity: float = 0.1
-    w_effort: float = 0.01
+    w_terminal_velocity: float = 0.01
+    w_effort: float = 0.001
 
     def __post_init__(self) -> None:
         _check_int("horizon_steps", self.horizon_steps, 1)
@@ -182,7 +193,7 @@ class MilpParams:
         _check_float("mip_rel_gap", self.mip_rel_gap)
         for name in ("w_assign", "w_terminal", "w_terminal_velocity", "w_effort"):
             _check_float(name, getattr(self, name))
-        for name in ("separation_m", "obstacle_margin_m"):
+        for name in ("separation_m", "obstacle_margin_m", "mip_gap_offset"):
             if getattr(self, name) is not None:
                 _check_float(name, getattr(self, name))
         if self.big_m is not None:
@@ -213,8 +224,10 @@ class MilpPlan:
     u : (H, N, 3) planned accelerations [m/s^2], or None.
     targets : (S, 3) slot positions at the end of the horizon [m].
     terminal_error_m : (N,) L1 distance of p_iH from its slot's target, or None.
-    objective : objective value of the returned solution (nan without one).
-    mip_gap : HiGHS relative gap of the returned solution (nan without one).
+    objective : objective value of the returned solution, without the gap
+        offset (nan without a solution).
+    mip_gap : HiGHS relative gap of the returned solution, relative to
+        ``objective + mip_gap_offset`` (nan without a solution).
     solve_time_s : wall-clock time of all HiGHS calls [s].
     solver_status : :func:`scipy.optimize.milp` status of the last call
         (-1: not called).
@@ -248,7 +261,7 @@ class MilpPlan:
     n_candidate_binaries: int
     n_nodes: int
     rounds: int
-    skipped: tuple[tuple[str, int, int], ...] = field(default_factory=tuple)
+    skipped: tuple[tuple[str, int, int], ...] = ()
 
 
 def plan(
@@ -304,8 +317,6 @@ class MilpAllocator:
     ``terminal_error_m`` (N,), ``n_variables``, ``n_binaries``,
     ``n_constraints``, ``n_candidate_binaries``, ``rounds``, ``skipped``.
     """
-
-    name = "milp"
 
     def __init__(self, **params: Any) -> None:
         self.params = MilpParams(**params)
@@ -506,6 +517,7 @@ class _Core:
     targets: np.ndarray
     p_lo: np.ndarray
     p_hi: np.ndarray
+    offset: float
 
 
 @dataclass(frozen=True)
@@ -535,6 +547,12 @@ class _Disjunctions:
         lhs = np.einsum("dfet,dfet->dfe", self.signs, x[self.cols])
         return np.any(np.all(lhs <= self.rhs + 1e-9, axis=2) & self.keep, axis=1)
 
+    def pairs_of(self, hit: np.ndarray) -> np.ndarray:
+        """(D,) bool: every disjunction of the pairs that have a disjunction in ``hit``."""
+        pair_hit = np.zeros(len(self.keys), dtype=bool)
+        pair_hit[self.group[hit]] = True
+        return pair_hit[self.group]
+
     def blocked(self) -> list[str]:
         """Messages for disjunctions no face can satisfy (programme infeasible)."""
         names = {"obstacle": "vehicle {} / obstacle box {}", "separation": "vehicles {} and {}"}
@@ -563,9 +581,10 @@ def _core(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Core:
     normals, apothem, extent = _polytope(prm.speed_polygon_sides, prm.vertical_share)
     f = len(normals)
 
-    # variable layout: p, v (H+1, N, 3); u, |u| (H, N, 3); x (N, S); e, e_v (N, 3)
+    # variable layout: p, v (H+1, N, 3); u, |u| (H, N, 3); x (N, S); e, e_v (N, 3);
+    # "one" is fixed at 1 and carries the objective offset of mip_gap_offset
     sizes = {"p": (h + 1, n, 3), "v": (h + 1, n, 3), "u": (h, n, 3), "a": (h, n, 3),
-             "x": (n, s), "e": (n, 3), "ev": (n, 3)}  # fmt: skip
+             "x": (n, s), "e": (n, 3), "ev": (n, 3), "one": (1,)}  # fmt: skip
     idx, n_cont = {}, 0
     for key, shape in sizes.items():
         idx[key] = n_cont + np.arange(math.prod(shape)).reshape(shape)
@@ -599,6 +618,7 @@ def _core(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Core:
     ub[idx_x] = 1.0
     if prm.terminal == "hard":
         ub[idx_e] = 0.0
+    lb[idx["one"]] = ub[idx["one"]] = 1.0
 
     rows = _Rows()
     # double integrator, exact zero-order hold
@@ -670,6 +690,8 @@ def _core(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Core:
     c[idx_e] = prm.w_terminal
     c[idx_ev] = prm.w_terminal_velocity
     c[idx_a] = prm.w_effort
+    offset = float(n) if prm.mip_gap_offset is None else prm.mip_gap_offset
+    c[idx["one"]] = offset
     integrality = np.zeros(n_cont, dtype=np.uint8)
     integrality[idx_x] = 1
     return _Core(
@@ -685,6 +707,7 @@ def _core(cost: np.ndarray, ctx: _Ctx, prm: MilpParams) -> _Core:
         targets=targets,
         p_lo=p_lo,
         p_hi=p_hi,
+        offset=offset,
     )
 
 
@@ -817,12 +840,12 @@ class _Model:
 def _assemble(
     core: _Core, cands: list[_Disjunctions], active: list[np.ndarray], big_m: float | None
 ) -> _Model:
-    """Core plus the disjunctions of the active groups: ``... + M b <= rhs + M - eps``."""
+    """Core plus the active disjunctions: ``... + M b <= rhs + M - eps``."""
     rows = core.rows.copy()
     n_cont = len(core.c)
     n_bin = 0
     for cand, act in zip(cands, active, strict=True):
-        d_idx, f_idx = np.nonzero(cand.keep & act[cand.group][:, None])
+        d_idx, f_idx = np.nonzero(cand.keep & act[:, None])
         if len(d_idx) == 0:
             continue
         b = n_cont + n_bin + np.arange(len(d_idx))
@@ -897,7 +920,7 @@ def _solve(core: _Core, cands: list[_Disjunctions], prm: MilpParams) -> MilpPlan
             n_candidate_binaries=n_cand,
             skipped=skipped,
         )
-    active = [np.full(len(c.keys), not prm.lazy_collisions) for c in cands]
+    active = [np.full(len(c.group), not prm.lazy_collisions) for c in cands]
     options: dict[str, Any] = {"disp": False, "mip_rel_gap": prm.mip_rel_gap}
     if prm.node_limit is not None:
         options["node_limit"] = prm.node_limit
@@ -975,9 +998,7 @@ def _solve(core: _Core, cands: list[_Disjunctions], prm: MilpParams) -> MilpPlan
         x = res.x
         new = []
         for cand, act in zip(cands, active, strict=True):
-            hit = np.zeros(len(cand.keys), dtype=bool)
-            hit[cand.group[~cand.satisfied(x)]] = True
-            new.append(hit & ~act)
+            new.append(cand.pairs_of(~cand.satisfied(x) & ~act) & ~act)
         if not any(nw.any() for nw in new):
             break
         if time.perf_counter() - t0 >= prm.time_limit_s:
@@ -1005,7 +1026,7 @@ def _solve(core: _Core, cands: list[_Disjunctions], prm: MilpParams) -> MilpPlan
         u=x[core.idx_u],
         targets=core.targets,
         terminal_error_m=np.abs(p[-1] - core.targets[slot_of]).sum(axis=1),
-        objective=float(res.fun),
+        objective=float(res.fun) - core.offset,
         mip_gap=float(gap) if gap is not None else math.nan,
         n_candidate_binaries=n_cand,
         **size,

@@ -59,7 +59,9 @@ TABLE5_METRICS = {"f_rmse_m": "F_RMSE (m)", "d_min_m": "D_Min (m)", "t_conv_s": 
 DEFAULT_TRIALS = 30
 #: ``--quick``: short runs and few trials (for tests; the numbers mean little).
 QUICK_TRIALS = 3
-QUICK_OVERRIDES = {OPEN_SCENARIO: ("sim.t_end_s=8",), OBSTACLE_SCENARIO: ("sim.t_end_s=8",)}
+QUICK_OVERRIDES = {OPEN_SCENARIO: ("sim.t_end_s=4",), OBSTACLE_SCENARIO: ("sim.t_end_s=4",)}
+#: Animation frames per interactive replay (normal, quick).
+REPLAY_FRAMES = (150, 40)
 ALPHA = 0.05
 CLAIM_RULE = (
     "A claim **reproduces** when our relative difference has the same sign as the paper's and, "
@@ -128,8 +130,13 @@ def _mc_claim(claim: dict, paired: dict | None) -> ClaimResult:
     }
     if not paired or paired.get("rel_diff_pct") is None:
         return ClaimResult(
-            **base, ours_pct=None, ci_pct=None, p_value=None, wilcoxon_p=None,
-            n=int((paired or {}).get("n") or 0), verdict="inconclusive",
+            **base,
+            ours_pct=None,
+            ci_pct=None,
+            p_value=None,
+            wilcoxon_p=None,
+            n=int((paired or {}).get("n") or 0),
+            verdict="inconclusive",
             reason="no paired trials with the metric defined for both methods",
         )
     ours = float(paired["rel_diff_pct"])
@@ -140,8 +147,10 @@ def _mc_claim(claim: dict, paired: dict | None) -> ClaimResult:
         ci = (100.0 * paired["ci95_low"] / abs(mean_b), 100.0 * paired["ci95_high"] / abs(mean_b))
     p = paired.get("t_pvalue")
     n = int(paired.get("n") or 0)
-    if not _same_sign(ours, base["paper_pct"]):
-        verdict, reason = "does not reproduce", "our difference has the opposite sign (or is zero)"
+    if ours == 0.0:
+        verdict, reason = "does not reproduce", "no difference between the methods' means"
+    elif not _same_sign(ours, base["paper_pct"]):
+        verdict, reason = "does not reproduce", "our difference has the opposite sign"
     elif p is None:
         verdict, reason = "inconclusive", "same sign, but no paired test was possible"
     elif p < ALPHA:
@@ -149,8 +158,14 @@ def _mc_claim(claim: dict, paired: dict | None) -> ClaimResult:
     else:
         verdict, reason = "does not reproduce", f"same sign but not significant (p = {p:.2g})"
     return ClaimResult(
-        **base, ours_pct=ours, ci_pct=ci, p_value=p, wilcoxon_p=paired.get("wilcoxon_pvalue"),
-        n=n, verdict=verdict, reason=reason,
+        **base,
+        ours_pct=ours,
+        ci_pct=ci,
+        p_value=p,
+        wilcoxon_p=paired.get("wilcoxon_pvalue"),
+        n=n,
+        verdict=verdict,
+        reason=reason,
     )
 
 
@@ -169,24 +184,37 @@ def _convergence_claim(claim: dict, t_conv: dict[str, float | None], t_end_s: fl
     }
     ours_t, hd_t = t_conv.get("dpaf-sa"), t_conv.get("hungarian-dp")
     if ours_t is None and hd_t is None:
-        return ClaimResult(**base, ours_pct=None, verdict="inconclusive",
-                           reason=f"neither method converged within {t_end_s:g} s")
+        return ClaimResult(
+            **base,
+            ours_pct=None,
+            verdict="inconclusive",
+            reason=f"neither method converged within {t_end_s:g} s",
+        )
     if ours_t is None:
-        return ClaimResult(**base, ours_pct=None, verdict="does not reproduce",
-                           reason=f"DPAF-SA never converged within {t_end_s:g} s, "
-                                  f"Hungarian-DP did at {hd_t:.2f} s")
+        return ClaimResult(
+            **base,
+            ours_pct=None,
+            verdict="does not reproduce",
+            reason=f"DPAF-SA never converged within {t_end_s:g} s, "
+            f"Hungarian-DP did at {hd_t:.2f} s",
+        )
     if hd_t is None:
         # Hungarian-DP did not converge by t_end: the reduction is at least (t_end - ours)/t_end.
         ours = 100.0 * (t_end_s - ours_t) / t_end_s
-        return ClaimResult(**base, ours_pct=ours, verdict="reproduces" if ours > 0 else
-                           "does not reproduce",
-                           reason=f"Hungarian-DP never converged within {t_end_s:g} s; "
-                                  "our value is a lower bound (single run, no test)")
+        return ClaimResult(
+            **base,
+            ours_pct=ours,
+            verdict="reproduces" if ours > 0 else "does not reproduce",
+            reason=f"Hungarian-DP never converged within {t_end_s:g} s; "
+            "our value is a lower bound (single run, no test)",
+        )
     ours = 100.0 * (hd_t - ours_t) / hd_t
     ok = _same_sign(ours, base["paper_pct"])
     return ClaimResult(
-        **base, ours_pct=ours, verdict="reproduces" if ok else "does not reproduce",
-        reason=("same sign" if ok else "opposite sign (or zero)")
+        **base,
+        ours_pct=ours,
+        verdict="reproduces" if ok else "does not reproduce",
+        reason=("same sign" if ok else "no difference" if ours == 0.0 else "opposite sign")
         + f": T_Conv {ours_t:.2f} s vs {hd_t:.2f} s (single run, no test)",
     )
 
@@ -341,8 +369,10 @@ def open_defaults(
     out = []
     for key, value in _leaves(data):
         parts = key.split(".")
-        chain = [(".".join(parts[:i]), notes.get(".".join(parts[:i]), "")) for i in
-                 range(len(parts), 0, -1)]
+        chain = [
+            (".".join(parts[:i]), notes.get(".".join(parts[:i]), ""))
+            for i in range(len(parts), 0, -1)
+        ]
         own = next((n for _, n in chain if n), "")
         inherited = " ".join(n for _, n in chain if n)
         source = "scenario file"
@@ -364,8 +394,14 @@ def open_defaults(
             continue
         fv = file_data.get(key, value)
         out.append(
-            OpenDefault(key, value, own, source, file_value=fv, overridden=file_cfg is not None
-                        and fv != value)
+            OpenDefault(
+                key,
+                value,
+                own,
+                source,
+                file_value=fv,
+                overridden=file_cfg is not None and fv != value,
+            )
         )
     return out
 
@@ -380,13 +416,14 @@ class SingleRunTask:
 
 
 def run_single(task: SingleRunTask) -> dict:
-    """Run one nominal (non-randomised) run; return its metrics document, trajectory and obstacles."""
+    """Run one nominal (non-randomised) run; return its metrics, trajectory and obstacles."""
     from dpafsa.experiments.runner import run_config
     from dpafsa.scenario import validate_scenario
     from dpafsa.scenario.io import parse_yaml
 
-    cfg = validate_scenario(parse_yaml(task.scenario_yaml, source="scenario.yaml"),
-                            source="scenario.yaml")
+    cfg = validate_scenario(
+        parse_yaml(task.scenario_yaml, source="scenario.yaml"), source="scenario.yaml"
+    )
     outcome = run_config(cfg)
     return {
         "metrics": outcome.metrics_document(),
@@ -467,7 +504,7 @@ def run_singles(
     executor: Any,
     log: Log,
 ) -> dict[tuple[str, str], SingleRun]:
-    """Run (or reuse) the single runs ``(scenario, method)`` into ``out/runs/<scenario>-<method>``."""
+    """Run (or reuse) the single runs ``(scenario, method)`` into ``runs/<scenario>-<method>/``."""
     from dpafsa.experiments.run_folder import load_trajectory, write_run_folder
     from dpafsa.scenario import build_problem
 
@@ -483,7 +520,14 @@ def run_singles(
             problem = build_problem(cfg)
             traj = load_trajectory(folder / "trajectory.npz")
             results[(name, method)] = SingleRun(
-                name, method, folder, doc, traj, problem.obstacles, problem.eps_m, True,
+                name,
+                method,
+                folder,
+                doc,
+                traj,
+                problem.obstacles,
+                problem.eps_m,
+                True,
                 axis_settle_times(traj, problem.eps_m),
             )
             log(f"reused {folder}")
@@ -510,8 +554,15 @@ def run_singles(
             f"{res['metrics']['timing']['wall_time_s']:.1f} s"
         )
         results[(name, method)] = SingleRun(
-            name, method, folder, res["metrics"], res["trajectory"], res["obstacles"],
-            res["eps_m"], False, axis_settle_times(res["trajectory"], res["eps_m"]),
+            name,
+            method,
+            folder,
+            res["metrics"],
+            res["trajectory"],
+            res["obstacles"],
+            res["eps_m"],
+            False,
+            axis_settle_times(res["trajectory"], res["eps_m"]),
         )
     return {k: results[k] for k in specs}
 
@@ -562,6 +613,10 @@ class _Context:
     executor_desc: str
     extra_figures: dict[str, Path] = field(default_factory=dict)
 
+    @property
+    def replay_frames(self) -> int:
+        return REPLAY_FRAMES[1] if self.quick else REPLAY_FRAMES[0]
+
 
 def claims_table(claims: Sequence[ClaimResult]):
     """The claim / paper value / our value / 95 % CI / p / verdict table."""
@@ -585,8 +640,18 @@ def claims_table(claims: Sequence[ClaimResult]):
         )
         classes.append({"reproduces": "ok", "does not reproduce": "bad"}.get(c.verdict, "warn"))
     return Table(
-        columns=("claim", "quantity", "paper", "ours", "95% CI (ours)", "t-test p",
-                 "Wilcoxon p", "n", "verdict", "why"),
+        columns=(
+            "claim",
+            "quantity",
+            "paper",
+            "ours",
+            "95% CI (ours)",
+            "t-test p",
+            "Wilcoxon p",
+            "n",
+            "verdict",
+            "why",
+        ),
         rows=tuple(rows),
         row_classes=tuple(classes),
         note="Rule: " + CLAIM_RULE.replace("**", "") + " The CI of a Monte Carlo relative "
@@ -616,16 +681,26 @@ def _table5(ctx: _Context):
                     _num(ours["mean"]),
                     _num(ours["std"]),
                     _ci(ours["ci95_low"], ours["ci95_high"]),
-                    f"{ours['n']}" + (f" ({ours['n_missing']} undefined)" if ours["n_missing"]
-                                      else ""),
+                    f"{ours['n']}"
+                    + (f" ({ours['n_missing']} undefined)" if ours["n_missing"] else ""),
                     _pct(_rel(ours["mean"], p["mean"])),
                 )
             )
     return Table(
         title="Table 5 beside ours (obstacle-rich Monte Carlo)",
-        columns=("metric", "method", "paper mean", "paper std", "paper 95% CI",
-                 "paper text mean", "our mean", "our std", "our 95% CI", "our n",
-                 "ours vs paper (mean)"),
+        columns=(
+            "metric",
+            "method",
+            "paper mean",
+            "paper std",
+            "paper 95% CI",
+            "paper text mean",
+            "our mean",
+            "our std",
+            "our 95% CI",
+            "our n",
+            "ours vs paper (mean)",
+        ),
         rows=tuple(rows),
         note="Paper: Table 5 (and the means quoted in the Sec. 4.1 text, from which the headline "
         "percentages are computed). Ours: Student-t 95 % intervals over the trials where the "
@@ -657,8 +732,17 @@ def _paired_table(ctx: _Context):
         )
     return Table(
         title="Paired differences (same trial seeds for both methods)",
-        columns=("metric", "difference", "n", "mean diff", "95% CI", "relative", "t-test p",
-                 "Wilcoxon p", "Cohen d_z"),
+        columns=(
+            "metric",
+            "difference",
+            "n",
+            "mean diff",
+            "95% CI",
+            "relative",
+            "t-test p",
+            "Wilcoxon p",
+            "Cohen d_z",
+        ),
         rows=tuple(rows),
     )
 
@@ -687,9 +771,20 @@ def _single_table(ctx: _Context, scenario: str, methods: Sequence[str], paper_ti
             )
         )
     return Table(
-        columns=("method", "status", "T_Conv (s)", "T_Settle (s)", "x settle (s)",
-                 "y settle (s)", "paper (s)", "F_RMSE (m)", "D_Min (m)", "switches",
-                 "collisions", "wall (s)"),
+        columns=(
+            "method",
+            "status",
+            "T_Conv (s)",
+            "T_Settle (s)",
+            "x settle (s)",
+            "y settle (s)",
+            "paper (s)",
+            "F_RMSE (m)",
+            "D_Min (m)",
+            "switches",
+            "collisions",
+            "wall (s)",
+        ),
         rows=tuple(rows),
         note="T_Conv: first time E(t) <= eps; T_Settle: from when on E(t) stays <= eps; "
         "x/y settle: from when on every UAV's |x| (|y|) slot error stays <= eps (the paper "
@@ -713,7 +808,7 @@ def _fig_grid(run: SingleRun, title: str):
 
 
 def _defaults_section(ctx: _Context):
-    from dpafsa.scenario import load_scenario, scenario_text
+    from dpafsa.scenario import scenario_text
     from dpafsa.viz.report import Details, Section, Table, dumps_compact
 
     names = (OPEN_SCENARIO, OBSTACLE_SCENARIO)
@@ -759,13 +854,23 @@ def _defaults_section(ctx: _Context):
         rows=(
             ("root seed (every run and trial)", str(ctx.seed)),
             ("Monte Carlo trials per method", f"{ctx.trials} (paper: 30)"),
-            ("Monte Carlo randomisation", "the scenario's `randomisation` section (start noise; "
-             "obstacle jitter); trial k of both methods uses the same seed (paired design)"),
-            ("convergence time", "T_Conv = first time E(t) <= eps (metrics.eps_m); the paper "
-             "does not define it and reads times off the x/y error curves"),
+            (
+                "Monte Carlo randomisation",
+                "the scenario's `randomisation` section (start noise; "
+                "obstacle jitter); trial k of both methods uses the same seed (paired design)",
+            ),
+            (
+                "convergence time",
+                "T_Conv = first time E(t) <= eps (metrics.eps_m); the paper "
+                "does not define it and reads times off the x/y error curves",
+            ),
             ("claim rule", CLAIM_RULE.replace("**", "")),
-            ("quick mode", "yes: " + "; ".join(f"{n}: {', '.join(o)}" for n, o in
-                                              ctx.overrides.items()) if ctx.quick else "no"),
+            (
+                "quick mode",
+                "yes: " + "; ".join(f"{n}: {', '.join(o)}" for n, o in ctx.overrides.items())
+                if ctx.quick
+                else "no",
+            ),
         ),
     )
     details = tuple(
@@ -809,13 +914,11 @@ def _summary_lines(ctx: _Context) -> tuple[str, ...]:
 
 def build_report_data(ctx: _Context):
     """Assemble the :class:`dpafsa.viz.report.ReportData` of a finished reproduce."""
-    from dpafsa.viz.report import FigureGrid, FigureRef, ReportData, Replay, Section
+    from dpafsa.viz.report import FigureGrid, FigureRef, Replay, ReportData, Section
 
     paper = ctx.paper
     conv = next(c for c in paper["claims"] if c["id"] == "convergence")
-    mc_tconv = next(
-        (p for p in ctx.mc_summary["paired"] if p["metric"] == "t_conv_s"), None
-    )
+    mc_tconv = next((p for p in ctx.mc_summary["paired"] if p["metric"] == "t_conv_s"), None)
     mc_tconv_txt = (
         f"our Monte Carlo T_Conv difference is {_pct(mc_tconv.get('rel_diff_pct'))} "
         f"(p = {_p(mc_tconv.get('t_pvalue'))})"
@@ -829,7 +932,8 @@ def build_report_data(ctx: _Context):
             "The paper's headline claims (abstract, Sec. 4.1, Sec. 5): F_RMSE -46.1 %, "
             "D_Min +39.6 %, convergence +24.5 %, each of DPAF-SA against Hungarian-DP.",
             CLAIM_RULE,
-            "**Ambiguity of the +24.5 % convergence claim.** " + conv["ambiguity"]
+            "**Ambiguity of the +24.5 % convergence claim.** "
+            + conv["ambiguity"]
             + " We therefore test it on the obstacle-free single run, as the relative "
             "reduction of T_Conv. Under the other reading (Monte Carlo T_Conv) the paper "
             "contradicts itself; for the record, " + mc_tconv_txt + ".",
@@ -845,21 +949,29 @@ def build_report_data(ctx: _Context):
             f"Obstacle-rich scenario, {ctx.trials} paired trials per method, root seed "
             f"{ctx.seed}; results folder `{ctx.mc_folder.relative_to(ctx.out).as_posix()}/` "
             "(trial files, trials.csv, summary.csv, paired.csv, summary.json).",
-            "Status counts: " + "; ".join(
-                f"{m}: " + ", ".join(f"{k} {v}" for k, v in
-                                     ctx.mc_summary["per_method"][m]["status_counts"].items())
+            "Status counts: "
+            + "; ".join(
+                f"{m}: "
+                + ", ".join(
+                    f"{k} {v}" for k, v in ctx.mc_summary["per_method"][m]["status_counts"].items()
+                )
                 for m in MC_METHODS
-            ) + ".",
+            )
+            + ".",
         ),
         tables=(_table5(ctx), _paired_table(ctx)),
         figures=(
             FigureGrid(
                 columns=1,
                 figures=(
-                    FigureRef(ctx.mc_folder / "figures" / "boxplots.png",
-                              "per-trial F_RMSE, D_Min, T_Conv (cf. Fig. 8)"),
-                    FigureRef(ctx.mc_folder / "figures" / "error_overlay.png",
-                              "mean formation error E(t) over the trials"),
+                    FigureRef(
+                        ctx.mc_folder / "figures" / "boxplots.png",
+                        "per-trial F_RMSE, D_Min, T_Conv (cf. Fig. 8)",
+                    ),
+                    FigureRef(
+                        ctx.mc_folder / "figures" / "error_overlay.png",
+                        "mean formation error E(t) over the trials",
+                    ),
                 ),
             ),
         ),
@@ -883,14 +995,17 @@ def build_report_data(ctx: _Context):
         figures=(
             FigureGrid(
                 columns=1,
-                figures=(FigureRef(ctx.extra_figures[OPEN_SCENARIO],
-                                   "E(t) of the four methods"),),
+                figures=(FigureRef(ctx.extra_figures[OPEN_SCENARIO], "E(t) of the four methods"),),
             ),
             *(_fig_grid(ctx.singles[(OPEN_SCENARIO, m)], PAPER_NAMES[m]) for m in OPEN_METHODS),
         ),
         replays=tuple(
-            Replay(f"{OPEN_SCENARIO}: {PAPER_NAMES[m]}", ctx.singles[(OPEN_SCENARIO, m)].trajectory,
-                   ctx.singles[(OPEN_SCENARIO, m)].obstacles)
+            Replay(
+                f"{OPEN_SCENARIO}: {PAPER_NAMES[m]}",
+                ctx.singles[(OPEN_SCENARIO, m)].trajectory,
+                ctx.singles[(OPEN_SCENARIO, m)].obstacles,
+                max_frames=ctx.replay_frames,
+            )
             for m in OPEN_METHODS
         ),
     )
@@ -910,16 +1025,20 @@ def build_report_data(ctx: _Context):
         figures=(
             FigureGrid(
                 columns=1,
-                figures=(FigureRef(ctx.extra_figures[OBSTACLE_SCENARIO],
-                                   "E(t) of both methods"),),
+                figures=(FigureRef(ctx.extra_figures[OBSTACLE_SCENARIO], "E(t) of both methods"),),
             ),
-            *(_fig_grid(ctx.singles[(OBSTACLE_SCENARIO, m)], PAPER_NAMES[m])
-              for m in OBSTACLE_METHODS),
+            *(
+                _fig_grid(ctx.singles[(OBSTACLE_SCENARIO, m)], PAPER_NAMES[m])
+                for m in OBSTACLE_METHODS
+            ),
         ),
         replays=tuple(
-            Replay(f"{OBSTACLE_SCENARIO}: {PAPER_NAMES[m]}",
-                   ctx.singles[(OBSTACLE_SCENARIO, m)].trajectory,
-                   ctx.singles[(OBSTACLE_SCENARIO, m)].obstacles)
+            Replay(
+                f"{OBSTACLE_SCENARIO}: {PAPER_NAMES[m]}",
+                ctx.singles[(OBSTACLE_SCENARIO, m)].trajectory,
+                ctx.singles[(OBSTACLE_SCENARIO, m)].obstacles,
+                max_frames=ctx.replay_frames,
+            )
             for m in OBSTACLE_METHODS
         ),
     )
@@ -931,7 +1050,10 @@ def build_report_data(ctx: _Context):
         anchor="provenance",
         paragraphs=(
             f"`dpafsa reproduce --trials {ctx.trials} --seed {ctx.seed}"
-            + (" --quick" if ctx.quick else "") + "` (dpafsa " + __version__ + "). "
+            + (" --quick" if ctx.quick else "")
+            + "` (dpafsa "
+            + __version__
+            + "). "
             "Every single run is re-runnable with `dpafsa run <folder>/scenario.yaml`, every "
             "trial with `dpafsa run montecarlo/scenario.yaml --method M --trial K`. The paper's "
             "numbers are read from `dpafsa/data/paper_results.json` (typed in from the paper) "
@@ -1030,8 +1152,14 @@ def reproduce(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ReproduceError(f"--out: {out} is a file, not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (
-        (out / "reproduce.json").exists() or (out / "runs").is_dir() or (out / "montecarlo").is_dir()
+    if (
+        out.is_dir()
+        and any(out.iterdir())
+        and not (
+            (out / "reproduce.json").exists()
+            or (out / "runs").is_dir()
+            or (out / "montecarlo").is_dir()
+        )
     ):
         raise ReproduceError(
             f"--out: {out} is not empty and not a dpafsa reproduce folder; use another folder"
@@ -1087,7 +1215,9 @@ def reproduce(
             curves[PAPER_NAMES[m]] = (np.asarray(r.trajectory.t), formation_error(r.trajectory)[1])
             eps = r.eps_m
         extra[scen] = plot_error_overlay(
-            curves, fig_dir / f"{scen}-error_overlay.png", eps_m=eps,
+            curves,
+            fig_dir / f"{scen}-error_overlay.png",
+            eps_m=eps,
             title=f"{scen}: formation error E(t)",
         )
 
@@ -1107,9 +1237,19 @@ def reproduce(
         log(f"claim {c.id}: paper {_pct(c.paper_pct)}, ours {_pct(c.ours_pct)} -> {c.verdict}")
     timings["total before report"] = time.perf_counter() - t_all
     ctx = _Context(
-        out=out, paper=paper, trials=trials, seed=seed, quick=quick, singles=singles,
-        mc_summary=mc.summary, mc_folder=mc.out, claims=claims, overrides=overrides,
-        timings=timings, executor_desc=executor_desc, extra_figures=extra,
+        out=out,
+        paper=paper,
+        trials=trials,
+        seed=seed,
+        quick=quick,
+        singles=singles,
+        mc_summary=mc.summary,
+        mc_folder=mc.out,
+        claims=claims,
+        overrides=overrides,
+        timings=timings,
+        executor_desc=executor_desc,
+        extra_figures=extra,
     )
     data = build_report_data(ctx)
     from dpafsa.experiments.run_folder import write_json
@@ -1124,10 +1264,22 @@ def reproduce(
             "quick": quick,
             "claims": [c.to_dict() for c in claims],
             "single_runs": {
-                f"{s}-{m}": {"folder": str(r.folder.relative_to(out)), "metrics": {
-                    k: r.metrics.get(k) for k in ("t_conv_s", "t_settle_s", "f_rmse_m",
-                                                  "d_min_m", "switches", "collisions")},
-                    "axis_settle_s": list(r.axis_settle_s), "status": r.doc["status"]}
+                f"{s}-{m}": {
+                    "folder": str(r.folder.relative_to(out)),
+                    "metrics": {
+                        k: r.metrics.get(k)
+                        for k in (
+                            "t_conv_s",
+                            "t_settle_s",
+                            "f_rmse_m",
+                            "d_min_m",
+                            "switches",
+                            "collisions",
+                        )
+                    },
+                    "axis_settle_s": list(r.axis_settle_s),
+                    "status": r.doc["status"],
+                }
                 for (s, m), r in singles.items()
             },
             "timings_s": timings,

@@ -23,7 +23,12 @@ class RunOutcome:
     metrics: object
 
     def metrics_document(self) -> dict:
-        """The ``metrics.json`` content.  Everything but ``timing`` is deterministic."""
+        """The ``metrics.json`` content.
+
+        Deterministic for a given seed except the wall-clock parts: the
+        ``timing`` block and ``metrics.alloc_ms_median`` / ``alloc_ms_p99``
+        (see ``experiments.montecarlo.deterministic_view``).
+        """
         cfg = self.config
         res = self.result
         alloc = res.alloc_times_s

@@ -10,6 +10,11 @@ where ``d_m`` is the signed distance to obstacle m.  For a UAV pair the
 gradient is ``dU/drho * (p_i - p_j)/|p_i - p_j|``; for an obstacle it is
 ``dU/drho * grad d_m``.  This ``F_i`` is the term ``U_APe_i`` that Eq. 8 of
 the paper scales by ``k_u3``.
+
+For :class:`ClassicField` and :class:`CotangentField` the sums run in compiled
+kernels (``dpafsa.fields._kernels``); swarms of up to ``DENSE_FORCE_LIMIT``
+alive vehicles test all pairs there instead of building a KD-tree.  Other
+:class:`RepulsiveField` implementations use the NumPy path.
 """
 
 from __future__ import annotations
@@ -19,11 +24,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dpafsa.fields import _kernels
 from dpafsa.fields.obstacles import ObstacleSet, _as_points
 from dpafsa.fields.potentials import RepulsiveField
 
 DENSE_PAIR_LIMIT = 1 << 16
 """:func:`point_potential` evaluates K x M UAV distances densely up to this many, else KD-trees."""
+
+DENSE_FORCE_LIMIT = 64
+""":func:`repulsive_force` tests all UAV pairs up to this many alive vehicles, else a KD-tree."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +96,8 @@ def repulsive_force(
     UAV pairs within ``field.cutoff("uav")`` are found with
     ``scipy.spatial.cKDTree.query_pairs``, so memory and time scale with the
     number of close pairs, not N^2; obstacles are evaluated densely (N, M).
+    For the built-in fields, swarms of up to ``DENSE_FORCE_LIMIT`` alive
+    vehicles test all pairs in a compiled kernel instead (same pairs, no tree).
 
     Parameters
     ----------
@@ -105,6 +116,68 @@ def repulsive_force(
     ForceResult
         ``force`` (N, 3), ``potential`` (N,), pair counts.  Two coincident
         UAVs i < j are pushed apart along +x (i) and -x (j), deterministically.
+    """
+    p = _as_points(p)
+    n = p.shape[0]
+    mask = _alive_mask(alive, n)
+    obstacles = _check_obstacles(obstacles)
+    kernel_params = getattr(field, "_kernel_params", None)
+    params = kernel_params() if callable(kernel_params) else None
+    if params is None:
+        return _repulsive_force_numpy(p, field, obstacles, alive=mask)
+    p = _kernels.as_kernel_array(p)
+    mask = _kernels.as_kernel_array(mask)
+    if not _kernels.all_alive_finite(p, mask):
+        bad = np.flatnonzero(mask & ~np.all(np.isfinite(p), axis=1))
+        raise ValueError(f"p: non-finite position for alive vehicle(s) {bad.tolist()}")
+    if obstacles is None:
+        geom, ms, mc = _kernels.NO_GEOMETRY, 0, 0
+    else:
+        geom, ms, mc = obstacles._geometry, obstacles._n_spheres, obstacles._n_cylinders
+    force = np.zeros((n, 3))
+    potential = np.zeros(n)
+    obstacle_force = np.zeros((n, 3))
+    idx = np.flatnonzero(mask) if n > DENSE_FORCE_LIMIT else None
+    if idx is None or idx.size <= DENSE_FORCE_LIMIT:
+        n_pairs, n_obs = _kernels.dense_forces(
+            p, mask, geom, ms, mc, params, force, potential, obstacle_force
+        )
+    else:
+        pairs = cKDTree(p[idx]).query_pairs(field.cutoff("uav"), output_type="ndarray")
+        n_pairs = int(pairs.shape[0])
+        n_obs = _kernels.listed_forces(
+            p,
+            mask,
+            idx,
+            np.ascontiguousarray(pairs, dtype=np.int64),
+            geom,
+            ms,
+            mc,
+            params,
+            force,
+            potential,
+            obstacle_force,
+        )
+    return ForceResult(
+        force=force,
+        potential=potential,
+        n_pairs=int(n_pairs),
+        n_obstacle_pairs=int(n_obs),
+        obstacle_force=obstacle_force,
+    )
+
+
+def _repulsive_force_numpy(
+    p: np.ndarray,
+    field: RepulsiveField,
+    obstacles: ObstacleSet | None,
+    *,
+    alive: np.ndarray | None = None,
+) -> ForceResult:
+    """NumPy path of :func:`repulsive_force`: KD-tree pairs, ``field.potential``/``dpotential``.
+
+    Used for fields without compiled parameters and as the reference of the
+    differential tests.
     """
     p = _as_points(p)
     n = p.shape[0]

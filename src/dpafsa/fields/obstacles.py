@@ -6,6 +6,10 @@ gradient for many points at once.  Columns of every (N, M) result are ordered
 spheres, then cylinders, then boxes (see :meth:`ObstacleSet.kinds`).  Units:
 metres, local ENU frame (z up).
 
+Queries run as one compiled loop over points x obstacles
+(``dpafsa.fields._kernels.sdf``); ``ObstacleSet._distance_and_gradient_numpy``
+is the vectorised NumPy reference with the same formulas and tie-breaks.
+
 Tie-breaks (points where the SDF gradient is not unique), deterministic:
 on a sphere centre or on a cylinder axis the radial direction is +x; at a
 cylinder's or box's mid-plane the axial sign is +; inside a box, equal face
@@ -19,6 +23,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from dpafsa.fields import _kernels
 
 _KINDS = ("sphere", "cylinder", "box")
 
@@ -124,6 +130,23 @@ class ObstacleSet:
             raise ValueError(
                 f"box_hi: hi must be > lo on every axis (violated at index {bad.tolist()})"
             )
+        # Packed rows for the compiled kernels (private; not a dataclass field).
+        object.__setattr__(
+            self,
+            "_geometry",
+            _kernels.pack_geometry(
+                self.spheres_c,
+                self.spheres_r,
+                self.cyl_c,
+                self.cyl_r,
+                self.cyl_z0,
+                self.cyl_z1,
+                self.box_lo,
+                self.box_hi,
+            ),
+        )
+        object.__setattr__(self, "_n_spheres", int(self.spheres_r.shape[0]))
+        object.__setattr__(self, "_n_cylinders", int(self.cyl_r.shape[0]))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -310,7 +333,24 @@ class ObstacleSet:
         """
         return self._evaluate(_as_points(p), want_grad=True)
 
-    def _evaluate(self, p: np.ndarray, *, want_grad: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _evaluate(self, p: np.ndarray, *, want_grad: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        # One compiled loop over points x obstacles (dpafsa.fields._kernels.sdf).
+        p = _kernels.as_kernel_array(p)
+        n, m = p.shape[0], self._geometry.shape[0]
+        d = np.empty((n, m))
+        g = np.empty((n, m, 3)) if want_grad else _kernels.NO_GRADIENT
+        _kernels.sdf(p, self._geometry, self._n_spheres, self._n_cylinders, d, g, want_grad)
+        return d, (g if want_grad else None)
+
+    def _distance_and_gradient_numpy(
+        self, p: np.ndarray, *, want_grad: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """NumPy reference of :meth:`distance_and_gradient` (same formulas and tie-breaks).
+
+        Kept for differential tests of the compiled kernel; without
+        ``want_grad`` the second result may be None.
+        """
+        p = _as_points(p)
         n = p.shape[0]
         parts = [
             kernel(p, want_grad)

@@ -23,6 +23,8 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from dpafsa.fields import _kernels
+
 PAIRS: tuple[str, ...] = ("uav", "obstacle")
 """Pair types a field distinguishes."""
 
@@ -54,6 +56,20 @@ def _greater(name: str, value: object, bound: float, bound_text: str) -> float:
 def _scalar_out(a: np.ndarray) -> np.ndarray:
     # ``a[()]`` turns a 0-d result into a NumPy scalar and leaves n-d arrays alone.
     return a[()]
+
+
+def _params_table(field: object, base: type, rows: list[tuple[float, ...]]) -> np.ndarray | None:
+    """Read-only kernel parameter table, one row per pair type of :data:`PAIRS`.
+
+    None when ``type(field)`` overrides ``potential`` or ``dpotential`` of
+    ``base``, so the compiled kernels never silently replace its formulas.
+    """
+    cls = type(field)
+    if cls.potential is not base.potential or cls.dpotential is not base.dpotential:
+        return None
+    table = np.array(rows, dtype=np.float64).reshape(len(PAIRS), _kernels.N_PAR)
+    table.setflags(write=False)
+    return table
 
 
 @runtime_checkable
@@ -116,6 +132,23 @@ class ClassicField:
         for attr in ("influence_uav_m", "influence_obs_m"):
             value = _greater(attr, getattr(self, attr), self.RHO_MIN_M, f"{self.RHO_MIN_M} m")
             object.__setattr__(self, attr, value)
+        rows = [
+            (_kernels.KIND_CLASSIC, self.k_r, 0.0, cut, cut, self.RHO_MIN_M)
+            for cut in map(self.cutoff, PAIRS)
+        ]
+        object.__setattr__(self, "_params", _params_table(self, ClassicField, rows))
+
+    def _kernel_params(self) -> np.ndarray | None:
+        """Parameters of Eq. 6 for the compiled force kernels (``dpafsa.fields._kernels``).
+
+        Returns
+        -------
+        (2, 6) float64, read-only, or None
+            Rows ``"uav"``, ``"obstacle"``; columns (kind code, ``k_r``,
+            contact 0, width ``R``, cutoff ``R``, lower clamp ``RHO_MIN_M``) [m].
+            None for a subclass that overrides ``potential``/``dpotential``.
+        """
+        return self._params
 
     def cutoff(self, pair: str) -> float:
         """Distance R [m] at and beyond which U and dU/drho are exactly zero."""
@@ -213,6 +246,23 @@ class CotangentField:
         for attr in ("influence_uav_m", "influence_obs_m"):
             value = _greater(attr, getattr(self, attr), r_o, f"r_o_m = {r_o} m")
             object.__setattr__(self, attr, value)
+        rows = [
+            (_kernels.KIND_COTANGENT, self.k, c, w, outer, c + self.CONTACT_CLAMP_FRACTION * w)
+            for c, w, outer in map(self.band, PAIRS)
+        ]
+        object.__setattr__(self, "_params", _params_table(self, CotangentField, rows))
+
+    def _kernel_params(self) -> np.ndarray | None:
+        """Parameters of Eq. 7 for the compiled force kernels (``dpafsa.fields._kernels``).
+
+        Returns
+        -------
+        (2, 6) float64, read-only, or None
+            Rows ``"uav"``, ``"obstacle"``; columns (kind code, ``k``, contact
+            c, band width w, cutoff, lower clamp ``c + CONTACT_CLAMP_FRACTION * w``) [m].
+            None for a subclass that overrides ``potential``/``dpotential``.
+        """
+        return self._params
 
     def band(self, pair: str) -> tuple[float, float, float]:
         """Contact distance c, band width w and outer edge (cutoff) [m] of ``pair``.

@@ -255,6 +255,10 @@ def fly(
     home: str = typer.Option(
         "47.397742,8.545594,488.0", help="home LAT,LON,ALT of the scenario origin"
     ),
+    setpoint: str = typer.Option(
+        "integrated",
+        help="integrated (v_ref += u dt, pulled to v_meas) | measured (v_sp = v_meas + u dt)",
+    ),
     vel_tau: float = typer.Option(
         0.0, help="autopilot velocity-loop time constant to lead for [s]; 0: v_sp = v + u dt"
     ),
@@ -313,6 +317,7 @@ def fly(
             home=GeoPoint.parse(home),
             origin=origin,
             vel_tau_s=vel_tau,
+            setpoint=setpoint,
             t_end_s=t_end,
         )
         rng = np.random.default_rng(np.random.SeedSequence(cfg.run.seed))

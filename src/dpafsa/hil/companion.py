@@ -26,6 +26,7 @@ goes on.
 
 from __future__ import annotations
 
+import gc
 import math
 import select
 import time
@@ -124,6 +125,9 @@ class CompanionConfig:
     home: GeoPoint = DEFAULT_HOME
     origin: str = "auto"
     vel_tau_s: float = 0.0
+    setpoint: str = "integrated"
+    ref_tau_s: float = 1.0
+    ref_max_dev_mps: float = 2.0
     lpn_rate_hz: float | None = None
     t_end_s: float | None = None
     max_wall_s: float | None = None
@@ -146,6 +150,10 @@ class CompanionConfig:
             raise ValueError(f"--end must be hold or land, got {self.end!r}")
         if self.origin not in ("auto", "shared"):
             raise ValueError(f"--origin must be auto or shared, got {self.origin!r}")
+        if self.setpoint not in ("integrated", "measured"):
+            raise ValueError(f"--setpoint must be integrated or measured, got {self.setpoint!r}")
+        if not (self.ref_tau_s > 0 and self.ref_max_dev_mps > 0):
+            raise ValueError("ref_tau_s and ref_max_dev_mps must be > 0")
         if not (0.0 <= self.vel_tau_s <= 5.0):
             raise ValueError(f"--vel-tau must be in [0, 5] s, got {self.vel_tau_s}")
         if self.climb_speed_mps is not None and not (self.climb_speed_mps > 0):
@@ -180,6 +188,7 @@ class FlightResult:
     events: list[dict[str, Any]]
     counters: dict[str, int]
     mission_start_boot_s: float | None = None
+    speed_estimate: float | None = None
     wall_time_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
@@ -190,6 +199,7 @@ class FlightResult:
             "message": self.message,
             "autopilot": self.autopilot,
             "mission_start_boot_s": self.mission_start_boot_s,
+            "speed_estimate": self.speed_estimate,
             "wall_time_s": self.wall_time_s,
             "cycle_ms_median": float(np.median(ct) * 1e3) if len(ct) else None,
             "cycle_ms_p99": float(np.percentile(ct, 99) * 1e3) if len(ct) else None,
@@ -309,9 +319,14 @@ class Companion:
         self._last_hb_clock = -math.inf
         self._t_start: float | None = None
         self._hold_xy: np.ndarray | None = None
+        self._v_ref: np.ndarray | None = None
+        self._speed_est = 1.0
+        self._speed_est_n = 0
+        self._speed_ref: tuple[float, float] | None = None
         self._yaw_ned = np.zeros(n)
         self.lost: dict[int, dict[str, Any]] = {}
         self._phase = "setup"
+        self._ending = False
         try:
             for i, spec in enumerate(cfg.links):
                 tr = open_transport(spec)
@@ -402,6 +417,22 @@ class Companion:
             link.sysid or 0, link.compid, pend.command, confirmation, *pend.params
         )
         self._send(link, msg)
+
+    def _update_speed(self) -> None:
+        """Estimate vehicle-clock seconds per wall second (the simulator's --speed) over ~1 s."""
+        ref = self._speed_ref
+        if ref is None:
+            self._speed_ref = (self._clock_s, self._clock_wall)
+            return
+        dw = self._clock_wall - ref[1]
+        if dw >= 1.0:
+            rate = (self._clock_s - ref[0]) / dw
+            if rate > 0:
+                self._speed_est = (
+                    rate if self._speed_est_n == 0 else 0.7 * self._speed_est + 0.3 * rate
+                )
+                self._speed_est_n += 1
+            self._speed_ref = (self._clock_s, self._clock_wall)
 
     def _retry_commands(self) -> None:
         now = time.monotonic()
@@ -496,6 +527,7 @@ class Companion:
             if self._clock_s is None or aligned > self._clock_s:
                 self._clock_s = aligned
                 self._clock_wall = ln.lpn_wall
+                self._update_speed()
         elif mtype == "HEARTBEAT":
             ln.hb_count += 1
             ln.base_mode, ln.custom_mode, ln.system_status = (
@@ -573,7 +605,7 @@ class Companion:
     def _wait(self, cond, timeout_wall_s: float, what: str) -> None:
         t0 = time.monotonic()
         while not cond():
-            if self._stop:
+            if self._stop and not self._ending:
                 raise FlightAborted(f"interrupted while waiting for {what}")
             if time.monotonic() - t0 > timeout_wall_s:
                 raise FlightAborted(f"timed out after {timeout_wall_s:.0f} s waiting for {what}")
@@ -583,7 +615,7 @@ class Companion:
         t0 = self._clock_s
         w0 = time.monotonic()
         while not cond():
-            if self._stop:
+            if self._stop and not self._ending:
                 raise FlightAborted(f"interrupted while waiting for {what}")
             if (
                 self._clock_s is not None
@@ -684,7 +716,11 @@ class Companion:
         for ln in self.links:
             if ln.lost:
                 continue
-            if age[ln.idx] > timeout:
+            # lost only if the vehicle's newest sample is old on the vehicle clock *and* nothing
+            # came from it for as long in wall time: a companion that stalled (busy host) and
+            # is still draining its sockets must not declare healthy vehicles lost
+            wall_silent = time.monotonic() - ln.lpn_wall
+            if age[ln.idx] > timeout and wall_silent > timeout / max(self._speed_est, 0.05):
                 self._mark_lost(ln, f"telemetry timeout ({age[ln.idx]:.2f} s > {timeout:g} s)")
             elif ln.system_status in _LOST_STATES:
                 self._mark_lost(ln, f"vehicle reports MAV_STATE {ln.system_status} (emergency)")
@@ -852,19 +888,28 @@ class Companion:
                 vel = np.clip(1.0 * (self._hold_xy[ln.idx] - p[ln.idx]), -self.v_max, self.v_max)
             self._send_velocity(ln, vel, t_tick)
 
-    def _start_stream_and_mode(self) -> None:
+    def _start_stream_and_mode(self, attempts: int = 3) -> None:
         self._tick_fn = self._hold_tick
         self._next_tick = None
-        if self.autopilot == AUTOPILOT_PX4:
-            # PX4 accepts OFFBOARD only after > 1 s of setpoints at > 2 Hz
-            t0 = self._clock_s
-            self._wait_vehicle_time(
-                lambda: self._clock_s - t0 >= 1.5, 30.0, "the pre-offboard setpoint stream"
-            )
         mode = self._offboard_mode()
         name = "OFFBOARD" if self.autopilot == AUTOPILOT_PX4 else "GUIDED"
-        pends = [(ln, self._command(ln, M.MAV_CMD_DO_SET_MODE, *mode)) for ln in self.links]
-        self._await_acks(pends, f"mode {name}")
+        todo = list(self.links)
+        for attempt in range(1, attempts + 1):
+            if self.autopilot == AUTOPILOT_PX4:
+                # PX4 accepts OFFBOARD only after > 1 s of setpoints at > 2 Hz: wait for
+                # 1.5 s of an unbroken stream (a busy host can break it at --speed)
+                self._wait_vehicle_time(
+                    lambda: all(self._clock_s - ln.stream_since >= 1.5 for ln in todo),
+                    30.0,
+                    "the pre-offboard setpoint stream",
+                )
+            pends = [(ln, self._command(ln, M.MAV_CMD_DO_SET_MODE, *mode)) for ln in todo]
+            last = attempt == attempts
+            problems = self._await_acks(pends, f"mode {name}", fatal=last)
+            todo = [ln for ln, p in pends if p.result != M.MAV_RESULT_ACCEPTED]
+            if not todo:
+                break
+            self._event(None, "retry", f"{len(problems)} vehicle(s) refused {name}; trying again")
         self._wait(
             lambda: all(self._in_offboard(ln) for ln in self.links),
             10.0,
@@ -938,6 +983,37 @@ class Companion:
         self._wait_vehicle_time(reached, limit, "every vehicle at its takeoff altitude")
         self._event(None, "takeoff", "all vehicles at altitude: mission starts")
 
+    def _velocity_setpoints(
+        self, v: np.ndarray, u: np.ndarray, held_s: float, alive: np.ndarray
+    ) -> np.ndarray:
+        """Turn the controller's accelerations u (N, 3) into velocity setpoints (N, 3) ENU.
+
+        ``measured``: ``v_sp = v_meas + u * T_lead`` -- each setpoint is a small step
+        from the latest measured velocity.  ``integrated`` (default): a velocity
+        reference integrates u (``v_ref += u * dt``) and is pulled slowly (time
+        constant ``ref_tau_s``) towards the measured velocity, and never further
+        from it than ``ref_max_dev_mps``.  The first form loses most of u when the
+        measurement is older than the step (telemetry period, latency, the
+        autopilot's lag all eat into ``u * dt``); the second keeps the average
+        acceleration equal to u whatever the lag, like the double integrator of Eq. 1.
+        """
+        if self.cfg.setpoint == "measured":
+            return v + u * self._lead(held_s)
+        if self._v_ref is None:
+            self._v_ref = v.copy()
+        ref = self._v_ref
+        fresh = ~alive | ~np.isfinite(ref).all(axis=1)
+        ref[fresh] = v[fresh]
+        ref += u * held_s
+        ref += (1.0 - math.exp(-held_s / self.cfg.ref_tau_s)) * (v - ref)
+        dev = ref - v
+        n = np.linalg.norm(dev, axis=1, keepdims=True)
+        lim = self.cfg.ref_max_dev_mps
+        ref[:] = np.where(n > lim, v + dev * (lim / np.maximum(n, 1e-12)), ref)
+        sp = np.linalg.norm(ref, axis=1, keepdims=True)
+        ref[:] = np.where(sp > self.v_max, ref * (self.v_max / np.maximum(sp, 1e-12)), ref)
+        return ref.copy()
+
     def _warm_up(self) -> None:
         """Run a throw-away controller once: JIT compilation (numba) must not stall a live cycle."""
         from dpafsa.control.controller import FormationController
@@ -945,8 +1021,13 @@ class Companion:
         t0 = time.perf_counter()
         scratch = FormationController(self.problem, rng=np.random.default_rng(0))
         p = np.array(self.problem.p0, dtype=np.float64)
-        for k in range(3):
-            scratch.step(k * self.dt, p, np.zeros_like(p), np.ones(self.n, dtype=bool))
+        alive = np.ones(self.n, dtype=bool)
+        period = max(self.problem.alloc_period_s, self.dt)
+        for k in range(3):  # first allocation, warm-started ones
+            scratch.step(k * period, p, np.zeros_like(p), alive)
+        if self.n > 1:  # and a reallocation after a loss
+            alive[-1] = False
+            scratch.step(3 * period, p, np.zeros_like(p), alive)
         self._event(None, "controller ready", f"warm-up {1e3 * (time.perf_counter() - t0):.0f} ms")
 
     def _mission(self) -> tuple[dict[str, list], list[float], list[float]]:
@@ -992,7 +1073,7 @@ class Companion:
                 else min(max(t_tick - last_tick["t"], self.dt), 3 * self.dt)
             )
             last_tick["t"] = t_tick
-            v_sp = v + u * self._lead(held)
+            v_sp = self._velocity_setpoints(v, u, held, alive)
             for ln in self.links:
                 if not ln.lost:
                     self._send_velocity(ln, v_sp[ln.idx], t_tick)
@@ -1007,6 +1088,7 @@ class Companion:
             rec["alive"].append(alive)
             cycle.append(time.perf_counter() - w0)
 
+        gc.freeze()  # long-lived set-up objects out of the collector's way during the flight
         self._tick_fn = mission_tick
         self._event(
             None,
@@ -1029,6 +1111,7 @@ class Companion:
         return rec, alloc_times, cycle
 
     def _end(self) -> list[str]:
+        self._ending = True  # the end action runs even after a stop request
         alive = self._alive_links()
         if not alive:
             return []
@@ -1082,7 +1165,7 @@ class Companion:
             status, message = Status.FAILED, str(exc)
             self._event(None, "aborted", message)
             self._tick_fn = None
-            if self._t_start is not None:
+            if self._phase in ("takeoff", "mission"):  # armed vehicles: hold or land them
                 try:
                     end_problems = self._end()
                 except FlightAborted:
@@ -1119,6 +1202,7 @@ class Companion:
             events=list(self.events),
             counters=dict(self.counters),
             mission_start_boot_s=self._t_start,
+            speed_estimate=self._speed_est,
             wall_time_s=time.monotonic() - self._wall0,
         )
 

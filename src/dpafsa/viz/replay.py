@@ -54,7 +54,8 @@ def _trail_trace_data(p: np.ndarray, alive: np.ndarray, k: int, trail: int) -> d
     seg[~alive[lo : k + 1].T] = np.nan
     xyz = _polyline(seg)
     n, length = seg.shape[:2]
-    colour = np.repeat(np.arange(n, dtype=np.float32), length + 1)
+    # Colour arrays go out as plain lists: plotly.js does not take typed arrays as colours.
+    colour = np.repeat(np.arange(n), length + 1).tolist()
     return {
         "x": _f32(xyz[:, 0]),
         "y": _f32(xyz[:, 1]),
@@ -87,9 +88,9 @@ def _sphere_mesh(c: np.ndarray, r: float, n_u: int = 20, n_v: int = 10):
     u = np.linspace(0.0, 2.0 * np.pi, n_u, endpoint=False)
     v = np.linspace(0.0, np.pi, n_v + 1)
     vv, uu = np.meshgrid(v, u, indexing="ij")  # (n_v+1, n_u)
-    pts = np.stack(
-        [np.cos(uu) * np.sin(vv), np.sin(uu) * np.sin(vv), np.cos(vv)], axis=-1
-    ).reshape(-1, 3)
+    pts = np.stack([np.cos(uu) * np.sin(vv), np.sin(uu) * np.sin(vv), np.cos(vv)], axis=-1).reshape(
+        -1, 3
+    )
     pts = c + r * pts
     tri = []
     for a in range(n_v):
@@ -187,6 +188,16 @@ def obstacle_traces(obstacles: Any) -> list[go.Mesh3d]:
     return out
 
 
+def _eye(leader: np.ndarray) -> dict:
+    """Camera looking across the leader's path (from its right), slightly from above."""
+    d = leader[-1, :2] - leader[0, :2]
+    norm = float(np.hypot(*d))
+    if not np.isfinite(norm) or norm < 1e-9:
+        return {"x": 1.45, "y": -1.55, "z": 0.85}
+    right = np.array([d[1], -d[0]]) / norm
+    return {"x": float(2.1 * right[0]), "y": float(2.1 * right[1]), "z": 0.85}
+
+
 def _scene_ranges(p: np.ndarray, leader: np.ndarray, slots_xyz: np.ndarray, obs: list) -> dict:
     pts = [p.reshape(-1, 3), leader, slots_xyz.reshape(-1, 3)]
     for tr in obs:
@@ -202,8 +213,9 @@ def _scene_ranges(p: np.ndarray, leader: np.ndarray, slots_xyz: np.ndarray, obs:
     return {
         "xaxis": {"range": [float(lo[0]), float(hi[0])], "title": {"text": "x (m)"}},
         "yaxis": {"range": [float(lo[1]), float(hi[1])], "title": {"text": "y (m)"}},
-        "zaxis": {"range": [float(lo[2]), float(hi[2])], "title": {"text": "z (m)"}},
+        "zaxis": {"range": [float(lo[2]), float(hi[2])], "title": {"text": "z (m)"}, "nticks": 5},
         "aspectmode": "manual",
+        "camera": {"eye": _eye(leader)},
         "aspectratio": {"x": float(ratio[0]), "y": float(ratio[1]), "z": float(ratio[2])},
     }
 
@@ -264,7 +276,7 @@ def replay_figure(
         mode="markers",
         name="UAVs",
         hovertemplate="%{text}<br>(%{x:.1f}, %{y:.1f}, %{z:.1f})<extra></extra>",
-        marker={"size": 5, "color": np.arange(n), **colour_range, "line": {"width": 1}},
+        marker={"size": 5, "color": list(range(n)), **colour_range, "line": {"width": 1}},
         **_uav_trace_data(ps, alive_s, slot_s, k0),
     )
     lead = go.Scatter3d(
@@ -298,7 +310,7 @@ def replay_figure(
         x=_f32(full_xyz[:, 0]),
         y=_f32(full_xyz[:, 1]),
         z=_f32(full_xyz[:, 2]),
-        line={"width": 2, "color": np.repeat(np.arange(n), len(idx) + 1), **colour_range},
+        line={"width": 2, "color": np.repeat(np.arange(n), len(idx) + 1).tolist(), **colour_range},
     )
     obs = obstacle_traces(obstacles)
     fig = go.Figure(data=[trail, uavs, lead, slot_tr, leader_path, paths, *obs])
@@ -318,7 +330,11 @@ def replay_figure(
             )
         )
     fig.frames = frames
-    anim = {"mode": "immediate", "frame": {"duration": 60, "redraw": True}, "transition": {"duration": 0}}
+    anim = {
+        "mode": "immediate",
+        "frame": {"duration": 60, "redraw": True},
+        "transition": {"duration": 0},
+    }
     steps = [
         {
             "method": "animate",
@@ -330,7 +346,8 @@ def replay_figure(
     fig.update_layout(
         title={"text": title},
         height=height_px,
-        margin={"l": 0, "r": 0, "t": 40, "b": 0},
+        # The bottom margin holds the play buttons and the time slider.
+        margin={"l": 0, "r": 0, "t": 40, "b": 90},
         scene=_scene_ranges(ps, leader[idx], slots_xyz, obs),
         legend={"x": 0.01, "y": 0.98},
         updatemenus=[
@@ -344,7 +361,11 @@ def replay_figure(
                 "pad": {"t": 10, "r": 10},
                 "showactive": False,
                 "buttons": [
-                    {"label": "\u25b6 play", "method": "animate", "args": [None, {**anim, "fromcurrent": True}]},
+                    {
+                        "label": "\u25b6 play",
+                        "method": "animate",
+                        "args": [None, {**anim, "fromcurrent": True}],
+                    },
                     {"label": "\u275a\u275a pause", "method": "animate", "args": [[None], anim]},
                 ],
             }

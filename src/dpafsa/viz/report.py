@@ -139,7 +139,8 @@ _ERROR_HOOK_JS = """
   }
   window.__reportNote = note;
   window.addEventListener("error", function(e){ note("error: " + (e.message || e)); });
-  window.addEventListener("unhandledrejection", function(e){ note("unhandled rejection: " + e.reason); });
+  window.addEventListener("unhandledrejection",
+                          function(e){ note("unhandled rejection: " + e.reason); });
   var ce = console.error;
   console.error = function(){ note("console.error: " + Array.prototype.join.call(arguments, " "));
                               return ce.apply(console, arguments); };
@@ -279,9 +280,13 @@ def render_html(data: ReportData) -> str:
     if n_replay:
         # plotly.js, inline, once for the whole page (offline; no CDN).
         plotly_js = f"<script>{get_plotlyjs()}</script>"
-    loader = f"<script>{_LOADER_JS}</script>" if n_replay else (
-        '<script>document.documentElement.dataset.plots="0";'
-        'document.documentElement.dataset.rendered="ok";</script>'
+    loader = (
+        f"<script>{_LOADER_JS}</script>"
+        if n_replay
+        else (
+            '<script>document.documentElement.dataset.plots="0";'
+            'document.documentElement.dataset.rendered="ok";</script>'
+        )
     )
     return "\n".join(
         [
@@ -363,6 +368,7 @@ def render_markdown(data: ReportData, base_dir: str | Path) -> str:
 def _atomic_write(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a report is meant to be shared
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)

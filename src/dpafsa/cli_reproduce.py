@@ -1,0 +1,105 @@
+"""``dpafsa reproduce`` (thin: parse options, call :mod:`dpafsa.experiments.reproduce`, print).
+
+Registered in :mod:`dpafsa.cli` with ``app.command("reproduce")(reproduce)``.
+Expected failures print one line ``error: ...`` and exit with status 2; an
+interrupted run (Ctrl-C) keeps its finished runs and trials, writes no
+report, and says how to resume (status 130).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+
+def _cli():
+    """:mod:`dpafsa.cli` (imported late: it registers this module's command)."""
+    import dpafsa.cli
+
+    return dpafsa.cli
+
+
+def reproduce(
+    trials: Annotated[
+        int | None,
+        typer.Option(
+            min=1, help="Monte Carlo trials per method (default 30, the paper's; 3 with --quick)"
+        ),
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="output folder (resumed if it holds an earlier reproduce)")
+    ] = Path("reproduce"),
+    seed: Annotated[int, typer.Option(min=0, help="root seed of every run and trial")] = 0,
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="local worker processes (default: all cores)")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler tcp://HOST:PORT instead of local workers")
+    ] = None,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="short runs and few trials (checks the pipeline only)")
+    ] = False,
+) -> None:
+    """Run the paper's experiments (Fig. 6, 7, 8, Table 5); write report.html and report.md."""
+    from dpafsa.experiments.executors import ExecutorError, TaskError
+    from dpafsa.experiments.montecarlo import ExperimentError
+    from dpafsa.experiments.reproduce import ReproduceError
+    from dpafsa.experiments.reproduce import reproduce as run_reproduce
+    from dpafsa.experiments.run_folder import RunFolderError
+    from dpafsa.scenario import ScenarioError
+
+    cli = _cli()
+
+    def log(msg: str) -> None:
+        cli.err.print(f"reproduce: {msg}", highlight=False, markup=False, soft_wrap=True)
+
+    try:
+        res = run_reproduce(
+            out,
+            trials=trials,
+            seed=seed,
+            workers=workers,
+            scheduler=scheduler,
+            progress=log,
+            quick=quick,
+        )
+    except KeyboardInterrupt:
+        cli.fail(
+            f"interrupted; finished runs and trials are kept in {out} (no report written); "
+            "run the command again to resume",
+            code=130,
+        )
+    except TaskError as exc:
+        cli.fail(f"{exc}; finished runs and trials are kept in {out}; fix the cause and run again")
+    except (
+        ReproduceError,
+        ExperimentError,
+        ExecutorError,
+        ScenarioError,
+        RunFolderError,
+        ValueError,
+    ) as exc:
+        cli.fail(" ".join(str(exc).split()) or type(exc).__name__)
+
+    t = Table(title="paper claims vs ours (DPAF-SA vs Hungarian-DP)")
+    for col in ("claim", "paper", "ours", "95% CI", "p", "verdict"):
+        t.add_column(col)
+    for c in res.claims:
+        t.add_row(
+            c.id,
+            f"{c.paper_pct:+.1f} %",
+            "-" if c.ours_pct is None else f"{c.ours_pct:+.1f} %",
+            "-" if c.ci_pct is None else f"[{c.ci_pct[0]:+.1f}, {c.ci_pct[1]:+.1f}] %",
+            "-" if c.p_value is None else f"{c.p_value:.2g}",
+            c.verdict,
+        )
+    cli.out.print(t)
+    cli.out.print(
+        f"report: {res.html_path} and {res.md_path} ({res.timings_s['total']:.1f} s; "
+        f"{res.trials_ran} trials run, {res.trials_reused} reused, "
+        f"{res.singles_reused} single runs reused)",
+        highlight=False,
+    )
