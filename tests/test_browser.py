@@ -55,6 +55,10 @@ def chromium() -> str:
     return exe
 
 
+def _args_text(params: dict) -> str:
+    return " ".join(str(a.get("value", a.get("description", ""))) for a in params["args"])
+
+
 class DevTools:
     """A minimal Chrome DevTools protocol client over ``--remote-debugging-pipe``."""
 
@@ -187,8 +191,9 @@ class DevTools:
             method, p = ev["method"], ev.get("params", {})
             if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "warning",
                                                                           "assert"):  # fmt: skip
-                text = " ".join(str(a.get("value", a.get("description", ""))) for a in p["args"])
-                out.append(f"console.{p['type']}: {text}")
+                out.append(f"console.{p['type']}: {_args_text(p)}")
+            elif method == "Runtime.consoleAPICalled" and _args_text(p).startswith("WARN"):
+                out.append(f"plotly warning: {_args_text(p)}")  # plotly.js warns via console.log
             elif method == "Runtime.exceptionThrown":
                 d = p["exceptionDetails"]
                 out.append(f"exception: {d.get('exception', {}).get('description', d['text'])}")
@@ -211,6 +216,7 @@ class DevTools:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self.proc.stderr.close()
         os.close(self.w)
         os.close(self.r)
 
@@ -229,6 +235,12 @@ def report_html(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("reproduce-browser")
     return reproduce(out, quick=True, trials=2, workers=1, progress=False).html_path
 
+
+#: The page's render state once its scripts are done ("ok" or "error"); falsy before.
+_RENDERED = (
+    "document.documentElement.dataset.rendered !== 'pending' && "
+    "document.documentElement.dataset.rendered"
+)
 
 # Steps the last replay (obstacle-rich DPAF-SA) to its middle frame and moves it
 # under the title, so the screenshot shows a rendered 3-D scene beside the summary.
@@ -256,10 +268,7 @@ def test_report_renders_in_chromium_without_errors(devtools, report_html, tmp_pa
     n_replays = report_html.read_text(encoding="utf-8").count('class="replay"')
     assert n_replays >= 2
     devtools.open_page(report_html.as_uri())
-    state = devtools.wait_for(
-        "document.documentElement.dataset.rendered !== 'pending' && "
-        "document.documentElement.dataset.rendered"
-    )
+    state = devtools.wait_for(_RENDERED)
     info = devtools.evaluate(
         """({rendered: document.documentElement.dataset.rendered,
              errors: document.documentElement.dataset.jsErrors,
@@ -299,7 +308,7 @@ def test_errors_on_the_page_are_detected(devtools, tmp_path):
     path = tmp_path / "broken.html"
     path.write_text(page, encoding="utf-8")
     devtools.open_page(path.as_uri())
-    assert devtools.wait_for("document.documentElement.dataset.rendered") == "ok"
+    assert devtools.wait_for(_RENDERED) == "ok"
     assert devtools.evaluate("document.documentElement.dataset.jsErrors") == "2"
     problems = devtools.problems()
     assert any("boom" in p for p in problems), problems

@@ -43,8 +43,18 @@ def make_boxes(kind, boxes):
     return ObstacleSet.from_lists(boxes=[(np.array(lo), np.array(hi)) for lo, hi in boxes])
 
 
-def context(p, offsets, *, v=None, obstacles=None, v_max=5.0, a_max=2.0, d_min=1.0,
-            leader_p=(0.0, 0.0, 0.0), leader_v=(0.0, 0.0, 0.0)):  # fmt: skip
+def context(
+    p,
+    offsets,
+    *,
+    v=None,
+    obstacles=None,
+    v_max=5.0,
+    a_max=2.0,
+    d_min=1.0,
+    leader_p=(0.0, 0.0, 0.0),
+    leader_v=(0.0, 0.0, 0.0),
+):
     p = np.asarray(p, dtype=float)
     offsets = np.asarray(offsets, dtype=float)
     return AllocationContext(
@@ -80,8 +90,9 @@ CROSS_P = [(-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), (-10.0, 8.0, 0.0)]
 CROSS_SLOTS = [(10.0, 0.0, 0.0), (-10.0, 0.0, 0.0), (10.0, 8.0, 0.0)]
 CROSS_BOX = [((-2.0, 6.0, -2.0), (2.0, 10.0, 2.0))]
 CROSS_COST = 100.0 * (1.0 - np.eye(3))  # pins the assignment to the identity
-CROSS_PARAMS = dict(horizon_steps=10, plan_dt_s=2.0, separation_m=4.0, obstacle_margin_m=1.0,
-                    time_limit_s=20.0)  # fmt: skip
+CROSS_PARAMS = dict(
+    horizon_steps=10, plan_dt_s=2.0, separation_m=4.0, obstacle_margin_m=1.0, time_limit_s=20.0
+)
 
 
 def cross_context(obstacles):
@@ -135,8 +146,11 @@ def test_plan_keeps_separation_and_avoids_boxes(kind):
     assert not inside_boxes(result.p, lo - 1.0, hi + 1.0).any()
     assert result.n_binaries > CROSS_COST.size  # some disjunctions were needed
     # the same programme without the collision terms flies straight and violates both
-    free = plan(CROSS_COST, context(CROSS_P, CROSS_SLOTS, v_max=2.0, a_max=1.0),
-                MilpParams(**{**CROSS_PARAMS, "separation_pairs": "none"}))  # fmt: skip
+    free = plan(
+        CROSS_COST,
+        context(CROSS_P, CROSS_SLOTS, v_max=2.0, a_max=1.0),
+        MilpParams(**{**CROSS_PARAMS, "separation_pairs": "none"}),
+    )
     assert free.status == Status.OK
     assert min_linf_separation(free.p)[:, 0].min() < 4.0  # pair (A, B)
     assert inside_boxes(free.p[:, 2], lo - 1.0, hi + 1.0).any()
@@ -180,10 +194,12 @@ def test_plan_obeys_dynamics_and_limits(collision_check):
     v = [v_max * np.ones(3) / np.sqrt(3), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0)]
     offsets = [(12.0, 4.0, 0.0), (12.0, -4.0, 0.0), (14.0, 0.0, 2.0), (-4.0, 0.0, 0.0)]
     obstacles = FakeBoxes([((6.0, -2.0, -3.0), (9.0, 2.0, 3.0))])
-    ctx = context(p, offsets, v=v, obstacles=obstacles, v_max=v_max, a_max=a_max,
-                  leader_v=(0.5, 0.0, 0.0))  # fmt: skip
-    params = MilpParams(horizon_steps=8, plan_dt_s=dt, collision_check=collision_check,
-                        time_limit_s=20.0)  # fmt: skip
+    ctx = context(
+        p, offsets, v=v, obstacles=obstacles, v_max=v_max, a_max=a_max, leader_v=(0.5, 0.0, 0.0)
+    )
+    params = MilpParams(
+        horizon_steps=8, plan_dt_s=dt, collision_check=collision_check, time_limit_s=20.0
+    )
     rng = np.random.default_rng(3)
     r = plan(rng.uniform(0, 10, (3, 4)), ctx, params)
     assert r.status == Status.OK, r.message
@@ -232,9 +248,14 @@ def test_unreachable_hard_terminal_is_infeasible():
 def test_segments_catch_tunnelling_through_a_thin_wall():
     # 10 m/s towards a 2 m wall (4 m inflated) with 1 m/s^2 braking: the samples can jump the
     # wall (points mode finds a plan) but no single face holds at both ends of the first step
-    ctx = context([(-3.0, 0.0, 0.0)], [(30.0, 0.0, 0.0)], v=[(10.0, 0.0, 0.0)],
-                  obstacles=FakeBoxes([((0.0, -50.0, -50.0), (2.0, 50.0, 50.0))]),
-                  v_max=10.0, a_max=1.0)  # fmt: skip
+    ctx = context(
+        [(-3.0, 0.0, 0.0)],
+        [(30.0, 0.0, 0.0)],
+        v=[(10.0, 0.0, 0.0)],
+        obstacles=FakeBoxes([((0.0, -50.0, -50.0), (2.0, 50.0, 50.0))]),
+        v_max=10.0,
+        a_max=1.0,
+    )
     points = plan(np.zeros((1, 1)), ctx, MilpParams(collision_check="points"))
     assert points.status == Status.OK
     segments = plan(np.zeros((1, 1)), ctx, MilpParams(collision_check="segments"))
@@ -242,33 +263,58 @@ def test_segments_catch_tunnelling_through_a_thin_wall():
     assert "obstacle box 0" in segments.message and segments.solver_status == -1
 
 
-def paper_like_problem():
-    """N = 8 square formation of the paper around obstacles (Table 4 positions, perturbed)."""
+# bounding boxes of PAPER_SHAPES, in ObstacleSet order (spheres, cylinders, boxes)
+PAPER_BOXES = [((7, 7, 27), (23, 23, 43)), ((-20, 5, 0), (-10, 15, 80)),
+               ((5, -20, 0), (15, -10, 60)), ((-20, -25, 20), (-10, -15, 50))]  # fmt: skip
+PAPER_SHAPES = dict(spheres=[((15, 15, 35), 8)], cylinders=[((-15, 10), 5, 0, 80)],
+                    boxes=PAPER_BOXES[2:])  # fmt: skip
+
+
+def paper_like_problem(kind="fake"):
+    """N = 8 square formation of the paper among 4 obstacles (Table 4 positions, de-duplicated)."""
     offsets = np.array([(0, 30, 0), (30, 30, 0), (30, 0, 0), (30, -30, 0),
                         (0, -30, 0), (-30, -30, 0), (-30, 0, 0), (-30, 30, 0)], float)  # fmt: skip
     p = np.array([(0, 30, 20), (-30, 30, 40), (-30, 0, 60), (-27, 26, 22),
                   (0, 30, 10), (30, -30, 50), (30, 0, 6), (30, 30, 70)], float)  # fmt: skip
-    boxes = [((7, 7, 27), (23, 23, 43)), ((-20, 5, 0), (-10, 15, 80)),
-             ((5, -20, 0), (15, -10, 60)), ((-20, -25, 20), (-10, -15, 50))]  # fmt: skip
-    ctx = context(p, offsets, v=np.tile([1.0, 1.0, 0.0], (8, 1)), obstacles=FakeBoxes(boxes),
-                  v_max=5.0, a_max=2.0, leader_p=(0.0, 0.0, 40.0), leader_v=(3.0, 3.0, 0.0))  # fmt: skip
+    if kind == "fake":
+        obstacles = FakeBoxes(PAPER_BOXES)
+    elif ObstacleSet is None:
+        pytest.skip("dpafsa.fields.ObstacleSet not available yet")
+    else:
+        obstacles = ObstacleSet.from_lists(**PAPER_SHAPES)
+    v = np.tile([1.0, 1.0, 0.0], (8, 1))
+    ctx = context(
+        p,
+        offsets,
+        v=v,
+        obstacles=obstacles,
+        v_max=5.0,
+        a_max=2.0,
+        leader_p=(0.0, 0.0, 40.0),
+        leader_v=(3.0, 3.0, 0.0),
+    )
     cost = np.linalg.norm(p[:, None] - (p.mean(axis=0) + offsets)[None], axis=-1)
     return cost, ctx
 
 
-def test_tiny_time_limit_reports_and_stays_valid():
+@pytest.mark.parametrize("time_limit_s", [1e-4, 2e-2])  # before / inside the first HiGHS call
+def test_tiny_time_limit_reports_and_stays_valid(time_limit_s):
     cost, ctx = paper_like_problem()
     rng = np.random.default_rng(0)
-    out = MilpAllocator(time_limit_s=1e-4).allocate(cost, None, rng=rng, context=ctx)
+    out = MilpAllocator(time_limit_s=time_limit_s).allocate(cost, None, rng=rng, context=ctx)
     assert out.status in (Status.TIME_LIMIT, Status.FALLBACK)
     assert "limit" in out.message
     assert_valid(out, cost)
-    r = plan(cost, ctx, MilpParams(time_limit_s=1e-4))
-    assert r.status == Status.TIME_LIMIT and r.message
+    r = plan(cost, ctx, MilpParams(time_limit_s=time_limit_s))
+    assert r.status == Status.TIME_LIMIT and "limit" in r.message
 
 
-def test_paper_sized_problem_is_collision_free():
-    cost, ctx = paper_like_problem()
+@pytest.mark.parametrize("kind", ["fake", "obstacle-set"])
+def test_paper_sized_problem_is_collision_free(kind):
+    cost, ctx = paper_like_problem(kind)
+    lo, hi = ctx.obstacles.bounding_boxes()
+    np.testing.assert_allclose(lo, [b[0] for b in PAPER_BOXES])
+    np.testing.assert_allclose(hi, [b[1] for b in PAPER_BOXES])
     out = MilpAllocator(time_limit_s=20.0).allocate(
         cost, None, rng=np.random.default_rng(0), context=ctx
     )
@@ -276,12 +322,15 @@ def test_paper_sized_problem_is_collision_free():
     assert_valid(out, cost)
     plan_p = out.info["plan_p"]
     assert plan_p.shape == (11, 8, 3) and out.info["plan_u"].shape == (10, 8, 3)
-    lo, hi = ctx.obstacles.bounding_boxes()
     assert not inside_boxes(plan_p[1:], lo - 1.0, hi + 1.0).any()
     assert np.all(min_linf_separation(plan_p[1:]) >= 1.0 - 1e-6)
+    if kind == "obstacle-set":  # outside the inflated boxes => >= d_min from the true shapes
+        d = ctx.obstacles.distance(plan_p[1:].reshape(-1, 3))
+        assert d.min() >= 1.0 - 1e-6
     for key in ("mip_gap", "solve_time_s", "solver_status", "n_binaries", "n_constraints"):
         assert key in out.info
     assert out.info["skipped"] == ()
+    assert out.info["n_binaries"] <= out.info["n_candidate_binaries"]
 
 
 def test_deterministic():
@@ -296,8 +345,11 @@ def test_deterministic():
 
 
 def test_vehicle_inside_an_inflated_box_is_reported_not_fatal():
-    ctx = context([(0.0, 0.0, 0.0), (10.0, 0.0, 0.0)], [(0.0, 0.0, 0.0), (10.0, 0.0, 0.0)],
-                  obstacles=FakeBoxes([((0.5, -1.0, -1.0), (2.0, 1.0, 1.0))]))  # fmt: skip
+    ctx = context(
+        [(0.0, 0.0, 0.0), (10.0, 0.0, 0.0)],
+        [(0.0, 0.0, 0.0), (10.0, 0.0, 0.0)],
+        obstacles=FakeBoxes([((0.5, -1.0, -1.0), (2.0, 1.0, 1.0))]),
+    )
     r = plan(np.zeros((2, 2)), ctx)
     assert r.status == Status.OK
     assert r.skipped == (("obstacle", 0, 0),)
@@ -313,8 +365,13 @@ def test_missing_context_and_bad_inputs_raise():
         alloc.allocate(np.zeros((2, 3)), None, rng=rng, context=ctx)
     with pytest.raises(ValueError, match="cost"):
         alloc.allocate(np.zeros((3, 2)), None, rng=rng, context=ctx)
-    for bad in ({"horizon_steps": 0}, {"time_limit_s": -1.0}, {"terminal": "firm"},
-                {"separation_pairs": "some"}, {"vertical_share": 1.0}):  # fmt: skip
+    for bad in (
+        {"horizon_steps": 0},
+        {"time_limit_s": -1.0},
+        {"terminal": "firm"},
+        {"separation_pairs": "some"},
+        {"vertical_share": 1.0},
+    ):
         with pytest.raises(ValueError, match=next(iter(bad))):
             MilpParams(**bad)
 

@@ -125,8 +125,8 @@ class MilpParams:
 
     horizon_steps : H, number of planning steps (>= 1).
     plan_dt_s : planning step [s] (> 0); independent of the control step.
-    time_limit_s : wall-clock budget of one plan [s] (> 0), shared by all
-        lazy rounds.
+    time_limit_s : wall-clock budget of the solve loop [s] (> 0), shared by
+        all lazy rounds.
     mip_rel_gap : HiGHS relative optimality gap at which to stop (>= 0),
         relative to ``objective + mip_gap_offset``.
     mip_gap_offset : constant added to the objective (a variable fixed at 1)
@@ -228,7 +228,8 @@ class MilpPlan:
         offset (nan without a solution).
     mip_gap : HiGHS relative gap of the returned solution, relative to
         ``objective + mip_gap_offset`` (nan without a solution).
-    solve_time_s : wall-clock time of all HiGHS calls [s].
+    solve_time_s : wall-clock time of the solve loop (model assembly and all
+        HiGHS calls) [s].
     solver_status : :func:`scipy.optimize.milp` status of the last call
         (-1: not called).
     solver_message : HiGHS message of the last call.

@@ -5,8 +5,9 @@ reference implementations (``ObstacleSet._distance_and_gradient_numpy``,
 ``forces._repulsive_force_numpy``), whose per-call overhead dominates at
 swarm sizes of a few vehicles.  Each kernel repeats the reference's
 floating-point operations in the same order (no fast-math, no fused
-multiply-add), so signed distances and tie-breaks agree bit for bit and
-forces agree to rounding of the summation order.
+multiply-add), so signed distances and tie-breaks agree bit for bit (norms
+follow NumPy's ``einsum`` association, see ``_sum_sq``; where that differs by
+platform, by one rounding) and forces agree to rounding of the summation order.
 
 Data layouts shared with the callers:
 

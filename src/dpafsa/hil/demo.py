@@ -315,6 +315,11 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     shutil.rmtree(tmp, ignore_errors=True)
     ok = flight.get("status") == "ok"
     lines = [f"hil demo: {flight.get('status')}: {flight.get('message')}"]
+    if flight.get("mission_start_boot_s") is not None:
+        lines.append(
+            f"  mission t = 0 at vehicle time {flight['mission_start_boot_s']:.2f} s since boot "
+            "(the clock of --drop-link / --fail-vehicle)"
+        )
     tm = doc["timing"]
     if tm.get("cycle_ms_median") is not None:
         lines.append(

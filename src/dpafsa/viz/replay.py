@@ -193,9 +193,9 @@ def _eye(leader: np.ndarray) -> dict:
     d = leader[-1, :2] - leader[0, :2]
     norm = float(np.hypot(*d))
     if not np.isfinite(norm) or norm < 1e-9:
-        return {"x": 1.45, "y": -1.55, "z": 0.85}
+        return {"x": 1.1, "y": -1.15, "z": 0.7}
     right = np.array([d[1], -d[0]]) / norm
-    return {"x": float(2.1 * right[0]), "y": float(2.1 * right[1]), "z": 0.85}
+    return {"x": float(1.6 * right[0]), "y": float(1.6 * right[1]), "z": 0.7}
 
 
 def _scene_ranges(p: np.ndarray, leader: np.ndarray, slots_xyz: np.ndarray, obs: list) -> dict:
@@ -305,6 +305,8 @@ def replay_figure(
         mode="lines",
         name="full paths",
         opacity=0.3,
+        # plotly.js cannot draw a legend symbol for a colour-scaled line (warns, draws black).
+        showlegend=False,
         hoverinfo="skip",
         connectgaps=False,
         x=_f32(full_xyz[:, 0]),
@@ -347,7 +349,7 @@ def replay_figure(
         title={"text": title},
         height=height_px,
         # The bottom margin holds the play buttons and the time slider.
-        margin={"l": 0, "r": 0, "t": 40, "b": 90},
+        margin={"l": 0, "r": 0, "t": 40, "b": 110},
         scene=_scene_ranges(ps, leader[idx], slots_xyz, obs),
         legend={"x": 0.01, "y": 0.98},
         updatemenus=[
