@@ -63,6 +63,8 @@ def main() -> int:
         print(f"\nmachine: {platform.machine()}, {cpus} CPUs, Python {platform.python_version()}")
         for name, secs in steps.items():
             print(f"  {name:<34} {secs:8.1f} s")
+        rest = wall - steps.get("total before report", wall)
+        print(f"  {'report, start-up and exit':<34} {rest:8.1f} s")
         verdict = "meets" if wall < TARGET_S else "MISSES"
         print(
             f"dpafsa reproduce --trials {args.trials}: {wall:.1f} s wall "

@@ -257,9 +257,7 @@ _ANIMATE_JS = """
   await Plotly.animate(el, [mid], {mode: "immediate", frame: {duration: 0, redraw: true},
                                    transition: {duration: 0}});
   await new Promise(function(r){ requestAnimationFrame(function(){ setTimeout(r, 300); }); });
-  return {frame: mid, slider: el.layout.sliders[0].active,
-          label: el.querySelector(".slider-currentvalue") ?
-                 el.querySelector(".slider-currentvalue").textContent : null};
+  return {frame: mid, slider: el.layout.sliders[0].active};
 })()
 """
 

@@ -388,3 +388,42 @@ def test_reproduce_refuses_a_foreign_folder_and_bad_options(tmp_path):
     with pytest.raises(rp.ReproduceError, match="--trials"):
         rp.reproduce(tmp_path / "x", trials=0, progress=False)
     assert not (tmp_path / "x").exists()
+
+
+def test_identical_outcomes_are_stated():
+    zero = {"n": 5, "mean_diff": 0.0, "std_diff": 0.0, "method_a": "dpaf-sa",
+            "method_b": "hungarian-dp"}  # fmt: skip
+    differ = {**zero, "mean_diff": 0.1, "std_diff": 0.2}
+    summary = {
+        "paired": [{**zero, "metric": "f_rmse_m"}, {**differ, "metric": "d_min_m"}],
+        "per_method": {m: {"stats": {"switches": {"mean": 0.0}}} for m in rp.MC_METHODS},
+    }
+    ctx = rp._Context(
+        out=Path("."), paper=PAPER, trials=5, seed=0, quick=False, singles={},
+        mc_summary=summary, mc_folder=Path("mc"), claims=[], overrides={}, timings={},
+        executor_desc="",
+    )  # fmt: skip
+    (line,) = rp.identical_outcomes(ctx)
+    assert "identical F_RMSE (m) in every paired trial" in line and "D_Min" not in line
+    summary["paired"] = [{**differ, "metric": "f_rmse_m"}]
+    assert rp.identical_outcomes(ctx) == []
+
+
+def test_cli_reproduce(quick_out, tmp_path):
+    from typer.testing import CliRunner
+
+    from dpafsa.cli import app
+
+    runner = CliRunner()
+    (tmp_path / "f").write_text("x")
+    res = runner.invoke(app, ["reproduce", "--out", str(tmp_path / "f"), "--quick"])
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines() == [
+        f"error: --out: {tmp_path / 'f'} is a file, not a folder"
+    ]
+    out, _ = quick_out
+    res = runner.invoke(app, ["reproduce", "--out", str(out), "--quick", "--trials", "2",
+                              "--workers", "1"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "does not reproduce" in res.output or "reproduces" in res.output
+    assert "report:" in res.output and (out / "report.html").is_file()

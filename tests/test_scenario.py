@@ -96,8 +96,10 @@ def test_paper_obstacles_shares_the_paper_open_choices():
     b = load_scenario("paper-obstacles").model_dump()
     for key in ("run", "leader", "formation", "topology", "allocation", "field", "control"):
         assert a[key] == b[key], key
-    for key in ("escape", "safety", "metrics", "randomisation", "faults"):
+    for key in ("escape", "safety", "metrics", "faults"):
         assert a[key] == b[key], key
+    # only paper-obstacles jitters its obstacles per Monte Carlo trial
+    assert a["randomisation"] == {**b["randomisation"], "obstacle_jitter_sigma_m": 0.0}
     assert {k: v for k, v in a["vehicles"].items() if k != "initial_positions_m"} == {
         k: v for k, v in b["vehicles"].items() if k != "initial_positions_m"
     }
@@ -596,7 +598,8 @@ def test_obstacle_jitter():
     moved = a.obstacles.spheres_c - nominal.obstacles.spheres_c
     assert np.any(moved[:, :2] != 0) and np.all(moved[:, 2] == 0)  # horizontal only
     np.testing.assert_array_equal(a.obstacles.spheres_r, nominal.obstacles.spheres_r)
-    still = build_problem(load_scenario("paper-obstacles"), rng=np.random.default_rng(3))
+    fixed = load_scenario("paper-obstacles", overrides=["randomisation.obstacle_jitter_sigma_m=0"])
+    still = build_problem(fixed, rng=np.random.default_rng(3))
     np.testing.assert_array_equal(still.obstacles.spheres_c, nominal.obstacles.spheres_c)
 
 

@@ -55,6 +55,10 @@ Keeping it small and fast (all reductions are exact)
   until the plan violates none.  The last programme is a relaxation of the
   full one whose optimum satisfies the full one, so the result and its gap
   are those of the full programme; most pairs never need binaries.
+* ``mip_rel_gap`` is relative to ``objective + mip_gap_offset`` (default N):
+  a converged formation has an objective near 0, and a purely relative gap
+  would make HiGHS prove micro-optimal detours (the full programme of the
+  3-vehicle crossing in the tests: 10 s without the offset, 1.4 s with it).
 
 Conservatism (deliberate, documented)
 -------------------------------------

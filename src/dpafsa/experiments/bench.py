@@ -7,37 +7,25 @@ import time
 
 import numpy as np
 
-from dpafsa.allocation import cost_matrix, make_allocator
-from dpafsa.formation import PAPER_SQUARE
+from dpafsa.experiments.bench_allocation import bench_allocation
 
 
 def bench_sa_reallocation(n_calls: int = 2000, *, seed: int = 0) -> dict:
     """Time one warm-started SA reallocation at N = 8 with the paper's schedule.
 
-    Each call gets a fresh random swarm near the slots (as between control
-    cycles) and the previous call's assignment as its warm start.
+    Each call sees a fresh swarm scattered around the slots (as between control
+    cycles) and the previous call's assignment as its warm start
+    (:func:`dpafsa.experiments.bench_allocation.bench_allocation`).
     """
-    rng = np.random.default_rng(seed)
-    sa = make_allocator("sa")
-    prev = None
-    times = np.empty(n_calls)
-    for k in range(n_calls + 20):
-        p = PAPER_SQUARE + rng.normal(0.0, 15.0, size=(8, 3))
-        cost, _ = cost_matrix(p, PAPER_SQUARE)
-        t0 = time.perf_counter()
-        res = sa.allocate(cost, prev, rng=rng)
-        dt = time.perf_counter() - t0
-        prev = res.slot_of
-        if k >= 20:  # the first calls include JIT compilation / cache load
-            times[k - 20] = dt
-    ms = times * 1e3
+    row = bench_allocation(sizes=(8,), repeats=n_calls, allocators=("sa",), seed=seed)[0]
     return {
         "name": "sa_reallocation_n8",
-        "median": float(np.median(ms)),
-        "p99": float(np.percentile(ms, 99)),
+        "median": row["median_ms"],
+        "p99": row["p99_ms"],
         "unit": "ms",
         "target": "< 0.5 ms",
-        "calls": n_calls,
+        "calls": row["calls"],
+        "optimal_fraction": row["optimal"],
     }
 
 

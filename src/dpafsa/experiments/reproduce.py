@@ -832,9 +832,13 @@ def _defaults_section(ctx: _Context):
         ds = [per[n].get(k) for n in names]
         present = [(n, d) for n, d in zip(names, ds, strict=True) if d is not None]
         same = len(present) == len(names) and all(
-            d.value == present[0][1].value and d.note == present[0][1].note for _, d in present
+            d.value == present[0][1].value and d.overridden == present[0][1].overridden
+            for _, d in present
         )
-        groups = [(", ".join(names), present[0][1])] if same else present
+        # One row when every scenario uses the same value; keep the fullest comment
+        # (the other files often just say "(as paper-open)").
+        fullest = max((d for _, d in present), key=lambda d: len(d.note))
+        groups = [(", ".join(names), fullest)] if same else present
         for scen, d in groups:
             val = dumps_compact(d.value)
             if d.overridden:
@@ -890,6 +894,43 @@ def _defaults_section(ctx: _Context):
     )
 
 
+def identical_outcomes(ctx: _Context) -> list[str]:
+    """Plain statements where DPAF-SA and Hungarian-DP gave exactly the same numbers."""
+    out = []
+    same = [
+        p
+        for p in ctx.mc_summary["paired"]
+        if p["metric"] in TABLE5_METRICS
+        and p["method_a"] == MC_METHODS[0]
+        and p["method_b"] == MC_METHODS[1]
+        and p.get("n")
+        and p.get("mean_diff") == 0.0
+        and p.get("std_diff") in (0.0, None)
+    ]
+    if same:
+        sw = {
+            m: ctx.mc_summary["per_method"][m]["stats"].get("switches", {}).get("mean")
+            for m in MC_METHODS
+        }
+        out.append(
+            "In the Monte Carlo runs DPAF-SA and Hungarian-DP gave identical "
+            + ", ".join(TABLE5_METRICS[p["metric"]] for p in same)
+            + " in every paired trial (mean assignment switches per run: "
+            + ", ".join(f"{m} {_num(v, digits=1)}" for m, v in sw.items())
+            + "): in this scenario the choice of allocator made no measurable difference."
+        )
+    keys = ("t_conv_s", "f_rmse_m", "d_min_m")
+    for scen in (OPEN_SCENARIO, OBSTACLE_SCENARIO):
+        a, b = ctx.singles.get((scen, MC_METHODS[0])), ctx.singles.get((scen, MC_METHODS[1]))
+        if a and b and all(a.metrics.get(k) == b.metrics.get(k) for k in keys):
+            out.append(
+                f"In the single {scen} run DPAF-SA and Hungarian-DP gave identical T_Conv, "
+                f"F_RMSE and D_Min (switches: {a.metrics.get('switches')} and "
+                f"{b.metrics.get('switches')})."
+            )
+    return out
+
+
 def _summary_lines(ctx: _Context) -> tuple[str, ...]:
     out = []
     for c in ctx.claims:
@@ -904,6 +945,7 @@ def _summary_lines(ctx: _Context) -> tuple[str, ...]:
     ok = [c for c in ctx.claims if c.headline and c.verdict == "reproduces"]
     n_head = sum(1 for c in ctx.claims if c.headline)
     out.append(f"{len(ok)} of {n_head} headline claims reproduce by the rule stated below.")
+    out += identical_outcomes(ctx)
     if ctx.quick:
         out.append(
             "**QUICK MODE**: shortened runs and few trials; these numbers test the pipeline, "
@@ -958,6 +1000,7 @@ def build_report_data(ctx: _Context):
                 for m in MC_METHODS
             )
             + ".",
+            *identical_outcomes(ctx)[:1],
         ),
         tables=(_table5(ctx), _paired_table(ctx)),
         figures=(

@@ -349,7 +349,7 @@ def replay_figure(
         title={"text": title},
         height=height_px,
         # The bottom margin holds the play buttons and the time slider.
-        margin={"l": 0, "r": 0, "t": 40, "b": 110},
+        margin={"l": 0, "r": 0, "t": 40, "b": 120},
         scene=_scene_ranges(ps, leader[idx], slots_xyz, obs),
         legend={"x": 0.01, "y": 0.98},
         updatemenus=[

@@ -118,7 +118,7 @@ tr.ok td.verdict{background:#dff3e3;font-weight:600}tr.bad td.verdict{background
    font-weight:600}tr.warn td.verdict{background:#fff3cd;font-weight:600}
 .grid{display:grid;gap:.8rem}figure{margin:0;background:#fff;border:1px solid #e3e7ee;padding:.4rem}
 figure img{width:100%;height:auto}figcaption{font-size:.8rem;color:#56607a}
-.replay{width:100%;min-height:560px;background:#fff;border:1px solid #e3e7ee;margin:.5rem 0 1.2rem}
+.replay{width:100%;min-height:560px;background:#fff;border:1px solid #e3e7ee;margin:.5rem 0 2rem}
 details{margin:.5rem 0;background:#fff;border:1px solid #e3e7ee;padding:.3rem .6rem}
 summary{cursor:pointer;font-weight:600}pre{overflow:auto;font-size:.8rem;background:#f4f6f9;
    padding:.6rem}code{background:#eef1f6;padding:0 .2rem;border-radius:3px}

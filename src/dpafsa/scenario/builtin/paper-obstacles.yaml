@@ -134,7 +134,7 @@ metrics:
 
 randomisation:                   # Monte Carlo trials only; not in the paper
   initial_position_sigma_m: 2.0  # our default (as paper-open)
-  obstacle_jitter_sigma_m: 0.0   # our default: fixed obstacles, so trials differ only in the starts; try 2.0 for a harder set
+  obstacle_jitter_sigma_m: 3.0   # our default: horizontal obstacle-position noise per trial (an uncertain map); with fixed obstacles the 2 m start noise decays long before the obstacles and all 30 trials give the same metrics to 1e-15
   max_redraws: 100
 
 faults:
