@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.dpafsa-installed
 
-.PHONY: install run test lint bench reproduce clean
+.PHONY: install run test lint bench reproduce clean browser
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,7 +18,14 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/dpafsa run paper-obstacles --method dpaf-sa --seed 0 --out runs/paper-obstacles-dpaf-sa
 
-test: $(STAMP)
+# Headless Chromium for the report's browser test (Debian package; needs root).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else echo "note: chromium not installed; the browser test will be skipped (apt-get install chromium)"; fi; }
+
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
@@ -26,6 +33,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/dpafsa bench
+
+reproduce: $(STAMP)
+	$(BIN)/dpafsa reproduce --trials 30 --out reproduce
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -109,11 +109,12 @@ def test_refuses_a_foreign_folder(tmp_path):
 def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "dpafsa.cli", "run", "paper-obstacles", "--out", str(out)],
+        [sys.executable, "-m", "dpafsa.cli", "run", "paper-obstacles", "--out", str(out)]
+        + ["--set", "sim.t_end_s=3000"],  # ~40 s of simulation: surely killed mid-run
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    time.sleep(4.0)  # mid-simulation (imports + JIT done, the 120 s run not finished)
+    time.sleep(4.0)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not out.exists() or not (out / "metrics.json").exists()
@@ -131,3 +132,27 @@ def test_scenarios_list_and_show():
 def test_console_script_is_installed():
     exe = Path(sys.executable).with_name("dpafsa")
     assert exe.exists() and os.access(exe, os.X_OK)
+
+
+def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
+    """A run folder appears whole or not at all (staged, then renamed)."""
+    import dpafsa.viz.figures as figures
+    from dpafsa.experiments.run_folder import write_run_folder
+    from dpafsa.experiments.runner import resolved_yaml, run_config
+    from dpafsa.scenario import load_scenario
+
+    cfg = load_scenario("paper-open", overrides=["sim.t_end_s=1"])
+    outcome = run_config(cfg)
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(figures, "save_run_figures", boom)
+    with pytest.raises(RuntimeError):
+        write_run_folder(
+            tmp_path / "run",
+            scenario_yaml=resolved_yaml(cfg),
+            trajectory=outcome.result.trajectory,
+            metrics=outcome.metrics_document(),
+        )
+    assert list(tmp_path.iterdir()) == []

@@ -100,3 +100,66 @@ def test_demo_end_to_end_run_folder(tmp_path) -> None:
     with np.load(out / "trajectory.npz") as z:
         assert z["p"].shape[1:] == (4, 3) and np.all(np.isfinite(z["p"]))
         assert z["t"][-1] >= 3.9
+
+
+@pytest.mark.network
+def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
+    """`hil sim --profile ardupilot` and `hil fly --connect ardupilot://...` as two processes."""
+    import signal
+
+    from test_hil_helpers import free_base
+
+    scen = mini_scenario(tmp_path, t_end=2.0)
+    base = free_base("ardupilot", 4)
+    py = [sys.executable, "-m", "dpafsa.hil.cli"]
+    sim = subprocess.Popen(
+        [
+            *py,
+            "sim",
+            str(scen),
+            "--profile",
+            "ardupilot",
+            "--speed",
+            "5",
+            "--base-port",
+            str(base),
+            "--stats-out",
+            str(tmp_path / "sim.json"),
+            "--quiet",
+        ],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        fly = subprocess.run(
+            [
+                *py,
+                "fly",
+                str(scen),
+                "--connect",
+                f"ardupilot://127.0.0.1:{base}",
+                "--out",
+                str(tmp_path / "run"),
+                "--no-figures",
+                "--end",
+                "land",
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            stdin=subprocess.DEVNULL,
+        )
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim_out, _ = sim.communicate(timeout=20)
+    assert fly.returncode == 0, fly.stdout + fly.stderr
+    assert "hil fly: ok" in fly.stdout and "cycle time median" in fly.stdout
+    assert sim.returncode == 0, sim_out
+    doc = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert doc["mode"] == "hil" and doc["hil"]["autopilot"] == "ardupilot"
+    stats = json.loads((tmp_path / "sim.json").read_text())
+    assert stats["profile"] == "ardupilot"
+    assert all(v["commands"].get("22:accepted") == 1 for v in stats["vehicles"])  # NAV_TAKEOFF

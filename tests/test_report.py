@@ -368,7 +368,7 @@ def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monke
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(mc, "run_compare", boom)
+    monkeypatch.setattr(mc, "run_experiments", boom)
     with pytest.raises(KeyboardInterrupt):
         rp.reproduce(out, quick=True, workers=1, progress=False, trials=2)
     assert not (out / "report.html").exists() and not (out / "report.md").exists()
@@ -379,6 +379,11 @@ def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monke
     assert res.trials_ran == 0 and res.trials_reused == 2 * len(rp.MC_METHODS)
     assert res.html_path.is_file()
     assert any(line.startswith("reused ") for line in lines)
+    # Another experiment in the same folder fails before anything runs or is deleted.
+    before = res.html_path.stat().st_mtime_ns
+    with pytest.raises(mc.ExperimentError, match="or delete .*montecarlo to redo"):
+        rp.reproduce(out, quick=True, workers=1, progress=False, trials=2, seed=1)
+    assert res.html_path.stat().st_mtime_ns == before
 
 
 def test_reproduce_refuses_a_foreign_folder_and_bad_options(tmp_path):
@@ -427,3 +432,13 @@ def test_cli_reproduce(quick_out, tmp_path):
     assert res.exit_code == 0, res.output
     assert "does not reproduce" in res.output or "reproduces" in res.output
     assert "report:" in res.output and (out / "report.html").is_file()
+
+
+def test_single_runs_are_reused_only_with_the_same_scenario_and_code(quick_out, monkeypatch):
+    out, _ = quick_out
+    folder = out / "runs" / f"{rp.OPEN_SCENARIO}-static"
+    text = (folder / "scenario.yaml").read_text()
+    assert rp._reusable(folder, text) is not None
+    assert rp._reusable(folder, text + "# edited\n") is None
+    monkeypatch.setattr(rp, "code_fingerprint", lambda: {"sha256": "other code"})
+    assert rp._reusable(folder, text) is None

@@ -184,7 +184,16 @@ def deterministic_view(record: dict) -> dict:
 
 
 #: Parts of the package that never change a number (edits there keep results resumable).
-_PRESENTATION = ("viz/", "hil/", "cli.py", "cli_experiments.py")
+_PRESENTATION = (
+    "viz/",
+    "hil/",
+    "cli.py",
+    "cli_experiments.py",
+    "cli_reproduce.py",
+    "experiments/reproduce.py",
+    "experiments/bench.py",
+    "experiments/bench_allocation.py",
+)
 
 
 def code_fingerprint() -> dict[str, str]:

@@ -481,6 +481,13 @@ def _resolved(name: str, method: str, seed: int, overrides: Sequence[str]):
     return cfg, dump_scenario(cfg)
 
 
+def code_fingerprint() -> dict[str, str]:
+    """The Monte Carlo engine's fingerprint of the numerical code (reuse only on a match)."""
+    from dpafsa.experiments.montecarlo import code_fingerprint as fingerprint
+
+    return fingerprint()
+
+
 def _reusable(folder: Path, yaml_text: str) -> dict | None:
     try:
         if (folder / "scenario.yaml").read_text(encoding="utf-8") != yaml_text:
@@ -490,6 +497,8 @@ def _reusable(folder: Path, yaml_text: str) -> dict | None:
         return None
     if doc.get("version") != __version__ or not (folder / "trajectory.npz").is_file():
         return None
+    if (doc.get("code") or {}).get("sha256") != code_fingerprint()["sha256"]:
+        return None  # other numerical code or library versions: run again
     if not (folder / "figures" / "trajectories_3d.png").is_file():
         return None
     return doc
@@ -542,6 +551,7 @@ def run_singles(
             trajectory=res["trajectory"],
             metrics=res["metrics"],
             obstacles=res["obstacles"],
+            extra={"code": code_fingerprint()},
             figures=True,
             overwrite=True,
             title=f"{name} - {PAPER_NAMES.get(method, method)}",
@@ -575,7 +585,11 @@ def _num(v: float | None, unit: str = "", digits: int = 3) -> str:
 
 
 def _pct(v: float | None) -> str:
-    return "-" if v is None else f"{v:+.1f} %"
+    if v is None:
+        return "-"
+    if 0 < abs(v) < 0.05:  # do not print a real, tiny difference as "+0.0 %"
+        return f"{v:+.1g} %"
+    return f"{v:+.1f} %"
 
 
 def _p(v: float | None) -> str:
@@ -1181,7 +1195,12 @@ def reproduce(
     ReproduceError, ExperimentError, ScenarioError, ExecutorError : bad options or folder.
     """
     from dpafsa.experiments.executors import make_executor
-    from dpafsa.experiments.montecarlo import run_compare
+    from dpafsa.experiments.montecarlo import (
+        CompareResult,
+        ExperimentError,
+        prepare_compare,
+        run_experiments,
+    )
     from dpafsa.metrics import formation_error
     from dpafsa.viz.figures import plot_error_overlay
     from dpafsa.viz.report import write_report
@@ -1209,15 +1228,31 @@ def reproduce(
         )
     log = _logger(progress)
     overrides = {k: tuple(v) for k, v in QUICK_OVERRIDES.items()} if quick else {}
-    out.mkdir(parents=True, exist_ok=True)
-    # A report left from an earlier invocation must not look like this one's.
-    for name in ("report.html", "report.md", "reproduce.json"):
-        (out / name).unlink(missing_ok=True)
-
     paper = load_paper_results()
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    # Open (or check, for a resume) the Monte Carlo folder first: a folder of another
+    # experiment fails here, before any run.
+    try:
+        exp = prepare_compare(
+            OBSTACLE_SCENARIO,
+            out=out / "montecarlo",
+            methods=list(MC_METHODS),
+            trials=trials,
+            seed=seed,
+            overrides=list(overrides.get(OBSTACLE_SCENARIO, ())),
+        )
+    except ExperimentError as exc:
+        raise ExperimentError(
+            f"{exc}; or delete {out / 'montecarlo'} to redo the Monte Carlo with the current "
+            "scenario and code"
+        ) from None
     executor = make_executor(workers, scheduler)
+    # The options are valid: from here on a report of an earlier invocation must
+    # not look like this one's, so it goes before anything runs.
+    for name in ("report.html", "report.md", "reproduce.json"):
+        (out / name).unlink(missing_ok=True)
     try:
         t0 = time.perf_counter()
         specs = [(OPEN_SCENARIO, m) for m in OPEN_METHODS] + [
@@ -1231,16 +1266,9 @@ def reproduce(
 
         t0 = time.perf_counter()
         log(f"monte carlo: {OBSTACLE_SCENARIO}, {', '.join(MC_METHODS)}, {trials} trials")
-        mc = run_compare(
-            OBSTACLE_SCENARIO,
-            out=out / "montecarlo",
-            methods=list(MC_METHODS),
-            trials=trials,
-            seed=seed,
-            overrides=list(overrides.get(OBSTACLE_SCENARIO, ())),
-            executor=executor,
-            progress=_mc_progress(log),
-        )
+        reused = exp.n_done
+        ran = run_experiments([exp], executor, progress=_mc_progress(log))
+        mc = CompareResult(exp.out, exp.finalize(figures=True), ran, reused)
         timings["Monte Carlo (Fig. 8, Table 5)"] = time.perf_counter() - t0
         executor_desc = executor.description
     finally:

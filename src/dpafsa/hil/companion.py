@@ -126,7 +126,7 @@ class CompanionConfig:
     origin: str = "auto"
     vel_tau_s: float = 0.0
     setpoint: str = "integrated"
-    ref_tau_s: float = 1.0
+    ref_tau_s: float = 5.0
     ref_max_dev_mps: float = 2.0
     lpn_rate_hz: float | None = None
     t_end_s: float | None = None
@@ -898,8 +898,11 @@ class Companion:
             if self.autopilot == AUTOPILOT_PX4:
                 # PX4 accepts OFFBOARD only after > 1 s of setpoints at > 2 Hz: wait for
                 # 1.5 s of an unbroken stream (a busy host can break it at --speed)
+                waiting = tuple(todo)
                 self._wait_vehicle_time(
-                    lambda: all(self._clock_s - ln.stream_since >= 1.5 for ln in todo),
+                    lambda waiting=waiting: all(
+                        self._clock_s - ln.stream_since >= 1.5 for ln in waiting
+                    ),
                     30.0,
                     "the pre-offboard setpoint stream",
                 )
@@ -996,6 +999,9 @@ class Companion:
         measurement is older than the step (telemetry period, latency, the
         autopilot's lag all eat into ``u * dt``); the second keeps the average
         acceleration equal to u whatever the lag, like the double integrator of Eq. 1.
+        The pull is slow on purpose: an autopilot whose velocity loop lags by delta
+        (drag against a P loop) biases the swarm by about ``delta / (ref_tau_s * k_u1)``
+        per vehicle, which the chain topology (Eq. 9) accumulates.
         """
         if self.cfg.setpoint == "measured":
             return v + u * self._lead(held_s)
