@@ -19,7 +19,10 @@ def main() -> None:
     args = ap.parse_args()
     results = run_benchmarks(repeats=args.repeats)
     for r in results:
-        print(f"{r['name']:40s} median {r['median']:.4g} {r['unit']}  (p99/max {r['p99']:.4g}; target {r['target']})")
+        print(
+            f"{r['name']:40s} median {r['median']:.4g} {r['unit']}  "
+            f"(p99/max {r['p99']:.4g}; target {r['target']})"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

@@ -26,7 +26,9 @@ def dpafsa(*args, cwd=None, timeout=300):
 
 def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path):
     out = tmp_path / "run1"
-    r = dpafsa("run", "paper-obstacles", "--method", "dpaf-sa", "--seed", "3", "--out", str(out), *SHORT)
+    r = dpafsa(
+        "run", "paper-obstacles", "--method", "dpaf-sa", "--seed", "3", "--out", str(out), *SHORT
+    )
     assert r.returncode == 0, r.stderr
     assert "F_RMSE" in r.stdout and "D_Min" in r.stdout
     for name in ("scenario.yaml", "metrics.json", "trajectory.npz"):
@@ -57,9 +59,15 @@ def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path):
 
 
 def test_trial_rerun_alone_matches(tmp_path):
-    a = dpafsa("run", "paper-open", "--trial", "2", "--out", str(tmp_path / "a"), "--no-figures", *SHORT)
-    b = dpafsa("run", "paper-open", "--trial", "2", "--out", str(tmp_path / "b"), "--no-figures", *SHORT)
-    c = dpafsa("run", "paper-open", "--trial", "3", "--out", str(tmp_path / "c"), "--no-figures", *SHORT)
+    a = dpafsa(
+        "run", "paper-open", "--trial", "2", "--out", str(tmp_path / "a"), "--no-figures", *SHORT
+    )
+    b = dpafsa(
+        "run", "paper-open", "--trial", "2", "--out", str(tmp_path / "b"), "--no-figures", *SHORT
+    )
+    c = dpafsa(
+        "run", "paper-open", "--trial", "3", "--out", str(tmp_path / "c"), "--no-figures", *SHORT
+    )
     assert a.returncode == b.returncode == c.returncode == 0
     pa, pb, pc = (np.load(tmp_path / k / "trajectory.npz")["p"] for k in "abc")
     np.testing.assert_array_equal(pa, pb)
@@ -90,7 +98,8 @@ def test_bad_input_is_one_line_exit_2(args, needle):
 def test_bad_scenario_file(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(
-        "name: x\nformation: {shape: line}\nvehicles:\n  initial_positions_m: [[0, 0, 0], [0, 0, 0.1]]\n"
+        "name: x\nformation: {shape: line}\n"
+        "vehicles:\n  initial_positions_m: [[0, 0, 0], [0, 0, 0.1]]\n"
     )
     r = dpafsa("run", str(bad))
     assert r.returncode == 2

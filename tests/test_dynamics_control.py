@@ -121,7 +121,18 @@ def test_orphan_vehicle_pinned_after_loss():
     offsets = make_slots("line", 4)[np.maximum(slot_of, 0)]
     p[1] = offsets[1] + [1.0, 0.0, 0.0]
     p[2:] = offsets[2:]
-    u = consensus_input(p, np.zeros((4, 3)), offsets, slot_of, np.zeros(3), np.zeros(3), topo, gains, np.zeros((4, 3)), 10.0)
+    u = consensus_input(
+        p,
+        np.zeros((4, 3)),
+        offsets,
+        slot_of,
+        np.zeros(3),
+        np.zeros(3),
+        topo,
+        gains,
+        np.zeros((4, 3)),
+        10.0,
+    )
     np.testing.assert_allclose(u[1], [-1.0, 0.0, 0.0])  # pulled to its slot by the leader term
     np.testing.assert_array_equal(u[0], 0.0)
 

@@ -14,7 +14,17 @@ CORE = [
     "dpafsa.metrics",
     "dpafsa.methods",
 ]
-EDGE_LIBS = ["matplotlib", "plotly", "yaml", "pymavlink", "dask", "distributed", "typer", "rich", "pydantic"]
+EDGE_LIBS = [
+    "matplotlib",
+    "plotly",
+    "yaml",
+    "pymavlink",
+    "dask",
+    "distributed",
+    "typer",
+    "rich",
+    "pydantic",
+]
 
 
 def test_core_imports_no_edge_library():

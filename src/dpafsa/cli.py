@@ -19,9 +19,12 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    help="dpafsa: DPAF-SA UAV-swarm formation control (simulate, compare, reproduce, fly over MAVLink).",
+    help="dpafsa: DPAF-SA UAV-swarm formation control "
+    "(simulate, compare, reproduce, fly over MAVLink).",
 )
-scenarios_app = typer.Typer(add_completion=False, help="List or show the built-in scenarios.", invoke_without_command=True)
+scenarios_app = typer.Typer(
+    add_completion=False, help="List or show the built-in scenarios.", invoke_without_command=True
+)
 app.add_typer(scenarios_app, name="scenarios")
 
 out = Console()
@@ -50,8 +53,12 @@ class _LazyProgress:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
             self.bar = Progress(
-                TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
-                TimeRemainingColumn(), console=err, transient=True,
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TextColumn("{task.percentage:>5.1f}%"),
+                TimeRemainingColumn(),
+                console=err,
+                transient=True,
             )
             self.bar.start()
             self.task = self.bar.add_task(self.label, total=total)
@@ -86,8 +93,16 @@ def print_metrics(doc: dict, title: str) -> None:
         ("T_Settle [s]", _fmt(m.get("t_settle_s"))),
         ("collisions", _fmt(m.get("collisions"))),
         ("assignment switches", _fmt(m.get("switches"))),
-        ("alloc time median / p99 [ms]", f"{_fmt(doc['timing']['alloc_ms_median'])} / {_fmt(doc['timing']['alloc_ms_p99'])}"),
-        ("escape accepted / rejected", f"{doc['escape'].get('accepted', '-')} / {doc['escape'].get('rejected', '-')}" if doc["escape"] else "off"),
+        (
+            "alloc time median / p99 [ms]",
+            f"{_fmt(doc['timing']['alloc_ms_median'])} / {_fmt(doc['timing']['alloc_ms_p99'])}",
+        ),
+        (
+            "escape accepted / rejected",
+            f"{doc['escape'].get('accepted', '-')} / {doc['escape'].get('rejected', '-')}"
+            if doc["escape"]
+            else "off",
+        ),
         ("wall time [s]", _fmt(doc["timing"]["wall_time_s"])),
     ]
     for k, v in rows:
@@ -106,14 +121,26 @@ def _default_out(cfg) -> Path:
 @app.command()
 def run(
     scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
-    method: str | None = typer.Option(None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's run.method)"),
-    field: str | None = typer.Option(None, help="cotangent | classic (default: the method's field)"),
+    method: str | None = typer.Option(
+        None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's run.method)"
+    ),
+    field: str | None = typer.Option(
+        None, help="cotangent | classic (default: the method's field)"
+    ),
     seed: int | None = typer.Option(None, min=0, help="seed (default: the file's run.seed)"),
-    trial: int | None = typer.Option(None, min=0, help="Monte Carlo trial index: applies the scenario's randomisation"),
-    out_dir: Path | None = typer.Option(None, "--out", help="run folder (default runs/<scenario>-<method>-s<seed>)"),
-    set_: list[str] = typer.Option([], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"),
+    trial: int | None = typer.Option(
+        None, min=0, help="Monte Carlo trial index: applies the scenario's randomisation"
+    ),
+    out_dir: Path | None = typer.Option(
+        None, "--out", help="run folder (default runs/<scenario>-<method>-s<seed>)"
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"
+    ),
     figures: bool = typer.Option(True, help="render PNG figures"),
-    force: bool = typer.Option(False, help="replace an existing folder even if it is not a dpafsa run folder"),
+    force: bool = typer.Option(
+        False, help="replace an existing folder even if it is not a dpafsa run folder"
+    ),
 ) -> None:
     """Fly one scenario with one method; print metrics; write a run folder."""
     from dpafsa.experiments.run_folder import RunFolderError, write_run_folder
@@ -121,14 +148,22 @@ def run(
     from dpafsa.scenario import ScenarioError, load_scenario
 
     overrides = list(set_)
-    for key, val in (("run.method", method), ("run.field", field), ("run.seed", seed), ("run.trial", trial)):
+    for key, val in (
+        ("run.method", method),
+        ("run.field", field),
+        ("run.seed", seed),
+        ("run.trial", trial),
+    ):
         if val is not None:
             overrides.append(f"{key}={val}")
     try:
         cfg = load_scenario(scenario, overrides=overrides)
         dest = out_dir or _default_out(cfg)
         if dest.exists() and not force and not (dest / "metrics.json").is_file():
-            fail(f"--out: {dest} exists and is not a dpafsa run folder; choose another or pass --force")
+            fail(
+                f"--out: {dest} exists and is not a dpafsa run folder; "
+                "choose another or pass --force"
+            )
         bar = _LazyProgress(f"{cfg.name} / {cfg.run.method}")
         try:
             outcome = run_config(cfg, progress=bar)
@@ -192,7 +227,9 @@ def bench(
     for col in ("benchmark", "median", "p99 / max", "unit", "target"):
         t.add_column(col)
     for r in results:
-        t.add_row(r["name"], f"{r['median']:.4g}", f"{r['p99']:.4g}", r["unit"], r.get("target", ""))
+        t.add_row(
+            r["name"], f"{r['median']:.4g}", f"{r['p99']:.4g}", r["unit"], r.get("target", "")
+        )
     out.print(t)
     if json_path:
         json_path.write_text(json.dumps(results, indent=2) + "\n")

@@ -26,9 +26,23 @@ METHODS: dict[str, MethodSpec] = {
     m.name: m
     for m in (
         MethodSpec("dpaf-sa", "sa", "cotangent", True, "SA allocation + improved field + escape"),
-        MethodSpec("hungarian-dp", "hungarian", "cotangent", False, "memoryless Hungarian + improved field"),
-        MethodSpec("static", "static", "cotangent", False, "static allocation (UAV i -> slot i) + improved field"),
-        MethodSpec("milp", "milp", "cotangent", False, "receding-horizon MILP allocation (HiGHS) + improved field"),
+        MethodSpec(
+            "hungarian-dp", "hungarian", "cotangent", False, "memoryless Hungarian + improved field"
+        ),
+        MethodSpec(
+            "static",
+            "static",
+            "cotangent",
+            False,
+            "static allocation (UAV i -> slot i) + improved field",
+        ),
+        MethodSpec(
+            "milp",
+            "milp",
+            "cotangent",
+            False,
+            "receding-horizon MILP allocation (HiGHS) + improved field",
+        ),
     )
 }
 

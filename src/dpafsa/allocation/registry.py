@@ -64,7 +64,9 @@ def make_allocator(name: str, **params) -> Allocator:
     return cls(**params)
 
 
-def check_cost(cost: np.ndarray, previous: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+def check_cost(
+    cost: np.ndarray, previous: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Validate an allocation call's inputs; return float64 cost and int64 previous."""
     cost = np.asarray(cost, dtype=np.float64)
     if cost.ndim != 2:

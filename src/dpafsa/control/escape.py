@@ -12,7 +12,8 @@ For every vehicle i with formation error x_i = p_i - p_0 - c_i:
    hovers: obstacles are static, so a vehicle that slides around one keeps
    moving, one held at a local minimum does not, whether or not the formation
    flies on) and F_i . g_i < 0 for the obstacle force F_i (an obstacle pushes
-   against the pull, so the field is what holds it).  A stall timer accumulates while this holds, else resets to 0.
+   against the pull, so the field is what holds it).  A stall timer
+   accumulates while this holds, else resets to 0.
 2. Proposal.  When the timer reaches ``stall_time_s`` the vehicle proposes an
    escape direction d = normalise(n + beta (-g_i)): n is a uniformly random
    unit vector orthogonal to g_i (the direction of the pull), beta ~

@@ -29,7 +29,9 @@ def bench_sa_reallocation(n_calls: int = 2000, *, seed: int = 0) -> dict:
     }
 
 
-def bench_full_run(scenario: str = "paper-obstacles", method: str = "dpaf-sa", *, repeats: int = 3) -> dict:
+def bench_full_run(
+    scenario: str = "paper-obstacles", method: str = "dpaf-sa", *, repeats: int = 3
+) -> dict:
     """Wall time of a whole ``dpafsa run`` simulation (no files), after one warm-up run."""
     from dpafsa.experiments.runner import run_config
     from dpafsa.scenario import load_scenario
@@ -63,4 +65,6 @@ def run_benchmarks(*, repeats: int = 3) -> list[dict]:
 def _cpus() -> int:
     import os
 
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return (
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    )

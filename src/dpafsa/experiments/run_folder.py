@@ -25,7 +25,7 @@ class RunFolderError(ValueError):
 
 
 def save_trajectory(path: Path, traj: Trajectory) -> None:
-    """Write ``trajectory.npz`` with the keys of the issue (t, p, v, u, leader_p, leader_v, slot_of, slots, alive)."""
+    """Write ``trajectory.npz``: t, p, v, u, leader_p, leader_v, slot_of, slots, alive."""
     np.savez_compressed(
         path,
         t=traj.t,
@@ -100,7 +100,9 @@ def write_run_folder(
         if figures:
             from dpafsa.viz.figures import save_run_figures
 
-            save_run_figures(trajectory, stage / "figures", obstacles=obstacles, title=title, eps_m=eps_m)
+            save_run_figures(
+                trajectory, stage / "figures", obstacles=obstacles, title=title, eps_m=eps_m
+            )
         data = {"schema": RUN_SCHEMA, **(extra or {}), **metrics}
         write_json(stage / "metrics.json", data)
         if out.exists():

@@ -31,7 +31,9 @@ def make_slots(shape: str, n: int, *, spacing_m: float = 10.0) -> np.ndarray:
         ``grid`` (near-square grid, row-major, centred).
     """
     if shape not in SLOT_SHAPES:
-        raise ValueError(f"formation.shape: unknown shape {shape!r}; allowed: {', '.join(SLOT_SHAPES)}")
+        raise ValueError(
+            f"formation.shape: unknown shape {shape!r}; allowed: {', '.join(SLOT_SHAPES)}"
+        )
     if n < 1:
         raise ValueError(f"formation: need at least one slot, got {n}")
     if not (np.isfinite(spacing_m) and spacing_m > 0):
@@ -72,7 +74,9 @@ def check_slots(slots: np.ndarray, *, min_separation_m: float = 0.0) -> np.ndarr
     """Validate an explicit slot list (S, 3); slots must be distinct and finite."""
     slots = np.asarray(slots, dtype=np.float64)
     if slots.ndim != 2 or slots.shape[1] != 3 or slots.shape[0] < 1:
-        raise ValueError(f"formation.slots: expected a list of [x, y, z] triples, got shape {slots.shape}")
+        raise ValueError(
+            f"formation.slots: expected a list of [x, y, z] triples, got shape {slots.shape}"
+        )
     if not np.all(np.isfinite(slots)):
         raise ValueError("formation.slots: contains NaN or infinite values")
     if len(slots) > 1:
@@ -81,6 +85,7 @@ def check_slots(slots: np.ndarray, *, min_separation_m: float = 0.0) -> np.ndarr
         d, _ = cKDTree(slots).query(slots, k=2)
         if np.min(d[:, 1]) <= min_separation_m:
             raise ValueError(
-                f"formation.slots: two slots are {np.min(d[:, 1]):.3g} m apart; need > {min_separation_m} m"
+                f"formation.slots: two slots are {np.min(d[:, 1]):.3g} m apart; "
+                f"need > {min_separation_m} m"
             )
     return slots
