@@ -237,28 +237,23 @@ def bench(
 
 def _register_experiments() -> None:
     from dpafsa.cli_experiments import compare, sweep
+    from dpafsa.cli_reproduce import reproduce
 
     app.command("compare")(compare)
     app.command("sweep")(sweep)
-    try:
-        from dpafsa.cli_reproduce import reproduce
-    except ImportError:  # pragma: no cover - being written
-        return
     app.command("reproduce")(reproduce)
 
 
 _register_experiments()
 
 
-def _mount_optional() -> None:
-    try:
-        from dpafsa.hil.cli import app as hil_app
-    except ImportError:  # pragma: no cover - hil is part of the package
-        return
+def _mount_hil() -> None:
+    from dpafsa.hil.cli import app as hil_app
+
     app.add_typer(hil_app, name="hil", help="Hardware-in-the-loop over MAVLink: sim, fly, demo.")
 
 
-_mount_optional()
+_mount_hil()
 
 
 def main() -> None:
