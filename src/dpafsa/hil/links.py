@@ -20,6 +20,7 @@ The legacy ``udp://[HOST]:PORT`` means listen, as in MAVSDK < 2 and pymavlink.
 
 from __future__ import annotations
 
+import abc
 import errno
 import heapq
 import socket
@@ -174,28 +175,28 @@ def autopilot_links(
 
 
 # ---------------------------------------------------------------------------- transports
-class Transport:
+class Transport(abc.ABC):
     """A non-blocking byte transport.  ``stream`` tells datagram from stream semantics."""
 
     stream = False
 
-    def fileno(self) -> int:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def fileno(self) -> int: ...
 
-    def send(self, data: bytes) -> bool:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def send(self, data: bytes) -> bool: ...
 
-    def recv(self) -> list[tuple[bytes, object]]:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def recv(self) -> list[tuple[bytes, object]]: ...
 
-    def set_peer(self, addr: object) -> None:
+    def set_peer(self, addr: object) -> None:  # noqa: B027 - optional hook, default no-op
         """Remember where replies go (UDP); ignored by TCP."""
 
-    def poll(self) -> None:
+    def poll(self) -> None:  # noqa: B027 - optional hook, default no-op
         """Housekeeping (accept/reconnect for TCP)."""
 
-    def close(self) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def close(self) -> None: ...
 
 
 def _family(host: str) -> socket.AddressFamily:
