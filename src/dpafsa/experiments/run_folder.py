@@ -46,7 +46,8 @@ def load_trajectory(path: str | Path) -> Trajectory:
         return Trajectory(**{k: z[k] for k in Trajectory.__dataclass_fields__})
 
 
-def _json_default(o: Any):
+def json_default(o: Any):
+    """JSON encoder hook for numpy scalars and arrays (anything else becomes str)."""
     if isinstance(o, np.integer):
         return int(o)
     if isinstance(o, np.floating):
@@ -61,7 +62,7 @@ def write_json(path: Path, data: dict) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2, default=_json_default, allow_nan=False)
+        json.dump(data, fh, indent=2, default=json_default, allow_nan=False)
         fh.write("\n")
     os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
     os.replace(tmp, path)
@@ -79,6 +80,7 @@ def write_run_folder(
     overwrite: bool = False,
     title: str = "",
     eps_m: float = 1.0,
+    extra_files: dict[str, str | bytes | Path] | None = None,
 ) -> Path:
     """Assemble a run folder and move it into place atomically.
 
@@ -88,6 +90,8 @@ def write_run_folder(
     scenario_yaml : the fully resolved scenario (reproduces the run).
     metrics : JSON-ready dict written as ``metrics.json`` (with ``extra`` merged in).
     figures : also render PNGs into ``figures/`` (imports ``dpafsa.viz``).
+    extra_files : more files for the folder, by name: text, bytes, or a
+        ``Path`` to copy; written before the folder appears, like the rest.
     """
     out = Path(out_dir)
     if out.exists() and not overwrite:
@@ -103,6 +107,14 @@ def write_run_folder(
             save_run_figures(
                 trajectory, stage / "figures", obstacles=obstacles, title=title, eps_m=eps_m
             )
+        for name, content in (extra_files or {}).items():
+            target = stage / name
+            if isinstance(content, Path):
+                shutil.copyfile(content, target)
+            elif isinstance(content, bytes):
+                target.write_bytes(content)
+            else:
+                target.write_text(content)
         data = {"schema": RUN_SCHEMA, **(extra or {}), **metrics}
         write_json(stage / "metrics.json", data)
         if out.exists():

@@ -309,9 +309,8 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         sil_doc=sil_doc,
         figures=opts.figures,
         overwrite=True,
+        extra_files={f"hil-{name}": tmp / name for name in ("sim.log", "fly.log")},
     )
-    for name in ("sim.log", "fly.log"):
-        shutil.copy(tmp / name, out / f"hil-{name}")
     shutil.rmtree(tmp, ignore_errors=True)
     ok = flight.get("status") == "ok"
     lines = [f"hil demo: {flight.get('status')}: {flight.get('message')}"]

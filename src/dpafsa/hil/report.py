@@ -154,6 +154,7 @@ def write_hil_run_folder(
     sil_doc: dict | None = None,
     figures: bool = True,
     overwrite: bool = True,
+    extra_files: dict | None = None,
 ) -> tuple[Path, dict]:
     """Metrics of a HIL flight + run folder (``metrics.json``, ``trajectory.npz``, figures).
 
@@ -161,7 +162,7 @@ def write_hil_run_folder(
     with ``sil_doc`` (``RunOutcome.metrics_document()`` of ``dpafsa run``),
     ``sil_vs_hil.md`` plus a ``sil_vs_hil`` table inside ``metrics.json``.
     """
-    from dpafsa.experiments.run_folder import write_json, write_run_folder
+    from dpafsa.experiments.run_folder import json_default, write_run_folder
     from dpafsa.metrics import compute_metrics
     from dpafsa.scenario import dump_scenario
 
@@ -207,10 +208,15 @@ def write_hil_run_folder(
         overwrite=overwrite,
         title=f"{cfg.name} - {doc['method']} (HIL)",
         eps_m=problem.eps_m,
+        extra_files={
+            "hil.json": json.dumps(hil_info, indent=2, default=json_default, allow_nan=False)
+            + "\n",
+            **(
+                {"sil_vs_hil.md": table_markdown(rows, f"{cfg.name}: SIL (dpafsa run) vs HIL")}
+                if rows is not None
+                else {}
+            ),
+            **(extra_files or {}),
+        },
     )
-    write_json(out / "hil.json", hil_info)
-    if rows is not None:
-        (out / "sil_vs_hil.md").write_text(
-            table_markdown(rows, f"{cfg.name}: SIL (dpafsa run) vs HIL")
-        )
     return out, doc
