@@ -102,7 +102,11 @@ fixed default seed, so equal inputs give equal results unless the wall-clock
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -308,6 +312,34 @@ def plan(
             solver_message="no vehicles: solver not called",
         )
     return _solve(core, _candidates(core, ctx, params), params)
+
+
+_STDOUT_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _native_stdout_silenced():
+    """Point file descriptor 1 at /dev/null while HiGHS runs.
+
+    HiGHS 1.12 prints debug lines ("HighsMipSolverData::transformNewInteger...")
+    from C++ straight to fd 1, past ``disp=False``; they would interleave with a
+    CLI's output.  Python-level output is flushed first and fd 1 restored after.
+    """
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured)
+        yield
+        return
+    with _STDOUT_LOCK:
+        sys.stdout.flush()
+        saved = os.dup(fd)
+        try:
+            with open(os.devnull, "wb") as null:
+                os.dup2(null.fileno(), fd)
+            yield
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
 
 
 @register_allocator("milp")
@@ -954,13 +986,14 @@ def _solve(core: _Core, cands: list[_Disjunctions], prm: MilpParams) -> MilpPlan
             )
         rounds += 1
         try:
-            res = milp(
-                model.c,
-                integrality=model.integrality,
-                bounds=Bounds(model.lb, model.ub),
-                constraints=LinearConstraint(model.a, model.row_lb, model.row_ub),
-                options={**options, "time_limit": remaining},
-            )
+            with _native_stdout_silenced():
+                res = milp(
+                    model.c,
+                    integrality=model.integrality,
+                    bounds=Bounds(model.lb, model.ub),
+                    constraints=LinearConstraint(model.a, model.row_lb, model.row_ub),
+                    options={**options, "time_limit": remaining},
+                )
         except (ValueError, RuntimeError, MemoryError) as exc:  # a solver failure is a status
             return _no_solution(
                 core,
