@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from make_golden import GOLDEN, golden_run
 
 HERE = Path(__file__).with_name("golden")
