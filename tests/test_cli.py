@@ -85,6 +85,12 @@ def test_trial_rerun_alone_matches(tmp_path):
         (["run", "paper-open", "--set", "garbage"], "key=value"),
         (["run", "paper-open", "--set", "control.k_u1=nan"], "control.k_u1"),
         (["scenarios", "show", "nope"], "nope"),
+        (["run", "paper-open", "--seed", "-1"], "--seed"),
+        (["run", "paper-open", "--bogus"], "--bogus"),
+        (["run"], "scenario"),
+        (["compare", "paper-open", "--methods", "dpaf-sa,nope", "--out", "x"], "nope"),
+        (["hil", "demo", "paper-open", "--speed", "abc"], "--speed"),
+        (["hil", "sim", "paper-open", "--profile", "nope"], "--profile"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):

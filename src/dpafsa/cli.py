@@ -257,8 +257,32 @@ _mount_hil()
 
 
 def main() -> None:
-    """Console entry point."""
-    app()
+    """Console entry point: usage errors become one ``error:`` line and exit 2."""
+    # typer >= 0.20 vendors click as typer._click; older releases use click itself
+    try:
+        from typer._click import exceptions as cx
+    except ImportError:  # pragma: no cover
+        from click import exceptions as cx
+
+    try:
+        code = app(standalone_mode=False)
+    except cx.NoArgsIsHelpError as exc:
+        out.print(exc.ctx.get_help() if exc.ctx else "", markup=False, highlight=False)
+        code = 0
+    except cx.UsageError as exc:
+        where = f"{exc.ctx.command_path}: " if exc.ctx else ""
+        message = " ".join(exc.format_message().split())
+        err.print(f"error: {where}{message}", markup=False, highlight=False, soft_wrap=True)
+        code = 2
+    except cx.ClickException as exc:
+        err.print(f"error: {exc.format_message()}", markup=False, highlight=False, soft_wrap=True)
+        code = exc.exit_code
+    except (typer.Abort, KeyboardInterrupt):
+        err.print("error: interrupted", markup=False, highlight=False)
+        code = 130
+    except typer.Exit as exc:
+        code = exc.exit_code
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":
