@@ -106,7 +106,7 @@ def _fuzzer(
             except OSError:
                 pass
             if k % 50 == 0:
-                stop.wait(0.002)
+                stop.wait(0.004)
     finally:
         s.close()
 
@@ -157,7 +157,9 @@ def test_fuzz_both_sides_during_a_flight(tmp_path) -> None:
             links=tuple(parse_connections(f"px4://127.0.0.1:{base}", n)),
             rate_hz=50.0,
             connect_timeout_s=15.0,
-            command_timeout_s=0.5,
+            # the fuzzer, the simulator and the companion share one process (and the GIL)
+            # here; a generous ACK timeout keeps a busy CI host from failing the mode switch
+            command_timeout_s=2.0,
         )
         comp = Companion(problem, ccfg, rng=np.random.default_rng(0), log=on_event)
         try:

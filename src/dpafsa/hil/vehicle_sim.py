@@ -97,6 +97,10 @@ _EARTH_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
 _MAX_EVENTS = 2000
 
 
+#: a UDP peer may move to a new address only after this much silence [s, vehicle time]
+PEER_MOVE_SILENCE_S = 2.0
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Configuration of :class:`VehicleSimulator`.
@@ -220,6 +224,7 @@ class _Vehicle:
     refusals: list[str] = field(default_factory=list)
     failsafes: int = 0
     peer_identity: tuple[int, int] | None = None
+    peer_seen_t: float = -1e9  # vehicle time of the last valid packet from the current peer
 
 
 class VehicleSimulator:
@@ -1001,8 +1006,12 @@ class VehicleSimulator:
 
     def _learn_peer(self, veh: _Vehicle, msgs: list, addr: object) -> None:
         """UDP partner: the first system that sends us a HEARTBEAT; it may move to a new address
-        (a restarted companion) but nobody else can take its place."""
+        (a restarted companion) but nobody else can take its place, and it moves only once the
+        old address has been silent for ``PEER_MOVE_SILENCE_S`` (a replayed heartbeat from
+        another socket must not divert the replies while the real companion is talking)."""
         tr = veh.transport
+        if addr == tr.peer:
+            veh.peer_seen_t = self.t
         for m in msgs:
             if m.get_type() != "HEARTBEAT":
                 continue
@@ -1011,8 +1020,11 @@ class VehicleSimulator:
             if veh.peer_identity is None or veh.peer_identity == ident:
                 if tr.peer != addr:
                     if veh.peer_identity is not None:
+                        if self.t - veh.peer_seen_t < PEER_MOVE_SILENCE_S:
+                            return  # the current peer is alive: ignore the impostor
                         self._event(veh, "peer moved", str(addr))
                     tr.set_peer(addr)
+                    veh.peer_seen_t = self.t
                 veh.peer_identity = ident
             return
         if tr.peer is None:
