@@ -85,6 +85,10 @@ class FlightAborted(Exception):
     """Internal: the flight cannot go on (a refusal, a timeout); carries a one-line message."""
 
 
+#: a vehicle may move to a new UDP address only after this much silence [s, wall time]
+PEER_MOVE_SILENCE_S = 2.0
+
+
 @dataclass(frozen=True)
 class CompanionConfig:
     """Options of :class:`Companion`.
@@ -248,6 +252,7 @@ class _Link:
     clock_offset_s: float = 0.0
     msg_counts: dict[str, int] = field(default_factory=dict)
     last_seq: int | None = None
+    peer_seen_wall: float = -1e9  # monotonic time of the last valid packet from the current peer
     seq_lost: int = 0
     seq_dup: int = 0
     seq_late: int = 0
@@ -479,6 +484,7 @@ class Companion:
                 ln.autopilot = int(msg.autopilot)
                 if not ln.transport.stream:
                     ln.transport.set_peer(addr)
+                    ln.peer_seen_wall = time.monotonic()
                 self._event(
                     ln,
                     "heartbeat",
@@ -494,14 +500,19 @@ class Companion:
         if hdr.srcComponent != ln.compid:
             c.ignored += 1
             return
-        if (
-            mtype == "HEARTBEAT"
-            and not ln.transport.stream
-            and addr is not None
-            and getattr(ln.transport, "peer", None) != addr
-        ):
-            ln.transport.set_peer(addr)  # the vehicle moved to another port (a restart)
-            self._event(ln, "vehicle moved", str(addr))
+        if not ln.transport.stream and addr is not None:
+            now = time.monotonic()
+            if getattr(ln.transport, "peer", None) == addr:
+                ln.peer_seen_wall = now
+            elif mtype == "HEARTBEAT" and now - ln.peer_seen_wall >= PEER_MOVE_SILENCE_S:
+                # the vehicle moved to another port (a restart): follow it, but only once
+                # the old address fell silent, so a replayed heartbeat cannot divert commands
+                ln.transport.set_peer(addr)
+                ln.peer_seen_wall = now
+                self._event(ln, "vehicle moved", str(addr))
+            else:
+                c.ignored += 1
+                return
         self._track_seq(ln, hdr.seq)
         ln.msg_counts[mtype] = ln.msg_counts.get(mtype, 0) + 1
         if mtype == "LOCAL_POSITION_NED":

@@ -225,6 +225,7 @@ class _Vehicle:
     failsafes: int = 0
     peer_identity: tuple[int, int] | None = None
     peer_seen_t: float = -1e9  # vehicle time of the last valid packet from the current peer
+    peer_fixed: bool = False  # the profile's layout names the companion's address: never learn
 
 
 class VehicleSimulator:
@@ -277,6 +278,7 @@ class VehicleSimulator:
                     codec=MavCodec(i + 1, 1, signing_key=cfg.signing_key, link_id=i),
                     transport=tr,
                     origin_enu=origin,
+                    peer_fixed=peer is not None,
                 )
                 fs = cfg.faults[i] if cfg.faults else FaultSpec()
                 if fs.active:
@@ -1010,6 +1012,10 @@ class VehicleSimulator:
         old address has been silent for ``PEER_MOVE_SILENCE_S`` (a replayed heartbeat from
         another socket must not divert the replies while the real companion is talking)."""
         tr = veh.transport
+        if veh.peer_fixed:
+            # like PX4/ArduPilot SITL: replies go to the configured companion port, whoever
+            # else sends datagrams here (a replayed heartbeat must not capture the link)
+            return
         if addr == tr.peer:
             veh.peer_seen_t = self.t
         for m in msgs:
