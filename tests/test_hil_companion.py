@@ -150,7 +150,14 @@ def test_ten_percent_loss_and_50ms_latency(tmp_path) -> None:
     _, problem = mini_problem(tmp_path, t_end=4.0)
     faults = tuple(FaultSpec(latency_s=0.05, loss=0.1) for _ in range(4))
     res, stats, _ = _fly(
-        problem, spawn="air", sim_kw={"faults": faults}, comp_kw={"command_timeout_s": 0.3}
+        problem,
+        spawn="air",
+        sim_kw={"faults": faults},
+        # 10 % loss each way fails a command round trip 19 % of the time; on a loaded
+        # 2-core host (simulator and companion share one GIL here) 4 tries of 0.3 s
+        # were not always enough (a CI run lost an arming ACK 4 times): give the
+        # command protocol the retries a lossy radio link needs
+        comp_kw={"command_timeout_s": 0.5, "command_retries": 8},
     )
     assert res.status == Status.OK, res.message
     assert not res.lost
