@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from dpafsa.hil.mavlink import (
     TYPE_MASK_VELOCITY,
@@ -12,7 +14,6 @@ from dpafsa.hil.mavlink import (
     mavlink,
     px4_custom_mode,
     px4_mode_parts,
-    split_frames,
     type_mask_fields,
 )
 
@@ -56,14 +57,29 @@ def test_truncated_bad_crc_and_unknown_id_are_counted_not_raised() -> None:
     assert c.bad_data == 2 and c.unknown_msgid == 1 and c.rx_messages == 0
 
 
-def test_split_frames_stream_mode_keeps_partial_frame() -> None:
+def test_stream_mode_keeps_a_partial_frame_for_the_next_read() -> None:
     tx = MavCodec(1, 1)
     a = _hb(tx)
-    frames, n_bad, consumed = split_frames(a + a[:5], stream=True)
-    assert len(frames) == 1 and n_bad == 0 and consumed == len(a)
     rx = MavCodec(2, 1)
+    assert len(rx.decode_stream(a + a[:5])) == 1
+    assert len(rx.decode_stream(a[5:])) == 1
     assert len(rx.decode_stream(a[:4])) == 0
     assert len(rx.decode_stream(a[4:] + a)) == 2
+    assert rx.counters.bad_data == 0
+
+
+def test_a_stray_magic_byte_does_not_swallow_the_frames_behind_it() -> None:
+    tx = MavCodec(1, 1)
+    good = [_hb(tx) for _ in range(3)]
+    # 0xFD, length 255, not signed: a "frame" of 267 bytes that covers all three
+    stray = bytes([0xFD, 255, 0]) + b"\x00" * 4
+    rx = MavCodec(2, 1)
+    assert len(rx.decode_datagram(stray + b"".join(good))) == 3
+    assert rx.counters.bad_data == 1
+    rx = MavCodec(2, 1)  # on a stream the candidate waits for its 267 bytes, then fails
+    assert rx.decode_stream(stray + b"".join(good)) == []
+    got = rx.decode_stream(b"".join(_hb(tx) for _ in range(10)))  # 210 more bytes
+    assert len(got) == 13 and rx.counters.bad_data == 1
 
 
 def test_signing_accepts_good_and_rejects_unsigned_wrong_key_and_replay() -> None:
@@ -124,3 +140,58 @@ def test_px4_custom_mode_and_type_masks() -> None:
     assert vel == {"position": False, "velocity": True, "acceleration": False, "yaw": False}
     assert type_mask_fields(TYPE_MASK_VELOCITY_YAW)["yaw"] is True
     assert mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED == 1
+
+
+def _genuine_stream(n: int) -> tuple[MavCodec, list[bytes]]:
+    tx = MavCodec(1, 1)
+    f = tx.factory
+    frames = []
+    for k in range(n):
+        if k % 3 == 0:
+            msg = f.local_position_ned_encode(20 * k, 1.0 * k, -2.0, -3.0, 0.1, 0.2, 0.3)
+        elif k % 3 == 1:
+            msg = f.heartbeat_encode(2, 12, 129, 6 << 16, 4)
+        else:
+            msg = f.attitude_encode(20 * k, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+        frames.append(tx.encode(msg))
+    return tx, frames
+
+
+_garbage = st.lists(
+    st.one_of(st.binary(min_size=1, max_size=40), st.sampled_from([b"\xfd", b"\xfe", b"\xfd\xff"])),
+    max_size=4,
+).map(b"".join)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    garbage=st.lists(_garbage, min_size=13, max_size=13),
+    cuts=st.lists(st.integers(min_value=1, max_value=120), min_size=1, max_size=40),
+)
+def test_stream_property_garbage_and_chunking_lose_no_genuine_frame(garbage, cuts) -> None:
+    """Property: garbage (with stray magic bytes) between the frames of a TCP stream, cut
+    into arbitrary reads, costs no genuine frame once the stream has moved on."""
+    _, frames = _genuine_stream(12)
+    # the tail garbage is followed by enough genuine bytes (> 280) to resolve any stray candidate
+    _, flush = _genuine_stream(15)
+    data = b"".join(g + fr for g, fr in zip(garbage, frames, strict=False)) + garbage[-1]
+    data += b"".join(flush)
+    rx = MavCodec(2, 1)
+    got, pos, k = [], 0, 0
+    while pos < len(data):
+        step = cuts[k % len(cuts)]
+        got += rx.decode_stream(data[pos : pos + step])
+        pos, k = pos + step, k + 1
+    seqs = [m.get_seq() for m in got if m.get_header().srcSystem == 1]
+    # every genuine frame, in order, the flush (a second sender restarting at seq 0) too
+    assert seqs == list(range(12)) + list(range(15))
+
+
+@settings(max_examples=150, deadline=None)
+@given(pre=_garbage, mid=_garbage, post=_garbage)
+def test_datagram_property_garbage_around_frames_loses_none(pre, mid, post) -> None:
+    _, (a, b) = _genuine_stream(2)
+    rx = MavCodec(2, 1)
+    got = rx.decode_datagram(pre + a + mid + b + post)
+    assert [m.get_seq() for m in got if m.get_header().srcSystem == 1] == [0, 1]
+    assert rx.counters.bad_data <= 3

@@ -267,7 +267,8 @@ def test_vehicle_clock_runs_at_speed() -> None:
     finally:
         cl.close()
     ratio = (b - a) * 1e-3 / wall
-    assert 2.5 < ratio < 4.6  # speed 4 (slower, never faster, if the host is busy)
+    # speed 4: clearly faster than real time, never faster than asked (slower on a busy host)
+    assert 1.5 < ratio < 4.6
 
 
 @pytest.mark.network

@@ -6,7 +6,9 @@ imports pymavlink.  It uses the *common* dialect in its MAVLink 2 form.
 Decoding is done per datagram with an explicit framer instead of pymavlink's
 byte-stream parser: a UDP datagram is a unit, so garbage or a truncated
 packet in one datagram can never swallow the start of the next one, and every
-rejected byte is counted.  Signatures (MAVLink 2 message signing) are checked
+rejected run of bytes is counted.  A candidate frame that fails its CRC rejects
+only its first byte (scanning resumes right after it), so on a TCP stream too
+a stray magic byte costs no genuine frame.  Signatures (MAVLink 2 message signing) are checked
 here rather than by pymavlink because pymavlink records a stream's timestamp
 *before* it verifies the signature, which lets one forged packet with a large
 timestamp lock out the genuine sender.
@@ -30,7 +32,6 @@ __all__ = [
     "mavlink",
     "MavCodec",
     "LinkCounters",
-    "split_frames",
     "load_signing_key",
     "signing_timestamp_now",
 ]
@@ -182,44 +183,6 @@ def _frame_length(buf: bytes | bytearray, i: int) -> int | None:
     return 6 + buf[i + 1] + 2
 
 
-def split_frames(buf: bytes | bytearray, *, stream: bool = False) -> tuple[list[bytes], int, int]:
-    """Split raw bytes into candidate MAVLink frames.
-
-    Parameters
-    ----------
-    buf : received bytes (one UDP datagram, or a TCP stream buffer).
-    stream : if True, an incomplete frame at the end is not an error; its
-        bytes are returned as the remainder to prepend to the next read.
-
-    Returns
-    -------
-    (frames, n_bad, consumed): candidate frames (CRC not yet checked), the
-    number of bad pieces (runs of garbage, a truncated frame at the end of a
-    datagram), and how many bytes of ``buf`` were consumed.
-    """
-    frames: list[bytes] = []
-    n_bad = 0
-    i = 0
-    n = len(buf)
-    while i < n:
-        if buf[i] != _V1 and buf[i] != _V2:
-            j = i + 1
-            while j < n and buf[j] != _V1 and buf[j] != _V2:
-                j += 1
-            n_bad += 1
-            i = j
-            continue
-        length = _frame_length(buf, i)
-        if length is None or i + length > n:
-            if stream:
-                return frames, n_bad, i
-            n_bad += 1
-            return frames, n_bad, n
-        frames.append(bytes(buf[i : i + length]))
-        i += length
-    return frames, n_bad, n
-
-
 class MavCodec:
     """Encode and decode the MAVLink 2 traffic of one link.
 
@@ -307,47 +270,120 @@ class MavCodec:
         self._own_ts = max(self._own_ts, ts, signing_timestamp_now())
         return None
 
-    def _decode_frames(self, frames: list[bytes]) -> list[Any]:
-        out = []
+    def _parse(self, frame: bytes) -> Any:
+        """pymavlink's decoding of one candidate frame (CRC checked for known ids), or None."""
+        try:
+            return self._rx.decode(bytearray(frame))
+        except Exception:  # noqa: BLE001 - any decode failure is bad data, never a crash
+            return None
+
+    def _decode_frame(self, frame: bytes) -> tuple[str, Any]:
+        """Decode one candidate frame: ``("ok", msg)``, ``("rejected", None)`` (valid frame,
+        refused by the signing rules, counted), ``("unknown", None)`` or ``("bad", None)``."""
         c = self.counters
-        for frame in frames:
-            try:
-                msg = self._rx.decode(bytearray(frame))
-            except Exception:  # noqa: BLE001 - any decode failure is bad data, never a crash
-                c.bad_data += 1
-                continue
-            if msg.get_msgId() < 0:  # MAVLink_unknown / bad data
-                c.unknown_msgid += 1
-                continue
-            if self._key is None:
-                if frame[0] == _V2 and frame[2] & _SIGNED:
-                    c.signed_unchecked += 1
-            else:
-                hdr = msg.get_header()
-                reason = self._check_signature(frame, hdr.srcSystem, hdr.srcComponent)
-                if reason is not None:
-                    setattr(c, reason, getattr(c, reason) + 1)
+        msg = self._parse(frame)
+        if msg is None:
+            return "bad", None
+        if msg.get_msgId() < 0:  # MAVLink_unknown / bad data: the CRC cannot be checked
+            return "unknown", None
+        if self._key is None:
+            if frame[0] == _V2 and frame[2] & _SIGNED:
+                c.signed_unchecked += 1
+        else:
+            hdr = msg.get_header()
+            reason = self._check_signature(frame, hdr.srcSystem, hdr.srcComponent)
+            if reason is not None:
+                setattr(c, reason, getattr(c, reason) + 1)
+                return "rejected", None
+        c.rx_messages += 1
+        return "ok", msg
+
+    def _plausible_unknown(self, buf: bytes, i: int, length: int, stream: bool) -> bool | None:
+        """Whether an unknown-id candidate at ``i`` can be a frame (None: not decidable yet).
+
+        It must end at the end of ``buf`` or where another frame starts, and no
+        CRC-valid frame may start inside it.  On a stream, a candidate that ends at
+        the end of the bytes read so far, or holds the start of a frame not yet
+        complete, waits for more bytes.
+        """
+        end, n = i + length, len(buf)
+        if end < n and buf[end] != _V1 and buf[end] != _V2:
+            return False
+        undecided = stream and end == n
+        for j in range(i + 1, end):
+            if buf[j] == _V1 or buf[j] == _V2:
+                ln = _frame_length(buf, j)
+                if ln is None or j + ln > n:
+                    undecided = undecided or stream
                     continue
-            c.rx_messages += 1
-            out.append(msg)
-        return out
+                msg = self._parse(buf[j : j + ln])
+                if msg is not None and msg.get_msgId() >= 0:
+                    return False
+        return None if undecided else True
+
+    def _scan(self, buf: bytes, *, stream: bool) -> tuple[list[Any], int]:
+        """Find and decode the frames in ``buf``; return the messages and the bytes consumed.
+
+        A candidate that fails (bad CRC, truncated, undecodable) rejects only its
+        first byte: scanning resumes at the next byte, as pymavlink's parser does,
+        so a stray magic byte with a large length field cannot swallow the genuine
+        frames behind it.  A frame with an unknown message id (its CRC cannot be
+        checked) is taken as a frame only if it ends at the end of ``buf`` or where
+        another frame starts.  ``bad_data`` counts runs of rejected bytes.  In
+        ``stream`` mode an incomplete candidate at the end stops the scan (its bytes
+        wait for the next read, at most one frame, < 280 bytes).
+        """
+        c = self.counters
+        out: list[Any] = []
+        i, n = 0, len(buf)
+        in_bad = False
+        while i < n:
+            if buf[i] != _V1 and buf[i] != _V2:
+                if not in_bad:
+                    c.bad_data += 1
+                    in_bad = True
+                i += 1
+                continue
+            length = _frame_length(buf, i)
+            if length is None or i + length > n:
+                if stream:
+                    break
+                kind = "bad"
+            else:
+                kind, msg = self._decode_frame(buf[i : i + length])
+                if kind == "unknown":
+                    plausible = self._plausible_unknown(buf, i, length, stream)
+                    if plausible is None:
+                        break  # wait for the bytes that decide it
+                    if not plausible:
+                        kind = "bad"
+            if kind == "bad":
+                if not in_bad:
+                    c.bad_data += 1
+                    in_bad = True
+                i += 1
+                continue
+            in_bad = False
+            if kind == "unknown":
+                c.unknown_msgid += 1
+            elif kind == "ok":
+                out.append(msg)
+            i += length
+        return out, i
 
     def decode_datagram(self, data: bytes) -> list[Any]:
         """Decode one UDP datagram into accepted messages; rejects are counted."""
         c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
-        frames, n_bad, _ = split_frames(data)
-        c.bad_data += n_bad
-        return self._decode_frames(frames)
+        return self._scan(bytes(data), stream=False)[0]
 
     def decode_stream(self, data: bytes) -> list[Any]:
-        """Decode bytes read from a TCP stream (keeps partial frames for the next call)."""
+        """Decode bytes read from a TCP stream (keeps a partial frame for the next call)."""
         c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
-        buf = self._tcp_rest + data
-        frames, n_bad, consumed = split_frames(buf, stream=True)
-        self._tcp_rest = buf[consumed:]  # at most one partial frame (< 280 bytes)
-        c.bad_data += n_bad
-        return self._decode_frames(frames)
+        buf = self._tcp_rest + bytes(data)
+        msgs, consumed = self._scan(buf, stream=True)
+        self._tcp_rest = buf[consumed:]
+        return msgs
