@@ -9,6 +9,8 @@ processes).  Bad options, connection strings or scenarios print one line
 from __future__ import annotations
 
 import signal
+import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +68,7 @@ def _key(path: Path | None) -> bytes | None:
     return load_signing_key(path)
 
 
-def _faults(
+def fault_specs(
     n: int,
     latency_ms: float,
     jitter_ms: float,
@@ -76,6 +78,7 @@ def _faults(
     link_fault: list[str],
     drop_link: list[str],
 ):
+    """One :class:`FaultSpec` per vehicle link from the fault options of ``hil sim``."""
     from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
 
     base = FaultSpec(
@@ -93,6 +96,57 @@ def _faults(
         i, t0, t1 = parse_at(text, n, "--drop-link")
         specs[i] = specs[i].with_updates(drop_at_s=t0, restore_at_s=t1)
     return tuple(specs)
+
+
+#: what ``hil fly`` prints (stderr) when mission time starts; ``hil demo`` waits for it
+MISSION_START_LINE = "hil fly: mission t = 0 at vehicle time {t:.6f} s since boot"
+
+
+def parse_sim_command(text: str, n: int) -> tuple[int, float]:
+    """Parse one ``hil sim --stdin-commands`` line: ``fail I T`` (vehicle I, vehicle time T)."""
+    parts = text.split()
+    try:
+        if len(parts) != 3 or parts[0] != "fail":
+            raise ValueError
+        i, t = int(parts[1]), float(parts[2])
+    except ValueError:
+        raise ValueError(f"command {text!r} must look like 'fail I T'") from None
+    if not (0 <= i < n):
+        raise ValueError(f"command {text!r}: vehicle index must be in 0..{n - 1}")
+    if not (np.isfinite(t) and t >= 0):
+        raise ValueError(f"command {text!r}: T must be a vehicle time >= 0 [s]")
+    return i, t
+
+
+def _read_commands(simulator, stream, log) -> threading.Thread:
+    """Apply ``fail I T`` lines from ``stream`` to the running simulator (a daemon thread).
+
+    The simulator's loop reads the pending failures each physics step;
+    ``schedule_failure`` only sets one dictionary entry, which is atomic.
+    """
+
+    def loop() -> None:
+        for raw in stream:
+            line = raw.strip()
+            if not line or line.startswith("#"):
+                continue
+            try:
+                i, t = parse_sim_command(line, simulator.n)
+            except ValueError as exc:
+                log(f"hil sim: stdin: {exc}; ignored")
+                continue
+            if simulator.vehicles[i].failed:
+                log(f"hil sim: stdin: vehicle {i} has already failed; {line!r} ignored")
+                continue
+            simulator.schedule_failure(i, t)
+            log(
+                f"hil sim: stdin: vehicle {i} fails at vehicle time {t:.3f} s "
+                f"(now {simulator.t:.3f} s)"
+            )
+
+    th = threading.Thread(target=loop, name="hil-sim-stdin", daemon=True)
+    th.start()
+    return th
 
 
 def _install_stop(handler) -> None:
@@ -148,6 +202,11 @@ def sim(
     vel_tau: float = typer.Option(0.02, help="time constant of the simulated velocity loop [s]"),
     gps_sigma: float = typer.Option(0.5, help="GPS position noise std [m]"),
     physics_hz: float = typer.Option(100.0, help="physics rate (quadrotor: at most 100)"),
+    stdin_commands: bool = typer.Option(
+        False,
+        help="read 'fail I T' lines on stdin while running: vehicle I fails at vehicle time T "
+        "(how hil demo injects the scenario's faults.vehicle_failures)",
+    ),
     stats_out: Path | None = typer.Option(None, help="write statistics (JSON) here on exit"),
     truth_out: Path | None = typer.Option(
         None, help="write ground-truth positions (npz) here on exit"
@@ -172,7 +231,9 @@ def sim(
             if t1 is not None:
                 raise ValueError(f"--fail-vehicle {text!r}: a failure has no end time; use I@T")
             fail_at[i] = t0
-        faults = _faults(n, latency_ms, jitter_ms, loss, duplicate, reorder, link_fault, drop_link)
+        faults = fault_specs(
+            n, latency_ms, jitter_ms, loss, duplicate, reorder, link_fault, drop_link
+        )
         scfg = SimConfig(
             spawn_enu=np.asarray(problem.p0),
             v_max_mps=problem.dynamics.v_max_mps,
@@ -201,8 +262,17 @@ def sim(
         _fail(_first_line(exc))
     _install_stop(simulator.stop)
     log(f"hil sim: {n} x {profile} ({dynamics}, spawn {spawn}) at {speed:g}x, scenario {cfg.name}")
+    if cfg.faults.vehicle_failures and not stdin_commands:
+        typer.echo(
+            "hil sim: note: the scenario's faults.vehicle_failures (mission time) are not "
+            "applied here (the simulator does not know when the mission starts); hil demo "
+            "injects them, or use --fail-vehicle I@T (vehicle time)",
+            err=True,
+        )
     for line in simulator.endpoints():
         log("  " + line)
+    if stdin_commands:
+        _read_commands(simulator, sys.stdin, log)
     log("ready")
     try:
         stats = simulator.run()
@@ -222,6 +292,30 @@ def sim(
 
 
 # --------------------------------------------------------------------------- fly
+class _MissionStartLog:
+    """The companion's log, plus :data:`MISSION_START_LINE` on stderr (even with --quiet).
+
+    The companion sets mission t = 0 (on the vehicles' aligned clock) just before it
+    logs its ``mission`` event; this line carries that vehicle time, so a harness
+    (``hil demo``) can schedule failures in mission time while the flight runs.
+    """
+
+    def __init__(self, log) -> None:
+        self.log = log
+        self.comp = None
+        self.done = False
+
+    def __call__(self, line: str) -> None:
+        self.log(line)
+        comp = self.comp
+        if self.done or comp is None or not comp.events:
+            return
+        t0 = comp.mission_start_boot_s
+        if comp.events[-1].get("event") == "mission" and t0 is not None:
+            self.done = True
+            typer.echo(MISSION_START_LINE.format(t=t0), err=True)
+
+
 @app.command()
 def fly(
     scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
@@ -321,7 +415,9 @@ def fly(
             t_end_s=t_end,
         )
         rng = np.random.default_rng(np.random.SeedSequence(cfg.run.seed))
-        comp = Companion(problem, ccfg, rng=rng, log=log)
+        clog = _MissionStartLog(log)
+        comp = Companion(problem, ccfg, rng=rng, log=clog)
+        clog.comp = comp
     except (ValueError, OSError) as exc:
         _fail(_first_line(exc))
     _install_stop(comp.request_stop)
@@ -384,10 +480,15 @@ def demo(
     reorder: float = typer.Option(0.0, help="reordering probability"),
     link_fault: list[str] = typer.Option([], help="per-link faults, e.g. 2:loss=0.3"),
     drop_link: list[str] = typer.Option(
-        [], help="I@T[:T_END]: vehicle I's link goes down (vehicle time since boot)"
+        [],
+        help="I@T[:T_END]: vehicle I's link goes down (vehicle time since boot); the SIL "
+        "reference fails the vehicle at T - mission start if it was lost for good",
     ),
     fail_vehicle: list[str] = typer.Option(
-        [], help="I@T: vehicle I fails at vehicle time T since boot"
+        [],
+        help="I@T: vehicle I fails at vehicle time T since boot; the SIL reference fails it "
+        "at T - mission start (the scenario's own faults.vehicle_failures are injected "
+        "at mission time)",
     ),
     signing_key_file: Path | None = typer.Option(
         None, help="sign every link with this MAVLink 2 key"

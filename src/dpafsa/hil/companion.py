@@ -366,6 +366,11 @@ class Companion:
             except OSError:
                 pass
 
+    @property
+    def mission_start_boot_s(self) -> float | None:
+        """Vehicle time (aligned clock, s since boot) of mission t = 0; None before the mission."""
+        return self._t_start
+
     def _event(self, link: _Link | None, kind: str, detail: str = "") -> None:
         if len(self.events) >= 2000:
             self.counters["events_dropped"] = self.counters.get("events_dropped", 0) + 1

@@ -7,12 +7,27 @@ companion writes its flight files, the simulator its statistics on SIGINT,
 and this process assembles the run folder (``metrics.json``,
 ``trajectory.npz``, figures, ``hil.json``) with a SIL-versus-HIL table from
 the same scenario run through ``dpafsa run``'s code path.
+
+Vehicle failures are compared like with like (:func:`mirror_failures`):
+
+- the scenario's own ``faults.vehicle_failures`` are in mission time, which
+  the simulator cannot know; this process injects them: it watches the
+  companion's log for the mission-start line (which carries the vehicle boot
+  time of mission t = 0) and writes ``fail I T_BOOT`` to the simulator's
+  stdin (``hil sim --stdin-commands``), which schedules the failure on its own
+  clock (:meth:`VehicleSimulator.schedule_failure`);
+- after the flight every failure the vehicles actually experienced (the
+  simulator's FAILED events, ``--fail-vehicle``, permanent ``--drop-link`` /
+  ``--link-fault drop_at=``, and timed drops after which the companion never
+  took the vehicle back) is converted to mission time and the SIL reference
+  runs with exactly those in ``faults.vehicle_failures``.
 """
 
 from __future__ import annotations
 
 import json
 import random
+import re
 import shutil
 import signal
 import socket
@@ -137,6 +152,255 @@ def _stop(proc: subprocess.Popen, grace_s: float = 15.0) -> None:
         proc.wait(timeout=5.0)
 
 
+#: a failure the simulator reports within this much of the requested time is "on time" [s]
+ON_TIME_TOL_S = 0.05
+
+
+@dataclass(frozen=True)
+class FailureSource:
+    """One failure the HIL vehicles were set up to experience.
+
+    kind : ``failure`` (motors stop) or ``link drop`` (the link goes down at
+        ``t_boot_s``, back up at ``restore_boot_s`` or never).
+    t_boot_s : requested time, vehicle time since boot (the simulator's clock;
+        for the scenario's failures: mission start + ``t_s``).
+    """
+
+    source: str
+    kind: str
+    vehicle: int
+    t_boot_s: float
+    restore_boot_s: float | None = None
+
+
+def option_failures(
+    n: int, fail_vehicle: tuple[str, ...], drop_link: tuple[str, ...], link_fault: tuple[str, ...]
+) -> list[FailureSource]:
+    """The failures and link drops of the ``hil sim`` options (vehicle time), validated."""
+    from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
+
+    out = []
+    for text in fail_vehicle:
+        i, t0, t1 = parse_at(text, n, "--fail-vehicle")
+        if t1 is not None:
+            raise ValueError(f"--fail-vehicle {text!r}: a failure has no end time; use I@T")
+        out.append(FailureSource(f"--fail-vehicle {text}", "failure", i, t0))
+    # same precedence as the simulator (cli.fault_specs): a later --link-fault of a vehicle
+    # replaces its spec, --drop-link then sets the drop window
+    drops: dict[int, FailureSource] = {}
+    for text in link_fault:
+        i, spec = parse_link_fault(text, FaultSpec(), n)
+        drops.pop(i, None)
+        if spec.drop_at_s is not None:
+            drops[i] = FailureSource(
+                f"--link-fault {text}", "link drop", i, spec.drop_at_s, spec.restore_at_s
+            )
+    for text in drop_link:
+        i, t0, t1 = parse_at(text, n, "--drop-link")
+        drops[i] = FailureSource(f"--drop-link {text}", "link drop", i, t0, t1)
+    return out + [drops[i] for i in sorted(drops)]
+
+
+def _first_failed_events(sim_stats: dict | None) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for e in (sim_stats or {}).get("events", []):
+        if e.get("event") == "FAILED" and e.get("vehicle") is not None:
+            out.setdefault(int(e["vehicle"]), float(e["t_s"]))
+    return out
+
+
+def mirror_failures(
+    sources: list[FailureSource],
+    *,
+    mission_start_boot_s: float,
+    t_end_s: float,
+    sim_stats: dict | None,
+    hil_lost: dict,
+) -> tuple[list[dict[str, Any]], list[tuple[int, float]]]:
+    """What the HIL vehicles experienced, in mission time, for the SIL reference.
+
+    Returns ``(records, sil)``: one record per source (what happened, when, in
+    both clocks, whether the SIL reference uses it and why) and the SIL
+    reference's ``faults.vehicle_failures`` as sorted ``(vehicle, t_s)``
+    pairs, one per vehicle (its earliest failure), mission time.
+
+    Rules:
+
+    - a ``failure`` happened when the simulator reports it (its FAILED event,
+      ``sim_stats``); on time (within :data:`ON_TIME_TOL_S`) it is used at the
+      requested time, late (an injection that arrived after its due time) at
+      the reported time; not reported: it never happened (the simulator stopped
+      first), not used.  Without simulator statistics the requested time is used.
+    - a permanent link drop is a failure at the drop time: the companion marks
+      the vehicle lost after ``--telemetry-timeout`` and never takes a lost
+      vehicle back, and the vehicle itself falls back to Hold.
+    - a timed drop (``I@T:T_END``) is the same failure if the companion marked the
+      vehicle lost (``hil_lost``): it never takes it back, even after the link is
+      restored.  If the companion rode the outage out (shorter than its telemetry
+      timeout) the vehicle stayed in the swarm: not used.
+    - mission time is ``t_boot - mission_start_boot_s``.  A failure before the
+      mission start is used at t = 0 (the vehicle never flew in the mission; with
+      ``t_s = 0`` ``dpafsa run`` has it dead from the first step); one after the
+      mission end (``t_end_s``) had no effect on the flight and is not used.
+    """
+    failed_at = _first_failed_events(sim_stats)
+    sim_failed = {
+        int(v["vehicle"]): bool(v.get("failed"))
+        for v in (sim_stats or {}).get("vehicles", [])
+        if "vehicle" in v
+    }
+    sim_end = None if sim_stats is None else sim_stats.get("sim_time_s")
+    records: list[dict[str, Any]] = []
+    sil: dict[int, float] = {}
+    for src in sources:
+        rec: dict[str, Any] = {
+            "source": src.source,
+            "kind": src.kind,
+            "vehicle": src.vehicle,
+            "requested_boot_s": src.t_boot_s,
+            "restore_boot_s": src.restore_boot_s,
+            "applied_boot_s": None,
+            "t_s": None,
+            "used_by_sil": False,
+            "note": "",
+        }
+        records.append(rec)
+        applied = None
+        if src.kind == "failure":
+            ev = failed_at.get(src.vehicle)
+            if sim_stats is None:
+                applied, rec["note"] = src.t_boot_s, "no simulator statistics: assumed on time"
+            elif ev is None:
+                if sim_failed.get(src.vehicle):  # event log overflowed; the vehicle did fail
+                    applied, rec["note"] = (
+                        src.t_boot_s,
+                        "failed (event not logged): assumed on time",
+                    )
+                else:
+                    rec["note"] = (
+                        f"did not happen: the simulator stopped at vehicle time {sim_end:.3f} s"
+                        if sim_end is not None
+                        else "did not happen"
+                    )
+            elif ev < src.t_boot_s - ON_TIME_TOL_S:
+                rec["note"] = (
+                    f"superseded: the vehicle had already failed at vehicle time {ev:.3f} s"
+                )
+            elif ev <= src.t_boot_s + ON_TIME_TOL_S:
+                applied, rec["note"] = src.t_boot_s, "on time"
+            else:
+                applied = ev
+                rec["note"] = (
+                    f"late by {ev - src.t_boot_s:.3f} s (injection arrived after its time)"
+                )
+        else:
+            lost = str(src.vehicle) in hil_lost or src.vehicle in hil_lost
+            if sim_end is not None and src.t_boot_s > sim_end:
+                rec["note"] = (
+                    f"did not happen: the simulator stopped at vehicle time {sim_end:.3f} s"
+                )
+            elif src.restore_boot_s is None:
+                applied, rec["note"] = src.t_boot_s, "permanent link drop: a failure at the drop"
+            elif lost:
+                applied = src.t_boot_s
+                rec["note"] = (
+                    "timed link drop, but the companion marked the vehicle lost and never "
+                    "takes a lost vehicle back: a failure at the drop"
+                )
+            else:
+                rec["note"] = "timed link drop ridden out (the companion kept the vehicle)"
+        if applied is None:
+            continue
+        rec["applied_boot_s"] = applied
+        t = applied - mission_start_boot_s
+        if t < 0:
+            rec["note"] += (
+                f"; before the mission start (vehicle time {mission_start_boot_s:.3f} s): "
+                "used at t = 0"
+            )
+            t = 0.0
+        elif t > t_end_s:
+            rec["t_s"] = round(t, 6)
+            rec["note"] += f"; after the mission end (t = {t_end_s:g} s): no effect, not used"
+            continue
+        t = round(t, 6)
+        rec["t_s"] = t
+        rec["used_by_sil"] = True
+        if src.vehicle not in sil or t < sil[src.vehicle]:
+            sil[src.vehicle] = t
+    for rec in records:  # one failure per vehicle: the earliest
+        if rec["used_by_sil"] and rec["t_s"] > sil[rec["vehicle"]]:
+            rec["used_by_sil"] = False
+            rec["note"] += f"; the vehicle failed earlier (t = {sil[rec['vehicle']]:g} s)"
+    return records, sorted(sil.items())
+
+
+def _plan_injection(
+    scen_failures: list[tuple[int, float]], opt_sources: list[FailureSource], start_boot_s: float
+) -> list[dict[str, Any]]:
+    """Which scenario failures to send to the simulator, at which vehicle time.
+
+    ``schedule_failure`` replaces a vehicle's pending failure, so a scenario failure
+    of a vehicle that ``--fail-vehicle`` already fails earlier is not sent.
+    """
+    out = []
+    for i, t in scen_failures:
+        t_boot = start_boot_s + t
+        earlier = [
+            s
+            for s in opt_sources
+            if s.kind == "failure" and s.vehicle == i and s.t_boot_s <= t_boot
+        ]
+        out.append(
+            {
+                "vehicle": i,
+                "t_s": t,
+                "t_boot_s": round(t_boot, 6),
+                "sent": not earlier,
+                "note": f"not sent: {earlier[0].source} fails it earlier" if earlier else "",
+            }
+        )
+    return out
+
+
+class _LogWatch:
+    """Reads a growing log file and finds the companion's mission-start line."""
+
+    def __init__(self, path: Path) -> None:
+        from dpafsa.hil.cli import MISSION_START_LINE
+
+        head, _, tail = MISSION_START_LINE.partition("{t:.6f}")
+        self.pattern = re.compile(
+            re.escape(head).encode() + rb"([0-9.eE+-]+)" + re.escape(tail).encode()
+        )
+        self.path = path
+        self.pos = 0
+        self.buf = b""
+
+    def mission_start(self) -> float | None:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.pos)
+                chunk = f.read()
+        except OSError:
+            return None
+        self.pos += len(chunk)
+        data = self.buf + chunk
+        m = self.pattern.search(data)
+        self.buf = data[-4096:]  # a line cut by this read is completed by the next one
+        return float(m.group(1)) if m else None
+
+
+def _inject(proc: subprocess.Popen, lines: list[str], log) -> bool:
+    try:
+        proc.stdin.write("".join(f"{ln}\n" for ln in lines).encode())
+        proc.stdin.flush()
+        return True
+    except (OSError, ValueError) as exc:
+        log(f"hil demo: could not inject failures into the simulator: {exc}")
+        return False
+
+
 def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     """Fly ``opts.scenario`` through MAVLink on loopback and write the run folder."""
     from dpafsa.scenario import build_problem, load_scenario
@@ -155,6 +419,8 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     problem = build_problem(cfg, method=cfg.run.method, field=cfg.run.field)
     n = problem.n_vehicles
     spawn = _spawn_mode(opts.spawn, problem.p0)
+    opt_sources = option_failures(n, opts.fail_vehicle, opts.drop_link, opts.link_fault)
+    scen_failures = [(f.vehicle, float(f.t_s)) for f in cfg.faults.vehicle_failures]
     if spawn not in ("ground", "air"):
         raise ValueError(f"--spawn must be auto, ground or air, got {opts.spawn!r}")
     if opts.profile not in ("px4", "ardupilot"):
@@ -213,6 +479,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         str(cfg.run.seed),
         *fault_args,
         *key_args,
+        *(["--stdin-commands"] if scen_failures else []),
         *opts.extra_sim_args,
     ]
     fly_cmd = py + [
@@ -238,26 +505,63 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         f"({opts.dynamics}, spawn {spawn}) "
         f"at {opts.speed:g}x on 127.0.0.1:{base}"
     )
+    if scen_failures:
+        log(
+            "hil demo: the scenario's faults.vehicle_failures (mission time) are injected "
+            "into the simulator at mission start + t_s: "
+            + ", ".join(f"vehicle {i} at t = {t:g} s" for i, t in scen_failures)
+        )
     sim_log, fly_log = tmp / "sim.log", tmp / "fly.log"
+    watch = _LogWatch(fly_log)
+    injected: list[dict[str, Any]] = []
+    start_seen: float | None = None
     t0 = time.monotonic()
     with open(sim_log, "wb") as sl, open(fly_log, "wb") as fl:
         sim_p = subprocess.Popen(
-            sim_cmd, stdout=sl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+            sim_cmd,
+            stdout=sl,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.PIPE if scen_failures else subprocess.DEVNULL,
         )
         fly_p = None
         try:
             fly_p = subprocess.Popen(
                 fly_cmd, stdout=fl, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
             )
-            try:
-                fly_rc = fly_p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                _stop(fly_p, 20.0)
-                fly_rc = fly_p.returncode
-                log(f"hil demo: the companion did not finish within {timeout:.0f} s; stopped it")
+            while True:
+                fly_rc = fly_p.poll()
+                if scen_failures and start_seen is None:
+                    start_seen = watch.mission_start()
+                    if start_seen is not None:
+                        injected = _plan_injection(scen_failures, opt_sources, start_seen)
+                        todo = [r for r in injected if r["sent"]]
+                        ok = _inject(
+                            sim_p,
+                            [f"fail {r['vehicle']} {r['t_boot_s']!r}" for r in todo],
+                            log,
+                        )
+                        wall_s = time.monotonic() - t0
+                        for r in todo:
+                            r["sent"] = ok
+                            r["sent_wall_s"] = round(wall_s, 3)
+                if fly_rc is not None:
+                    break
+                if time.monotonic() - t0 > timeout:
+                    _stop(fly_p, 20.0)
+                    fly_rc = fly_p.returncode
+                    log(
+                        f"hil demo: the companion did not finish within {timeout:.0f} s; stopped it"
+                    )
+                    break
+                time.sleep(0.01 if scen_failures and start_seen is None else 0.05)
         finally:
             if fly_p is not None and fly_p.poll() is None:
                 fly_p.kill()
+            if sim_p.stdin is not None:
+                try:
+                    sim_p.stdin.close()
+                except OSError:
+                    pass
             _stop(sim_p)
     wall = time.monotonic() - t0
     flight_dir = tmp / "flight"
@@ -270,7 +574,12 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
             f"{_tail(fly_log)}\n--- simulator log ---\n{_tail(sim_log)}"
         )
         return DemoResult(False, None, report, sim_stats=sim_stats)
-    from dpafsa.hil.report import load_flight, table_markdown, write_hil_run_folder
+    from dpafsa.hil.report import (
+        failure_lines,
+        load_flight,
+        table_markdown,
+        write_hil_run_folder,
+    )
 
     flight, traj, alloc, cycle = load_flight(flight_dir)
     if traj is None:
@@ -281,12 +590,73 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         )
         shutil.copy(fly_log, tmp / "fly-failed.log")
         return DemoResult(False, None, report, flight=flight, sim_stats=sim_stats)
+    start = flight.get("mission_start_boot_s")
+    start = float(start) if start is not None else 0.0
+    if scen_failures and start_seen is None:
+        log(
+            "hil demo: warning: the companion's mission-start line was not seen, so the "
+            "scenario's faults.vehicle_failures were not injected; the SIL reference drops them"
+        )
+    sources = opt_sources + [
+        FailureSource(
+            f"scenario faults.vehicle_failures (vehicle {i}, t_s {t:g})",
+            "failure",
+            i,
+            start + t,
+        )
+        for i, t in scen_failures
+        if any(r["vehicle"] == i and r["sent"] for r in injected)
+    ]
+    records, sil_failures = mirror_failures(
+        sources,
+        mission_start_boot_s=start,
+        t_end_s=float(problem.t_end_s),
+        sim_stats=sim_stats,
+        hil_lost=flight.get("lost", {}),
+    )
+    hil_lost = sorted(int(i) for i in np.flatnonzero(~np.asarray(traj.alive)[-1]))
+    failures: dict[str, Any] = {
+        "clock": (
+            "t_s: mission time [s] (t = 0 at mission start); *_boot_s: vehicle time since "
+            "boot [s], the simulator's clock and that of --fail-vehicle / --drop-link"
+        ),
+        "mission_start_boot_s": flight.get("mission_start_boot_s"),
+        "scenario_vehicle_failures": [{"vehicle": i, "t_s": t} for i, t in scen_failures],
+        "scenario_failures_injected": bool(scen_failures) and start_seen is not None,
+        "injected": injected,
+        "sources": records,
+        "sil_vehicle_failures": [{"vehicle": i, "t_s": t} for i, t in sil_failures],
+        "hil_lost_vehicles": hil_lost,
+        "hil_lost": flight.get("lost", {}),
+    }
     sil_doc = None
+    sil_lost: list[int] | None = None
+    sil_yaml = None
     if opts.sil:
         from dpafsa.experiments.runner import run_config
+        from dpafsa.scenario import dump_scenario
+        from dpafsa.scenario.schema import FailureConfig, FaultsConfig
 
-        log("hil demo: running the SIL reference (dpafsa run)")
-        sil_doc = run_config(cfg).metrics_document()
+        sil_cfg = cfg.model_copy(
+            update={
+                "faults": FaultsConfig(
+                    vehicle_failures=[FailureConfig(vehicle=i, t_s=t) for i, t in sil_failures]
+                )
+            }
+        )
+        desc = ", ".join(f"vehicle {i} at t = {t:.3f} s" for i, t in sil_failures) or "none"
+        log(
+            "hil demo: running the SIL reference (dpafsa run) with the failures the HIL "
+            f"vehicles experienced (mission time): {desc}"
+        )
+        outcome = run_config(sil_cfg)
+        sil_doc = outcome.metrics_document()
+        sil_lost = sorted(
+            int(i) for i in np.flatnonzero(~np.asarray(outcome.result.trajectory.alive)[-1])
+        )
+        sil_yaml = dump_scenario(sil_cfg)
+        failures["sil_lost_vehicles"] = sil_lost
+        failures["lost_match"] = sil_lost == hil_lost
     flight["demo"] = {
         "wall_time_s": wall,
         "base_port": base,
@@ -307,9 +677,14 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         cycle_time_s=cycle,
         sim_stats=sim_stats,
         sil_doc=sil_doc,
+        sil_lost=sil_lost,
+        failures=failures,
         figures=opts.figures,
         overwrite=True,
-        extra_files={f"hil-{name}": tmp / name for name in ("sim.log", "fly.log")},
+        extra_files={
+            **{f"hil-{name}": tmp / name for name in ("sim.log", "fly.log")},
+            **({"sil-scenario.yaml": sil_yaml} if sil_yaml is not None else {}),
+        },
     )
     shutil.rmtree(tmp, ignore_errors=True)
     ok = flight.get("status") == "ok"
@@ -340,6 +715,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         lines.append(
             f"  telemetry loss seen by the companion: mean {100 * float(np.mean(loss)):.1f} %"
         )
+    lines += [f"  {ln}" for ln in failure_lines(failures, mission_start=False)]
     if doc.get("sil_vs_hil"):
         lines.append(table_markdown(doc["sil_vs_hil"], f"{cfg.name}: SIL vs HIL").rstrip())
     lines.append(f"run folder: {out}")

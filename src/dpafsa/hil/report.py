@@ -102,6 +102,53 @@ def table_markdown(rows: list[dict[str, Any]], title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def failure_lines(failures: dict | None, *, mission_start: bool = True) -> list[str]:
+    """Human-readable lines about the failures of a ``hil demo`` (its ``failures`` record).
+
+    Empty when nothing failed, was requested to fail or was lost.  ``mission_start``:
+    also say at which vehicle time mission t = 0 was (the clock conversion).
+    """
+    if not failures:
+        return []
+    sources = failures.get("sources", [])
+    hil_lost = failures.get("hil_lost_vehicles", [])
+    sil_lost = failures.get("sil_lost_vehicles")
+    if not sources and not hil_lost and not sil_lost and not failures.get("injected"):
+        return []
+    out = []
+    used = failures.get("sil_vehicle_failures", [])
+    if "sil_lost_vehicles" in failures:
+        out.append(
+            "SIL reference failures (mission time): "
+            + (", ".join(f"vehicle {f['vehicle']} at t = {f['t_s']:.3f} s" for f in used) or "none")
+        )
+    start = failures.get("mission_start_boot_s")
+    for r in sources:
+        when = f"vehicle time {r['requested_boot_s']:.3f} s"
+        if r.get("t_s") is not None:
+            when += f" = mission t {r['t_s']:.3f} s"
+        out.append(f"{r['source']}: {r['kind']} of vehicle {r['vehicle']} at {when} ({r['note']})")
+    for r in failures.get("injected", []):
+        if not r.get("sent"):
+            out.append(f"scenario failure of vehicle {r['vehicle']}: {r['note'] or 'not sent'}")
+    if mission_start and start is not None and sources:
+        out.append(f"mission t = 0 at vehicle time {start:.3f} s")
+    lost = failures.get("hil_lost", {})
+    why = "; ".join(
+        f"vehicle {k} at t = {v.get('t_s')} s ({v.get('reason')})" for k, v in sorted(lost.items())
+    )
+    out.append(f"HIL lost vehicles: {hil_lost or 'none'}" + (f" (companion: {why})" if why else ""))
+    if sil_lost is not None:
+        out.append(f"SIL lost vehicles: {sil_lost or 'none'}")
+        if sil_lost != hil_lost:
+            out.append(
+                f"warning: HIL lost {hil_lost or 'none'} but the SIL reference {sil_lost or 'none'}"
+                " (a loss the simulator did not cause, e.g. telemetry loss, or a failure the "
+                "companion had not noticed by the end): the table compares unlike runs"
+            )
+    return out
+
+
 def hil_metrics_document(
     cfg: Any,
     problem: Any,
@@ -152,6 +199,8 @@ def write_hil_run_folder(
     cycle_time_s: np.ndarray,
     sim_stats: dict | None = None,
     sil_doc: dict | None = None,
+    sil_lost: list[int] | None = None,
+    failures: dict | None = None,
     figures: bool = True,
     overwrite: bool = True,
     extra_files: dict | None = None,
@@ -161,6 +210,10 @@ def write_hil_run_folder(
     Also writes ``hil.json`` (link statistics, simulator statistics, events) and,
     with ``sil_doc`` (``RunOutcome.metrics_document()`` of ``dpafsa run``),
     ``sil_vs_hil.md`` plus a ``sil_vs_hil`` table inside ``metrics.json``.
+    ``sil_lost`` (vehicles dead at the end of the SIL run) adds an ``n_lost`` row;
+    ``failures`` (``hil demo``'s record of injected failures and the ones the SIL
+    reference used, see :func:`dpafsa.hil.demo.mirror_failures`) goes into
+    ``hil.json``, ``metrics.json`` and ``sil_vs_hil.md``.
     """
     from dpafsa.experiments.run_folder import json_default, write_run_folder
     from dpafsa.metrics import compute_metrics
@@ -177,27 +230,47 @@ def write_hil_run_folder(
     doc = hil_metrics_document(
         cfg, problem, flight, m, alloc_times_s=alloc_times_s, cycle_time_s=cycle_time_s
     )
+    hil_lost = [int(i) for i in np.flatnonzero(~np.asarray(trajectory.alive)[-1])]
     hil_info = {
         "flight": {k: v for k, v in flight.items() if k not in ("links", "events")},
         "links": flight.get("links", []),
         "events": flight.get("events", []),
         "simulator": sim_stats,
     }
+    if failures is not None:
+        hil_info["failures"] = failures
     rows = None
     if sil_doc is not None:
-        rows = sil_vs_hil(sil_doc["metrics"], doc["metrics"])
+        sil_m, hil_m, keys = sil_doc["metrics"], doc["metrics"], COMPARE_KEYS
+        if sil_lost is not None:
+            sil_m = {**sil_m, "n_lost": len(sil_lost)}
+            hil_m = {**hil_m, "n_lost": len(hil_lost)}
+            keys = (*COMPARE_KEYS, "n_lost")
+        rows = sil_vs_hil(sil_m, hil_m, keys)
         doc["sil"] = {
             "status": sil_doc.get("status"),
             "metrics": sil_doc["metrics"],
             "timing": sil_doc.get("timing"),
         }
+        if failures is not None:
+            doc["sil"]["vehicle_failures"] = failures.get("sil_vehicle_failures", [])
+            doc["sil"]["vehicle_failures_clock"] = "mission time [s]"
+        if sil_lost is not None:
+            doc["sil"]["lost_vehicles"] = list(sil_lost)
         doc["sil_vs_hil"] = rows
     doc["hil"] = {
         "autopilot": flight.get("autopilot"),
         "lost": flight.get("lost", {}),
+        "lost_vehicles": hil_lost,
         "counters": flight.get("counters", {}),
         "loss_fraction_telemetry": [ln.get("loss_fraction") for ln in flight.get("links", [])],
     }
+    md = None
+    if rows is not None:
+        md = table_markdown(rows, f"{cfg.name}: SIL (dpafsa run) vs HIL")
+        if failures is not None:
+            notes = failure_lines(failures) or ["no vehicle failed, was set to fail or was lost"]
+            md += "\n## Vehicle failures\n\n" + "".join(f"- {ln}\n" for ln in notes)
     out = write_run_folder(
         out_dir,
         scenario_yaml=dump_scenario(cfg),
@@ -211,11 +284,7 @@ def write_hil_run_folder(
         extra_files={
             "hil.json": json.dumps(hil_info, indent=2, default=json_default, allow_nan=False)
             + "\n",
-            **(
-                {"sil_vs_hil.md": table_markdown(rows, f"{cfg.name}: SIL (dpafsa run) vs HIL")}
-                if rows is not None
-                else {}
-            ),
+            **({"sil_vs_hil.md": md} if md is not None else {}),
             **(extra_files or {}),
         },
     )
