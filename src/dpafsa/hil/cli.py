@@ -12,6 +12,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -22,6 +23,44 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Hardware-in-the-loop over MAVLink: vehicle simulator (sim), companion (fly), demo.",
 )
+
+
+# Options shared by `hil sim`, `hil fly` and `hil demo` (one definition each).
+ScenarioArg = Annotated[
+    str, typer.Argument(help="built-in scenario name or path to a scenario YAML")
+]
+MethodOpt = Annotated[
+    str | None, typer.Option(help="dpaf-sa | hungarian-dp | static | milp (default: the file's)")
+]
+FieldOpt = Annotated[str | None, typer.Option(help="cotangent | classic (default: the method's)")]
+ProfileOpt = Annotated[str, typer.Option(help="px4 | ardupilot: protocol rules and port layout")]
+DynamicsOpt = Annotated[str, typer.Option(help="point-mass | quadrotor (RotorPy, optional extra)")]
+LatencyOpt = Annotated[float, typer.Option(help="one-way latency per link [ms of vehicle time]")]
+JitterOpt = Annotated[float, typer.Option(help="latency jitter, std of a half-normal [ms]")]
+LossOpt = Annotated[float, typer.Option(help="probability a datagram is lost (both ways)")]
+DuplicateOpt = Annotated[float, typer.Option(help="probability a datagram is delivered twice")]
+ReorderOpt = Annotated[
+    float, typer.Option(help="probability a datagram is delayed past later ones")
+]
+LinkFaultOpt = Annotated[
+    list[str] | None, typer.Option(help="per-link faults, e.g. 2:loss=0.3,latency=80")
+]
+DropLinkOpt = Annotated[
+    list[str] | None,
+    typer.Option(help="link of vehicle I goes down at vehicle time T since boot: I@T or I@T:T_END"),
+]
+FailVehicleOpt = Annotated[
+    list[str] | None,
+    typer.Option(help="vehicle I fails (motors stop, EMERGENCY) at vehicle time T since boot: I@T"),
+]
+SigningKeyOpt = Annotated[
+    Path | None, typer.Option(help="MAVLink 2 signing key file (32 bytes or 64 hex digits)")
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="override a scenario value, e.g. --set sim.t_end_s=30"),
+]
+QuietOpt = Annotated[bool, typer.Option(help="no event log on stderr")]
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -160,11 +199,9 @@ def _install_stop(handler) -> None:
 # --------------------------------------------------------------------------- sim
 @app.command()
 def sim(
-    scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
-    profile: str = typer.Option("px4", help="px4 | ardupilot: protocol rules and port layout"),
-    dynamics: str = typer.Option(
-        "point-mass", help="point-mass | quadrotor (RotorPy, optional extra)"
-    ),
+    scenario: ScenarioArg,
+    profile: ProfileOpt = "px4",
+    dynamics: DynamicsOpt = "point-mass",
     speed: float = typer.Option(1.0, help="vehicle-clock seconds per wall second"),
     spawn: str = typer.Option(
         "ground", help="ground (landed, disarmed) | air (hovering at the scenario starts)"
@@ -176,21 +213,15 @@ def sim(
     transport: str = typer.Option(
         "udp", help="udp | tcp (tcp: ArduPilot SITL's 5760+10i server ports)"
     ),
-    latency_ms: float = typer.Option(0.0, help="one-way latency per link [ms of vehicle time]"),
-    jitter_ms: float = typer.Option(0.0, help="latency jitter, std of a half-normal [ms]"),
-    loss: float = typer.Option(0.0, help="probability a datagram is lost (both ways)"),
-    duplicate: float = typer.Option(0.0, help="probability a datagram is delivered twice"),
-    reorder: float = typer.Option(0.0, help="probability a datagram is delayed past later ones"),
-    link_fault: list[str] = typer.Option([], help="per-link faults, e.g. 2:loss=0.3,latency=80"),
-    drop_link: list[str] = typer.Option(
-        [], help="link of vehicle I goes down at vehicle time T: I@T or I@T:T_END"
-    ),
-    fail_vehicle: list[str] = typer.Option(
-        [], help="vehicle I fails (motors stop, EMERGENCY) at time T: I@T"
-    ),
-    signing_key_file: Path | None = typer.Option(
-        None, help="MAVLink 2 signing key (32 bytes or 64 hex digits)"
-    ),
+    latency_ms: LatencyOpt = 0.0,
+    jitter_ms: JitterOpt = 0.0,
+    loss: LossOpt = 0.0,
+    duplicate: DuplicateOpt = 0.0,
+    reorder: ReorderOpt = 0.0,
+    link_fault: LinkFaultOpt = None,
+    drop_link: DropLinkOpt = None,
+    fail_vehicle: FailVehicleOpt = None,
+    signing_key_file: SigningKeyOpt = None,
     seed: int = typer.Option(0, min=0, help="seed of sensor noise and fault injection"),
     duration: float | None = typer.Option(None, help="stop after this much vehicle time [s]"),
     home: str = typer.Option(
@@ -211,10 +242,8 @@ def sim(
     truth_out: Path | None = typer.Option(
         None, help="write ground-truth positions (npz) here on exit"
     ),
-    set_: list[str] = typer.Option(
-        [], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"
-    ),
-    quiet: bool = typer.Option(False, help="no event log on stderr"),
+    set_: SetOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Simulate N autopilots (system ids 1..N) speaking MAVLink on the profile's ports."""
     from dpafsa.hil.frames import GeoPoint
@@ -223,16 +252,23 @@ def sim(
 
     log = _say(quiet)
     try:
-        cfg, problem = _load(scenario, set_)
+        cfg, problem = _load(scenario, list(set_ or ()))
         n = problem.n_vehicles
         fail_at = {}
-        for text in fail_vehicle:
+        for text in fail_vehicle or ():
             i, t0, t1 = parse_at(text, n, "--fail-vehicle")
             if t1 is not None:
                 raise ValueError(f"--fail-vehicle {text!r}: a failure has no end time; use I@T")
             fail_at[i] = t0
         faults = fault_specs(
-            n, latency_ms, jitter_ms, loss, duplicate, reorder, link_fault, drop_link
+            n,
+            latency_ms,
+            jitter_ms,
+            loss,
+            duplicate,
+            reorder,
+            list(link_fault or ()),
+            list(drop_link or ()),
         )
         scfg = SimConfig(
             spawn_enu=np.asarray(problem.p0),
@@ -318,11 +354,9 @@ class _MissionStartLog:
 
 @app.command()
 def fly(
-    scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
-    method: str | None = typer.Option(
-        None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's)"
-    ),
-    field: str | None = typer.Option(None, help="cotangent | classic (default: the method's)"),
+    scenario: ScenarioArg,
+    method: MethodOpt = None,
+    field: FieldOpt = None,
     connect: list[str] = typer.Option(
         ["px4"],
         help="px4[://HOST:BASE] | ardupilot[...] | ardupilot-tcp[...] | udpin://H:P,...",
@@ -331,9 +365,7 @@ def fly(
         None, help="setpoint/control rate, 10-50 Hz (default 1/sim.dt_s, clipped)"
     ),
     sysid: int = typer.Option(250, help="the companion's MAVLink system id"),
-    signing_key_file: Path | None = typer.Option(
-        None, help="MAVLink 2 signing key (32 bytes or 64 hex digits)"
-    ),
+    signing_key_file: SigningKeyOpt = None,
     telemetry_timeout: float = typer.Option(
         1.0, help="mark a vehicle lost after this telemetry age [s, vehicle time]"
     ),
@@ -372,10 +404,8 @@ def fly(
     force: bool = typer.Option(
         False, help="replace an existing --out folder even if it is not a run folder"
     ),
-    set_: list[str] = typer.Option(
-        [], "--set", help="override a scenario value, e.g. --set sim.t_end_s=30"
-    ),
-    quiet: bool = typer.Option(False, help="no event log on stderr"),
+    set_: SetOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
     """Fly a scenario as a companion computer over MAVLink (PX4 SITL ports by default)."""
     from dpafsa.hil.companion import Companion, CompanionConfig
@@ -385,7 +415,7 @@ def fly(
 
     log = _say(quiet)
     try:
-        cfg, problem = _load(scenario, set_, method, field, seed)
+        cfg, problem = _load(scenario, list(set_ or ()), method, field, seed)
         if (
             out_dir is not None
             and out_dir.exists()
@@ -460,39 +490,26 @@ def fly(
 # --------------------------------------------------------------------------- demo
 @app.command()
 def demo(
-    scenario: str = typer.Argument(..., help="built-in scenario name or path to a scenario YAML"),
-    method: str | None = typer.Option(
-        None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's)"
-    ),
-    field: str | None = typer.Option(None, help="cotangent | classic (default: the method's)"),
-    profile: str = typer.Option("px4", help="px4 | ardupilot"),
-    dynamics: str = typer.Option("point-mass", help="point-mass | quadrotor"),
+    scenario: ScenarioArg,
+    method: MethodOpt = None,
+    field: FieldOpt = None,
+    profile: ProfileOpt = "px4",
+    dynamics: DynamicsOpt = "point-mass",
     speed: float = typer.Option(5.0, help="simulator speed-up (vehicle seconds per wall second)"),
     spawn: str = typer.Option(
         "auto", help="auto | ground | air (auto: ground unless two starts share a ground point)"
     ),
     rate: float | None = typer.Option(None, help="companion rate, 10-50 Hz"),
     t_end: float | None = typer.Option(None, help="mission length [s] (default: the scenario's)"),
-    latency_ms: float = typer.Option(0.0, help="one-way latency per link [ms]"),
-    jitter_ms: float = typer.Option(0.0, help="latency jitter [ms]"),
-    loss: float = typer.Option(0.0, help="datagram loss probability"),
-    duplicate: float = typer.Option(0.0, help="duplication probability"),
-    reorder: float = typer.Option(0.0, help="reordering probability"),
-    link_fault: list[str] = typer.Option([], help="per-link faults, e.g. 2:loss=0.3"),
-    drop_link: list[str] = typer.Option(
-        [],
-        help="I@T[:T_END]: vehicle I's link goes down (vehicle time since boot); the SIL "
-        "reference fails the vehicle at T - mission start if it was lost for good",
-    ),
-    fail_vehicle: list[str] = typer.Option(
-        [],
-        help="I@T: vehicle I fails at vehicle time T since boot; the SIL reference fails it "
-        "at T - mission start (the scenario's own faults.vehicle_failures are injected "
-        "at mission time)",
-    ),
-    signing_key_file: Path | None = typer.Option(
-        None, help="sign every link with this MAVLink 2 key"
-    ),
+    latency_ms: LatencyOpt = 0.0,
+    jitter_ms: JitterOpt = 0.0,
+    loss: LossOpt = 0.0,
+    duplicate: DuplicateOpt = 0.0,
+    reorder: ReorderOpt = 0.0,
+    link_fault: LinkFaultOpt = None,
+    drop_link: DropLinkOpt = None,
+    fail_vehicle: FailVehicleOpt = None,
+    signing_key_file: SigningKeyOpt = None,
     seed: int | None = typer.Option(None, min=0, help="seed (default: the file's run.seed)"),
     out_dir: Path | None = typer.Option(
         None, "--out", help="run folder (default runs/<scenario>-<method>-hil-s<seed>)"
@@ -504,10 +521,15 @@ def demo(
     force: bool = typer.Option(
         False, help="replace an existing folder even if it is not a run folder"
     ),
-    set_: list[str] = typer.Option([], "--set", help="override a scenario value"),
-    quiet: bool = typer.Option(False, help="no event log"),
+    set_: SetOpt = None,
+    quiet: QuietOpt = False,
 ) -> None:
-    """Start `hil sim` and `hil fly` on 127.0.0.1, fly, stop both, write a run folder."""
+    """Start `hil sim` and `hil fly` on 127.0.0.1, fly, stop both, write a run folder.
+
+    Fault times (--fail-vehicle, --drop-link) are vehicle time since boot.
+    The scenario's faults.vehicle_failures are injected at mission time.
+    The SIL reference fails the vehicles the HIL flight lost, at the same mission times.
+    """
     from dpafsa.hil.demo import DemoOptions, run_demo
 
     log = _say(quiet)
@@ -527,16 +549,16 @@ def demo(
             loss=loss,
             duplicate=duplicate,
             reorder=reorder,
-            link_fault=tuple(link_fault),
-            drop_link=tuple(drop_link),
-            fail_vehicle=tuple(fail_vehicle),
+            link_fault=tuple(link_fault or ()),
+            drop_link=tuple(drop_link or ()),
+            fail_vehicle=tuple(fail_vehicle or ()),
             signing_key_file=signing_key_file,
             seed=seed,
             out_dir=out_dir,
             figures=figures,
             sil=sil,
             force=force,
-            overrides=tuple(set_),
+            overrides=tuple(set_ or ()),
         )
         res = run_demo(opts, log=log)
     except (ValueError, OSError) as exc:
