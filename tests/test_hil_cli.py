@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -27,7 +28,7 @@ runner = CliRunner()
         (["fly", "paper-open", "--rate", "200"], "--rate must be in [10, 50] Hz"),
         (["fly", "no-such-scenario"], "unknown built-in scenario"),
         (["sim", "paper-open", "--profile", "inav"], "--profile must be px4 or ardupilot"),
-        (["sim", "paper-open", "--loss", "2"], "loss must be a probability"),
+        (["sim", "paper-open", "--loss", "2"], "--loss: must be a probability"),
         (["sim", "paper-open", "--link-fault", "9:loss=0.1"], "vehicle index must be in 0..7"),
         (["sim", "paper-open", "--drop-link", "1@x"], "must look like 'I@T'"),
         (["sim", "paper-obstacles"], "would spawn on the same ground point"),
@@ -35,6 +36,10 @@ runner = CliRunner()
         (["sim", "paper-open", "--dynamics", "jet"], "unknown dynamics"),
         (["sim", "paper-open", "--home", "1,2"], "LAT,LON,ALT"),
         (["demo", "paper-open", "--speed", "0"], "--speed must be in"),
+        # fault options are checked before any process starts (not a 30 s heartbeat wait)
+        (["demo", "paper-open", "--loss", "2"], "--loss: must be a probability in [0, 1]"),
+        (["demo", "paper-open", "--latency-ms", "nan"], "--latency-ms: must be in"),
+        (["demo", "paper-open", "--drop-link", "1@x"], "must look like 'I@T'"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, message) -> None:
@@ -163,3 +168,22 @@ def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
     stats = json.loads((tmp_path / "sim.json").read_text())
     assert stats["profile"] == "ardupilot"
     assert all(v["commands"].get("22:accepted") == 1 for v in stats["vehicles"])  # NAV_TAKEOFF
+
+
+@pytest.mark.network
+def test_demo_stops_promptly_when_the_simulator_dies(tmp_path) -> None:
+    from dpafsa.hil.demo import DemoOptions, run_demo
+
+    scen = mini_scenario(tmp_path, t_end=4.0)
+    opts = DemoOptions(
+        scenario=str(scen),
+        out_dir=tmp_path / "run",
+        extra_sim_args=("--physics-hz", "-5"),  # the simulator process exits with status 2
+    )
+    lines: list[str] = []
+    t0 = time.monotonic()
+    res = run_demo(opts, log=lines.append)
+    assert time.monotonic() - t0 < 25.0  # not the companion's 30 s heartbeat wait
+    assert not res.ok and not (tmp_path / "run" / "metrics.json").exists()
+    assert any("the simulator exited (status 2)" in ln for ln in lines), lines
+    assert "physics_hz must be in" in res.report  # the simulator's own error is shown

@@ -120,6 +120,12 @@ def fault_specs(
     """One :class:`FaultSpec` per vehicle link from the fault options of ``hil sim``."""
     from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
 
+    for name, val in (("--loss", loss), ("--duplicate", duplicate), ("--reorder", reorder)):
+        if not 0.0 <= val <= 1.0:
+            raise ValueError(f"{name}: must be a probability in [0, 1], got {val}")
+    for name, val in (("--latency-ms", latency_ms), ("--jitter-ms", jitter_ms)):
+        if not 0.0 <= val <= 10_000.0:
+            raise ValueError(f"{name}: must be in [0, 10000] ms, got {val}")
     base = FaultSpec(
         latency_s=latency_ms * 1e-3,
         jitter_s=jitter_ms * 1e-3,

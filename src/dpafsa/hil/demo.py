@@ -420,6 +420,18 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     n = problem.n_vehicles
     spawn = _spawn_mode(opts.spawn, problem.p0)
     opt_sources = option_failures(n, opts.fail_vehicle, opts.drop_link, opts.link_fault)
+    from dpafsa.hil.cli import fault_specs
+
+    fault_specs(  # the simulator's own checks, before any process starts
+        n,
+        opts.latency_ms,
+        opts.jitter_ms,
+        opts.loss,
+        opts.duplicate,
+        opts.reorder,
+        list(opts.link_fault),
+        list(opts.drop_link),
+    )
     scen_failures = [(f.vehicle, float(f.t_s)) for f in cfg.faults.vehicle_failures]
     if spawn not in ("ground", "air"):
         raise ValueError(f"--spawn must be auto, ground or air, got {opts.spawn!r}")
@@ -545,6 +557,14 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
                             r["sent"] = ok
                             r["sent_wall_s"] = round(wall_s, 3)
                 if fly_rc is not None:
+                    break
+                if sim_p.poll() is not None:  # the simulator died: nothing left to fly
+                    _stop(fly_p, 20.0)
+                    fly_rc = fly_p.returncode
+                    log(
+                        f"hil demo: the simulator exited (status {sim_p.returncode}) while the "
+                        "companion was flying; stopped the companion"
+                    )
                     break
                 if time.monotonic() - t0 > timeout:
                     _stop(fly_p, 20.0)
