@@ -476,6 +476,14 @@ def test_missing_file_and_unknown_builtin(tmp_path):
     with pytest.raises(ScenarioError) as err:
         load_scenario(tmp_path / "nope.yaml")
     assert "no such file" in _one_line(err)
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"name: x\n\xff\xfe\x00")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(binary)
+    assert _one_line(err).startswith(f"{binary}: (file): not UTF-8 text")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(tmp_path)  # a directory
+    assert _one_line(err).startswith(f"{tmp_path}: (file): cannot read")
     with pytest.raises(ScenarioError) as err:
         load_scenario("paper-closed")
     msg = _one_line(err)

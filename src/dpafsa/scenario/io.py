@@ -380,6 +380,10 @@ def load_scenario(
             raise ScenarioError(source, "(file)", "no such file") from None
         except OSError as exc:
             raise ScenarioError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(
+                source, "(file)", f"not UTF-8 text (byte {exc.start}); allowed: a YAML file"
+            ) from None
         default_name = re.sub(r"[^A-Za-z0-9._-]", "-", path.stem) or "scenario"
     else:
         source = str(name_or_path)
