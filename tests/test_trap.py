@@ -8,8 +8,10 @@ from dpafsa.metrics import formation_error
 from dpafsa.scenario import load_scenario
 
 
-def _run(method, field=None, seed=0):
+def _run(method, field=None, seed=0, trial=None):
     sets = [f"run.method={method}", f"run.seed={seed}"]
+    if trial is not None:
+        sets.append(f"run.trial={trial}")
     if field:
         sets.append(f"run.field={field}")
     return run_config(load_scenario("apf-trap", overrides=sets))
@@ -42,3 +44,15 @@ def test_escape_is_what_frees_them():
     """Same field as dpaf-sa with the escape off (hungarian-dp): still stuck."""
     out = _run("hungarian-dp")
     assert out.metrics.t_conv_s is None
+
+
+@pytest.mark.parametrize("trial", [5, 6, 8])
+def test_an_escape_out_of_reach_goes_round_instead_of_receding(trial):
+    """Regression: in these Monte Carlo trials (seed 0) one vehicle backed out of the
+    wall's reach along the backward part of its escape direction and kept receding
+    (155 m away at t = 120 s) without ever converging; escape step 4 now removes the
+    backward component out of every obstacle's reach."""
+    out = _run("dpaf-sa", trial=trial)
+    assert out.metrics.t_conv_s is not None
+    p = out.result.trajectory.p
+    assert p[:, :, 1].min() > -60.0  # never far behind the 30 m start line (y = -30)

@@ -33,7 +33,11 @@ For every vehicle i with formation error x_i = p_i - p_0 - c_i:
    c_i + delta_i with delta_i = p_i + ``lookahead_m`` d_i - p_0 - c_i, i.e. a
    sub-goal that stays ``lookahead_m`` ahead of the vehicle along d_i (where
    d_i points into an obstacle, i.e. against the obstacle force, its component
-   along that force is removed, so the vehicle slides along the surface).  The
+   along that force is removed, so the vehicle slides along the surface; where
+   no obstacle force reaches the vehicle and d_i points away from the slot,
+   d_i . g_i < 0, its component along g_i is removed, so the vehicle goes round
+   instead of backing away for ever: from far away no line to the slot passes
+   the obstacle, so an escape that kept receding would never end).  The
    repulsion keeps the vehicle off the obstacle while the sub-goal drags it
    along; this is the jump of the SA state expressed as a control input.
 5. End.  The escape ends when the straight segment from p_i to its slot is
@@ -190,5 +194,8 @@ class EscapeState:
             if fn > 0 and d.dot(f) < 0:
                 # slide along the obstacle instead of pushing into it
                 d = _orthogonal_unit(d, f / fn)
+            elif fn == 0 and pull_n[i] > 0 and d.dot(gdir[i]) < 0:
+                # out of every obstacle's reach: go round, do not back away further
+                d = _orthogonal_unit(d, gdir[i])
             delta[i] = p[i] + prm.lookahead_m * d - goal[i]
         return delta
