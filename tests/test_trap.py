@@ -8,13 +8,13 @@ from dpafsa.metrics import formation_error
 from dpafsa.scenario import load_scenario
 
 
-def _run(method, field=None, seed=0, trial=None):
+def _run(method, field=None, seed=0, trial=None, scenario="apf-trap"):
     sets = [f"run.method={method}", f"run.seed={seed}"]
     if trial is not None:
         sets.append(f"run.trial={trial}")
     if field:
         sets.append(f"run.field={field}")
-    return run_config(load_scenario("apf-trap", overrides=sets))
+    return run_config(load_scenario(scenario, overrides=sets))
 
 
 def test_classic_static_stalls_in_front_of_the_wall():
@@ -56,3 +56,14 @@ def test_an_escape_out_of_reach_goes_round_instead_of_receding(trial):
     assert out.metrics.t_conv_s is not None
     p = out.result.trajectory.p
     assert p[:, :, 1].min() > -60.0  # never far behind the 30 m start line (y = -30)
+
+
+def test_concave_cup_static_stalls_and_dpaf_sa_gets_out():
+    """apf-cup (a U-shaped cup around the stall point): no escape, no way out."""
+    stuck = _run("static", scenario="apf-cup")
+    assert stuck.metrics.t_conv_s is None
+    _, err = formation_error(stuck.result.trajectory)
+    assert err[-1] > 15.0
+    out = _run("dpaf-sa", scenario="apf-cup")
+    assert out.result.escape["accepted"] >= 1
+    assert out.metrics.t_conv_s is not None and out.metrics.collisions == 0
