@@ -8,6 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from dpafsa.allocation import available_allocators
 from dpafsa.control.escape import EscapeParams
@@ -639,3 +641,42 @@ def test_short_simulation_smoke():
     prob, rng = prepare_run(cfg)
     res = simulate(prob, rng=rng)
     assert res.trajectory.p.shape == (11, 8, 3)
+
+
+def _leaf_keys(d, prefix=""):
+    out = []
+    for k, v in d.items():
+        out.append(f"{prefix}{k}")
+        if isinstance(v, dict):
+            out += _leaf_keys(v, f"{prefix}{k}.")
+    return out
+
+
+_FUZZ_KEYS = {
+    name: sorted(set(_leaf_keys(yaml.safe_load(dump_scenario(load_scenario(name))))))
+    for name in ("paper-open", "paper-obstacles", "apf-trap")
+}
+_FUZZ_VALUES = st.one_of(
+    st.integers(-(10**6), 10**6).map(str),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.sampled_from(
+        ["", "null", "true", "[]", "{}", "{a: 1}", "nan", "-1", "0", "1e309", "abc", "[1, 2]"]
+        + ["[[0,0,0]]", "[1, 2, 3]", "[[1,2,3],[4,5,6]]", "[", "{", "'", "- x"]
+    ),
+    st.text(max_size=12),
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(name=st.sampled_from(sorted(_FUZZ_KEYS)), data=st.data(), value=_FUZZ_VALUES)
+def test_property_any_override_loads_or_fails_with_one_line(name, data, value) -> None:
+    """Property: `--set KEY=VALUE` with any key of the resolved scenario and any value
+    either gives a runnable problem or one ScenarioError line naming the file; never
+    another exception (the CLI turns ScenarioError into `error: ...`, exit 2)."""
+    key = data.draw(st.sampled_from(_FUZZ_KEYS[name]))
+    try:
+        cfg = load_scenario(name, overrides=[f"{key}={value}"])
+        build_problem(cfg, method=cfg.run.method, field=cfg.run.field)
+    except ScenarioError as exc:
+        msg = str(exc)
+        assert msg.startswith(f"{name}: ") and "\n" not in msg.strip(), msg
