@@ -187,3 +187,20 @@ def test_demo_stops_promptly_when_the_simulator_dies(tmp_path) -> None:
     assert not res.ok and not (tmp_path / "run" / "metrics.json").exists()
     assert any("the simulator exited (status 2)" in ln for ln in lines), lines
     assert "physics_hz must be in" in res.report  # the simulator's own error is shown
+
+
+def test_sil_vs_hil_rows_and_no_relative_change_against_zero() -> None:
+    from dpafsa.hil.report import sil_vs_hil, table_markdown
+
+    sil = {"f_rmse_m": 0.25, "final_error_m": 5e-5, "t_conv_s": None, "collisions": 0}
+    hil = {"f_rmse_m": 0.30, "final_error_m": 0.028, "t_conv_s": 30.0, "collisions": 0}
+    keys = ("f_rmse_m", "final_error_m", "t_conv_s", "collisions")
+    rows = {r["metric"]: r for r in sil_vs_hil(sil, hil, keys)}
+    assert rows["f_rmse_m"]["diff"] == pytest.approx(0.05)
+    assert rows["f_rmse_m"]["rel_diff"] == pytest.approx(0.2)
+    assert rows["final_error_m"]["diff"] == pytest.approx(0.02795)
+    assert rows["final_error_m"]["rel_diff"] is None  # SIL shows as 0.000
+    assert rows["t_conv_s"]["diff"] is None and rows["collisions"]["rel_diff"] is None
+    md = table_markdown(list(rows.values()), "t")
+    assert "| f_rmse_m | 0.250 | 0.300 | 0.050 | +20.0 % |" in md
+    assert "| final_error_m | 0.000 | 0.028 | 0.028 | - |" in md

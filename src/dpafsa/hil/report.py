@@ -71,13 +71,22 @@ def _num(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
+#: smallest |SIL value| with a relative difference in the table (it shows 3 decimals)
+REL_MIN_REFERENCE = 5e-4
+
+
 def sil_vs_hil(sil: dict, hil: dict, keys: tuple[str, ...] = COMPARE_KEYS) -> list[dict[str, Any]]:
-    """Rows ``{metric, sil, hil, diff, rel_diff}`` comparing two ``Metrics.to_dict()``."""
+    """Rows ``{metric, sil, hil, diff, rel_diff}`` comparing two ``Metrics.to_dict()``.
+
+    ``rel_diff`` is None when the SIL value rounds to 0 at the table's three
+    decimals (a relative change against a near-zero reference, e.g. a final error
+    of 5e-5 m, says nothing).
+    """
     rows = []
     for k in keys:
         a, b = _num(sil.get(k)), _num(hil.get(k))
         diff = None if a is None or b is None else b - a
-        rel = None if diff is None or a == 0 else diff / abs(a)
+        rel = None if diff is None or abs(a) < REL_MIN_REFERENCE else diff / abs(a)
         rows.append({"metric": k, "sil": a, "hil": b, "diff": diff, "rel_diff": rel})
     return rows
 
