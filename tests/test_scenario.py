@@ -680,3 +680,80 @@ def test_property_any_override_loads_or_fails_with_one_line(name, data, value) -
     except ScenarioError as exc:
         msg = str(exc)
         assert msg.startswith(f"{name}: ") and "\n" not in msg.strip(), msg
+
+
+# ------------------------------------------------------------------ random obstacle field
+_RANDOM = [
+    "obstacles.random.count=15",
+    "obstacles.random.region_min_m=[30, 30]",
+    "obstacles.random.region_max_m=[200, 200]",
+    "obstacles.random.clearance_m=4",
+]
+
+
+def _cyl(problem):
+    o = problem.obstacles
+    return np.column_stack([o.cyl_c, o.cyl_r])
+
+
+def test_random_obstacle_field_is_seeded_clear_and_added_to_the_listed_ones() -> None:
+    cfg = load_scenario("paper-obstacles", overrides=_RANDOM)
+    base = build_problem(load_scenario("paper-obstacles"))
+    a, b = build_problem(cfg), build_problem(cfg)
+    assert len(a.obstacles) == len(base.obstacles) + 15
+    np.testing.assert_array_equal(_cyl(a), _cyl(b))  # deterministic
+    other = build_problem(
+        load_scenario("paper-obstacles", overrides=[*_RANDOM, "obstacles.random.seed=1"])
+    )
+    assert not np.array_equal(_cyl(a), _cyl(other))
+    n_fixed = len(cfg.obstacles.cylinders)
+    cyl = _cyl(a)[n_fixed:]
+    assert np.all((cyl[:, :2] >= 30) & (cyl[:, :2] <= 200))
+    assert np.all((cyl[:, 2] >= 2.0) & (cyl[:, 2] <= 6.0))
+    # brute force: every random cylinder keeps the clearance from the starts and each other
+    from dpafsa.fields import ObstacleSet
+
+    for k, (x, y, r) in enumerate(cyl):
+        one = ObstacleSet.from_lists(cylinders=[((x, y), r, 0.0, 80.0)])
+        assert one.distance(a.p0).min() >= 4.0
+        for x2, y2, r2 in cyl[k + 1 :]:
+            assert np.hypot(x - x2, y - y2) - r - r2 >= 4.0
+    # ... and from the listed obstacles (their surface distance at points on its surface)
+    fixed = base.obstacles
+    for x, y, r in cyl:
+        ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        for z in np.linspace(0, 80, 9):
+            ring = np.column_stack([x + r * np.cos(ang), y + r * np.sin(ang), np.full(24, z)])
+            assert fixed.distance(ring).min() >= 4.0 - 1e-9
+
+
+def test_random_obstacle_field_per_trial_is_paired_and_count_zero_changes_nothing() -> None:
+    cfg = load_scenario("paper-obstacles", overrides=[*_RANDOM, "obstacles.random.per_trial=true"])
+    fields = []
+    for trial in (0, 1):
+        one = build_problem(cfg, rng=trial_rngs(0, trial)[0])
+        two = build_problem(cfg, method="hungarian-dp", rng=trial_rngs(0, trial)[0])
+        np.testing.assert_array_equal(_cyl(one), _cyl(two))  # the same field for every method
+        fields.append(_cyl(one))
+    assert not np.array_equal(fields[0], fields[1])  # a new field in every trial
+    # count 0 (the default): the problem is the one without the section
+    zero = build_problem(load_scenario("paper-obstacles", overrides=["obstacles.random.seed=5"]))
+    base = build_problem(load_scenario("paper-obstacles"))
+    np.testing.assert_array_equal(_cyl(zero), _cyl(base))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "fragment"),
+    [
+        (["obstacles.random.count=400", "obstacles.random.region_max_m=[60, 60]"], "placed only"),
+        (["obstacles.random.radius_range_m=[3, 1]"], "need 0 < min <= max"),
+        (["obstacles.random.region_max_m=[-5, 100]"], "must be > region_min_m x"),
+        (["obstacles.random.z_range_m=[10, 10]"], "must be > z_min"),
+        (["obstacles.random.count=-1"], "obstacles.random.count"),
+    ],
+)
+def test_random_obstacle_field_bad_input_is_one_line(overrides, fragment) -> None:
+    with pytest.raises(ScenarioError) as err:
+        build_problem(load_scenario("paper-open", overrides=overrides))
+    msg = str(err.value)
+    assert "obstacles.random" in msg and fragment in msg and "\n" not in msg, msg

@@ -82,6 +82,57 @@ def randomised_starts(cfg: ScenarioConfig, rng: np.random.Generator, obstacles) 
     )
 
 
+def random_obstacle_field(cfg: ScenarioConfig, rng: np.random.Generator, fixed, starts):
+    """``fixed`` plus the ``obstacles.random`` cylinders drawn from ``rng`` (an ObstacleSet).
+
+    Cylinder k is drawn (centre uniform in the region, then radius uniform in
+    ``radius_range_m``: two draws per attempt) until it keeps ``clearance_m`` from
+    every start (exact signed distance), from every earlier random cylinder (exact,
+    they share one vertical extent) and from the listed obstacles (their distance at
+    points 0.5 m apart along its axis must exceed radius + clearance + 0.25 m).
+    """
+    from dpafsa.fields import ObstacleSet
+
+    ro = cfg.obstacles.random
+    if ro.count == 0:
+        return fixed
+    lo, hi = np.asarray(ro.region_min_m), np.asarray(ro.region_max_m)
+    (r0, r1), (z0, z1), gap = ro.radius_range_m, ro.z_range_m, ro.clearance_m
+    axis_z = np.linspace(z0, z1, max(2, int(np.ceil((z1 - z0) / 0.5)) + 1))
+    placed: list[tuple[np.ndarray, float]] = []
+    for k in range(ro.count):
+        for _ in range(ro.max_redraws):
+            c = rng.uniform(lo, hi)
+            r = float(rng.uniform(r0, r1))
+            cand = ObstacleSet.from_lists(cylinders=[(c, r, z0, z1)])
+            if cand.distance(starts).min() < gap:
+                continue
+            if any(np.hypot(*(c - pc)) - r - pr < gap for pc, pr in placed):
+                continue
+            if len(fixed):
+                axis = np.column_stack(
+                    [np.full_like(axis_z, c[0]), np.full_like(axis_z, c[1]), axis_z]
+                )
+                if fixed.distance(axis).min() < r + gap + 0.25:
+                    continue
+            placed.append((c, r))
+            break
+        else:
+            raise ScenarioError(
+                cfg.name,
+                "obstacles.random.count",
+                f"placed only {k} of {ro.count} cylinders ({ro.max_redraws} draws for the next "
+                "found no free spot); enlarge the region or reduce count, radius_range_m or "
+                "clearance_m",
+            )
+    cyl = [(c.centre_m, c.radius_m, c.z_min_m, c.z_max_m) for c in cfg.obstacles.cylinders]
+    return ObstacleSet.from_lists(
+        spheres=[(sp.centre_m, sp.radius_m) for sp in cfg.obstacles.spheres],
+        cylinders=cyl + [(c, r, z0, z1) for c, r in placed],
+        boxes=[(b.min_m, b.max_m) for b in cfg.obstacles.boxes],
+    )
+
+
 def build_problem(
     cfg: ScenarioConfig,
     *,
@@ -124,6 +175,14 @@ def build_problem(
     with _Section(cfg, "obstacles"):
         obstacles = cfg.obstacles.to_set()
     p0 = cfg.vehicles.positions()
+    ro = cfg.obstacles.random
+    if ro.count:
+        field_rng = (
+            rng
+            if ro.per_trial and rng is not None
+            else np.random.default_rng(np.random.SeedSequence(ro.seed))
+        )
+        obstacles = random_obstacle_field(cfg, field_rng, obstacles, p0)
     if rng is not None:
         jitter = cfg.randomisation.obstacle_jitter_sigma_m
         if jitter > 0 and len(obstacles):

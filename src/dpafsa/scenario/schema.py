@@ -484,12 +484,54 @@ class BoxConfig(_Model):
         return self
 
 
+class RandomObstaclesConfig(_Model):
+    """A random field of vertical cylinders added to the listed obstacles (not in the paper).
+
+    ``count`` cylinders with axes uniform in the x-y rectangle ``region_min_m`` ..
+    ``region_max_m``, radii uniform in ``radius_range_m`` and the vertical extent
+    ``z_range_m``; each is redrawn (at most ``max_redraws`` times) until its surface
+    is at least ``clearance_m`` from every start position and from every other
+    obstacle.  ``count`` per region area is the obstacle density a sweep varies
+    (``--grid obstacles.random.count=0,10,20``).  The field is drawn from
+    ``SeedSequence(seed)``: the same in every run and trial, or, with ``per_trial``,
+    from the trial's scenario generator (``dpafsa.scenario.seeding``; before the
+    obstacle jitter and the start noise), different in every trial and the same for
+    every method of a trial.
+    """
+
+    count: Int = Field(0, ge=0, le=10_000, description="number of cylinders (0: none)")
+    region_min_m: Vec2 = Field(default_factory=lambda: [0.0, 0.0], description="x, y [m]")
+    region_max_m: Vec2 = Field(default_factory=lambda: [100.0, 100.0], description="x, y [m]")
+    radius_range_m: Vec2 = Field(default_factory=lambda: [2.0, 6.0], description="[m]")
+    z_range_m: Vec2 = Field(default_factory=lambda: [0.0, 80.0], description="z_min, z_max [m]")
+    clearance_m: NonNegFloat = Field(5.0, description="surface gap to starts/obstacles [m]")
+    seed: Int = Field(0, ge=0, description="seed of the field (without per_trial)")
+    per_trial: Bool = Field(False, description="draw a new field in every Monte Carlo trial")
+    max_redraws: Int = Field(1000, ge=1, description="draws per cylinder before giving up")
+
+    @model_validator(mode="after")
+    def _check(self) -> RandomObstaclesConfig:
+        for axis, lo, hi in zip("xy", self.region_min_m, self.region_max_m, strict=True):
+            if hi <= lo:
+                raise FieldError(
+                    "region_max_m", f"{axis} = {hi} must be > region_min_m {axis} = {lo}"
+                )
+        r0, r1 = self.radius_range_m
+        if not 0 < r0 <= r1:
+            raise FieldError("radius_range_m", f"need 0 < min <= max, got [{r0}, {r1}]")
+        z0, z1 = self.z_range_m
+        if z1 <= z0:
+            raise FieldError("z_range_m", f"z_max = {z1} must be > z_min = {z0}")
+        return self
+
+
 class ObstaclesConfig(_Model):
     """Static obstacles (the paper gives no geometry; MODEL.md sec. 10)."""
 
     spheres: list[SphereConfig] = Field(default_factory=list)
     cylinders: list[CylinderConfig] = Field(default_factory=list)
     boxes: list[BoxConfig] = Field(default_factory=list)
+    random: RandomObstaclesConfig = Field(default_factory=RandomObstaclesConfig)
 
     def __len__(self) -> int:
         return len(self.spheres) + len(self.cylinders) + len(self.boxes)

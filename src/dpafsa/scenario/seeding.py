@@ -11,7 +11,8 @@ Monte Carlo trial ``t`` of root seed ``s`` uses the child sequence
 a distributed run equals a local one -- split into two independent streams:
 
     scenario_ss, sim_ss = SeedSequence(entropy=s, spawn_key=(t,)).spawn(2)
-    scenario_rng = default_rng(scenario_ss)   # randomisation: start noise, obstacle jitter
+    scenario_rng = default_rng(scenario_ss)   # randomisation: a per-trial random obstacle
+                                              # field, obstacle jitter, start noise (in order)
     sim_rng = default_rng(sim_ss)             # the run itself: allocator, escape
 
 The two streams are separate so that changing the randomisation (e.g. its
