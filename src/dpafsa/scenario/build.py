@@ -99,7 +99,8 @@ def random_obstacle_field(cfg: ScenarioConfig, rng: np.random.Generator, fixed, 
     lo, hi = np.asarray(ro.region_min_m), np.asarray(ro.region_max_m)
     (r0, r1), (z0, z1), gap = ro.radius_range_m, ro.z_range_m, ro.clearance_m
     axis_z = np.linspace(z0, z1, max(2, int(np.ceil((z1 - z0) / 0.5)) + 1))
-    placed: list[tuple[np.ndarray, float]] = []
+    pc = np.empty((ro.count, 2))  # placed centres and radii
+    pr = np.empty(ro.count)
     for k in range(ro.count):
         for _ in range(ro.max_redraws):
             c = rng.uniform(lo, hi)
@@ -107,7 +108,7 @@ def random_obstacle_field(cfg: ScenarioConfig, rng: np.random.Generator, fixed, 
             cand = ObstacleSet.from_lists(cylinders=[(c, r, z0, z1)])
             if cand.distance(starts).min() < gap:
                 continue
-            if any(np.hypot(*(c - pc)) - r - pr < gap for pc, pr in placed):
+            if k and np.any(np.hypot(*(pc[:k] - c).T) - r - pr[:k] < gap):
                 continue
             if len(fixed):
                 axis = np.column_stack(
@@ -115,7 +116,7 @@ def random_obstacle_field(cfg: ScenarioConfig, rng: np.random.Generator, fixed, 
                 )
                 if fixed.distance(axis).min() < r + gap + 0.25:
                     continue
-            placed.append((c, r))
+            pc[k], pr[k] = c, r
             break
         else:
             raise ScenarioError(
@@ -128,7 +129,7 @@ def random_obstacle_field(cfg: ScenarioConfig, rng: np.random.Generator, fixed, 
     cyl = [(c.centre_m, c.radius_m, c.z_min_m, c.z_max_m) for c in cfg.obstacles.cylinders]
     return ObstacleSet.from_lists(
         spheres=[(sp.centre_m, sp.radius_m) for sp in cfg.obstacles.spheres],
-        cylinders=cyl + [(c, r, z0, z1) for c, r in placed],
+        cylinders=cyl + [(c, r, z0, z1) for c, r in zip(pc, pr, strict=True)],
         boxes=[(b.min_m, b.max_m) for b in cfg.obstacles.boxes],
     )
 
