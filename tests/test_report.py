@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -349,10 +350,16 @@ def test_quick_reproduce_writes_everything(quick_out):
             folder = out / "runs" / f"{scen}-{m}"
             assert (folder / "metrics.json").is_file() and (folder / "trajectory.npz").is_file()
     assert (out / "montecarlo" / "summary.json").is_file()
+    for name in rp.TRAP_SCENARIOS:  # the trap compares (beyond the paper)
+        summary = json.loads((out / "traps" / name / "summary.json").read_text())
+        assert set(summary["per_method"]) == set(rp.TRAP_METHODS)
     assert (out / "reproduce.json").is_file()
+    doc = json.loads((out / "reproduce.json").read_text())
+    assert set(doc["traps"]) == set(rp.TRAP_SCENARIOS)
     assert [c.id for c in res.claims] == [c["id"] for c in PAPER["claims"]]
     md = res.md_path.read_text()
     assert "QUICK MODE" in md and "Ambiguity of the +24.5 % convergence claim" in md
+    assert "Where the escape matters (not in the paper)" in md and "| apf-cup | static |" in md
     assert "`sim.dt_s`" in md and "override for this run" in md
     for rel in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md):
         assert (out / rel).is_file(), rel
@@ -376,7 +383,8 @@ def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monke
     lines = []
     res = rp.reproduce(out, quick=True, workers=1, progress=lines.append, trials=2)
     assert res.singles_reused == len(rp.OPEN_METHODS) + len(rp.OBSTACLE_METHODS)
-    assert res.trials_ran == 0 and res.trials_reused == 2 * len(rp.MC_METHODS)
+    trap_trials = 2 * len(rp.TRAP_SCENARIOS) * len(rp.TRAP_METHODS)
+    assert res.trials_ran == 0 and res.trials_reused == 2 * len(rp.MC_METHODS) + trap_trials
     assert res.html_path.is_file()
     assert any(line.startswith("reused ") for line in lines)
     # Another experiment in the same folder fails before anything runs or is deleted.

@@ -8,6 +8,9 @@ Steps (all under ``out_dir``)::
     montecarlo/                     paired Monte Carlo compare on paper-obstacles, dpaf-sa vs
                                     hungarian-dp (Fig. 8, Table 5), by
                                     :mod:`dpafsa.experiments.montecarlo`
+    traps/apf-trap/, traps/apf-cup/ paired Monte Carlo compares of dpaf-sa, hungarian-dp and
+                                    static in the potential-field traps (not in the paper: where
+                                    DPAF-SA's escape makes the difference)
     figures/                        overlays of E(t) of the single runs
     reproduce.json                  claims, tables and timings as data
     report.md, report.html          written last (:mod:`dpafsa.viz.report`)
@@ -47,6 +50,9 @@ OPEN_METHODS = ("milp", "hungarian-dp", "dpaf-sa", "static")
 OBSTACLE_METHODS = ("hungarian-dp", "dpaf-sa")
 #: Methods of the Monte Carlo compare; the first is ``a`` in the paired differences ``a - b``.
 MC_METHODS = ("dpaf-sa", "hungarian-dp")
+#: not in the paper: the potential-field traps where DPAF-SA's escape is what differs
+TRAP_SCENARIOS = ("apf-trap", "apf-cup")
+TRAP_METHODS = ("dpaf-sa", "hungarian-dp", "static")
 #: Names the paper uses for our method presets.
 PAPER_NAMES = {
     "dpaf-sa": "DPAF-SA (APS)",
@@ -59,7 +65,11 @@ TABLE5_METRICS = {"f_rmse_m": "F_RMSE (m)", "d_min_m": "D_Min (m)", "t_conv_s": 
 DEFAULT_TRIALS = 30
 #: ``--quick``: short runs and few trials (for tests; the numbers mean little).
 QUICK_TRIALS = 3
-QUICK_OVERRIDES = {OPEN_SCENARIO: ("sim.t_end_s=4",), OBSTACLE_SCENARIO: ("sim.t_end_s=4",)}
+QUICK_OVERRIDES = {
+    OPEN_SCENARIO: ("sim.t_end_s=4",),
+    OBSTACLE_SCENARIO: ("sim.t_end_s=4",),
+    **{name: ("sim.t_end_s=4",) for name in TRAP_SCENARIOS},
+}
 #: Animation frames per interactive replay (normal, quick).
 REPLAY_FRAMES = (150, 40)
 ALPHA = 0.05
@@ -626,6 +636,7 @@ class _Context:
     timings: dict[str, float]
     executor_desc: str
     extra_figures: dict[str, Path] = field(default_factory=dict)
+    traps: dict[str, tuple[Path, dict]] = field(default_factory=dict)  # name -> folder, summary
 
     @property
     def replay_frames(self) -> int:
@@ -968,6 +979,68 @@ def _summary_lines(ctx: _Context) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _trap_section(ctx: _Context):
+    """Beyond the paper: the trap scenarios, where only DPAF-SA's escape gets the UAVs out."""
+    from dpafsa.viz.report import FigureGrid, FigureRef, Section, Table
+
+    rows = []
+    for name, (_, summary) in ctx.traps.items():
+        for m in TRAP_METHODS:
+            st = summary["per_method"][m]["stats"]
+            tc, fr = st["t_conv_s"], st["f_rmse_m"]
+            rows.append(
+                (
+                    name,
+                    m,
+                    f"{tc['n']} of {ctx.trials}",
+                    _num(tc["mean"]),
+                    _ci(tc["ci95_low"], tc["ci95_high"]),
+                    _num(fr["mean"]),
+                    _num(st["d_min_m"]["mean"]),
+                    _num(st["collisions"]["mean"]),
+                )
+            )
+    figures = tuple(
+        FigureGrid(
+            columns=1,
+            figures=(FigureRef(folder / "figures" / "boxplots.png", f"{name}: per-trial metrics"),),
+        )
+        for name, (folder, _) in ctx.traps.items()
+    )
+    return Section(
+        title="Where the escape matters (not in the paper)",
+        anchor="traps",
+        paragraphs=(
+            "In both paper scenarios DPAF-SA and Hungarian-DP fly the same trajectories (see "
+            "the claims). The difference DPAF-SA's local-minimum escape makes shows in "
+            "potential-field traps: `apf-trap`, a 40 m x 40 m wall across the line to the "
+            "slots, and `apf-cup`, the same wall with two side walls (a concave cup). Both are "
+            "our scenarios, not the paper's; "
+            f"{ctx.trials} paired trials per method, root seed {ctx.seed}, folders "
+            + ", ".join(f"`{f.relative_to(ctx.out).as_posix()}/`" for f, _ in ctx.traps.values())
+            + ".",
+        ),
+        tables=(
+            Table(
+                title="Trap scenarios",
+                columns=(
+                    "scenario",
+                    "method",
+                    "converged",
+                    "T_Conv mean (s)",
+                    "T_Conv 95% CI",
+                    "F_RMSE mean (m)",
+                    "D_Min mean (m)",
+                    "collisions (mean)",
+                ),
+                rows=tuple(rows),
+                note="T_Conv and F_RMSE over the trials that converge within t_end.",
+            ),
+        ),
+        figures=figures,
+    )
+
+
 def build_report_data(ctx: _Context):
     """Assemble the :class:`dpafsa.viz.report.ReportData` of a finished reproduce."""
     from dpafsa.viz.report import FigureGrid, FigureRef, Replay, ReportData, Section
@@ -1129,7 +1202,15 @@ def build_report_data(ctx: _Context):
             ("generated", time.strftime("%Y-%m-%d %H:%M:%S %Z")),
         ),
         summary=_summary_lines(ctx),
-        sections=(claims_sec, mc_sec, open_sec, obs_sec, _defaults_section(ctx), run_sec),
+        sections=(
+            claims_sec,
+            mc_sec,
+            open_sec,
+            obs_sec,
+            *((_trap_section(ctx),) if ctx.traps else ()),
+            _defaults_section(ctx),
+            run_sec,
+        ),
     )
 
 
@@ -1248,6 +1329,23 @@ def reproduce(
             f"{exc}; or delete {out / 'montecarlo'} to redo the Monte Carlo with the current "
             "scenario and code"
         ) from None
+    trap_exps = []
+    for name in TRAP_SCENARIOS:
+        try:
+            trap_exps.append(
+                prepare_compare(
+                    name,
+                    out=out / "traps" / name,
+                    methods=list(TRAP_METHODS),
+                    trials=trials,
+                    seed=seed,
+                    overrides=list(overrides.get(name, ())),
+                )
+            )
+        except ExperimentError as exc:
+            raise ExperimentError(
+                f"{exc}; or delete {out / 'traps' / name} to redo it with the current code"
+            ) from None
     executor = make_executor(workers, scheduler)
     # The options are valid: from here on a report of an earlier invocation must
     # not look like this one's, so it goes before anything runs.
@@ -1265,11 +1363,18 @@ def reproduce(
         timings["single runs (Fig. 6, Fig. 7)"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        log(f"monte carlo: {OBSTACLE_SCENARIO}, {', '.join(MC_METHODS)}, {trials} trials")
-        reused = exp.n_done
-        ran = run_experiments([exp], executor, progress=_mc_progress(log))
+        log(
+            f"monte carlo: {OBSTACLE_SCENARIO}, {', '.join(MC_METHODS)}, {trials} trials; "
+            f"{', '.join(TRAP_SCENARIOS)}, {', '.join(TRAP_METHODS)}, {trials} trials"
+        )
+        reused = exp.n_done + sum(e.n_done for e in trap_exps)
+        ran = run_experiments([exp, *trap_exps], executor, progress=_mc_progress(log))
         mc = CompareResult(exp.out, exp.finalize(figures=True), ran, reused)
-        timings["Monte Carlo (Fig. 8, Table 5)"] = time.perf_counter() - t0
+        traps = {
+            name: (e.out, e.finalize(figures=True))
+            for name, e in zip(TRAP_SCENARIOS, trap_exps, strict=True)
+        }
+        timings["Monte Carlo (Fig. 8, Table 5; trap scenarios)"] = time.perf_counter() - t0
         executor_desc = executor.description
     finally:
         executor.close()
@@ -1321,6 +1426,7 @@ def reproduce(
         timings=timings,
         executor_desc=executor_desc,
         extra_figures=extra,
+        traps=traps,
     )
     data = build_report_data(ctx)
     from dpafsa.experiments.run_folder import write_json
@@ -1352,6 +1458,16 @@ def reproduce(
                     "status": r.doc["status"],
                 }
                 for (s, m), r in singles.items()
+            },
+            "traps": {
+                name: {
+                    m: {
+                        k: summary["per_method"][m]["stats"][k]
+                        for k in ("t_conv_s", "f_rmse_m", "d_min_m", "collisions")
+                    }
+                    for m in TRAP_METHODS
+                }
+                for name, (_, summary) in traps.items()
             },
             "timings_s": timings,
         },
