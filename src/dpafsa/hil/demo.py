@@ -401,6 +401,92 @@ def _inject(proc: subprocess.Popen, lines: list[str], log) -> bool:
         return False
 
 
+def _sim_fault_args(opts: DemoOptions) -> list[str]:
+    """The ``hil sim`` fault options of ``opts`` as command-line arguments."""
+    fault_args: list[str] = []
+    for name, val in (
+        ("--latency-ms", opts.latency_ms),
+        ("--jitter-ms", opts.jitter_ms),
+        ("--loss", opts.loss),
+        ("--duplicate", opts.duplicate),
+        ("--reorder", opts.reorder),
+    ):
+        if val:
+            fault_args += [name, repr(float(val))]
+    for name, vals in (
+        ("--link-fault", opts.link_fault),
+        ("--drop-link", opts.drop_link),
+        ("--fail-vehicle", opts.fail_vehicle),
+    ):
+        for v in vals:
+            fault_args += [name, v]
+    return fault_args
+
+
+def _run_sil(cfg, sil_failures: list[tuple[int, float]], log) -> tuple[dict, list[int], str]:
+    """The SIL reference: ``dpafsa run`` of ``cfg`` with exactly ``sil_failures`` (mission time).
+
+    Returns its metrics document, the vehicles it lost and its resolved scenario YAML.
+    """
+    from dpafsa.experiments.runner import run_config
+    from dpafsa.scenario import dump_scenario
+    from dpafsa.scenario.schema import FailureConfig, FaultsConfig
+
+    sil_cfg = cfg.model_copy(
+        update={
+            "faults": FaultsConfig(
+                vehicle_failures=[FailureConfig(vehicle=i, t_s=t) for i, t in sil_failures]
+            )
+        }
+    )
+    desc = ", ".join(f"vehicle {i} at t = {t:.3f} s" for i, t in sil_failures) or "none"
+    log(
+        "hil demo: running the SIL reference (dpafsa run) with the failures the HIL "
+        f"vehicles experienced (mission time): {desc}"
+    )
+    outcome = run_config(sil_cfg)
+    lost = sorted(int(i) for i in np.flatnonzero(~np.asarray(outcome.result.trajectory.alive)[-1]))
+    return outcome.metrics_document(), lost, dump_scenario(sil_cfg)
+
+
+def _report_lines(name: str, flight: dict, doc: dict, sim_stats, failures: dict, out) -> list[str]:
+    """What ``hil demo`` prints at the end: status, timing, loss, failures, the table."""
+    from dpafsa.hil.report import failure_lines, table_markdown
+
+    lines = [f"hil demo: {flight.get('status')}: {flight.get('message')}"]
+    if flight.get("mission_start_boot_s") is not None:
+        lines.append(
+            f"  mission t = 0 at vehicle time {flight['mission_start_boot_s']:.2f} s since boot "
+            "(the clock of --drop-link / --fail-vehicle)"
+        )
+    tm = doc["timing"]
+    if tm.get("cycle_ms_median") is not None:
+        lines.append(
+            f"  companion cycle time: median {tm['cycle_ms_median']:.2f} ms, "
+            f"p99 {tm['cycle_ms_p99']:.2f} ms "
+            f"({tm['n_cycles']} cycles)"
+        )
+    if sim_stats:
+        lines.append(
+            f"  simulator: {sim_stats['sim_time_s']:.1f} s vehicle time at "
+            f"{sim_stats['speed_achieved']:.2f}x (requested {sim_stats['speed_requested']:g}x)"
+        )
+    loss = [
+        ln.get("loss_fraction")
+        for ln in flight.get("links", [])
+        if ln.get("loss_fraction") is not None
+    ]
+    if loss:
+        lines.append(
+            f"  telemetry loss seen by the companion: mean {100 * float(np.mean(loss)):.1f} %"
+        )
+    lines += [f"  {ln}" for ln in failure_lines(failures, mission_start=False)]
+    if doc.get("sil_vs_hil"):
+        lines.append(table_markdown(doc["sil_vs_hil"], f"{name}: SIL vs HIL").rstrip())
+    lines.append(f"run folder: {out}")
+    return lines
+
+
 def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     """Fly ``opts.scenario`` through MAVLink on loopback and write the run folder."""
     from dpafsa.scenario import build_problem, load_scenario
@@ -452,23 +538,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     tmp = Path(tempfile.mkdtemp(prefix="dpafsa-hil-"))
     scen_args = [opts.scenario] + [a for o in overrides for a in ("--set", o)]
     key_args = ["--signing-key-file", str(opts.signing_key_file)] if opts.signing_key_file else []
-    fault_args: list[str] = []
-    for name, val in (
-        ("--latency-ms", opts.latency_ms),
-        ("--jitter-ms", opts.jitter_ms),
-        ("--loss", opts.loss),
-        ("--duplicate", opts.duplicate),
-        ("--reorder", opts.reorder),
-    ):
-        if val:
-            fault_args += [name, repr(float(val))]
-    for name, vals in (
-        ("--link-fault", opts.link_fault),
-        ("--drop-link", opts.drop_link),
-        ("--fail-vehicle", opts.fail_vehicle),
-    ):
-        for v in vals:
-            fault_args += [name, v]
+    fault_args = _sim_fault_args(opts)
     py = [sys.executable, "-m", "dpafsa.hil.cli"]
     sim_cmd = py + [
         "sim",
@@ -594,12 +664,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
             f"{_tail(fly_log)}\n--- simulator log ---\n{_tail(sim_log)}"
         )
         return DemoResult(False, None, report, sim_stats=sim_stats)
-    from dpafsa.hil.report import (
-        failure_lines,
-        load_flight,
-        table_markdown,
-        write_hil_run_folder,
-    )
+    from dpafsa.hil.report import load_flight, write_hil_run_folder
 
     flight, traj, alloc, cycle = load_flight(flight_dir)
     if traj is None:
@@ -649,32 +714,9 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
         "hil_lost_vehicles": hil_lost,
         "hil_lost": flight.get("lost", {}),
     }
-    sil_doc = None
-    sil_lost: list[int] | None = None
-    sil_yaml = None
+    sil_doc, sil_lost, sil_yaml = None, None, None
     if opts.sil:
-        from dpafsa.experiments.runner import run_config
-        from dpafsa.scenario import dump_scenario
-        from dpafsa.scenario.schema import FailureConfig, FaultsConfig
-
-        sil_cfg = cfg.model_copy(
-            update={
-                "faults": FaultsConfig(
-                    vehicle_failures=[FailureConfig(vehicle=i, t_s=t) for i, t in sil_failures]
-                )
-            }
-        )
-        desc = ", ".join(f"vehicle {i} at t = {t:.3f} s" for i, t in sil_failures) or "none"
-        log(
-            "hil demo: running the SIL reference (dpafsa run) with the failures the HIL "
-            f"vehicles experienced (mission time): {desc}"
-        )
-        outcome = run_config(sil_cfg)
-        sil_doc = outcome.metrics_document()
-        sil_lost = sorted(
-            int(i) for i in np.flatnonzero(~np.asarray(outcome.result.trajectory.alive)[-1])
-        )
-        sil_yaml = dump_scenario(sil_cfg)
+        sil_doc, sil_lost, sil_yaml = _run_sil(cfg, sil_failures, log)
         failures["sil_lost_vehicles"] = sil_lost
         failures["lost_match"] = sil_lost == hil_lost
     flight["demo"] = {
@@ -708,37 +750,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     )
     shutil.rmtree(tmp, ignore_errors=True)
     ok = flight.get("status") == "ok"
-    lines = [f"hil demo: {flight.get('status')}: {flight.get('message')}"]
-    if flight.get("mission_start_boot_s") is not None:
-        lines.append(
-            f"  mission t = 0 at vehicle time {flight['mission_start_boot_s']:.2f} s since boot "
-            "(the clock of --drop-link / --fail-vehicle)"
-        )
-    tm = doc["timing"]
-    if tm.get("cycle_ms_median") is not None:
-        lines.append(
-            f"  companion cycle time: median {tm['cycle_ms_median']:.2f} ms, "
-            f"p99 {tm['cycle_ms_p99']:.2f} ms "
-            f"({tm['n_cycles']} cycles)"
-        )
-    if sim_stats:
-        lines.append(
-            f"  simulator: {sim_stats['sim_time_s']:.1f} s vehicle time at "
-            f"{sim_stats['speed_achieved']:.2f}x (requested {sim_stats['speed_requested']:g}x)"
-        )
-    loss = [
-        ln.get("loss_fraction")
-        for ln in flight.get("links", [])
-        if ln.get("loss_fraction") is not None
-    ]
-    if loss:
-        lines.append(
-            f"  telemetry loss seen by the companion: mean {100 * float(np.mean(loss)):.1f} %"
-        )
-    lines += [f"  {ln}" for ln in failure_lines(failures, mission_start=False)]
-    if doc.get("sil_vs_hil"):
-        lines.append(table_markdown(doc["sil_vs_hil"], f"{cfg.name}: SIL vs HIL").rstrip())
-    lines.append(f"run folder: {out}")
+    lines = _report_lines(cfg.name, flight, doc, sim_stats, failures, out)
     return DemoResult(
         ok,
         out,
