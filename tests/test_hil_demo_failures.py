@@ -205,6 +205,16 @@ def test_sim_says_the_scenario_failures_are_not_applied(tmp_path) -> None:
 
 
 @pytest.mark.network
+def test_fly_says_the_scenario_failures_are_not_applied(tmp_path) -> None:
+    scen = _failing_scenario(tmp_path, 5.0, "[{vehicle: 2, t_s: 1.0}]")
+    args = ["fly", str(scen), "--connect", f"px4://127.0.0.1:{free_base()}", "--quiet"]
+    res = runner.invoke(app, [*args, "--connect-timeout", "0.3"])  # nobody answers
+    assert res.exit_code != 0
+    lines = [ln for ln in res.output.splitlines() if "faults.vehicle_failures" in ln]
+    assert len(lines) == 1 and "not applied by the companion" in lines[0], res.output
+
+
+@pytest.mark.network
 def test_sim_stdin_commands_schedule_failures_on_the_vehicle_clock(tmp_path) -> None:
     scen = mini_scenario(tmp_path, t_end=5.0)
     stats = tmp_path / "sim.json"

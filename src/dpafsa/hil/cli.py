@@ -456,6 +456,12 @@ def fly(
         clog.comp = comp
     except (ValueError, OSError) as exc:
         _fail(_first_line(exc))
+    if cfg.faults.vehicle_failures:
+        typer.echo(
+            "hil fly: note: the scenario's faults.vehicle_failures are not applied by the "
+            "companion (vehicles fail on the simulator side: hil demo injects them)",
+            err=True,
+        )
     _install_stop(comp.request_stop)
     res = comp.fly()
     summary = res.summary()
