@@ -91,6 +91,8 @@ def test_trial_rerun_alone_matches(tmp_path):
         (["compare", "paper-open", "--methods", "dpaf-sa,nope", "--out", "x"], "nope"),
         (["hil", "demo", "paper-open", "--speed", "abc"], "--speed"),
         (["hil", "sim", "paper-open", "--profile", "nope"], "--profile"),
+        (["bench", "--json", "/nonexistent-dir/bench.json"], "--json: folder"),
+        (["bench", "--json", "/tmp"], "is a folder"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):
@@ -171,3 +173,15 @@ def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
             metrics=outcome.metrics_document(),
         )
     assert list(tmp_path.iterdir()) == []
+
+
+def test_bench_sa_row_and_host_record():
+    from dpafsa.experiments.bench import bench_sa_reallocation
+    from dpafsa.experiments.bench_allocation import host_info
+
+    row = bench_sa_reallocation(n_calls=25)
+    assert row["name"] == "sa_reallocation_n8" and row["unit"] == "ms" and row["calls"] == 25
+    assert 0 < row["median"] <= row["p99"]
+    assert row["optimal_fraction"] == 1.0  # every call found the Hungarian optimum
+    host = host_info()
+    assert {"dpafsa", "python", "numpy", "scipy", "numba", "cpu", "cpus", "date_utc"} <= set(host)

@@ -6,7 +6,6 @@ Every expected failure (bad scenario, option, folder) prints one line
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -222,6 +221,10 @@ def bench(
     """Wall time of a full paper-obstacles run with dpaf-sa and of one SA reallocation (N = 8)."""
     from dpafsa.experiments.bench import run_benchmarks
 
+    if json_path is not None and not json_path.parent.is_dir():
+        fail(f"--json: folder {json_path.parent} does not exist")
+    if json_path is not None and json_path.is_dir():
+        fail(f"--json: {json_path} is a folder; give a file name")
     results = run_benchmarks(repeats=repeats)
     t = Table(title="dpafsa bench")
     for col in ("benchmark", "median", "p99 / max", "unit", "target"):
@@ -232,7 +235,9 @@ def bench(
         )
     out.print(t)
     if json_path:
-        json_path.write_text(json.dumps(results, indent=2) + "\n")
+        from dpafsa.experiments.run_folder import write_json
+
+        write_json(json_path, results)
 
 
 def _register_experiments() -> None:

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import platform
 import time
 
 import numpy as np
 
-from dpafsa.experiments.bench_allocation import bench_allocation
+from dpafsa.experiments.bench_allocation import bench_allocation, host_info
 
 
 def bench_sa_reallocation(n_calls: int = 2000, *, seed: int = 0) -> dict:
@@ -55,16 +54,8 @@ def bench_full_run(
 
 def run_benchmarks(*, repeats: int = 3) -> list[dict]:
     """All headline benchmarks, with the machine they ran on."""
-    host = {"python": platform.python_version(), "machine": platform.machine(), "cpus": _cpus()}
+    host = host_info()
     results = [bench_sa_reallocation(), bench_full_run(repeats=repeats)]
     for r in results:
         r["host"] = host
     return results
-
-
-def _cpus() -> int:
-    import os
-
-    return (
-        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    )

@@ -26,7 +26,7 @@ from scipy.optimize import linear_sum_assignment
 from dpafsa.allocation import cost_matrix, make_allocator
 from dpafsa.formation.slots import make_slots
 
-__all__ = ["bench_allocation", "main"]
+__all__ = ["bench_allocation", "host_info", "main"]
 
 _WARMUP_CALLS = 20
 _MIN_CALLS = 20
@@ -118,17 +118,36 @@ def bench_allocation(
     return rows
 
 
-def _host() -> dict:
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def host_info() -> dict:
+    """The machine and library versions a benchmark ran on (to compare results fairly)."""
+    import scipy
+
+    from dpafsa import __version__
+    from dpafsa.experiments.executors import available_cpus
+
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     return {
+        "dpafsa": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
+        "scipy": scipy.__version__,
         "numba": numba.__version__,
         "machine": platform.machine(),
-        "processor": platform.processor(),
-        "cpus": cpus,
+        "cpu": _cpu_model(),
+        "cpus": available_cpus(),
         "load_1min": load,
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
 
 
@@ -159,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     rows = bench_allocation(args.sizes, args.repeats, seed=args.seed, max_seconds=args.max_seconds)
-    host = _host()
+    host = host_info()
     print(
         f"python {host['python']}, numpy {host['numpy']}, numba {host['numba']}, "
         f"{host['cpus']} cpus, load {host['load_1min']}"
