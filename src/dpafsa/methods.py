@@ -2,11 +2,23 @@
 
 All methods share the inner-loop controller (Eq. 8) and the potential-field
 module; only the allocation layer, the field kind and the escape switch differ.
+
+Plug-ins: an installed package adds its own allocator and method through the
+entry-point group ``dpafsa.plugins`` (``[project.entry-points."dpafsa.plugins"]
+mine = "my_package.dpafsa_plugin"`` in its pyproject.toml).  The entry point
+names a module (imported) or a callable (called) that registers an allocator
+with :func:`dpafsa.allocation.register_allocator` and a preset with
+:func:`register_method`; then ``--method <name>`` works everywhere (run,
+compare, sweep, Dask workers, hil fly).  Plug-ins load when this module is
+imported; one that fails is recorded in :data:`PLUGIN_ERRORS` and named when
+its method is asked for.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
+from importlib import metadata
 
 FIELDS = ("cotangent", "classic")
 
@@ -47,14 +59,72 @@ METHODS: dict[str, MethodSpec] = {
 }
 
 
+#: entry-point group of plug-ins (see the module docstring)
+PLUGIN_GROUP = "dpafsa.plugins"
+#: plug-ins loaded: entry-point name -> "distribution version" (part of the code fingerprint)
+PLUGINS: dict[str, str] = {}
+#: plug-ins that failed to load: entry-point name -> one-line reason
+PLUGIN_ERRORS: dict[str, str] = {}
+_NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
+
+
+def register_method(spec: MethodSpec) -> MethodSpec:
+    """Add a method preset (a plug-in's); its allocator must be registered by name.
+
+    Raises ValueError for a malformed name, an unknown field kind or a name taken
+    by another preset (registering the same spec again is a no-op).
+    """
+    if not isinstance(spec, MethodSpec):
+        raise TypeError(f"register_method: expected a MethodSpec, got {type(spec).__name__}")
+    if not _NAME.match(spec.name):
+        raise ValueError(f"method name {spec.name!r}: use lower-case letters, digits, '-', '_'")
+    if spec.field not in FIELDS:
+        raise ValueError(
+            f"method {spec.name!r}: field {spec.field!r}; allowed: {', '.join(FIELDS)}"
+        )
+    if spec.name in METHODS and METHODS[spec.name] != spec:
+        raise ValueError(f"method name {spec.name!r} is already taken")
+    METHODS[spec.name] = spec
+    return spec
+
+
+def load_plugins() -> dict[str, str]:
+    """Load the ``dpafsa.plugins`` entry points not loaded yet; return :data:`PLUGINS`."""
+    try:
+        eps = metadata.entry_points(group=PLUGIN_GROUP)
+    except Exception as exc:  # noqa: BLE001 - broken metadata must not break dpafsa
+        PLUGIN_ERRORS["(entry points)"] = f"cannot list entry points: {exc}"
+        return PLUGINS
+    for ep in sorted(eps, key=lambda e: e.name):
+        if ep.name in PLUGINS or ep.name in PLUGIN_ERRORS:
+            continue
+        try:
+            obj = ep.load()
+            if callable(obj):
+                obj()
+        except Exception as exc:  # noqa: BLE001 - a broken plug-in is reported, not fatal
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            PLUGIN_ERRORS[ep.name] = f"{ep.value}: {type(exc).__name__}: {first}"
+            continue
+        dist = getattr(ep, "dist", None)
+        PLUGINS[ep.name] = f"{dist.name} {dist.version}" if dist is not None else ep.value
+    return PLUGINS
+
+
 def resolve_method(name: str, field: str | None = None) -> MethodSpec:
     """Look up a preset, optionally overriding its field kind (``--field classic``)."""
     try:
         spec = METHODS[name]
     except KeyError:
-        raise ValueError(f"method: unknown {name!r}; allowed: {', '.join(METHODS)}") from None
+        broken = "".join(f"; plug-in {k} failed: {v}" for k, v in PLUGIN_ERRORS.items())
+        raise ValueError(
+            f"method: unknown {name!r}; allowed: {', '.join(METHODS)}{broken}"
+        ) from None
     if field is None:
         return spec
     if field not in FIELDS:
         raise ValueError(f"field: unknown {field!r}; allowed: {', '.join(FIELDS)}")
     return MethodSpec(spec.name, spec.allocator, field, spec.escape, spec.description)
+
+
+load_plugins()

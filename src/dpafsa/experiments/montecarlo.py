@@ -200,11 +200,13 @@ def code_fingerprint() -> dict[str, str]:
     """What the numbers of a trial depend on besides its task, computed once per process.
 
     Returns ``{"dpafsa", "source_sha256", "python", "numpy", "scipy", "numba",
-    "sha256"}``: the package version, a SHA-256 over the dpafsa ``.py`` sources
-    (except presentation: ``viz/``, ``hil/``, the CLI), the library versions,
-    and one hash over all of them.  The sources are read from disk once, so
-    editing them while a run is going on can go unnoticed (fingerprints are
-    meant to catch different installs, e.g. on Dask workers).
+    "sha256"}`` (plus ``"plugins"`` when plug-ins are installed): the package
+    version, a SHA-256 over the dpafsa ``.py`` sources (except presentation:
+    ``viz/``, ``hil/``, the CLI), the library versions, the plug-in
+    distributions and versions, and one hash over all of them.  The sources are
+    read from disk once, so editing them while a run is going on can go
+    unnoticed (fingerprints are meant to catch different installs, e.g. on Dask
+    workers).
     """
     return dict(_code_fingerprint())
 
@@ -231,6 +233,10 @@ def _code_fingerprint() -> dict[str, str]:
         "scipy": scipy.__version__,
         "numba": numba.__version__,
     }
+    from dpafsa.methods import PLUGINS
+
+    if PLUGINS:  # installed plug-ins (their distribution versions) change the numbers too
+        parts["plugins"] = ", ".join(f"{k}={v}" for k, v in sorted(PLUGINS.items()))
     parts["sha256"] = sha256_text(json.dumps(parts, sort_keys=True))
     return parts
 

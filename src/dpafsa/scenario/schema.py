@@ -22,13 +22,21 @@ import re
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, Strict, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 from dpafsa.allocation.milp import MilpParams
 from dpafsa.control.consensus import ConsensusGains
 from dpafsa.control.escape import EscapeParams
 from dpafsa.formation import SLOT_SHAPES, TOPOLOGIES, check_slots, make_slots, make_topology
-from dpafsa.methods import FIELDS, METHODS
+from dpafsa.methods import FIELDS, METHODS, PLUGIN_ERRORS
 from dpafsa.scenario.errors import FieldError
 
 __all__ = [
@@ -69,7 +77,6 @@ Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
 Vec2 = Annotated[list[Float], Field(min_length=2, max_length=2)]
 Bit = Annotated[int, Strict(), Field(ge=0, le=1)]
 
-MethodName = Literal[tuple(METHODS)]  # type: ignore[valid-type]
 FieldName = Literal[tuple(FIELDS)]  # type: ignore[valid-type]
 ShapeName = Literal[(*SLOT_SHAPES, "explicit")]  # type: ignore[valid-type]
 TopologyName = Literal[tuple(TOPOLOGIES)]  # type: ignore[valid-type]
@@ -85,8 +92,9 @@ class _Model(BaseModel):
 class RunConfig(_Model):
     """Which method runs and how it is seeded (seeding: :mod:`dpafsa.scenario.seeding`)."""
 
-    method: MethodName = Field(
-        "dpaf-sa", description="method preset of dpafsa.methods.METHODS (Sec. 4.1)"
+    method: Str = Field(
+        "dpaf-sa",
+        description="method preset of dpafsa.methods.METHODS (Sec. 4.1, or a plug-in's)",
     )
     field: FieldName | None = Field(
         None, description="repulsive field; null = the method's default (cotangent, Eq. 7)"
@@ -95,6 +103,17 @@ class RunConfig(_Model):
     trial: Int | None = Field(
         None, ge=0, description="Monte Carlo trial index; null = the nominal scenario"
     )
+
+    @field_validator("method")
+    @classmethod
+    def _known_method(cls, v: str) -> str:
+        # checked at validation time, not as a Literal, so plug-in methods are allowed
+        if v not in METHODS:
+            names = [repr(m) for m in METHODS]
+            allowed = ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
+            broken = "".join(f"; plug-in {k} failed: {e}" for k, e in PLUGIN_ERRORS.items())
+            raise FieldError("", f"got {v!r}; allowed: {allowed}{broken}")
+        return v
 
 
 # ----------------------------------------------------------------------------- vehicles
