@@ -263,6 +263,14 @@ def test_open_defaults_of_the_builtin_scenarios():
     for paper_key in ("safety.d_min_m", "vehicles.radius_m", "allocation.sa.t_initial",
                       "leader.velocity_mps", "vehicles.initial_positions_m"):  # fmt: skip
         assert paper_key not in got, paper_key
+    # a disabled random obstacle field (count 0) is not a default in force ...
+    obs = scenario_text("paper-obstacles")
+    keys = {d.key for d in rp.open_defaults(load_scenario("paper-obstacles"), obs)}
+    assert not any(k.startswith("obstacles.random.") for k in keys)
+    # ... an enabled one is listed
+    on = load_scenario("paper-obstacles", overrides=["obstacles.random.count=3"])
+    keys = {d.key for d in rp.open_defaults(on, obs)}
+    assert "obstacles.random.count" in keys and "obstacles.random.clearance_m" in keys
 
 
 # ----------------------------------------------------------------------------- report files

@@ -377,7 +377,10 @@ def open_defaults(
     data = cfg.model_dump(mode="json")
     file_data = dict(_leaves(file_cfg.model_dump(mode="json"))) if file_cfg is not None else {}
     out = []
+    random_off = not data.get("obstacles", {}).get("random", {}).get("count")
     for key, value in _leaves(data):
+        if random_off and key.startswith("obstacles.random."):
+            continue  # no random obstacle field in this scenario: nothing of it is in force
         parts = key.split(".")
         chain = [
             (".".join(parts[:i]), notes.get(".".join(parts[:i]), ""))

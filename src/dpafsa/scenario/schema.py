@@ -518,7 +518,9 @@ class RandomObstaclesConfig(_Model):
     every method of a trial.
     """
 
-    count: Int = Field(0, ge=0, le=10_000, description="number of cylinders (0: none)")
+    count: Int = Field(
+        0, ge=0, le=10_000, description="number of random cylinders (0: none); not in the paper"
+    )
     region_min_m: Vec2 = Field(default_factory=lambda: [0.0, 0.0], description="x, y [m]")
     region_max_m: Vec2 = Field(default_factory=lambda: [100.0, 100.0], description="x, y [m]")
     radius_range_m: Vec2 = Field(default_factory=lambda: [2.0, 6.0], description="[m]")
