@@ -239,3 +239,39 @@ def test_quadrotor_dynamics_flight(tmp_path) -> None:
     moved = np.linalg.norm(tr.p[-1] - tr.p[0], axis=1)
     assert moved.mean() > 0.5  # RotorPy's rigid bodies followed the velocity setpoints
     assert all(v["bad_setpoints"] == 0 for v in stats["vehicles"])
+
+
+def test_vehicles_that_disarm_while_another_is_still_arming_are_armed_again(
+    tmp_path, monkeypatch
+) -> None:
+    """Regression (a CI failure at --speed 5, 2 % loss): vehicle 2's ARM needed a retry,
+    and before its ACK came the others had auto-disarmed (no takeoff within the
+    auto-disarm time), so 'all armed' never held.  The companion now arms them again."""
+    from dpafsa.hil import vehicle_sim
+
+    monkeypatch.setattr(vehicle_sim, "AUTO_DISARM_S", 6.0)  # vehicle time; PX4's is 10 s
+    orig = Companion._send_command
+    dropped = []
+
+    def lossy(self, link, pend, confirmation):
+        if pend.command == 400 and link.idx == 2 and not dropped:
+            dropped.append(confirmation)  # the first ARM to vehicle 2 is lost on the way
+            return None
+        return orig(self, link, pend, confirmation)
+
+    monkeypatch.setattr(Companion, "_send_command", lossy)
+    _, problem = mini_problem(tmp_path, t_end=1.0)
+    # the ARM retry comes 4 s of wall time = 8 s of vehicle time later: after the others
+    # (armed at once) have disarmed again
+    res, stats, events = _fly(problem, sim_kw={"speed": 2.0}, comp_kw={"command_timeout_s": 4.0})
+    assert dropped == [0]
+    assert res.status == Status.OK, res.message
+    assert any("disarmed again; arming them again" in e for e in events), events
+    auto = [
+        e["vehicle"]
+        for e in stats["events"]
+        if e["event"] == "disarmed" and "auto-disarm" in e.get("detail", "")
+    ]
+    assert set(auto) == {0, 1, 3}  # they did disarm, and were armed again
+    for i, v in enumerate(stats["vehicles"]):
+        assert v["commands"]["400:accepted"] >= (2 if i != 2 else 1)

@@ -936,10 +936,38 @@ class Companion:
         )
         self._event(None, "mode", f"all vehicles in {name}")
 
-    def _arm(self) -> None:
-        pends = [(ln, self._command(ln, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)) for ln in self.links]
-        self._await_acks(pends, "arming")
-        self._wait(lambda: all(ln.armed for ln in self.links), 10.0, "armed flag in the heartbeats")
+    def _arm(self, rounds: int = 3) -> None:
+        """Arm every vehicle; arm again any that disarmed before all were armed.
+
+        PX4 disarms a vehicle that has not taken off 10 s after arming
+        (COM_DISARM_PRFLT), ArduPilot likewise (DISARM_DELAY).  On a lossy link
+        one vehicle's ARM may need retries for long enough that the first vehicles
+        disarm again (seen in CI at --speed 5 with 2 % loss: the retries' wall-clock
+        timeouts are 5x longer in vehicle time), so waiting for all armed flags at
+        once could never end.  A vehicle still disarmed two heartbeats after its
+        ARM was acknowledged is armed again, at most ``rounds`` times in all.
+        """
+        todo = list(self.links)
+        for rnd in range(1, rounds + 1):
+            pends = [(ln, self._command(ln, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)) for ln in todo]
+            self._await_acks(pends, "arming")
+            hb0 = {ln.idx: ln.hb_count for ln in self.links}
+
+            def settled(hb0=hb0) -> bool:
+                return all(ln.armed for ln in self.links) or any(
+                    not ln.armed and ln.hb_count >= hb0[ln.idx] + 2 for ln in self.links
+                )
+
+            self._wait(settled, 10.0, "armed flag in the heartbeats")
+            todo = [ln for ln in self.links if not ln.armed]
+            if not todo:
+                break
+            if rnd == rounds:
+                raise FlightAborted(
+                    f"{len(todo)} vehicle(s) did not stay armed after {rounds} arming rounds: "
+                    + ", ".join(ln.name for ln in todo)
+                )
+            self._event(None, "retry", f"{len(todo)} vehicle(s) disarmed again; arming them again")
         self._event(None, "armed", "all vehicles armed")
 
     def _takeoff_targets(self) -> np.ndarray:
