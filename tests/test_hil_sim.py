@@ -285,10 +285,13 @@ def test_signing_rejects_unsigned_commands() -> None:
                     1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
                 )
             )
-            with pytest.raises(AssertionError):
-                plain.wait_for("COMMAND_ACK", timeout_s=0.7)
             c = st.sim.vehicles[0].codec.counters
+            deadline = time.monotonic() + 10.0  # the simulator thread reads it when it can
+            while c.unsigned_rejected < 1 and time.monotonic() < deadline:
+                plain.poll(0.05)
             assert c.unsigned_rejected >= 1 and c.rx_messages == 0
+            with pytest.raises(AssertionError):  # and it was not answered
+                plain.wait_for("COMMAND_ACK", timeout_s=0.5)
             plain.codec = type(plain.codec)(255, 190, signing_key=key)  # now sign
             assert (
                 plain.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
@@ -297,7 +300,9 @@ def test_signing_rejects_unsigned_commands() -> None:
             plain.send_raw(
                 wrong.encode(wrong.factory.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0))
             )
-            plain.poll(0.3)
+            deadline = time.monotonic() + 10.0  # the simulator thread reads it when it can
+            while c.bad_signature < 1 and time.monotonic() < deadline:
+                plain.poll(0.05)
             assert c.bad_signature >= 1
             assert st.sim.vehicles[0].armed  # the forged disarm was not obeyed
     finally:
