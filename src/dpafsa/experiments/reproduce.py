@@ -1316,39 +1316,29 @@ def reproduce(
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+
     # Open (or check, for a resume) the Monte Carlo folder first: a folder of another
     # experiment fails here, before any run.
-    try:
-        exp = prepare_compare(
-            OBSTACLE_SCENARIO,
-            out=out / "montecarlo",
-            methods=list(MC_METHODS),
-            trials=trials,
-            seed=seed,
-            overrides=list(overrides.get(OBSTACLE_SCENARIO, ())),
-        )
-    except ExperimentError as exc:
-        raise ExperimentError(
-            f"{exc}; or delete {out / 'montecarlo'} to redo the Monte Carlo with the current "
-            "scenario and code"
-        ) from None
-    trap_exps = []
-    for name in TRAP_SCENARIOS:
+    def open_compare(name: str, folder: Path, methods: Sequence[str], what: str):
         try:
-            trap_exps.append(
-                prepare_compare(
-                    name,
-                    out=out / "traps" / name,
-                    methods=list(TRAP_METHODS),
-                    trials=trials,
-                    seed=seed,
-                    overrides=list(overrides.get(name, ())),
-                )
+            return prepare_compare(
+                name,
+                out=folder,
+                methods=list(methods),
+                trials=trials,
+                seed=seed,
+                overrides=list(overrides.get(name, ())),
             )
         except ExperimentError as exc:
             raise ExperimentError(
-                f"{exc}; or delete {out / 'traps' / name} to redo it with the current code"
+                f"{exc}; or delete {folder} to redo {what} with the current scenario and code"
             ) from None
+
+    exp = open_compare(OBSTACLE_SCENARIO, out / "montecarlo", MC_METHODS, "the Monte Carlo")
+    trap_exps = [
+        open_compare(name, out / "traps" / name, TRAP_METHODS, f"the {name} compare")
+        for name in TRAP_SCENARIOS
+    ]
     executor = make_executor(workers, scheduler)
     # The options are valid: from here on a report of an earlier invocation must
     # not look like this one's, so it goes before anything runs.
