@@ -982,6 +982,45 @@ def _summary_lines(ctx: _Context) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _single_run_section(
+    ctx: _Context,
+    *,
+    title: str,
+    anchor: str,
+    paragraph: str,
+    scenario: str,
+    methods: Sequence[str],
+    paper_times: dict,
+    overlay_caption: str,
+):
+    """A single-run experiment: its table, the E(t) overlay, per-method figures, 3-D replays."""
+    from dpafsa.viz.report import FigureGrid, FigureRef, Replay, Section
+
+    runs = [ctx.singles[(scenario, m)] for m in methods]
+    return Section(
+        title=title,
+        anchor=anchor,
+        paragraphs=(paragraph,),
+        tables=(_single_table(ctx, scenario, methods, paper_times),),
+        figures=(
+            FigureGrid(
+                columns=1,
+                figures=(FigureRef(ctx.extra_figures[scenario], overlay_caption),),
+            ),
+            *(_fig_grid(r, PAPER_NAMES[m]) for r, m in zip(runs, methods, strict=True)),
+        ),
+        replays=tuple(
+            Replay(
+                f"{scenario}: {PAPER_NAMES[m]}",
+                r.trajectory,
+                r.obstacles,
+                max_frames=ctx.replay_frames,
+            )
+            for r, m in zip(runs, methods, strict=True)
+        ),
+    )
+
+
 def _trap_section(ctx: _Context):
     """Beyond the paper: the trap scenarios, where only DPAF-SA's escape gets the UAVs out."""
     from dpafsa.viz.report import FigureGrid, FigureRef, Section, Table
@@ -1046,7 +1085,7 @@ def _trap_section(ctx: _Context):
 
 def build_report_data(ctx: _Context):
     """Assemble the :class:`dpafsa.viz.report.ReportData` of a finished reproduce."""
-    from dpafsa.viz.report import FigureGrid, FigureRef, Replay, ReportData, Section
+    from dpafsa.viz.report import FigureGrid, FigureRef, ReportData, Section
 
     paper = ctx.paper
     conv = next(c for c in paper["claims"] if c["id"] == "convergence")
@@ -1116,64 +1155,33 @@ def build_report_data(ctx: _Context):
         "milp": "not converged by 35",
         "static": "not given",
     }
-    open_sec = Section(
+    open_sec = _single_run_section(
+        ctx,
         title="Obstacle-free experiment (paper Fig. 6)",
         anchor="open",
-        paragraphs=(
-            "Table 3 starts, leader at (3, 3, 0) m/s, no obstacles. The paper's Fig. 6 rows are "
-            "MILP, Hungarian-DP and DPAF-SA; its caption also names SPA (static allocation), "
-            "so all four are shown. Run folders: `runs/paper-open-<method>/`.",
-        ),
-        tables=(_single_table(ctx, OPEN_SCENARIO, OPEN_METHODS, open_paper),),
-        figures=(
-            FigureGrid(
-                columns=1,
-                figures=(FigureRef(ctx.extra_figures[OPEN_SCENARIO], "E(t) of the four methods"),),
-            ),
-            *(_fig_grid(ctx.singles[(OPEN_SCENARIO, m)], PAPER_NAMES[m]) for m in OPEN_METHODS),
-        ),
-        replays=tuple(
-            Replay(
-                f"{OPEN_SCENARIO}: {PAPER_NAMES[m]}",
-                ctx.singles[(OPEN_SCENARIO, m)].trajectory,
-                ctx.singles[(OPEN_SCENARIO, m)].obstacles,
-                max_frames=ctx.replay_frames,
-            )
-            for m in OPEN_METHODS
-        ),
+        paragraph="Table 3 starts, leader at (3, 3, 0) m/s, no obstacles. The paper's Fig. 6 rows "
+        "are MILP, Hungarian-DP and DPAF-SA; its caption also names SPA (static allocation), "
+        "so all four are shown. Run folders: `runs/paper-open-<method>/`.",
+        scenario=OPEN_SCENARIO,
+        methods=OPEN_METHODS,
+        paper_times=open_paper,
+        overlay_caption="E(t) of the four methods",
     )
     rich = paper["obstacle_rich_single"]
     rich_paper = {
         m: f"x {rich['settle_x_s'][m]:g}, y {rich['settle_y_s'][m]:g}" for m in OBSTACLE_METHODS
     }
-    obs_sec = Section(
+    obs_sec = _single_run_section(
+        ctx,
         title="Obstacle-rich experiment (paper Fig. 7)",
         anchor="obstacles",
-        paragraphs=(
-            "Table 4 starts; the obstacle field is ours (the paper gives none; see the defaults "
-            "section). The paper's x/y settle times are in the 'paper' column. Run folders: "
-            "`runs/paper-obstacles-<method>/`.",
-        ),
-        tables=(_single_table(ctx, OBSTACLE_SCENARIO, OBSTACLE_METHODS, rich_paper),),
-        figures=(
-            FigureGrid(
-                columns=1,
-                figures=(FigureRef(ctx.extra_figures[OBSTACLE_SCENARIO], "E(t) of both methods"),),
-            ),
-            *(
-                _fig_grid(ctx.singles[(OBSTACLE_SCENARIO, m)], PAPER_NAMES[m])
-                for m in OBSTACLE_METHODS
-            ),
-        ),
-        replays=tuple(
-            Replay(
-                f"{OBSTACLE_SCENARIO}: {PAPER_NAMES[m]}",
-                ctx.singles[(OBSTACLE_SCENARIO, m)].trajectory,
-                ctx.singles[(OBSTACLE_SCENARIO, m)].obstacles,
-                max_frames=ctx.replay_frames,
-            )
-            for m in OBSTACLE_METHODS
-        ),
+        paragraph="Table 4 starts; the obstacle field is ours (the paper gives none; see the "
+        "defaults section). The paper's x/y settle times are in the 'paper' column. Run "
+        "folders: `runs/paper-obstacles-<method>/`.",
+        scenario=OBSTACLE_SCENARIO,
+        methods=OBSTACLE_METHODS,
+        paper_times=rich_paper,
+        overlay_caption="E(t) of both methods",
     )
     timing_rows = tuple((k, f"{v:.1f} s") for k, v in ctx.timings.items())
     from dpafsa.viz.report import Table
