@@ -106,5 +106,7 @@ def test_a_broken_plugin_is_named_when_its_method_is_asked_for(tmp_path) -> None
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "plug-in broken failed" in lines[0] and "no licence file" in lines[0]
+    r = _dpafsa(path, "compare", "paper-open", "--methods", "broken-dp", "--out", "c", cwd=tmp_path)
+    assert r.returncode == 2 and "plug-in broken failed" in r.stderr, r.stderr
     r = _dpafsa(path, "run", "paper-open", "--set", "sim.t_end_s=2", "--out", "ok", cwd=tmp_path)
     assert r.returncode == 0, r.stderr  # the built-in methods still work

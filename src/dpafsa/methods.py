@@ -111,14 +111,22 @@ def load_plugins() -> dict[str, str]:
     return PLUGINS
 
 
+def plugin_failures() -> str:
+    """``"; plug-in NAME failed: WHY"`` for every plug-in that did not load ('' if none).
+
+    Appended to every "unknown method" message, so a method missing because its
+    plug-in is broken says why.
+    """
+    return "".join(f"; plug-in {k} failed: {v}" for k, v in PLUGIN_ERRORS.items())
+
+
 def resolve_method(name: str, field: str | None = None) -> MethodSpec:
     """Look up a preset, optionally overriding its field kind (``--field classic``)."""
     try:
         spec = METHODS[name]
     except KeyError:
-        broken = "".join(f"; plug-in {k} failed: {v}" for k, v in PLUGIN_ERRORS.items())
         raise ValueError(
-            f"method: unknown {name!r}; allowed: {', '.join(METHODS)}{broken}"
+            f"method: unknown {name!r}; allowed: {', '.join(METHODS)}{plugin_failures()}"
         ) from None
     if field is None:
         return spec

@@ -255,7 +255,7 @@ def _code_mismatch(theirs: Any, ours: dict) -> str | None:
 # ----------------------------------------------------------------------------- resolving
 def parse_methods(methods: str | Sequence[str]) -> list[str]:
     """``"dpaf-sa,static"`` or a list -> validated list of method names (order kept)."""
-    from dpafsa.methods import METHODS
+    from dpafsa.methods import METHODS, plugin_failures
 
     names = (
         [m.strip() for m in methods.split(",")]
@@ -267,7 +267,10 @@ def parse_methods(methods: str | Sequence[str]) -> list[str]:
         raise ExperimentError(f"--methods: give at least one method; allowed: {', '.join(METHODS)}")
     for m in names:
         if m not in METHODS:
-            raise ExperimentError(f"--methods: unknown method {m!r}; allowed: {', '.join(METHODS)}")
+            raise ExperimentError(
+                f"--methods: unknown method {m!r}; allowed: {', '.join(METHODS)}"
+                + plugin_failures()
+            )
     dup = sorted({m for m in names if names.count(m) > 1})
     if dup:
         raise ExperimentError(f"--methods: {', '.join(dup)} given more than once")

@@ -36,7 +36,7 @@ from dpafsa.allocation.milp import MilpParams
 from dpafsa.control.consensus import ConsensusGains
 from dpafsa.control.escape import EscapeParams
 from dpafsa.formation import SLOT_SHAPES, TOPOLOGIES, check_slots, make_slots, make_topology
-from dpafsa.methods import FIELDS, METHODS, PLUGIN_ERRORS
+from dpafsa.methods import FIELDS, METHODS, plugin_failures
 from dpafsa.scenario.errors import FieldError
 
 __all__ = [
@@ -111,8 +111,7 @@ class RunConfig(_Model):
         if v not in METHODS:
             names = [repr(m) for m in METHODS]
             allowed = ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
-            broken = "".join(f"; plug-in {k} failed: {e}" for k, e in PLUGIN_ERRORS.items())
-            raise FieldError("", f"got {v!r}; allowed: {allowed}{broken}")
+            raise FieldError("", f"got {v!r}; allowed: {allowed}{plugin_failures()}")
         return v
 
 
