@@ -24,7 +24,7 @@ from dpafsa.allocation import consistent as _consistent  # noqa: E402,F401
 from dpafsa.allocation import cost as _cost  # noqa: E402,F401
 from dpafsa.allocation import hungarian as _hungarian  # noqa: E402,F401
 from dpafsa.allocation import milp as _milp  # noqa: E402,F401
-from dpafsa.allocation import sparse_assignment as _sparse  # noqa: E402,F401
+from dpafsa.allocation import sparse_allocator as _sparse  # noqa: E402,F401
 from dpafsa.allocation import static as _static  # noqa: E402,F401
 from dpafsa.allocation.cost import cost_matrix  # noqa: E402
 

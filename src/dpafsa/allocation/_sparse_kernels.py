@@ -10,6 +10,8 @@ column of row i (-1 free), ``col_match[j]`` the row of column j (-1 free).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -107,6 +109,33 @@ def init_match(indptr, col, w, v, prev, u, row_match, col_match):
                 continue
             row_match[i] = j
             col_match[j] = i
+
+
+@njit(cache=True)
+def seed_match(indptr, col, w, v, seed, u, row_match, col_match):
+    """Duals and a full matching from a seed assignment (an auction's), made tight.
+
+    ``u[i] = min_e (w[e] - v[col[e]])``; an eps-optimal seed edge has reduced
+    cost ``w - v - u[i]`` in [0, eps], and its column's price is raised by
+    that gap, so it is tight.  A raise can make another row's edge into that
+    column infeasible: the caller runs :func:`repair` over all rows next,
+    which unmatches such rows (few: only those within eps of the column).
+    Rows whose seed slot is not among their edges stay unmatched.
+    """
+    n = u.shape[0]
+    for i in range(n):
+        best = np.inf
+        for e in range(indptr[i], indptr[i + 1]):
+            best = min(best, w[e] - v[col[e]])
+        u[i] = best
+    for i in range(n):
+        j = seed[i]
+        for e in range(indptr[i], indptr[i + 1]):
+            if col[e] == j and col_match[j] < 0:
+                v[j] = w[e] - u[i]
+                row_match[i] = j
+                col_match[j] = i
+                break
 
 
 @njit(cache=True)
@@ -564,4 +593,110 @@ def grid_violations(x, rows, thresh, prev, v, y, lo, h, nc, cell_start, cell_pts
                 a -= 1
             if a < 0:
                 break
+    return out_r[:cnt].copy(), out_c[:cnt].copy()
+
+
+@njit(cache=True)
+def slot_blocks(y, bs):
+    """Slots cut into blocks of ~bs: x strips, then y within a strip.
+
+    Returns ``perm`` (slot indices in block order), ``bstart`` (block b holds
+    ``perm[bstart[b]:bstart[b + 1]]``) and the blocks' bounding boxes
+    ``box_lo``, ``box_hi`` (n_blocks, d).  Used by the auction's bids and the
+    certificate's block scan: ``dist(x, box) - max price`` bounds a block.
+    """
+    s, d = y.shape
+    n_blocks = max(1, (s + bs - 1) // bs)
+    n_strips = max(1, int(math.sqrt(n_blocks)))
+    order = np.argsort(y[:, 0], kind="mergesort")
+    per_strip = (s + n_strips - 1) // n_strips
+    perm = np.empty(s, np.int64)
+    starts = np.empty(s + 1, np.int64)
+    starts[0] = 0
+    n_b = 0
+    pos = 0
+    ycol = 1 if d > 1 else 0
+    for a in range(n_strips):
+        lo = a * per_strip
+        hi = min(s, lo + per_strip)
+        if lo >= hi:
+            break
+        idx = order[lo:hi]
+        strip = idx[np.argsort(y[idx, ycol], kind="mergesort")]
+        m = hi - lo
+        nbs = max(1, (m + bs - 1) // bs)
+        per_b = (m + nbs - 1) // nbs
+        for b in range(nbs):
+            l2 = b * per_b
+            h2 = min(m, l2 + per_b)
+            if l2 >= h2:
+                break
+            for t in range(l2, h2):
+                perm[pos] = strip[t]
+                pos += 1
+            n_b += 1
+            starts[n_b] = pos
+    bstart = starts[: n_b + 1].copy()
+    box_lo = np.empty((n_b, d))
+    box_hi = np.empty((n_b, d))
+    for b in range(n_b):
+        for k in range(d):
+            box_lo[b, k] = np.inf
+            box_hi[b, k] = -np.inf
+        for t in range(bstart[b], bstart[b + 1]):
+            for k in range(d):
+                val = y[perm[t], k]
+                box_lo[b, k] = min(box_lo[b, k], val)
+                box_hi[b, k] = max(box_hi[b, k], val)
+    return perm, bstart, box_lo, box_hi
+
+
+@njit(cache=True)
+def block_violations(x, rows, thresh, prev, v, perm, bstart, box_lo, box_hi, y):
+    """As :func:`grid_violations`, pruned per block of :func:`slot_blocks`.
+
+    A block is scanned only if ``dist(x_row, box) - max_{j in block} v_j <
+    thresh``; with smooth prices (after a shape change the prices span
+    ~100 m, so the ball of :func:`grid_violations` covers much of the swarm)
+    only a few of the ~S/64 blocks pass.  Same pairs as a full scan.
+    """
+    d = x.shape[1]
+    n_b = bstart.shape[0] - 1
+    bmax = np.full(n_b, -np.inf)
+    for b in range(n_b):
+        for t in range(bstart[b], bstart[b + 1]):
+            bmax[b] = max(bmax[b], v[perm[t]])
+    out_r = np.empty(16, np.int64)
+    out_c = np.empty(16, np.int64)
+    cnt = 0
+    for t in range(rows.shape[0]):
+        i = rows[t]
+        th = thresh[t]
+        for b in range(n_b):
+            acc = 0.0
+            for a in range(d):
+                xv = x[i, a]
+                if xv < box_lo[b, a]:
+                    z = box_lo[b, a] - xv
+                    acc += z * z
+                elif xv > box_hi[b, a]:
+                    z = xv - box_hi[b, a]
+                    acc += z * z
+            if math.sqrt(acc) - bmax[b] >= th:
+                continue
+            for e in range(bstart[b], bstart[b + 1]):
+                j = perm[e]
+                if j == prev[i]:
+                    continue
+                s2 = 0.0
+                for a in range(d):
+                    z = x[i, a] - y[j, a]
+                    s2 += z * z
+                if math.sqrt(s2) - v[j] < th:
+                    if cnt == out_r.shape[0]:
+                        out_r = np.concatenate((out_r, np.empty(cnt, np.int64)))
+                        out_c = np.concatenate((out_c, np.empty(cnt, np.int64)))
+                    out_r[cnt] = i
+                    out_c[cnt] = j
+                    cnt += 1
     return out_r[:cnt].copy(), out_c[:cnt].copy()

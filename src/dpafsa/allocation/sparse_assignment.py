@@ -41,6 +41,19 @@ building the dense (N, S) cost matrix:
    free slots in index order, a valid but not optimal assignment); not
    observed in the benchmarks, where the loop always certified.
 
+Cold start (a call without warm prices; not in the paper, our policy):
+after a shape change of thousands of vehicles every vehicle's optimal slot
+can lie far beyond its nearest ones and the prices must move everywhere, so
+zero prices on the k-NN graph make each augmenting path search much of the
+swarm (measured: 17 s at N = 4,096, about 8 minutes at 10,000).  Such calls
+are seeded by an eps-scaling auction on the full problem
+(:mod:`dpafsa.allocation.auction`): its prices become the warm start and each
+vehicle's auction slot a candidate edge; steps 2-5 then make the result exact
+and certify it as for any warm start.  ``cold_start="auto"`` takes the
+auction when N >= 1,000 and :func:`coarse_moved_share` says more than 6 % of
+the vehicles must leave their coarse cell (a reshuffle); a scattered start
+near the slots keeps the k-NN start, which is faster there.
+
 Switching cost (the temporally consistent objective of issue 7):
 ``cost'_ij = c_ij + switch_price_i * [j != previous_i]``; the previous slot is
 always a candidate edge, and the certificate subtracts the switching price
@@ -68,14 +81,23 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation import _sparse_kernels as _k
-from dpafsa.allocation.registry import assignment_cost, check_cost, register_allocator
-from dpafsa.types import AllocationContext, Assignment, Status
+from dpafsa.allocation._sparse_graph import (
+    SlotGrid,
+    _certify,
+    _DenseCosts,
+    _Graph,
+    _initial_edges,
+    _PointCosts,
+)
+from dpafsa.allocation.auction import auction_points
+from dpafsa.types import Status
 
 __all__ = [
+    "COLD_STARTS",
     "SlotGrid",
     "SparseAssignment",
-    "SparseExactAllocator",
     "check_certificate",
+    "coarse_moved_share",
     "solve_dense",
     "solve_points",
 ]
@@ -98,6 +120,15 @@ _COLD_K_FACTOR = 4
 #: all N x S pairs (e.g. grid -> line, where every vehicle's nearest slots
 #: are the same few), the dense scipy solve is faster than the sparse one.
 _DENSE_FRACTION = 0.25
+#: cold-start choices of :func:`solve_points`
+COLD_STARTS = ("auto", "auction", "knn")
+#: not in the paper; our default (module docstring, "Cold start"): below this N
+#: the k-NN cold start is fast enough everywhere measured.
+AUCTION_MIN_N = 1000
+#: not in the paper; our default: "auto" takes the auction when more than this
+#: share of the vehicles must leave their coarse cell (:func:`coarse_moved_share`;
+#: measured <= 0.05 for scattered starts, >= 0.09 for shape changes).
+AUCTION_MOVED_SHARE = 0.06
 
 
 @dataclass(frozen=True)
@@ -130,186 +161,12 @@ class SparseAssignment:
     info: dict = field(default_factory=dict)
 
 
-# --------------------------------------------------------------------------- cost oracles
-
-
-class SlotGrid:
-    """Cell list over the slot points ``y`` (S, d), reusable across calls with the same slots.
-
-    About two slots per cell; k-NN by ring search and ball queries are
-    compiled (``_sparse_kernels.grid_knn`` / ``grid_ball``).  Measured 10x
-    faster than ``scipy.spatial.cKDTree.query`` for 10,000 slots on a grid
-    (bench_scale), which is why it replaces the KD-tree here.
-    """
-
-    def __init__(self, y: np.ndarray) -> None:
-        self.y = np.ascontiguousarray(y, dtype=np.float64)
-        if self.y.ndim != 2 or self.y.shape[0] == 0:
-            raise ValueError(f"y: expected a non-empty (S, d) array, got shape {self.y.shape}")
-        self.lo, self.h, self.nc, self.cell_start, self.cell_pts = _k.grid_build(self.y)
-
-    def matches(self, y: np.ndarray) -> bool:
-        """True if this grid was built over exactly ``y``."""
-        return y.shape == self.y.shape and np.array_equal(y, self.y)
-
-
-class _PointCosts:
-    """c_ij = |x_i - y_j| with k-NN and ball queries from a :class:`SlotGrid`."""
-
-    def __init__(self, x, grid):
-        self.x, self.grid, self.y = x, grid, grid.y
-        self.n, self.s = x.shape[0], grid.y.shape[0]
-        # cell assignment of a point on a cell face may be off by rounding
-        self.slack = 1e-12 * (1.0 + grid.h + float(np.abs(grid.lo).max()))
-
-    def knn(self, rows, k):
-        if k >= self.s:
-            cols = np.broadcast_to(np.arange(self.s, dtype=np.int64), (len(rows), self.s))
-            return np.ascontiguousarray(cols), np.full(len(rows), np.inf)
-        g = self.grid
-        idx, kth = _k.grid_knn(
-            np.ascontiguousarray(self.x[rows]), self.y, g.lo, g.h, g.nc, g.cell_start,
-            g.cell_pts, int(k),
-        )  # fmt: skip
-        return idx, kth - self.slack
-
-    def edge_cost(self, rows, cols):
-        diff = self.x[rows] - self.y[cols]
-        return np.sqrt(np.einsum("ek,ek->e", diff, diff))
-
-    def violations(self, rows, thresh, prev, v):
-        """Pairs (row, slot != prev) with c - v[slot] < thresh (+ slack); thresh per row."""
-        g = self.grid
-        return _k.grid_violations(
-            self.x, np.ascontiguousarray(rows, dtype=np.int64),
-            np.ascontiguousarray(thresh + self.slack), prev, v, self.y, g.lo, g.h, g.nc,
-            g.cell_start, g.cell_pts,
-        )  # fmt: skip
-
-    def near(self, rows, radius):
-        """Pairs (row, slot) with |x_row - y_slot| <= radius (+ slack), radius per row."""
-        g = self.grid
-        return _k.grid_ball(
-            self.x, np.ascontiguousarray(rows, dtype=np.int64),
-            np.ascontiguousarray(radius + self.slack), self.y, g.lo, g.h, g.nc,
-            g.cell_start, g.cell_pts,
-        )  # fmt: skip
-
-
-class _DenseCosts:
-    """c_ij read from a dense (N, S) matrix; k-NN and the certificate scan its rows."""
-
-    def __init__(self, matrix):
-        self.matrix = matrix
-        self.n, self.s = matrix.shape
-        self.slack = 0.0
-
-    def knn(self, rows, k):
-        sub = self.matrix[rows]
-        if k >= self.s:
-            cols = np.broadcast_to(np.arange(self.s, dtype=np.int64), (len(rows), self.s))
-            return np.ascontiguousarray(cols), np.full(len(rows), np.inf)
-        idx = np.argpartition(sub, k - 1, axis=1)[:, :k].astype(np.int64)
-        kth = np.take_along_axis(sub, idx, axis=1).max(axis=1)
-        return idx, kth
-
-    def edge_cost(self, rows, cols):
-        return self.matrix[rows, cols]
-
-    def violations(self, rows, thresh, prev, v):
-        sub = self.matrix[rows] - v[None, :]
-        bad = sub < thresh[:, None]
-        has = prev[rows] >= 0
-        bad[np.flatnonzero(has), prev[rows][has]] = False
-        r, c = np.nonzero(bad)
-        return rows[r], c.astype(np.int64)
-
-
-# --------------------------------------------------------------------------- graph
-
-
-class _Graph:
-    """CSR candidate graph with switching-adjusted weights and its reverse view."""
-
-    def __init__(self, n, s, rows, cols, costs, prev, lam):
-        self.n, self.s, self.prev, self.lam = n, s, prev, lam
-        self._set(rows, cols, costs)
-
-    def _set(self, rows, cols, costs):
-        order = np.argsort(rows, kind="stable")
-        self.erow_py = rows[order]
-        self.col = np.ascontiguousarray(cols[order])
-        self.c = np.ascontiguousarray(costs[order])
-        counts = np.bincount(self.erow_py, minlength=self.n)
-        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.w = self.c + self.lam[self.erow_py] * (self.col != self.prev[self.erow_py])
-        self.keys = self.erow_py * self.s + self.col  # sorted by row; sorted keys below
-        self.sorted_keys = np.sort(self.keys)
-        self.rev_ptr, self.rev_edge, self.erow = _k.reverse_adjacency(self.indptr, self.col, self.s)
-
-    def contains(self, rows, cols):
-        keys = rows * self.s + cols
-        pos = np.searchsorted(self.sorted_keys, keys)
-        pos = np.minimum(pos, len(self.sorted_keys) - 1)
-        return self.sorted_keys[pos] == keys
-
-    def add(self, rows, cols, costs):
-        """Add edges not present yet; return the rows that got new edges."""
-        if len(rows) == 0:
-            return np.empty(0, np.int64)
-        keys = rows * self.s + cols
-        keys, first = np.unique(keys, return_index=True)
-        rows, cols, costs = rows[first], cols[first], costs[first]
-        new = ~self.contains(rows, cols)
-        if not new.any():
-            return np.empty(0, np.int64)
-        self._set(
-            np.concatenate([self.erow_py, rows[new]]),
-            np.concatenate([self.col, cols[new]]),
-            np.concatenate([self.c, costs[new]]),
-        )
-        return np.unique(rows[new])
-
-
-def _initial_edges(oracle, n, k, prev):
-    """k nearest slots of every row plus its previous slot (if not among them)."""
-    cols, kth = oracle.knn(np.arange(n), k)
-    kk = cols.shape[1]
-    has_prev = prev >= 0
-    missing = has_prev & ~(cols == prev[:, None]).any(axis=1)
-    extra = np.where(missing, prev, -1)
-    table = np.concatenate([cols, extra[:, None]], axis=1)
-    mask = table >= 0
-    rows = np.repeat(np.arange(n, dtype=np.int64), mask.sum(axis=1))
-    flat = table[mask]
-    return rows, flat, kth, np.full(n, kk, dtype=np.int64)
-
-
 # --------------------------------------------------------------------------- core solve
 
 
-def _certify(oracle, graph, u, v, kth, tol):
-    """Full-problem dual feasibility; return violating pairs (rows, cols) outside the graph.
-
-    A pair outside the graph (so not the previous slot: the switching price
-    applies) violates if ``c_ij + lam_i - v_j < u_i - tol``.  Rows whose k-th
-    neighbour is at least ``u_i - lam_i + v_max`` away cannot have one.
-    """
-    vmax = float(v.max())
-    lam = graph.lam
-    thresh = u - lam - tol
-    rows = np.flatnonzero(kth < thresh + vmax + 2.0 * tol)
-    if len(rows) == 0:
-        return np.empty(0, np.int64), np.empty(0, np.int64), 0
-    r, c = oracle.violations(rows, thresh[rows], graph.prev, v)
-    if len(r):
-        # within rounding a candidate edge may show up; it is feasible by construction
-        outside = ~graph.contains(r, c)
-        r, c = r[outside], c[outside]
-    return r, c, len(rows)
-
-
-def _solve(oracle, previous, switch_price, prices, k, max_rounds, dense_limit, dense_matrix):
+def _solve(
+    oracle, previous, switch_price, prices, k, max_rounds, dense_limit, dense_matrix, seed=None
+):
     n, s = oracle.n, oracle.s
     prev = np.full(n, -1, np.int64) if previous is None else np.asarray(previous, np.int64)
     lam = np.zeros(n)
@@ -321,11 +178,14 @@ def _solve(oracle, previous, switch_price, prices, k, max_rounds, dense_limit, d
         v0 = np.zeros(s) if prices is None else np.asarray(prices, np.float64).copy()
         return SparseAssignment(empty, 0.0, 0.0, v0, np.empty(0))
     rect = n < s
+    seed_slots = None
+    if seed is not None:  # an auction seed: its prices warm-start, its slots are candidates
+        prices, seed_slots = -seed.prices, seed.slot_of
     warm = prices is not None
     if not warm:
         k = _COLD_K_FACTOR * k
     k = int(min(max(k, 1), s))
-    rows, cols, kth, k_row = _initial_edges(oracle, n, k, prev)
+    rows, cols, kth, k_row = _initial_edges(oracle, n, k, prev, seed_slots)
     costs = oracle.edge_cost(rows, cols)
     graph = _Graph(n, s, rows, cols, costs, prev, lam)
     tol = _REL_TOL * (1.0 + float(np.max(np.abs(graph.w))) if len(graph.w) else 1.0)
@@ -340,8 +200,18 @@ def _solve(oracle, previous, switch_price, prices, k, max_rounds, dense_limit, d
     u = np.empty(n)
     row_match = np.full(n, -1, np.int64)
     col_match = np.full(s, -1, np.int64)
-    _k.init_match(graph.indptr, graph.col, graph.w, v, prev, u, row_match, col_match)
-    if warm:
+    if seed_slots is not None:
+        _k.seed_match(graph.indptr, graph.col, graph.w, v, seed_slots, u, row_match, col_match)
+        top = float(v.max())  # keep the top price at 0 (u_i + v_j unchanged)
+        v -= top
+        u += top
+        _k.repair(
+            graph.indptr, graph.col, graph.w, graph.rev_ptr, graph.rev_edge, graph.erow,
+            u, v, row_match, col_match, np.arange(n, dtype=np.int64), rect,
+        )  # fmt: skip
+    else:
+        _k.init_match(graph.indptr, graph.col, graph.w, v, prev, u, row_match, col_match)
+    if warm and seed_slots is None:
         # Prices only fall during a solve, so after a transition they keep a stale
         # spread (measured: 138 m on large-swarm once converged), which widens every
         # certificate ball.  Zero prices win when they leave no more vehicles
@@ -364,6 +234,11 @@ def _solve(oracle, previous, switch_price, prices, k, max_rounds, dense_limit, d
     rounds = 0
     checked = 0
     certified = False
+    # Incremental certificate: a row checked against all slots stays valid while
+    # its u does not rise and no price rises (prices only fall in augment_all;
+    # repair lowers u, but raises free slots' prices when N < S).
+    u_seen = np.full(n, -np.inf)
+    v_seen = None
     while rounds < max_rounds:
         if rounds and len(graph.col) > _DENSE_FRACTION * n * s and n * s <= dense_limit:
             break  # nearly dense: scipy's dense solver is faster than sparse Dijkstra here
@@ -389,8 +264,13 @@ def _solve(oracle, previous, switch_price, prices, k, max_rounds, dense_limit, d
             add_r = np.concatenate(new_rows)
             add_c = np.concatenate(new_cols)
         else:
-            add_r, add_c, n_checked = _certify(oracle, graph, u, v, kth, tol)
+            need = None
+            if v_seen is not None and not np.any(v > v_seen):
+                need = ~(u <= u_seen)
+            add_r, add_c, n_checked = _certify(oracle, graph, u, v, kth, tol, need)
             checked += n_checked
+            u_seen = np.where(need, u, u_seen) if need is not None else u.copy()
+            v_seen = v.copy()
             if len(add_r) == 0:
                 certified = bool(not rect or v[col_match < 0].min() >= v.max() - tol)
                 if certified:
@@ -406,7 +286,10 @@ def _solve(oracle, previous, switch_price, prices, k, max_rounds, dense_limit, d
         "warm": warm,  # the given prices were used (not replaced by zero prices)
         "warm_matched": warm_matched,
         "rows_ball_checked": int(checked),
+        "cold_start": "auction" if seed is not None else ("warm" if prices is not None else "knn"),
     }
+    if seed is not None:
+        info.update(auction_bids=seed.bids, auction_phases=seed.phases)
     if certified:
         slot_of = row_match.copy()
         c_true = oracle.edge_cost(np.arange(n), slot_of)
@@ -511,6 +394,7 @@ def solve_points(
     grid: SlotGrid | None = None,
     max_rounds: int = DEFAULT_MAX_ROUNDS,
     dense_limit: int = DEFAULT_DENSE_LIMIT,
+    cold_start: str = "auto",
 ) -> SparseAssignment:
     """Exact min-total-distance assignment of points ``x`` to ``y`` without a dense matrix.
 
@@ -540,11 +424,21 @@ def solve_points(
         A cell list over ``y`` to reuse between calls (built if None).
     max_rounds, dense_limit : int
         Fallback policy (module docstring).
+    cold_start : {"auto", "auction", "knn"}
+        How a call without ``prices`` starts: "auction" seeds the prices and a
+        candidate per vehicle with :func:`~dpafsa.allocation.auction.auction_points`
+        (an eps-scaling auction on the full problem); "knn" starts from zero
+        prices on ``4 k`` nearest slots; "auto" takes the auction when
+        N >= :data:`AUCTION_MIN_N` and the problem is a reshuffle
+        (:func:`coarse_moved_share` > :data:`AUCTION_MOVED_SHARE`; module
+        docstring, "Cold start").  Never changes the optimum, only the time.
 
     Returns
     -------
     SparseAssignment
     """
+    if cold_start not in COLD_STARTS:
+        raise ValueError(f"cold_start: {cold_start!r}; allowed: {', '.join(COLD_STARTS)}")
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     if x.ndim != 2 or y.ndim != 2 or x.shape[1] != y.shape[1]:
@@ -565,7 +459,40 @@ def solve_points(
         diff = x[:, None, :] - y[None, :, :]
         return np.sqrt(np.einsum("nsk,nsk->ns", diff, diff))
 
-    return _solve(oracle, previous, lam, prices, k, max_rounds, dense_limit, dense)
+    seed = None
+    if prices is None and n and _use_auction(cold_start, x, y):
+        seed = auction_points(x, y, previous, switch_price=lam)
+    return _solve(oracle, previous, lam, prices, k, max_rounds, dense_limit, dense, seed)
+
+
+def _use_auction(cold_start, x, y):
+    """The cold-start rule of :func:`solve_points` (module docstring, "Cold start")."""
+    if cold_start != "auto":
+        return cold_start == "auction"
+    return x.shape[0] >= AUCTION_MIN_N and coarse_moved_share(x, y) > AUCTION_MOVED_SHARE
+
+
+def coarse_moved_share(x: np.ndarray, y: np.ndarray, cells: int = 8) -> float:
+    """Share of the vehicles that must leave their coarse cell, a reshuffle measure.
+
+    The bounding box of ``x`` and ``y`` (first two columns) is cut into
+    ``cells x cells`` cells; ``sum_c max(0, #x in c - #y in c) / N`` vehicles
+    have no slot in their own cell, whatever the assignment.  Measured: 0.02-0.05
+    with vehicles scattered 3-10 m about an 8 m slot grid (N = 1,000-10,000),
+    0.09-0.14 for grid -> rings, 0.36-0.43 for an 8 m -> 6 m grid, 0.87 for
+    grid -> line.
+    """
+    d = min(2, x.shape[1])
+    lo = np.minimum(x[:, :d].min(axis=0), y[:, :d].min(axis=0))
+    hi = np.maximum(x[:, :d].max(axis=0), y[:, :d].max(axis=0))
+    span = np.where(hi > lo, hi - lo, 1.0)
+
+    def counts(p):
+        c = np.clip(((p[:, :d] - lo) / span * cells).astype(np.int64), 0, cells - 1)
+        key = c[:, 0] * cells + (c[:, 1] if d > 1 else 0)
+        return np.bincount(key, minlength=cells * cells)
+
+    return float(np.maximum(counts(x) - counts(y), 0).sum() / max(x.shape[0], 1))
 
 
 def solve_dense(
@@ -644,199 +571,3 @@ def check_certificate(
     free[slot_of] = False
     n_bad += int(np.count_nonzero(v[free] < vmax - tol))
     return n_bad == 0, n_bad
-
-
-# --------------------------------------------------------------------------- allocator
-
-
-def _to_assignment(res: SparseAssignment, cost_of) -> Assignment:
-    slot_of = res.slot_of
-    if np.any(slot_of < 0):  # FAILED: complete with the free slots, in index order
-        slot_of = slot_of.copy()
-        free = np.ones(len(res.prices), dtype=bool)
-        free[slot_of[slot_of >= 0]] = False
-        holes = np.flatnonzero(slot_of < 0)
-        slot_of[holes] = np.flatnonzero(free)[: len(holes)]
-    info = {
-        "certified": res.certified,
-        "objective": res.objective,
-        "rounds": res.rounds,
-        "augmentations": res.augmentations,
-        "n_edges": res.n_edges,
-        "k_max": res.k_max,
-        **res.info,
-    }
-    return Assignment(
-        slot_of=slot_of,
-        cost=cost_of(slot_of),
-        status=res.status,
-        message=res.message,
-        n_evals=res.augmentations,
-        info=info,
-    )
-
-
-@register_allocator("exact-sparse")
-class SparseExactAllocator:
-    """Exact Eq. 4 assignment that scales to 10,000 vehicles (warm-started, certified).
-
-    Not in the paper (its baselines are SA and the dense Hungarian method).
-    Every call returns a minimum-cost assignment (the same total as
-    :func:`scipy.optimize.linear_sum_assignment`), certified by LP duality on
-    the full N x S problem; see the module docstring for the method and the
-    fallback.  The slot prices of the last result are kept and warm-start the
-    next call **only** when that call continues from it (``previous`` equals
-    the last returned ``slot_of``, possibly with lost vehicles' rows removed);
-    a first call (``previous is None``) always starts cold, so a run is a
-    deterministic function of its inputs and never of an earlier run.
-
-    Parameters
-    ----------
-    k : int
-        Initial nearest-slot candidates per vehicle (default 8, grown where needed).
-    switch_price : float
-        Price of leaving the previous slot [m of cost], the temporally
-        consistent objective ``c_ij + switch_price [j != previous_i]``;
-        0 (default) is plain Eq. 4.  ``Assignment.cost`` is always the Eq. 4
-        cost; ``info["objective"]`` includes the switching cost.
-
-    Two entry points:
-
-    - ``allocate(cost, previous, *, rng, context)`` (the Allocator protocol):
-      reads the dense matrix (k cheapest per row by ``argpartition``; the
-      certificate scans only rows it cannot bound).  Exact for any matrix.
-    - ``allocate_points(x, y, previous, *, rng=None)``: positions only, no
-      dense matrix: ``c_ij = |x_i - y_j|``.  For Eq. 4 pass
-      ``x = p_alive - centre`` (N, 3) and ``y = slot offsets`` (S, 3), the
-      values ``cost_matrix`` subtracts (then the costs agree with it
-      bit for bit); for ``planar_centre`` pass their first two columns.
-      The cell list over ``y`` is built once and reused while ``y`` is unchanged.
-    """
-
-    def __init__(self, k: int = DEFAULT_K, switch_price: float = 0.0) -> None:
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
-            raise ValueError(f"k: must be an integer >= 1, got {k!r}")
-        try:
-            lam = float(switch_price)
-        except (TypeError, ValueError):
-            raise ValueError(f"switch_price: expected a number, got {switch_price!r}") from None
-        if not (math.isfinite(lam) and lam >= 0.0):
-            raise ValueError(f"switch_price: must be finite and >= 0, got {switch_price!r}")
-        self.k = int(k)
-        self.switch_price = lam
-        self._last_slot_of: np.ndarray | None = None
-        self._last_prices: np.ndarray | None = None
-        self._grid: SlotGrid | None = None
-
-    def __repr__(self) -> str:
-        return f"SparseExactAllocator(k={self.k}, switch_price={self.switch_price})"
-
-    def reset(self) -> None:
-        """Forget the warm start (the next call starts cold)."""
-        self._last_slot_of = None
-        self._last_prices = None
-
-    def _warm_prices(self, previous: np.ndarray | None, s: int) -> np.ndarray | None:
-        last, prices = self._last_slot_of, self._last_prices
-        if previous is None or last is None or prices is None or prices.shape != (s,):
-            return None
-        row_of = np.full(s, -1, dtype=np.int64)
-        row_of[last] = np.arange(len(last))
-        rows = row_of[previous]
-        if np.any(rows < 0) or np.any(np.diff(rows) <= 0):
-            return None
-        return prices
-
-    def _remember(self, res: SparseAssignment) -> None:
-        if res.status == Status.OK:
-            self._last_slot_of = res.slot_of.copy()
-            self._last_prices = res.prices.copy()
-        else:
-            self.reset()
-
-    def allocate(
-        self,
-        cost: np.ndarray,
-        previous: np.ndarray | None,
-        *,
-        rng: np.random.Generator | None = None,
-        context: AllocationContext | None = None,
-    ) -> Assignment:
-        """Minimum-cost assignment of the dense Eq. 4 matrix (Allocator protocol).
-
-        Parameters
-        ----------
-        cost : (N, S) float64, N <= S
-            Cost matrix of Eq. 4 [m].
-        previous : (N,) int64 or None
-            Slot of each vehicle from the last call; selects the warm start
-            and the slot without switching price.
-        rng : numpy.random.Generator, optional
-            Ignored (deterministic allocator).
-        context : AllocationContext, optional
-            Ignored (use :meth:`allocate_points` to skip the dense matrix).
-
-        Returns
-        -------
-        Assignment
-            ``n_evals`` = augmenting paths; ``info``: certified, objective,
-            rounds, augmentations, n_edges, k_max, warm, warm_matched,
-            rows_ball_checked.
-        """
-        cost, previous = check_cost(cost, previous)
-        warm = self._warm_prices(previous, cost.shape[1])
-        res = solve_dense(cost, previous, switch_price=self.switch_price, prices=warm, k=self.k)
-        self._remember(res)
-        return _to_assignment(res, lambda slot_of: assignment_cost(cost, slot_of))
-
-    def allocate_points(
-        self,
-        x: np.ndarray,
-        y: np.ndarray,
-        previous: np.ndarray | None,
-        *,
-        rng: np.random.Generator | None = None,
-    ) -> Assignment:
-        """Minimum-total-distance assignment from positions, without a dense matrix.
-
-        Parameters
-        ----------
-        x : (N, d) float64
-            Vehicle positions relative to the formation centre [m]
-            (``p[alive] - centre``; x-y only for the planar form).
-        y : (S, d) float64, S >= N
-            Slot offsets [m] (same columns as ``x``).
-        previous : (N,) int64 or None
-            As in :meth:`allocate`.
-        rng : numpy.random.Generator, optional
-            Ignored.
-
-        Returns
-        -------
-        Assignment
-            As :meth:`allocate`; ``cost`` is ``sum_i |x_i - y_slot_of[i]|``.
-        """
-        y = np.ascontiguousarray(y, dtype=np.float64)
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        if previous is not None:
-            previous = np.asarray(previous, dtype=np.int64)
-            n, s = x.shape[0], y.shape[0]
-            if previous.shape != (n,):
-                raise ValueError(f"previous: expected shape ({n},), got {previous.shape}")
-            if np.any(previous < 0) or np.any(previous >= s) or len(np.unique(previous)) != n:
-                raise ValueError(f"previous: must be {n} distinct slot indices in [0, {s})")
-        if self._grid is None or not self._grid.matches(y):
-            self._grid = SlotGrid(y)
-            self.reset()
-        warm = self._warm_prices(previous, y.shape[0])
-        res = solve_points(
-            x, y, previous, switch_price=self.switch_price, prices=warm, k=self.k,
-            grid=self._grid,
-        )  # fmt: skip
-        self._remember(res)
-
-        def cost_of(slot_of):
-            d = x - y[slot_of]
-            return float(np.sqrt(np.einsum("nk,nk->n", d, d)).sum())
-
-        return _to_assignment(res, cost_of)

@@ -9,7 +9,10 @@ result and prices, after every vehicle moved 1 m in a random direction) and
 ``linear_sum_assignment`` on the same problem where that can run (N <=
 ``scipy_max_n``; its time excludes building the matrix, which is reported
 separately), with the ratio.  Slots: the ``grid`` shape, 8 m apart (as
-``large-swarm``); vehicles scattered about their slots (sigma 3 m).
+``large-swarm``); vehicles scattered about their slots (sigma 3 m).  Then two
+**shape changes** from the converged grid (to a 6 m grid and to ``rings``),
+one cold call each, beside scipy and beside the k-NN cold start (the solver
+without its auction seed) where those can run.
 
 :func:`sa_at_scale` measures the paper's SA (Table 2 schedule, allocation/
 annealing.py) against the exact optimum for growing N, in three situations:
@@ -35,6 +38,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation import cost_matrix, make_allocator
+from dpafsa.allocation.sparse_assignment import solve_points
 from dpafsa.formation.slots import make_slots
 
 __all__ = ["bench_scale", "main", "sa_at_scale"]
@@ -60,7 +64,8 @@ def bench_scale(
     seed: int = 0,
     scipy_max_n: int = 4096,
     scipy_repeats: int = 2,
-    change_max_n: int = 4096,
+    change_max_n: int = 10_000,
+    knn_change_max_n: int = 1000,
 ) -> list[dict]:
     """Warm and cold reallocation time of ``exact-sparse`` beside scipy's.
 
@@ -77,8 +82,11 @@ def bench_scale(
     scipy_repeats : int
         Timed scipy solves per size.
     change_max_n : int
-        Largest N at which the shape-change call is timed (measured: 17 s at
-        N = 4,096 and 473 s at 10,000, so 10,000 is off by default).
+        Largest N at which the shape-change calls are timed.
+    knn_change_max_n : int
+        Largest N at which the shape changes are also solved with the k-NN
+        cold start (``cold_start="knn"``, the solver before the auction seed;
+        measured 17.6 s at N = 4,096 on the 6 m grid, ~8 min at 10,000).
 
     Returns
     -------
@@ -88,6 +96,8 @@ def bench_scale(
         matrix), ``scipy_over_warm`` / ``scipy_over_cold`` (time ratios),
         ``change_ms`` / ``scipy_change_ms`` / ``change_status`` (one cold call
         after a shape change: converged on the 8 m grid, new slots a 6 m grid),
+        ``changes`` (per shape change "grid6" and "rings": ``ms``, ``status``,
+        ``cold_start``, ``scipy_ms``, ``knn_ms``, ``exact``),
         ``exact`` (every checked call equal to scipy's total to 1e-9
         relative, None where scipy did not run), ``warm_augmentations``,
         ``warm_rounds``, ``certified`` (all calls).
@@ -129,23 +139,14 @@ def bench_scale(
                 best = float(cost[ri, ci].sum())
                 tol = 1e-9 * max(1.0, best)
                 exact.append(abs(res.cost - best) <= tol and abs(cold.cost - best) <= tol)
-        # shape change: converged on the 8 m grid, new slots a 6 m grid (a first,
-        # cold call whose optimum moves every vehicle; one call, untimed compile done)
-        change_ms = scipy_change_ms = change_status = None
+        changes = {}
         if n <= change_max_n:
-            p_conv = y + rng.normal(0.0, 0.3, size=y.shape)
-            y_new = make_slots("grid", n, spacing_m=6.0)
-            t0 = time.perf_counter()
-            chg = make_allocator("exact-sparse").allocate_points(_relative(p_conv), y_new, None)
-            change_ms = (time.perf_counter() - t0) * 1e3
-            change_status = str(chg.status)
-            certified &= change_status in ("ok", "fallback")
-        if change_ms is not None and n <= scipy_max_n:
-            cost, _ = cost_matrix(p_conv, y_new)
-            t0 = time.perf_counter()
-            ri, ci = linear_sum_assignment(cost)
-            scipy_change_ms = (time.perf_counter() - t0) * 1e3
-            exact.append(abs(chg.cost - float(cost[ri, ci].sum())) <= 1e-9 * chg.cost)
+            changes = _shape_changes(y, rng, scipy=n <= scipy_max_n, knn=n <= knn_change_max_n)
+            for c in changes.values():
+                certified &= c["status"] in ("ok", "fallback")
+                if c["exact"] is not None:
+                    exact.append(c["exact"])
+        grid6 = changes.get("grid6", {})
         warm_ms = float(np.median(warm_t) * 1e3)
         cold_ms = float(np.median(cold_t) * 1e3)
         scipy_ms = float(np.median(scipy_t) * 1e3) if scipy_t else None
@@ -159,9 +160,10 @@ def bench_scale(
                 "scipy_matrix_ms": float(np.median(matrix_t) * 1e3) if matrix_t else None,
                 "scipy_over_warm": scipy_ms / warm_ms if scipy_ms else None,
                 "scipy_over_cold": scipy_ms / cold_ms if scipy_ms else None,
-                "change_ms": change_ms,
-                "change_status": change_status,
-                "scipy_change_ms": scipy_change_ms,
+                "change_ms": grid6.get("ms"),
+                "change_status": grid6.get("status"),
+                "scipy_change_ms": grid6.get("scipy_ms"),
+                "changes": changes,
                 "exact": bool(all(exact)) if exact else None,
                 "warm_augmentations": float(np.median(augs)),
                 "warm_rounds": float(np.median(rounds)),
@@ -170,6 +172,41 @@ def bench_scale(
             }
         )
     return rows
+
+
+def _shape_changes(y: np.ndarray, rng: np.random.Generator, *, scipy: bool, knn: bool) -> dict:
+    """One cold call per shape change from the converged 8 m grid ``y`` (untimed compile done).
+
+    "grid6": new slots a 6 m grid; "rings": the ``rings`` shape at 8 m (the
+    swarm-10k change).  Each beside scipy's dense solve (``scipy``) and the
+    k-NN cold start (``knn``) where asked.
+    """
+    n = len(y)
+    p_conv = y + rng.normal(0.0, 0.3, size=y.shape)
+    out = {}
+    for name, y_new in (
+        ("grid6", make_slots("grid", n, spacing_m=6.0)),
+        ("rings", make_slots("rings", n, spacing_m=_SPACING_M)),
+    ):
+        x = _relative(p_conv)
+        t0 = time.perf_counter()
+        chg = make_allocator("exact-sparse").allocate_points(x, y_new, None)
+        row = {"ms": (time.perf_counter() - t0) * 1e3, "status": str(chg.status),
+               "cold_start": chg.info.get("cold_start"), "scipy_ms": None, "knn_ms": None,
+               "exact": None}  # fmt: skip
+        if knn:
+            t0 = time.perf_counter()
+            slow = solve_points(x, y_new, cold_start="knn")
+            row["knn_ms"] = (time.perf_counter() - t0) * 1e3
+            row["exact"] = bool(abs(slow.cost - chg.cost) <= 1e-9 * chg.cost)
+        if scipy:
+            cost, _ = cost_matrix(p_conv, y_new)
+            t0 = time.perf_counter()
+            ri, ci = linear_sum_assignment(cost)
+            row["scipy_ms"] = (time.perf_counter() - t0) * 1e3
+            row["exact"] = bool(abs(chg.cost - float(cost[ri, ci].sum())) <= 1e-9 * chg.cost)
+        out[name] = row
+    return out
 
 
 def sa_at_scale(
@@ -311,7 +348,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 4096, 10_000])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument(
-        "--change-max-n", type=int, default=4096, help="largest N of the shape-change call"
+        "--change-max-n", type=int, default=10_000, help="largest N of the shape-change calls"
+    )
+    parser.add_argument(
+        "--knn-change-max-n",
+        type=int,
+        default=1000,
+        help="largest N at which the shape changes are also timed with the k-NN cold start",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--sa", action="store_true", help="also measure SA against the optimum")
@@ -320,7 +363,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     host = host_info()
     print(f"{host['cpu']}, {host['cpus']} cpus, load {host['load_1min']}")
-    rows = bench_scale(args.sizes, args.repeats, seed=args.seed, change_max_n=args.change_max_n)
+    rows = bench_scale(
+        args.sizes,
+        args.repeats,
+        seed=args.seed,
+        change_max_n=args.change_max_n,
+        knn_change_max_n=args.knn_change_max_n,
+    )
     head = (
         f"{'N':>6} {'warm ms':>8} {'max':>7} {'cold ms':>8} {'scipy ms':>9} "
         f"{'(matrix)':>9} {'scipy/warm':>10} {'change ms':>10} {'scipy chg':>10} "
@@ -336,6 +385,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{_fmt(r['scipy_change_ms'], '10.0f')} {str(r['exact']):>6} "
             f"{r['warm_augmentations']:>6.0f}"
         )
+    print()
+    head = (
+        f"{'N':>6} {'shape change':<14} {'ms':>9} {'start':>8} {'k-NN start ms':>14} "
+        f"{'scipy ms':>9} {'scipy/ours':>10} {'exact':>6}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        for name, c in r["changes"].items():
+            ratio = c["scipy_ms"] / c["ms"] if c["scipy_ms"] else None
+            print(
+                f"{r['n']:>6} {'8 m grid -> ' + name:<14} {c['ms']:>9.0f} "
+                f"{str(c['cold_start']):>8} {_fmt(c['knn_ms'], '14.0f')} "
+                f"{_fmt(c['scipy_ms'], '9.0f')} {_fmt(ratio, '10.1f')} {str(c['exact']):>6}"
+            )
     out = {"host": host, "results": rows}
     if args.sa:
         sa_rows = sa_at_scale(args.sa_sizes, seed=args.seed)
