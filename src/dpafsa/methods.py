@@ -17,29 +17,57 @@ its method is asked for.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import metadata
 
 FIELDS = ("cotangent", "classic")
+#: allocation references a preset can allocate against (docs/MODEL.md, "Which reference
+#: each method allocates against"): the swarm centroid (Eq. 4's dynamic virtual centre)
+#: or the virtual leader (absolute slot targets)
+CENTRES = ("centroid", "leader")
 
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """allocator: registry name; field: default field kind; escape: local-minimum escape on."""
+    """allocator: registry name; field: default field kind; escape: local-minimum escape on.
+
+    centre: the reference the allocation cost is built around when the scenario's
+    ``allocation.centre`` is ``method`` (its default): ``"centroid"`` (Eq. 4) or
+    ``"leader"``.  Defaults to ``"centroid"``, what every preset used before it
+    existed, so a plug-in's ``MethodSpec`` without it behaves as before.
+    """
 
     name: str
     allocator: str
     field: str
     escape: bool
     description: str
+    centre: str = "centroid"
 
 
 METHODS: dict[str, MethodSpec] = {
     m.name: m
     for m in (
-        MethodSpec("dpaf-sa", "sa", "cotangent", True, "SA allocation + improved field + escape"),
+        # The centre of each paper preset is our reading of the paper (docs/MODEL.md,
+        # "Which reference each method allocates against"): the dynamic virtual centre
+        # is DPAF-SA's own contribution; the baselines pair UAVs with the slots around
+        # the virtual leader ("shortest Euclidean distance").  Our own methods (sparse-dp,
+        # consistent-dp, dpaf-sa-penalised) solve Eq. 4, hence the centroid.
         MethodSpec(
-            "hungarian-dp", "hungarian", "cotangent", False, "memoryless Hungarian + improved field"
+            "dpaf-sa",
+            "sa",
+            "cotangent",
+            True,
+            "SA allocation + improved field + escape",
+            centre="centroid",
+        ),
+        MethodSpec(
+            "hungarian-dp",
+            "hungarian",
+            "cotangent",
+            False,
+            "memoryless Hungarian + improved field",
+            centre="leader",
         ),
         MethodSpec(
             "static",
@@ -47,6 +75,7 @@ METHODS: dict[str, MethodSpec] = {
             "cotangent",
             False,
             "static allocation (UAV i -> slot i) + improved field",
+            centre="leader",
         ),
         MethodSpec(
             "sparse-dp",
@@ -54,6 +83,7 @@ METHODS: dict[str, MethodSpec] = {
             "cotangent",
             False,
             "exact warm-started sparse assignment (scales to 10k) + improved field",
+            centre="centroid",
         ),
         MethodSpec(
             "milp",
@@ -61,8 +91,10 @@ METHODS: dict[str, MethodSpec] = {
             "cotangent",
             False,
             "receding-horizon MILP allocation (HiGHS) + improved field",
+            centre="leader",
         ),
-        # Not in the paper (issue 7): switching-cost allocation; the pairs differ from
+        # Not in the paper (issue 7): switching-cost allocation; on a scenario that fixes
+        # allocation.centre (the allocation-study scenes: centroid) the pairs differ from
         # hungarian-dp / dpaf-sa only in the allocator, so a compare isolates it.
         MethodSpec(
             "consistent-dp",
@@ -70,6 +102,7 @@ METHODS: dict[str, MethodSpec] = {
             "cotangent",
             False,
             "exact Eq. 4 + switching price/margin (allocation.switching) + improved field",
+            centre="centroid",
         ),
         MethodSpec(
             "dpaf-sa-penalised",
@@ -77,6 +110,7 @@ METHODS: dict[str, MethodSpec] = {
             "cotangent",
             True,
             "SA on Eq. 4 + switching price/margin + improved field + escape",
+            centre="centroid",
         ),
     )
 }
@@ -104,6 +138,10 @@ def register_method(spec: MethodSpec) -> MethodSpec:
     if spec.field not in FIELDS:
         raise ValueError(
             f"method {spec.name!r}: field {spec.field!r}; allowed: {', '.join(FIELDS)}"
+        )
+    if spec.centre not in CENTRES:
+        raise ValueError(
+            f"method {spec.name!r}: centre {spec.centre!r}; allowed: {', '.join(CENTRES)}"
         )
     if spec.name in METHODS and METHODS[spec.name] != spec:
         raise ValueError(f"method name {spec.name!r} is already taken")
@@ -155,7 +193,7 @@ def resolve_method(name: str, field: str | None = None) -> MethodSpec:
         return spec
     if field not in FIELDS:
         raise ValueError(f"field: unknown {field!r}; allowed: {', '.join(FIELDS)}")
-    return MethodSpec(spec.name, spec.allocator, field, spec.escape, spec.description)
+    return replace(spec, field=field)
 
 
 load_plugins()

@@ -208,7 +208,7 @@ class RunResult:
         Returns
         -------
         dict
-            ``scenario, method, field, seed, trial, version, status,
+            ``scenario, method, field, allocation_centre, seed, trial, version, status,
             sim_status, sim_message, metrics, allocator_status_counts, escape,
             timing``; JSON-ready. Deterministic for a seed except ``timing``
             and ``metrics.alloc_ms_median`` / ``alloc_ms_p99`` (wall clock).

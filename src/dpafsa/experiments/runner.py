@@ -37,6 +37,8 @@ class RunOutcome:
             "scenario": cfg.name,
             "method": cfg.run.method,
             "field": self.problem.meta.get("field"),
+            # the reference the allocation used (allocation.centre, or the preset's reading)
+            "allocation_centre": self.problem.centre,
             "seed": cfg.run.seed,
             "trial": cfg.run.trial,
             "version": __version__,
@@ -87,5 +89,23 @@ def run_config(
 
 
 def resolved_yaml(cfg) -> str:
-    """The run's fully resolved scenario (reproduces it with ``dpafsa run``)."""
-    return dump_scenario(cfg)
+    """The run's fully resolved scenario (reproduces it with ``dpafsa run``).
+
+    With ``allocation.centre: method`` a comment line says which reference
+    ``run.method``'s preset gives (metrics.json has it as ``allocation_centre``).
+    """
+    text = dump_scenario(cfg)
+    if cfg.allocation.centre != "method":
+        return text
+    from dpafsa.methods import resolve_method
+    from dpafsa.scenario import allocation_centre
+
+    try:
+        used = allocation_centre(cfg, resolve_method(cfg.run.method))
+    except ValueError:  # an unknown method fails later, where the run is built
+        return text
+    head, _, body = text.partition("\n")
+    return (
+        f"{head}\n# allocation.centre: method -> {used} (the reading of run.method "
+        f"{cfg.run.method!r}; docs/MODEL.md)\n{body}"
+    )

@@ -11,7 +11,12 @@ Every failure is a :class:`ScenarioError` (a ``ValueError``) whose ``str`` is
 one line ``"<file or name>: <dotted.field.path>: <what is wrong>; allowed: ..."``.
 """
 
-from dpafsa.scenario.build import build_problem, prepare_run, randomised_starts
+from dpafsa.scenario.build import (
+    allocation_centre,
+    build_problem,
+    prepare_run,
+    randomised_starts,
+)
 from dpafsa.scenario.errors import ScenarioError
 from dpafsa.scenario.io import (
     apply_overrides,
@@ -28,6 +33,7 @@ from dpafsa.scenario.seeding import run_rng, trial_rngs, trial_seed_sequence
 __all__ = [
     "ScenarioConfig",
     "ScenarioError",
+    "allocation_centre",
     "apply_overrides",
     "build_problem",
     "builtin_names",

@@ -16,7 +16,7 @@ from dpafsa.scenario.schema import ScenarioConfig, _strip_prefix, close_pairs
 from dpafsa.scenario.seeding import run_rng, trial_rngs
 from dpafsa.sim.problem import Problem, SlotEpoch
 
-__all__ = ["build_problem", "prepare_run", "randomised_starts"]
+__all__ = ["allocation_centre", "build_problem", "prepare_run", "randomised_starts"]
 
 
 class _Section:
@@ -44,6 +44,16 @@ def _spec(cfg: ScenarioConfig, method: str | None, field: str | None) -> MethodS
     except ValueError as exc:
         path = "run.field" if str(exc).startswith("field") else "run.method"
         raise ScenarioError(cfg.name, path, _strip_prefix(str(exc))) from None
+
+
+def allocation_centre(cfg: ScenarioConfig, spec: MethodSpec) -> str:
+    """The reference a run of ``spec`` on ``cfg`` allocates against: ``centroid`` or ``leader``.
+
+    ``allocation.centre: method`` (the default) takes the preset's reading
+    (:attr:`MethodSpec.centre`); ``centroid`` / ``leader`` in the scenario win over it.
+    """
+    centre = cfg.allocation.centre
+    return spec.centre if centre == "method" else centre
 
 
 def randomised_starts(cfg: ScenarioConfig, rng: np.random.Generator, obstacles) -> np.ndarray:
@@ -333,7 +343,7 @@ def build_problem(
         d_min_m=cfg.safety.d_min_m,
         eps_m=cfg.metrics.eps_m,
         schedule=tuple(schedule),
-        centre=cfg.allocation.centre,
+        centre=allocation_centre(cfg, spec),
         planar_centre=cfg.allocation.planar_centre,
         escape=escape,
         safety=safety,
@@ -347,6 +357,7 @@ def build_problem(
             "field": spec.field,
             "allocator": spec.allocator,
             "escape": spec.escape,
+            "centre": allocation_centre(cfg, spec),
             "randomised": rng is not None,
             "seed": cfg.run.seed,
         },

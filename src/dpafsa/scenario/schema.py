@@ -445,8 +445,13 @@ class AllocationConfig(_Model):
     period_s: NonNegFloat = Field(
         0.1, description="time between reallocations [s], 0 = every step; not in the paper"
     )
-    centre: Literal["centroid", "leader"] = Field(
-        "centroid", description="centre of the cost matrix (Eq. 4: the swarm centroid)"
+    centre: Literal["method", "centroid", "leader"] = Field(
+        "method",
+        description="reference of the cost matrix: method = the method preset's reading "
+        "(MethodSpec.centre; dpaf-sa: centroid, hungarian-dp/static/milp: leader, "
+        "docs/MODEL.md), centroid = the swarm centroid (Eq. 4's dynamic virtual centre), "
+        "leader = the virtual leader's slots; centroid/leader override the preset. Our "
+        "default: method, because the paper gives the dynamic virtual centre to DPAF-SA only",
     )
     planar_centre: Bool = Field(
         False, description="x-y centroid only (as printed) instead of 3-D; our default 3-D"

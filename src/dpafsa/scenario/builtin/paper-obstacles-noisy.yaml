@@ -54,7 +54,7 @@ topology:
 
 allocation:
   period_s: 0.1                  # not in the paper; our default (as paper-open)
-  centre: centroid               # paper, Eq. 4
+  centre: centroid               # paper, Eq. 4; our choice: every method on the centroid (not paper-obstacles' per-method reading), so the allocation study compares allocators on one cost
   planar_centre: false           # not in the paper; our default: 3-D centroid
   sa:
     t_initial: 500.0             # paper, Table 2

@@ -79,7 +79,7 @@ topology:
 
 allocation:
   period_s: 0.1                  # not in the paper; our default (as paper-open)
-  centre: centroid               # paper, Eq. 4
+  centre: method                 # as paper-open: DPAF-SA on the centroid (paper, Eq. 4), hungarian-dp on the leader's slots (our choice from the text, docs/MODEL.md)
   planar_centre: false           # not in the paper; our default: 3-D centroid
   sa:
     t_initial: 500.0             # paper, Table 2

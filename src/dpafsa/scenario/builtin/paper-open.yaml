@@ -54,7 +54,7 @@ topology:
 
 allocation:
   period_s: 0.1                  # not in the paper; our default: reallocate every 5 control steps (10 Hz), cheap and smooth
-  centre: centroid               # paper, Eq. 4: the dynamic virtual centre is the swarm centroid
+  centre: method                 # paper, Eq. 4 for DPAF-SA (the dynamic virtual centre is the swarm centroid); for the baselines our choice from the text: hungarian-dp, milp and static pair UAVs with the leader's slots (docs/MODEL.md); reproduce reports both readings
   planar_centre: false           # not in the paper; our default: 3-D centroid (the argmin is the same for a planar formation)
   sa:
     t_initial: 500.0             # paper, Table 2: T_c
