@@ -379,6 +379,56 @@ def test_quick_reproduce_writes_everything(quick_out):
     assert not re.search(r"<script[^>]+src=", html)
 
 
+def _trial_values(folder, method, key):
+    files = sorted((folder / "trials" / method).glob("trial-*.json"))
+    return [json.loads(f.read_text())["metrics"][key] for f in files]
+
+
+def test_quick_reproduce_reports_both_allocation_references(quick_out):
+    """Section "Allocation reference: both readings": its numbers from the trial files."""
+    from dpafsa.experiments.reproduce.centre import METRICS
+
+    out, res = quick_out
+    doc = json.loads((out / "reproduce.json").read_text())["allocation_reference"]
+    assert doc["main_reading"] == "B"  # the paper files say centre: method
+    obs = rp.OBSTACLE_SCENARIO
+    assert doc["centres"]["A"][obs] == {"dpaf-sa": "centroid", "hungarian-dp": "centroid"}
+    assert doc["centres"]["B"][obs] == {"dpaf-sa": "centroid", "hungarian-dp": "leader"}
+    # only hungarian-dp under reading A ran again (Monte Carlo and the open single run)
+    extra = out / "centre" / "A"
+    assert [p.name for p in (extra / "montecarlo" / "trials").iterdir()] == ["hungarian-dp"]
+    assert [p.name for p in (extra / "runs").iterdir()] == [f"{rp.OPEN_SCENARIO}-hungarian-dp"]
+    assert not (out / "centre" / "B").exists()
+    text = (extra / "montecarlo" / "scenario.yaml").read_text()
+    assert "\n  centre: centroid\n" in text  # the allocation section of the resolved file
+    main, alt = out / "montecarlo", extra / "montecarlo"
+    for key in ("d_min_m", "switches"):  # defined in every (short) trial
+        for reading, folder in (("A", alt), ("B", main)):
+            want = np.mean(_trial_values(folder, "hungarian-dp", key))
+            assert doc["means"][reading]["hungarian-dp"][key] == pytest.approx(want, rel=1e-12)
+        want = np.mean(_trial_values(main, "dpaf-sa", key))
+        assert doc["means"]["A"]["dpaf-sa"][key] == doc["means"]["B"]["dpaf-sa"][key]
+        assert doc["means"]["A"]["dpaf-sa"][key] == pytest.approx(want, rel=1e-12)
+    a = {k: _trial_values(alt, "hungarian-dp", k) for k in METRICS}
+    b = {k: _trial_values(main, "hungarian-dp", k) for k in METRICS}
+    differ = sum(any(a[k][i] != b[k][i] for k in METRICS) for i in range(2))
+    assert doc["trials_differing"] == {"dpaf-sa": 0, "hungarian-dp": differ}
+    open_b = json.loads((out / "runs" / f"{rp.OPEN_SCENARIO}-hungarian-dp" / "metrics.json")
+                        .read_text())  # fmt: skip
+    open_a = json.loads((extra / "runs" / f"{rp.OPEN_SCENARIO}-hungarian-dp" / "metrics.json")
+                        .read_text())  # fmt: skip
+    assert (open_a["allocation_centre"], open_b["allocation_centre"]) == ("centroid", "leader")
+    assert doc["open_t_conv_s"]["A"]["hungarian-dp"] == open_a["metrics"]["t_conv_s"]
+    assert [c["id"] for c in doc["claims"]["A"]] == [c["id"] for c in doc["claims"]["B"]]
+    md = res.md_path.read_text()
+    sec = md.split("## Allocation reference: both readings", 1)[1].split("\n## ", 1)[0]
+    assert "verdict A" in sec and "verdict B" in sec and "The other sections use reading B" in sec
+    if doc["identical"]:
+        assert "**Nothing differs**" in sec
+    else:
+        assert f"hungarian-dp: {differ} of 2 trials" in sec
+
+
 def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monkeypatch):
     out, _ = quick_out
     import dpafsa.experiments.montecarlo as mc
@@ -395,7 +445,9 @@ def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monke
     res = rp.reproduce(out, quick=True, workers=1, progress=lines.append, trials=2)
     assert res.singles_reused == len(rp.OPEN_METHODS) + len(rp.OBSTACLE_METHODS)
     trap_trials = 2 * len(rp.TRAP_SCENARIOS) * len(rp.TRAP_METHODS)
-    assert res.trials_ran == 0 and res.trials_reused == 2 * len(rp.MC_METHODS) + trap_trials
+    centre_trials = 2  # hungarian-dp on the centroid (reading A; centre.py)
+    assert res.trials_ran == 0
+    assert res.trials_reused == 2 * len(rp.MC_METHODS) + trap_trials + centre_trials
     assert res.html_path.is_file()
     assert any(line.startswith("reused ") for line in lines)
     # Another experiment in the same folder fails before anything runs or is deleted.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +124,7 @@ def reproduce(
         run_experiments,
     )
     from dpafsa.experiments.reproduce import allocation as alloc
+    from dpafsa.experiments.reproduce import centre as cen
     from dpafsa.experiments.reproduce import safety as saf
     from dpafsa.metrics import formation_error
     from dpafsa.viz.figures import plot_error_overlay
@@ -187,6 +188,15 @@ def reproduce(
         open_compare(name, out / "traps" / name, TRAP_METHODS, f"the {name} compare")
         for name in TRAP_SCENARIOS
     ]
+    try:  # the other reading of the allocation reference (centre.py); small
+        centre_plan = cen.prepare_centre_study(
+            out / cen.FOLDER, trials=trials, seed=seed, overrides=overrides
+        )
+    except ExperimentError as exc:
+        raise ExperimentError(
+            f"{exc}; or delete {out / cen.FOLDER} to redo the allocation-reference runs"
+        ) from None
+    centre_exps = list(centre_plan.experiments.values())
     alloc_plans = []
     if allocation_study:
         try:
@@ -230,6 +240,7 @@ def reproduce(
         singles = run_singles(
             specs, out=out, seed=seed, overrides=overrides, executor=executor, log=log
         )
+        centre_singles = cen.run_centre_singles(centre_plan, seed=seed, executor=executor, log=log)
         timings["single runs (Fig. 6, Fig. 7)"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -247,7 +258,7 @@ def reproduce(
                 f"safety study: {saf.SCENARIO}, {', '.join(saf.SAFETY_METHODS)} x filter "
                 f"{' / '.join(saf.FILTERS)}, {safety_scenes} scenes"
             )
-        extra_exps = [*trap_exps, *alloc_exps, *safety_exps]
+        extra_exps = [*trap_exps, *centre_exps, *alloc_exps, *safety_exps]
         reused = exp.n_done + sum(e.n_done for e in extra_exps)
         ran = run_experiments([exp, *extra_exps], executor, progress=_mc_progress(log))
         mc = CompareResult(exp.out, exp.finalize(figures=True), ran, reused)
@@ -297,6 +308,20 @@ def reproduce(
     )
     for c in claims:
         log(f"claim {c.id}: paper {_pct(c.paper_pct)}, ours {_pct(c.ours_pct)} -> {c.verdict}")
+    for e in centre_exps:
+        e.finalize(figures=False)
+    centre_study = cen.finish_centre_study(
+        centre_plan, main_exp=exp, main_singles=singles, extra_singles=centre_singles, paper=paper
+    )
+    log(
+        "allocation reference: "
+        + ("identical under both readings" if centre_study.identical else "the readings differ")
+        + (
+            f"; verdicts differ: {', '.join(centre_study.verdicts_differ)}"
+            if centre_study.verdicts_differ
+            else ""
+        )  # fmt: skip
+    )
     study = None
     if alloc_plans:
         study = alloc.finish_allocation_study(alloc_plans, out / "allocation", figures=True)
@@ -326,6 +351,12 @@ def reproduce(
         safety=safety,
     )
     data = build_report_data(ctx)
+    # the allocation-reference section after the obstacle-rich one (sections.py stays as is)
+    at = next(i for i, sec in enumerate(data.sections) if sec.anchor == "obstacles") + 1
+    data = replace(
+        data,
+        sections=(*data.sections[:at], cen.centre_section(centre_study), *data.sections[at:]),
+    )
     from dpafsa.experiments.run_folder import write_json
 
     write_json(
@@ -366,6 +397,7 @@ def reproduce(
                 }
                 for name, (_, summary) in traps.items()
             },
+            "allocation_reference": centre_study.to_dict(),
             "allocation_study": None if study is None else study.to_dict(),
             "safety_study": None if safety is None else safety.to_dict(),
             "timings_s": timings,
