@@ -202,11 +202,14 @@ def test_problem_carries_sensing_only_when_not_exact():
     noisy = load_scenario("paper-obstacles-noisy")
     prob = build_problem(noisy)
     assert prob.sensing == noisy.sensing.params() and not prob.sensing.exact
-    # the noisy scenario is paper-obstacles apart from name, description and sensing
+    # the noisy scenario is paper-obstacles apart from name, description, sensing and
+    # allocation.centre: the allocation study compares allocators on one cost (every method
+    # on the centroid); paper-obstacles gives each its preset's reference (MODEL.md sec. 17)
     a = load_scenario("paper-obstacles").model_dump()
     b = noisy.model_dump()
     for key in ("name", "description", "sensing"):
         a.pop(key), b.pop(key)
+    assert (a["allocation"].pop("centre"), b["allocation"].pop("centre")) == ("method", "centroid")
     assert a == b
 
 

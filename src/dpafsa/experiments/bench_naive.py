@@ -57,7 +57,8 @@ def naive_run(problem, *, allocation: str = "hungarian", t_end_s: float | None =
         t = k * dt
         lp, lv = prob.leader.state(t)
         if allocation == "hungarian" and t + 1e-9 >= next_alloc:
-            c = p.mean(axis=0)
+            # the Problem's reference (allocation.centre / the preset's reading)
+            c = p.mean(axis=0) if prob.centre == "centroid" else lp
             diff = (p - c)[:, None, :] - slots[None, :, :]
             cost = np.sqrt(np.einsum("isk,isk->is", diff, diff))
             rows, cols = linear_sum_assignment(cost)
