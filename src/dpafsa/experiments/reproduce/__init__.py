@@ -11,6 +11,9 @@ Steps (all under ``out_dir``)::
     traps/apf-trap/, traps/apf-cup/ paired Monte Carlo compares of dpaf-sa, hungarian-dp and
                                     static in the potential-field traps (not in the paper: where
                                     DPAF-SA's escape makes the difference)
+    centre/<reading>/               the claim runs again under the other allocation reference
+                                    (reading A: every method on the centroid; B: each preset's),
+                                    only those whose reference differs (:mod:`.centre`)
     figures/                        overlays of E(t) of the single runs
     reproduce.json                  claims, tables and timings as data
     report.md, report.html          written last (:mod:`dpafsa.viz.report`)
@@ -31,7 +34,8 @@ Modules: :mod:`.plan` (what runs), :mod:`.claims` (claim rule and verdicts),
 comments), :mod:`.runs` (single runs and their reuse), :mod:`.sections`
 (report content), :mod:`.driver` (:func:`reproduce`), :mod:`.allocation`
 (``--allocation-study``: "Where allocation matters", issue 7; folder ``allocation/``),
-:mod:`.safety` (``--safety-study``: "Guaranteed separation", issue 9; folder ``safety/``).
+:mod:`.safety` (``--safety-study``: "Guaranteed separation", issue 9; folder ``safety/``),
+:mod:`.centre` ("Allocation reference: both readings", issue 7 item 3; folder ``centre/``).
 """
 
 from dpafsa.experiments.reproduce.claims import (
