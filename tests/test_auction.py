@@ -160,3 +160,42 @@ def test_bad_cold_start_and_bad_auction_parameters_are_rejected():
         auction_points(np.zeros((3, 2)), y)
     with pytest.raises(ValueError, match="theta > 1"):
         auction_points(x, y, theta=1.0)
+
+
+@HYPOTHESIS
+@given(
+    s=st.integers(1, 300),
+    d=st.sampled_from([1, 2, 3]),
+    bs=st.sampled_from([1, 7, 32, 64]),
+    flat=st.booleans(),
+    spread=st.floats(0.0, 80.0),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_block_violations_equal_brute_force(s, d, bs, flat, spread, seed):
+    """The certificate's block scan finds exactly the pairs a full scan finds."""
+    from dpafsa.allocation import _sparse_kernels as kern
+
+    rng = np.random.default_rng(seed)
+    y = rng.uniform(-100, 100, size=(s, d))
+    if flat and d > 1:
+        y[:, -1] = 0.0
+    x = rng.uniform(-120, 120, size=(20, d))
+    v = -rng.uniform(0.0, spread, size=s)
+    prev = rng.integers(-1, s, size=20).astype(np.int64)
+    rows = np.arange(20, dtype=np.int64)[::2].copy()
+    thresh = rng.uniform(-20.0, 60.0, size=len(rows))
+    perm, bstart, lo, hi = kern.slot_blocks(np.ascontiguousarray(y), bs)
+    assert sorted(perm.tolist()) == list(range(s)) and bstart[0] == 0 and bstart[-1] == s
+    for b in range(len(bstart) - 1):
+        pts = y[perm[bstart[b] : bstart[b + 1]]]
+        assert np.all(pts >= lo[b]) and np.all(pts <= hi[b])
+    r, c = kern.block_violations(x, rows, thresh, prev, v, perm, bstart, lo, hi, y)
+    got = set(zip(r.tolist(), c.tolist(), strict=True))
+    red = _dist(x, y) - v[None, :]
+    want = {
+        (int(i), j)
+        for t, i in enumerate(rows)
+        for j in range(s)
+        if j != prev[i] and red[i, j] < thresh[t]
+    }
+    assert got == want

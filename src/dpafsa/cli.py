@@ -200,8 +200,9 @@ def bench(
     scale: bool = typer.Option(
         False,
         "--scale",
-        help="instead: allocation at N = 1,000, 4,096, 10,000 (warm, cold, beside scipy) "
-        "and a short swarm-10k flight (wall time, peak memory)",
+        help="instead: allocation at N = 1,000, 4,096, 10,000 (warm, cold, shape changes, "
+        "beside scipy) and the whole swarm-10k flight (real-time factor, peak memory; "
+        "~10 min in all)",
     ),
 ) -> None:
     """Wall times of runs, steps, SA reallocation and experiments, each beside a yardstick.
@@ -222,9 +223,12 @@ def bench(
         scale_main(["--json", str(json_path)] if json_path else [])
         r = bench_swarm10k()
         out.print(
-            f"swarm-10k, first {r['t_flight_s']:g} s of flight (no shape change): wall "
-            f"{r['wall_s']:.1f} s ({r['realtime_factor']:.2f}x real time), peak memory "
-            f"{r['peak_rss_mb']:.0f} MB, {r['per_step_ms']:.1f} ms per control step"
+            f"swarm-10k, {r['t_flight_s']:g} s of flight with two shape changes: simulation "
+            f"{r['sim_s']:.1f} s ({r['realtime_factor']:.2f}x real time; process "
+            f"{r['wall_s']:.1f} s), peak memory {r['peak_rss_mb']:.0f} MB, "
+            f"{r['per_step_ms']:.1f} ms per control step incl. {r['n_allocations']} "
+            f"reallocations (median {r['alloc_ms_median']:.0f} ms, p99 "
+            f"{r['alloc_ms_p99']:.0f} ms)"
         )
         return
     results = run_benchmarks(repeats=repeats, experiments=not quick)

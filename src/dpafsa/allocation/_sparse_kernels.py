@@ -509,94 +509,6 @@ def grid_ball(x, rows, radius, y, lo, h, nc, cell_start, cell_pts):
 
 
 @njit(cache=True)
-def grid_violations(x, rows, thresh, prev, v, y, lo, h, nc, cell_start, cell_pts):
-    """Pairs (row, slot), slot != prev[row], with ``|x_row - y_slot| - v[slot] < thresh[t]``.
-
-    The certificate's full-problem scan without materialising the ball: a
-    cell is skipped when its distance from the query minus the largest price
-    in it is already >= the threshold, so stale or spread prices prune cells
-    instead of widening one ball.  ``thresh[t]`` belongs to ``rows[t]``.
-    """
-    d = x.shape[1]
-    n_cells = cell_start.shape[0] - 1
-    cell_vmax = np.full(n_cells, -np.inf)
-    for c in range(n_cells):
-        for e in range(cell_start[c], cell_start[c + 1]):
-            cell_vmax[c] = max(cell_vmax[c], v[cell_pts[e]])
-    vmax = -np.inf
-    for c in range(n_cells):
-        vmax = max(vmax, cell_vmax[c])
-    out_r = np.empty(16, np.int64)
-    out_c = np.empty(16, np.int64)
-    cnt = 0
-    ci = np.empty(d, np.int64)
-    lo_c = np.empty(d, np.int64)
-    hi_c = np.empty(d, np.int64)
-    for t in range(rows.shape[0]):
-        i = rows[t]
-        q = x[i]
-        th = thresh[t]
-        rad = th + vmax  # beyond this distance no slot can violate
-        if rad < 0.0:
-            continue
-        empty = False
-        for a in range(d):
-            lo_c[a] = max(int(np.floor((q[a] - rad - lo[a]) / h)), 0)
-            hi_c[a] = min(int(np.floor((q[a] + rad - lo[a]) / h)), nc[a] - 1)
-            if lo_c[a] > hi_c[a]:
-                empty = True
-            ci[a] = lo_c[a]
-        if empty:
-            continue
-        while True:
-            f = _flat(ci, nc)
-            if cell_start[f + 1] > cell_start[f]:
-                # distance from q to the cell's box (the last cell reaches the top slot)
-                b2 = 0.0
-                for a in range(d):
-                    c_lo = lo[a] + ci[a] * h
-                    c_hi = c_lo + h if ci[a] < nc[a] - 1 else np.inf
-                    if ci[a] == 0:
-                        c_lo = -np.inf
-                    z = 0.0
-                    if q[a] < c_lo:
-                        z = c_lo - q[a]
-                    elif q[a] > c_hi:
-                        z = q[a] - c_hi
-                    b2 += z * z
-                if np.sqrt(b2) - cell_vmax[f] < th:
-                    for e in range(cell_start[f], cell_start[f + 1]):
-                        j = cell_pts[e]
-                        if j == prev[i]:
-                            continue
-                        s2 = 0.0
-                        for a in range(d):
-                            z = q[a] - y[j, a]
-                            s2 += z * z
-                        if np.sqrt(s2) - v[j] < th:
-                            if cnt == out_r.shape[0]:
-                                nr = np.empty(2 * cnt, np.int64)
-                                nc2 = np.empty(2 * cnt, np.int64)
-                                nr[:cnt] = out_r
-                                nc2[:cnt] = out_c
-                                out_r = nr
-                                out_c = nc2
-                            out_r[cnt] = i
-                            out_c[cnt] = j
-                            cnt += 1
-            a = d - 1
-            while a >= 0:
-                ci[a] += 1
-                if ci[a] <= hi_c[a]:
-                    break
-                ci[a] = lo_c[a]
-                a -= 1
-            if a < 0:
-                break
-    return out_r[:cnt].copy(), out_c[:cnt].copy()
-
-
-@njit(cache=True)
 def slot_blocks(y, bs):
     """Slots cut into blocks of ~bs: x strips, then y within a strip.
 
@@ -653,12 +565,16 @@ def slot_blocks(y, bs):
 
 @njit(cache=True)
 def block_violations(x, rows, thresh, prev, v, perm, bstart, box_lo, box_hi, y):
-    """As :func:`grid_violations`, pruned per block of :func:`slot_blocks`.
+    """Pairs (row, slot), slot != prev[row], with ``|x_row - y_slot| - v[slot] < thresh[t]``.
 
-    A block is scanned only if ``dist(x_row, box) - max_{j in block} v_j <
-    thresh``; with smooth prices (after a shape change the prices span
-    ~100 m, so the ball of :func:`grid_violations` covers much of the swarm)
-    only a few of the ~S/64 blocks pass.  Same pairs as a full scan.
+    The certificate's full-problem scan without a dense matrix, pruned per
+    block of :func:`slot_blocks`: a block is scanned only if ``dist(x_row,
+    box) - max_{j in block} v_j < thresh``.  After a shape change the prices
+    span ~100 m, so a ball of radius ``thresh + max v`` (the cell-list scan
+    this replaces) covers much of the swarm, while only a few blocks pass the
+    bound (measured: 0.2-0.3 s instead of 1.2-2.3 s per warm 10,000-vehicle
+    call during the swarm-10k reshuffle).  Same pairs as a full scan.
+    ``thresh[t]`` belongs to ``rows[t]``.
     """
     d = x.shape[1]
     n_b = bstart.shape[0] - 1

@@ -188,7 +188,7 @@ def _phase(x, yp, price, block_of, bstart, box_lo, box_hi, bmin, prev, lam, eps,
 
 
 def slot_pitch(y: np.ndarray) -> float:
-    """Mean slot spacing [m]: ``sqrt(area / S)`` over the two widest axes, ``length / S`` on a line."""
+    """Mean slot spacing [m]: sqrt(area / S) on the two widest axes; length / (S - 1) on a line."""
     span = np.sort(np.ptp(y, axis=0))[::-1]
     span = span[span > 1e-9 * max(float(span[0]) if len(span) else 0.0, 1.0)]
     s = y.shape[0]

@@ -298,16 +298,19 @@ def sa_at_scale(
 
 
 def _fmt(x, spec):
-    return "-" if x is None else format(x, spec)
+    width = spec.split(".")[0]
+    return format("-", f">{width}") if x is None else format(x, spec)
 
 
-def bench_swarm10k(t_flight_s: float = 5.0) -> dict:
-    """Wall time and peak memory of the first ``t_flight_s`` of ``swarm-10k`` (no shape change).
+def bench_swarm10k(t_flight_s: float | None = None) -> dict:
+    """Wall time and peak memory of ``swarm-10k`` (whole run by default: both shape changes).
 
     Runs ``dpafsa run swarm-10k`` in a fresh process (what a user runs, numba
     caches loaded), summary only; peak memory is that process's maximum RSS.
-    The shape changes are left out on purpose: each is a cold 10,000-vehicle
-    reshuffle that exact-sparse needs minutes for (README "Allocation at scale").
+    ``t_flight_s`` shortens the flight (the first shape change is at 40 s).
+    ``realtime_factor`` = simulated time / the simulation's wall time (>= 1:
+    faster than real time); ``alloc_ms_median`` / ``alloc_ms_p99`` and
+    ``alloc_s_total`` are the reallocations' share.
     """
     import resource
     import subprocess
@@ -318,8 +321,9 @@ def bench_swarm10k(t_flight_s: float = 5.0) -> dict:
     exe = Path(sys.executable).with_name("dpafsa")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "dpafsa.cli"]
     with tempfile.TemporaryDirectory() as tmp:
-        cmd += ["run", "swarm-10k", "--set", f"sim.t_end_s={t_flight_s}", "--summary-only",
-                "--out", str(Path(tmp) / "r")]  # fmt: skip
+        cmd += ["run", "swarm-10k", "--summary-only", "--out", str(Path(tmp) / "r")]
+        if t_flight_s is not None:
+            cmd += ["--set", f"sim.t_end_s={t_flight_s}"]
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -328,15 +332,25 @@ def bench_swarm10k(t_flight_s: float = 5.0) -> dict:
         if proc.returncode != 0:
             raise RuntimeError(f"swarm-10k run failed: {(proc.stderr or proc.stdout)[-300:]}")
         doc = json.loads((Path(tmp) / "r" / "metrics.json").read_text())
-    sim_s = doc["timing"]["wall_time_s"]
-    steps = round(t_flight_s / 0.02)
+        cfg_text = (Path(tmp) / "r" / "scenario.yaml").read_text()
+    import yaml
+
+    sim = yaml.safe_load(cfg_text)["sim"]
+    t_end, dt = float(sim["t_end_s"]), float(sim["dt_s"])
+    timing = doc["timing"]
+    sim_s = timing["wall_time_s"]
+    n_alloc = timing.get("n_allocations") or 0
     return {
-        "t_flight_s": t_flight_s,
+        "t_flight_s": t_end,
         "wall_s": wall,
         "sim_s": sim_s,
-        "realtime_factor": t_flight_s / sim_s,
-        "per_step_ms": sim_s / steps * 1e3,
+        "realtime_factor": t_end / sim_s,
+        "per_step_ms": sim_s / round(t_end / dt) * 1e3,
+        "n_allocations": n_alloc,
+        "alloc_ms_median": timing.get("alloc_ms_median"),
+        "alloc_ms_p99": timing.get("alloc_ms_p99"),
         "peak_rss_mb": max(peak, before) / 1024.0,
+        "status": doc.get("status"),
     }
 
 

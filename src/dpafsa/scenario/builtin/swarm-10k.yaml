@@ -4,10 +4,10 @@
 # grid, forms the 8 m slot grid around the virtual leader, changes to a disc of
 # concentric rings (formation.schedule at 40 s) and back to the grid (at 100 s);
 # each change is a 10,000 x 10,000 assignment, solved exactly by the scalable
-# allocator (method sparse-dp) without a dense matrix.  Measured limit: such a
-# cold reshuffle takes exact-sparse about 8 minutes at N = 10,000 (README
-# "Allocation at scale"), so this run is far below real time until that is
-# fixed; steady reallocations take ~30 ms.  Fields and topology use
+# allocator (method sparse-dp) without a dense matrix: the first call after a
+# change is seeded by an eps-scaling auction (~3 s; was ~8 minutes without
+# it), the calls during the reshuffle take ~0.2 s, steady reallocations
+# ~15-30 ms (README "Allocation at scale").  Fields and topology use
 # the compiled step's cell list, so their cost grows with the number of close
 # pairs, not N^2.  The trajectory is recorded at 1 Hz (record_every 50) so the
 # run folder stays small.
@@ -24,7 +24,7 @@ run:
 vehicles:
   initial_grid:                 # generated starts (instead of initial_positions_m)
     n: 10000
-    spacing_m: 8.0              # our choice: the slot grid's spacing, 10 m below it (a show's launch pad): the first 10,000-vehicle assignment is then a quick one; from a 6 m grid it is a cold reshuffle that exact-sparse needs minutes for (README "Allocation at scale")
+    spacing_m: 8.0              # our choice: the slot grid's spacing, 10 m below it (a show's launch pad): the first 10,000-vehicle assignment is then a quick one (from a 6 m grid it would be a cold reshuffle, ~7 s with the auction seed: README "Allocation at scale")
     origin_m: [-396, -396, 30]   # our choice: the 100 x 100 start grid under the slot grid (make_slots grid, centred on the leader at t = 0)
   radius_m: 0.06                # paper, Table 2
   v_max_mps: 8.0                 # not in the paper; our default: a small multirotor cruise limit, ~2x the leader speed to catch up
