@@ -199,3 +199,31 @@ def test_block_violations_equal_brute_force(s, d, bs, flat, spread, seed):
         if j != prev[i] and red[i, j] < thresh[t]
     }
     assert got == want
+
+
+@HYPOTHESIS
+@given(
+    n=st.integers(1, 60),
+    extra=st.integers(0, 20),
+    lam=st.sampled_from([0.0, 2.0, 15.0]),
+    lattice=st.booleans(),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_auction_started_solve_equals_scipy(n, extra, lam, lattice, seed):
+    """Exact whatever the seed: ties, N < S and the switching-cost objective."""
+    rng = np.random.default_rng(seed)
+    s = n + extra
+    if lattice:
+        x = rng.integers(-4, 5, size=(n, 2)).astype(float) * 4.0
+        y = rng.integers(-4, 5, size=(s, 2)).astype(float) * 4.0
+    else:
+        x = rng.uniform(-60, 60, size=(n, 2))
+        y = rng.uniform(-30, 30, size=(s, 2))
+    previous = rng.permutation(s)[:n].astype(np.int64) if lam else None
+    res = solve_points(x, y, previous, switch_price=lam, cold_start="auction")
+    full = _dist(x, y)
+    if previous is not None:
+        full = full + lam
+        full[np.arange(n), previous] -= lam
+    assert res.status in ("ok", "fallback")
+    assert res.objective == pytest.approx(_optimum(full), rel=1e-9, abs=1e-9)

@@ -232,3 +232,63 @@ def test_reproduce_lists_the_switching_defaults_only_for_methods_that_use_them()
         cfg = load_scenario("paper-open", overrides=[f"run.method={method}"])
         keys = {d.key for d in open_defaults(cfg, text)}
         assert ("allocation.switching.price_m" in keys) is listed, method
+
+
+@settings(deadline=None, max_examples=30)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(2, 25),
+    extra=st.integers(0, 6),
+    price=st.sampled_from([0.0, 0.5, 3.0, 20.0, math.inf]),
+    margin=st.sampled_from([0.0, 1.0, 10.0]),
+)
+def test_points_path_decides_as_the_dense_path(seed, n, extra, price, margin):
+    """allocate_points (sparse solver, no matrix) == allocate (scipy on the augmented matrix)."""
+    from dpafsa.allocation.consistent import ConsistentAllocator
+
+    rng = np.random.default_rng(seed)
+    s = n + extra
+    y = rng.uniform(-40, 40, size=(s, 3))
+    pts, dense = ConsistentAllocator(price, margin), ConsistentAllocator(price, margin)
+    prev_p = prev_d = None
+    for _ in range(3):  # a few calls: warm prices of the points path in play
+        x = rng.uniform(-50, 50, size=(n, 3))
+        cost = np.sqrt(((x[:, None, :] - y[None, :, :]) ** 2).sum(axis=2))
+        a = pts.allocate_points(x, y, prev_p)
+        b = dense.allocate(cost, prev_d)
+        sw = SwitchingCost(price, margin)
+        assert a.cost == pytest.approx(b.cost, rel=1e-9, abs=1e-9)
+        if prev_p is not None:
+            assert sw.energy(cost, a.slot_of, prev_p) == pytest.approx(
+                sw.energy(cost, b.slot_of, prev_d), rel=1e-9, abs=1e-9
+            )
+            assert a.info["kept"] == b.info["kept"] or a.info["improvement"] == pytest.approx(
+                margin, abs=1e-9
+            )
+        prev_p, prev_d = a.slot_of, a.slot_of.copy()
+
+
+def test_consistent_dp_takes_the_points_path_at_scale():
+    """consistent-dp with 1,100 vehicles allocates from positions (no 1.2e6-entry matrix)."""
+    cfg = load_scenario(
+        "large-swarm",
+        overrides=["run.method=consistent-dp", "vehicles.initial_grid.n=1100", "sim.t_end_s=1.0"],
+    )
+    problem = build_problem(cfg, method="consistent-dp")
+    calls = []
+    real = type(problem.allocator).allocate_points
+
+    def spy(self, x, y, previous, *, rng=None):
+        calls.append(x.shape)
+        return real(self, x, y, previous, rng=rng)
+
+    from dpafsa.allocation.consistent import ConsistentAllocator
+    from dpafsa.sim import simulate
+
+    ConsistentAllocator.allocate_points = spy
+    try:
+        res = simulate(problem, rng=np.random.default_rng(0))
+    finally:
+        ConsistentAllocator.allocate_points = real
+    assert calls and calls[0] == (1100, 3)
+    assert res.status == "ok"

@@ -24,13 +24,14 @@ and applies the same margin rule, so the two differ only in the solver.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation.annealing import SimulatedAnnealingAllocator
 from dpafsa.allocation.registry import assignment_cost, check_cost, register_allocator
+from dpafsa.allocation.sparse_assignment import SlotGrid, solve_points
 from dpafsa.types import AllocationContext, Assignment
 
 __all__ = [
@@ -151,6 +152,9 @@ class ConsistentAllocator:
 
     price_m: float = 1.0
     margin_m: float = 0.0
+    #: warm start of :meth:`allocate_points` (slot grid, last chosen slots, prices);
+    #: speed only, never compared
+    _points_state: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         sw = SwitchingCost(self.price_m, self.margin_m)
@@ -160,6 +164,75 @@ class ConsistentAllocator:
     @property
     def switching(self) -> SwitchingCost:
         return SwitchingCost(self.price_m, self.margin_m)
+
+    def allocate_points(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        previous: np.ndarray | None,
+        *,
+        rng: np.random.Generator | None = None,
+    ) -> Assignment:
+        """The same decision from positions, without the dense matrix (scales to 10,000).
+
+        J_lambda is minimised exactly by the sparse solver
+        (:func:`~dpafsa.allocation.sparse_assignment.solve_points` with
+        ``switch_price = price_m``, certified on the full problem), then the
+        margin rule applies as in :meth:`allocate`.  ``x`` (N, d): positions
+        relative to the formation centre; ``y`` (S, d): slot offsets
+        (``c_ij = |x_i - y_j|``, Eq. 4).  The solver's prices warm-start the
+        next call only when it continues from this call's result (as
+        ``exact-sparse`` does).  ``rng`` is ignored.
+        """
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        st = self._points_state
+        if st.get("grid") is None or not st["grid"].matches(y):
+            st.clear()
+            st["grid"] = SlotGrid(y)
+        if previous is not None:
+            previous = np.asarray(previous, dtype=np.int64)
+
+        def costs(slot_of):
+            d = x - y[slot_of]
+            return np.sqrt(np.einsum("nk,nk->n", d, d))
+
+        if previous is None:
+            res = solve_points(x, y, None, grid=st["grid"])
+            chosen, prices = res.slot_of, res.prices
+            if np.any(chosen < 0):  # FAILED: complete with the free slots, in index order
+                free = np.setdiff1d(np.arange(len(y)), chosen[chosen >= 0])
+                chosen = chosen.copy()
+                chosen[chosen < 0] = free[: int(np.count_nonzero(chosen < 0))]
+            info = {}
+        else:
+            cand, prices, certified = previous, None, True  # infinite price: keep previous
+            if not math.isinf(self.price_m):
+                last = st.get("slot_of")
+                same = last is not None and np.array_equal(last, previous)
+                res = solve_points(
+                    x, y, previous, switch_price=self.price_m,
+                    prices=st.get("prices") if same else None, grid=st["grid"],
+                )  # fmt: skip
+                cand, prices, certified = res.slot_of, res.prices, bool(res.certified)
+                if np.any(cand < 0):  # FAILED (no certificate beyond dense_limit)
+                    cand, prices = previous, None
+            keep = float(costs(previous).sum())
+            n_sw = int(np.count_nonzero(cand != previous))
+            pen = float(costs(cand).sum()) + (self.price_m * n_sw if n_sw else 0.0)
+            improvement = keep - pen
+            take = improvement > self.margin_m and n_sw > 0
+            chosen = cand.copy() if take else previous.copy()
+            info = {
+                "penalised": pen,
+                "keep_cost": keep,
+                "improvement": improvement,
+                "switched": int(np.count_nonzero(chosen != previous)),
+                "kept": not take,
+                "certified": certified,
+            }
+        st["slot_of"], st["prices"] = chosen.copy(), prices
+        return Assignment(slot_of=chosen, cost=float(costs(chosen).sum()), n_evals=1, info=info)
 
     def allocate(
         self,

@@ -117,7 +117,7 @@ class AllocationMemory:
     def _points_path(self, n_alive: int) -> bool:
         return (
             hasattr(self.problem.allocator, "allocate_points")
-            and self.problem.centre == "centroid"
+            and self.problem.centre in ("centroid", "leader")
             and n_alive * len(self._slots) > self.POINTS_MIN_ENTRIES
         )
 
@@ -133,9 +133,13 @@ class AllocationMemory:
                 previous = prev
         if self._points_path(len(idx)):
             # a scalable allocator at a size where the dense (N, S) matrix would be
-            # large: positions relative to the centroid, the Eq. 4 cost bit for bit
+            # large: positions relative to the centroid (the Eq. 4 cost bit for bit)
+            # or to the virtual leader
             pa = p[idx]
-            x = pa - pa.mean(axis=0)
+            if prob.centre == "centroid":
+                x = pa - pa.mean(axis=0)
+            else:
+                x = pa - np.asarray(leader_p, dtype=np.float64)
             y = self._slots
             if prob.planar_centre:
                 x, y = np.ascontiguousarray(x[:, :2]), np.ascontiguousarray(y[:, :2])
