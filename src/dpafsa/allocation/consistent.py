@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation.annealing import SimulatedAnnealingAllocator
 from dpafsa.allocation.registry import assignment_cost, check_cost, register_allocator
-from dpafsa.allocation.sparse_assignment import SlotGrid, solve_points
+from dpafsa.allocation.sparse_assignment import SlotGrid, complete_with_free_slots, solve_points
 from dpafsa.types import AllocationContext, Assignment
 
 __all__ = [
@@ -199,11 +199,8 @@ class ConsistentAllocator:
 
         if previous is None:
             res = solve_points(x, y, None, grid=st["grid"])
-            chosen, prices = res.slot_of, res.prices
-            if np.any(chosen < 0):  # FAILED: complete with the free slots, in index order
-                free = np.setdiff1d(np.arange(len(y)), chosen[chosen >= 0])
-                chosen = chosen.copy()
-                chosen[chosen < 0] = free[: int(np.count_nonzero(chosen < 0))]
+            chosen = complete_with_free_slots(res.slot_of, len(y))  # FAILED: free slots
+            prices = res.prices
             info = {}
         else:
             cand, prices, certified = previous, None, True  # infinite price: keep previous

@@ -19,13 +19,7 @@ __all__ = ["SparseExactAllocator"]
 
 
 def _to_assignment(res: SparseAssignment, cost_of) -> Assignment:
-    slot_of = res.slot_of
-    if np.any(slot_of < 0):  # FAILED: complete with the free slots, in index order
-        slot_of = slot_of.copy()
-        free = np.ones(len(res.prices), dtype=bool)
-        free[slot_of[slot_of >= 0]] = False
-        holes = np.flatnonzero(slot_of < 0)
-        slot_of[holes] = np.flatnonzero(free)[: len(holes)]
+    slot_of = _sa.complete_with_free_slots(res.slot_of, len(res.prices))  # FAILED: free slots
     info = {
         "certified": res.certified,
         "objective": res.objective,

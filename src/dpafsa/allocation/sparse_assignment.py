@@ -98,6 +98,7 @@ __all__ = [
     "SparseAssignment",
     "check_certificate",
     "coarse_moved_share",
+    "complete_with_free_slots",
     "solve_dense",
     "solve_points",
 ]
@@ -353,6 +354,18 @@ def _solve(
         k_max=int(k_row.max()),
         info=info,
     )
+
+
+def complete_with_free_slots(slot_of: np.ndarray, s: int) -> np.ndarray:
+    """``slot_of`` with its unmatched rows (-1, a FAILED result) given the free slots in order."""
+    if not np.any(slot_of < 0):
+        return slot_of
+    slot_of = slot_of.copy()
+    free = np.ones(s, dtype=bool)
+    free[slot_of[slot_of >= 0]] = False
+    holes = np.flatnonzero(slot_of < 0)
+    slot_of[holes] = np.flatnonzero(free)[: len(holes)]
+    return slot_of
 
 
 def _check_common(n, s, previous, switch_price, k, max_rounds):
