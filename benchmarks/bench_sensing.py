@@ -48,7 +48,7 @@ def bench(n: int, steps: int) -> dict:
         st = new_state(draws)
         for k in range(steps):
             m = measure_state(k, p, v, draws.meas_steps, draws.errors, st.cursor, st.held)
-            exchange_states(k, m, st.held, st.ring, st.ring_m, st.last_rx, st.marks,
+            exchange_states(k, m, st.held, st.ring, st.ring_m, st.last_rx, st.rx_step, st.marks,
                             draws.latency_steps, draws.loss_p, draws.loss_seeds)  # fmt: skip
 
     err = draws.errors

@@ -215,7 +215,7 @@ def test_problem_carries_sensing_only_when_not_exact():
 
 @njit  # not cached: numba's cache would not notice edits of the kernels it inlines
 def _compiled_loop(p_hist, v_hist, meas_steps, errors, cursor, held, ring, ring_m, last_rx,
-                   marks, latency_steps, loss_p, loss_seeds, calls):  # fmt: skip
+                   rx_step, marks, latency_steps, loss_p, loss_seeds, calls):  # fmt: skip
     """A caller's compiled control loop: the kernels called in order at every step.
 
     ``calls`` > 1 calls them again at the same step (a loop that returns to
@@ -227,8 +227,8 @@ def _compiled_loop(p_hist, v_hist, meas_steps, errors, cursor, held, ring, ring_
     for k in range(n_steps):
         for _ in range(calls):
             m = measure_state(k, p_hist[k], v_hist[k], meas_steps, errors, cursor, held)
-            exchange_states(k, m, held, ring, ring_m, last_rx, marks, latency_steps, loss_p,
-                            loss_seeds)  # fmt: skip
+            exchange_states(k, m, held, ring, ring_m, last_rx, rx_step, marks, latency_steps,
+                            loss_p, loss_seeds)  # fmt: skip
         out_p[k] = held[:, :3]
         out_nb[k] = last_rx
     return out_p, out_nb
@@ -248,7 +248,8 @@ def test_the_kernels_run_inside_a_compiled_loop_and_agree_with_the_sensor(calls)
     st = new_state(draws)
     out_p, out_nb = _compiled_loop(
         p_hist, v_hist, draws.meas_steps, draws.errors, st.cursor, st.held, st.ring, st.ring_m,
-        st.last_rx, st.marks, draws.latency_steps, draws.loss_p, draws.loss_seeds, calls,
+        st.last_rx, st.rx_step, st.marks, draws.latency_steps, draws.loss_p, draws.loss_seeds,
+        calls,
     )  # fmt: skip
     sensor = Sensor(params, np.random.default_rng(8), n_vehicles=n, dt_s=DT, n_steps=steps)
     for k in range(steps):

@@ -59,14 +59,18 @@ escape proposals need random numbers."""
 
 @njit(cache=True)
 def position_terms(
-    p, offsets, slot_of, leader_p, receivers, senders, pinned_slot, k1, inv, view, use_view, out
-):
+    p, offsets, slot_of, leader_p, receivers, senders, pinned_slot, k1, inv, view, use_view,
+    rx_step, compensate, dt, out,
+):  # fmt: skip
     """The two k_u1 terms of Eq. 8 (``consensus.position_terms``) into ``out`` (N, 3).
 
     ``inv`` (S,) int64 scratch receives the vehicle of each slot (-1 empty).  With
     ``use_view`` the sender's position on edge (receiver i, sender j) is
     ``view[i, j, :3]``, the state i last received from j (``dpafsa.sensing``: latency
-    and loss), instead of ``p[j]``.
+    and loss), instead of ``p[j]``; with ``compensate`` too it is predicted at the
+    received velocity over its age, ``view[i, j, :3] + view[i, j, 3:] * age`` with
+    ``age = (rx_step[i, i] - rx_step[i, j]) * dt`` [s] (``neighbour_compensation =
+    "extrapolate"``; ``rx_step`` (N, N) int64 the measurement steps).
     """
     n = p.shape[0]
     inv[:] = -1
@@ -83,7 +87,13 @@ def position_terms(
         vr = inv[receivers[e]]
         vs = inv[senders[e]]
         if vr >= 0 and vs >= 0:
-            if use_view:
+            if use_view and compensate:
+                age = (rx_step[vr, vr] - rx_step[vr, vs]) * dt
+                for c in range(3):
+                    p_s = view[vr, vs, c] + view[vr, vs, 3 + c] * age
+                    x_s = (p_s - offsets[vs, c]) - leader_p[c]
+                    acc[vr, c] += x[vr, c] - x_s
+            elif use_view:
                 for c in range(3):
                     x_s = (view[vr, vs, c] - offsets[vs, c]) - leader_p[c]
                     acc[vr, c] += x[vr, c] - x_s
@@ -138,7 +148,7 @@ def control_inputs(
     t, p, v, alive, slot_of, leader_p, leader_v, slots, receivers, senders, pinned_slot,
     par, geom, ms, mc, prm,
     timer, direction, active, active_since, pending, retry_left, n_prop, counts, draws,
-    have_draws, view, use_view,
+    have_draws, view, use_view, rx_step, compensate,
     ref_on, ref_t0, ref_dt, ref_p, ref_v, ref_u, ref_lv, planned, ref_stats, u,
 ):  # fmt: skip
     """Eq. 8 input of every vehicle at time t (the controller's step after allocation).
@@ -153,7 +163,9 @@ def control_inputs(
     MILP plan (``allocation.milp``: knots ``ref_p``, ``ref_v``, ``ref_u`` from
     ``ref_t0`` every ``ref_dt``): offset ``p_ref - p_0`` and damping towards
     ``v_ref`` (``plan_state_into``); ``ref_stats`` accumulates the tracking error
-    (sum of squares, samples, max).
+    (sum of squares, samples, max).  ``view``, ``use_view``, ``rx_step``,
+    ``compensate``: the neighbour states of the consensus terms
+    (:func:`position_terms`).
     """
     n = p.shape[0]
     force = np.empty((n, 3))
@@ -186,9 +198,10 @@ def control_inputs(
     inv = np.empty(slots.shape[0], dtype=np.int64)
     pull = np.empty((n, 3))
     k1 = prm[P_K1]
+    dt = prm[P_DT]
     position_terms(
         p, offsets, slot_of, leader_p, receivers, senders, pinned_slot, k1, inv, view, use_view,
-        pull,
+        rx_step, compensate, dt, pull,
     )  # fmt: skip
     if prm[P_ESCAPE] != 0.0:
         goal = np.empty((n, 3))
@@ -209,7 +222,7 @@ def control_inputs(
                     offsets[i, c] = offsets[i, c] + delta[i, c]
             position_terms(
                 p, offsets, slot_of, leader_p, receivers, senders, pinned_slot, k1, inv, view,
-                use_view, pull,
+                use_view, rx_step, compensate, dt, pull,
             )  # fmt: skip
     consensus(pull, v, slot_of, v_ref, force, prm, u)
     return 0
@@ -264,8 +277,8 @@ def advance(
     slots, receivers, senders, pinned_slot, par, geom, ms, mc, prm,
     timer, direction, active, active_since, pending, retry_left, n_prop, counts, draws,
     safe_on, s_geom, s_ms, s_mc, s_prm, s_stats,
-    sense_on, meas_steps, errors, cursor, held, exchange, ring, ring_m, last_rx, marks,
-    latency_steps, loss_p, loss_seeds,
+    sense_on, meas_steps, errors, cursor, held, exchange, ring, ring_m, last_rx, rx_step, marks,
+    latency_steps, loss_p, loss_seeds, compensate,
     ref_on, ref_t0, ref_dt, ref_p, ref_v, ref_u, ref_lv, planned, ref_stats,
 ):  # fmt: skip
     """Fly steps k, k+1, ... of the closed loop until an event; return ``(k, j, event, n_due)``.
@@ -292,6 +305,7 @@ def advance(
     n_rec = rec.shape[0]
     have_draws = draws.shape[0] > 0
     use_view = sense_on and exchange
+    comp_view = use_view and compensate
     while True:
         t = k * dt
         lost = False
@@ -310,8 +324,8 @@ def advance(
                 m = measure_state(k, p, v, meas_steps, errors, cursor, held)
                 if exchange:
                     exchange_states(
-                        k, m, held, ring, ring_m, last_rx, marks, latency_steps, loss_p,
-                        loss_seeds,
+                        k, m, held, ring, ring_m, last_rx, rx_step, marks, latency_steps,
+                        loss_p, loss_seeds,
                     )  # fmt: skip
                 pc = held[:, :3].copy()
                 vc = held[:, 3:].copy()
@@ -322,7 +336,7 @@ def advance(
                 t, pc, vc, alive, slot_of, lp_all[k], lv_all[k], slots, receivers, senders,
                 pinned_slot, par, geom, ms, mc, prm,
                 timer, direction, active, active_since, pending, retry_left, n_prop, counts,
-                draws, have_draws, last_rx, use_view,
+                draws, have_draws, last_rx, use_view, rx_step, comp_view,
                 ref_on, ref_t0, ref_dt, ref_p, ref_v, ref_u, ref_lv, planned, ref_stats, u,
             )  # fmt: skip
             have_draws = False

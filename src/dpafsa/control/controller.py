@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = ["ControlOutput", "FormationController", "compiled_params"]
 
 _NO_VIEW = np.zeros((0, 0, 6))
+_NO_RX = np.zeros((0, 0), dtype=np.int64)  # the neighbours given to step() are already compensated
 
 
 def compiled_params(problem: Problem) -> np.ndarray:
@@ -234,7 +235,8 @@ class FormationController(AllocationMemory):
         while True:
             n_due = _step.control_inputs(
                 float(t_s), p, v, alive, self.slot_of, leader_p, leader_v, *self.kernel_args,
-                *self.escape_memory, draws, draws.shape[0] > 0, view, use_view, *self.plan_args,
+                *self.escape_memory, draws, draws.shape[0] > 0, view, use_view, _NO_RX, False,
+                *self.plan_args,
                 u,
             )  # fmt: skip
             if not n_due:

@@ -49,7 +49,8 @@ class SensingState:
     cursor : (1,) int64 next measurement; held : (N, 6) measured state;
     ring : (L + 1, N, 6) and ring_m : (L + 1,) int64 broadcasts in flight;
     last_rx : (N, N, 6) last-received neighbour states ((0, 0, 6) without
-    latency and loss); marks : (2,) int64 (first broadcast seen, last step done).
+    latency and loss); rx_step : (N, N) int64 control step at which each was
+    measured ((0, 0) without); marks : (2,) int64 (first broadcast seen, last step done).
     """
 
     cursor: np.ndarray
@@ -57,6 +58,7 @@ class SensingState:
     ring: np.ndarray
     ring_m: np.ndarray
     last_rx: np.ndarray
+    rx_step: np.ndarray
     marks: np.ndarray
 
 
@@ -71,6 +73,7 @@ def new_state(draws: SensingDraws) -> SensingState:
         ring=np.zeros((slots, nn, 6)),
         ring_m=np.full(slots, -1, dtype=np.int64),
         last_rx=np.zeros((nn, nn, 6)),
+        rx_step=np.zeros((nn, nn), dtype=np.int64),
         marks=np.array([0, -1], dtype=np.int64),
     )
 
@@ -82,13 +85,18 @@ class SensedState:
     p, v : (N, 3) measured own positions [m] / velocities [m/s];
     neighbours : (N, N, 6) ``[i, j]`` = sender j's (p, v) as last received by
         receiver i, or None without latency and loss (then it is ``(p[j], v[j])``);
-    measured : index of the measurement taken at this step, -1 if held.
+        with ``neighbour_compensation = "extrapolate"`` the position is the
+        constant-velocity prediction ``p + v * age_steps[i, j] * dt``;
+    measured : index of the measurement taken at this step, -1 if held;
+    age_steps : (N, N) int64 age of ``neighbours[i, j]`` in control steps at
+        i's own measurement instant (0 on the diagonal), or None.
     """
 
     p: np.ndarray
     v: np.ndarray
     neighbours: np.ndarray | None
     measured: int
+    age_steps: np.ndarray | None = None
 
 
 class Sensor:
@@ -109,6 +117,7 @@ class Sensor:
         n_steps: int,
     ) -> None:
         self.params = params
+        self.dt_s = float(dt_s)
         self.draws = draw_sensing(params, rng, n_vehicles=n_vehicles, dt_s=dt_s, n_steps=n_steps)
         self.state = new_state(self.draws)
         self._k = -1
@@ -122,7 +131,7 @@ class Sensor:
         p = np.ascontiguousarray(p, dtype=np.float64)
         v = np.ascontiguousarray(v, dtype=np.float64)
         m = measure_state(k, p, v, d.meas_steps, d.errors, s.cursor, s.held)
-        nb = None
+        nb = age = None
         if d.exchange:
             exchange_states(
                 k,
@@ -131,10 +140,14 @@ class Sensor:
                 s.ring,
                 s.ring_m,
                 s.last_rx,
+                s.rx_step,
                 s.marks,
                 d.latency_steps,
                 d.loss_p,
                 d.loss_seeds,
             )
             nb = s.last_rx.copy()
-        return SensedState(s.held[:, :3].copy(), s.held[:, 3:].copy(), nb, int(m))
+            age = np.diag(s.rx_step)[:, None] - s.rx_step
+            if d.compensate:  # the compiled step does the same inside position_terms
+                nb[..., :3] = nb[..., :3] + nb[..., 3:] * (age * self.dt_s)[..., None]
+        return SensedState(s.held[:, :3].copy(), s.held[:, 3:].copy(), nb, int(m), age)

@@ -23,6 +23,8 @@ class SensingDraws:
     latency_steps : neighbour latency in control steps.
     loss_p : neighbour_loss.
     exchange : True if latency or loss is on (the neighbour buffer is needed).
+    compensate : True if received neighbour states are extrapolated by their age
+        (``neighbour_compensation = "extrapolate"`` and ``exchange``).
     """
 
     meas_steps: np.ndarray
@@ -31,6 +33,7 @@ class SensingDraws:
     latency_steps: int
     loss_p: float
     exchange: bool
+    compensate: bool = False
 
     @property
     def n_vehicles(self) -> int:
@@ -136,4 +139,5 @@ def draw_sensing(
         latency_steps=params.latency_steps(dt_s),
         loss_p=params.neighbour_loss,
         exchange=params.exchanges,
+        compensate=params.compensates,
     )

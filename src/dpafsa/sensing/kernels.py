@@ -4,15 +4,16 @@ Call order at control step k (k = 0, 1, 2, ... in sequence), for a compiled loop
 
     m = measure_state(k, p, v, meas_steps, errors, cursor, held)
     if exchange:
-        exchange_states(k, m, held, ring, ring_m, last_rx, marks,
+        exchange_states(k, m, held, ring, ring_m, last_rx, rx_step, marks,
                         latency_steps, loss_p, loss_seeds)
 
 ``held[:, :3]`` / ``held[:, 3:]`` are then the (N, 3) measured positions /
 velocities the controller uses for its own terms and the allocation;
 ``last_rx[i, j]`` is sender j's (position, velocity) as receiver i last
 received it (``last_rx[i, i]`` is i's own measured state), for the
-consensus terms of Eq. 8.  Without latency and loss there is no buffer:
-every vehicle sees every other's current measurement, ``held[j]``.
+consensus terms of Eq. 8, measured at control step ``rx_step[i, j]``.
+Without latency and loss there is no buffer: every vehicle sees every
+other's current measurement, ``held[j]``.
 
 All buffers are created by :func:`dpafsa.sensing.new_state`; the
 functions only write into them (no allocation, no Python objects).
@@ -91,7 +92,9 @@ def measure_state(k, p, v, meas_steps, errors, cursor, held):
 
 
 @njit(cache=True)
-def exchange_states(k, m, held, ring, ring_m, last_rx, marks, latency_steps, loss_p, loss_seeds):
+def exchange_states(
+    k, m, held, ring, ring_m, last_rx, rx_step, marks, latency_steps, loss_p, loss_seeds
+):
     """Broadcast, delay, lose and receive neighbour states at control step ``k``.
 
     Parameters
@@ -105,6 +108,10 @@ def exchange_states(k, m, held, ring, ring_m, last_rx, marks, latency_steps, los
     ring_m : (L + 1,) int64, measurement index of each ring slot, -1 = none (state).
     last_rx : (N, N, 6) float64, ``last_rx[i, j]`` = sender j's state as last
         received by i (state; output); the diagonal is each vehicle's own ``held``.
+    rx_step : (N, N) int64, the control step at which ``last_rx[i, j]`` was
+        measured (the broadcast's timestamp; state; output); the diagonal is the
+        step of the own held measurement.  ``rx_step[i, i] - rx_step[i, j]`` is
+        the age of j's state at i's own measurement instant, exact to the step.
     marks : (2,) int64 (state): ``marks[0]`` is 0 until the first broadcast,
         from which every receiver starts (a pre-flight exchange, so nobody
         holds garbage); ``marks[1]`` the last step done (-1 initially): a second
@@ -119,7 +126,10 @@ def exchange_states(k, m, held, ring, ring_m, last_rx, marks, latency_steps, los
     slots = ring.shape[0]
     s = k % slots
     ring_m[s] = m
+    # every vehicle measures at the same steps: the diagonal holds one common step
+    own = rx_step[0, 0] if n > 0 else 0
     if m >= 0:
+        own = k
         for j in range(n):
             for a in range(6):
                 ring[s, j, a] = held[j, a]
@@ -127,14 +137,17 @@ def exchange_states(k, m, held, ring, ring_m, last_rx, marks, latency_steps, los
             marks[0] = 1
             for i in range(n):
                 for j in range(n):
+                    rx_step[i, j] = k
                     for a in range(6):
                         last_rx[i, j, a] = held[j, a]
     if k >= latency_steps:
         r = (k - latency_steps) % slots
         mr = ring_m[r]
+        sent = k - latency_steps  # slot r was written (measured) at that step
         if mr >= 0 and loss_p <= 0.0:
             for i in range(n):
                 for j in range(n):
+                    rx_step[i, j] = sent
                     for a in range(6):
                         last_rx[i, j, a] = ring[r, j, a]
         elif mr >= 0:
@@ -145,8 +158,10 @@ def exchange_states(k, m, held, ring, ring_m, last_rx, marks, latency_steps, los
                 seed = loss_seeds[i]
                 for j in range(n):
                     if j != i and not _lost(seed, keys[j], loss_p):
+                        rx_step[i, j] = sent
                         for a in range(6):
                             last_rx[i, j, a] = ring[r, j, a]
     for i in range(n):
+        rx_step[i, i] = own
         for a in range(6):
             last_rx[i, i, a] = held[i, a]

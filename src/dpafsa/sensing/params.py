@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["MAX_EXCHANGE_VEHICLES", "MAX_DRAW_BYTES", "SensingParams"]
+__all__ = ["COMPENSATIONS", "MAX_EXCHANGE_VEHICLES", "MAX_DRAW_BYTES", "SensingParams"]
+
+#: Values of ``SensingParams.neighbour_compensation``.
+COMPENSATIONS = ("none", "extrapolate")
 
 #: Neighbour latency / loss keep an (N, N, 6) "last received" buffer and touch
 #: every (receiver, sender) pair per broadcast; beyond this it costs more than the step.
@@ -71,6 +74,10 @@ class SensingParams:
                                so the companion also sees each vehicle's own state late)
     ``neighbour_loss``         ``--loss`` (HIL: per datagram on a link, i.e. shared
                                by all "receivers" of the one companion; SIL: per pair)
+    ``neighbour_compensation`` none (the HIL companion always extrapolates every
+                               vehicle's latest telemetry to its control tick with
+                               the telemetry timestamp, ``Companion._state_enu``,
+                               i.e. it behaves as ``extrapolate`` whatever is set)
     =========================  ====================================================
 
     Parameters
@@ -86,6 +93,9 @@ class SensingParams:
         rate 1 / dt; None: one per control step.
     neighbour_latency_s : delay of a neighbour's broadcast [s], >= 0.
     neighbour_loss : probability a broadcast is lost for one receiver, in [0, 1).
+    neighbour_compensation : ``"none"`` (default: received states used as they
+        are, the issue 7 model) or ``"extrapolate"`` (constant-velocity
+        prediction by the age, above).  Acts only with latency or loss.
     """
 
     position_sigma_m: float = 0.0
@@ -96,6 +106,7 @@ class SensingParams:
     measurement_rate_hz: float | None = None
     neighbour_latency_s: float = 0.0
     neighbour_loss: float = 0.0
+    neighbour_compensation: str = "none"
 
     def __post_init__(self) -> None:
         for name in (
@@ -123,6 +134,12 @@ class SensingParams:
         if not 0.0 <= loss < 1.0:
             raise ValueError(f"neighbour_loss: must be a probability in [0, 1), got {loss!r}")
         object.__setattr__(self, "neighbour_loss", loss)
+        if self.neighbour_compensation not in COMPENSATIONS:
+            allowed = ", ".join(COMPENSATIONS)
+            raise ValueError(
+                f"neighbour_compensation: must be one of {allowed}, "
+                f"got {self.neighbour_compensation!r}"
+            )
 
     @property
     def exact(self) -> bool:
@@ -139,6 +156,11 @@ class SensingParams:
     def exchanges(self) -> bool:
         """True when neighbours' states arrive late or not at all (the (N, N, 6) buffer is used)."""
         return self.neighbour_latency_s > 0.0 or self.neighbour_loss > 0.0
+
+    @property
+    def compensates(self) -> bool:
+        """True when received neighbour states are extrapolated by their age (and exchanged)."""
+        return self.exchanges and self.neighbour_compensation == "extrapolate"
 
     def latency_steps(self, dt_s: float) -> int:
         """``neighbour_latency_s`` in whole control steps, rounded up (never early)."""

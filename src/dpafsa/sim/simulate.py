@@ -158,7 +158,8 @@ def _sensing_args(problem, rng):
         return (
             False, np.zeros(0, np.int64), np.zeros((0, n, 6)), np.zeros(1, np.int64),
             np.zeros((n, 6)), False, np.zeros((1, 0, 6)), np.full(1, -1, np.int64),
-            np.zeros((0, 0, 6)), np.array([0, -1], np.int64), 0, 0.0, np.zeros(n, np.uint64),
+            np.zeros((0, 0, 6)), np.zeros((0, 0), np.int64), np.array([0, -1], np.int64), 0,
+            0.0, np.zeros(n, np.uint64), False,
         ), None  # fmt: skip
     from dpafsa.sensing import draw_sensing, new_state
 
@@ -166,8 +167,8 @@ def _sensing_args(problem, rng):
     st = new_state(d)
     return (
         True, d.meas_steps, d.errors, st.cursor, st.held, bool(d.exchange), st.ring, st.ring_m,
-        st.last_rx, st.marks, int(d.latency_steps), float(d.loss_p),
-        np.ascontiguousarray(d.loss_seeds, dtype=np.uint64),
+        st.last_rx, st.rx_step, st.marks, int(d.latency_steps), float(d.loss_p),
+        np.ascontiguousarray(d.loss_seeds, dtype=np.uint64), bool(d.compensate),
     ), st.held  # fmt: skip
 
 
