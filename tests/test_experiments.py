@@ -40,7 +40,8 @@ from dpafsa.experiments.sweep import parse_grid, run_sweep
 from dpafsa.metrics import SUMMARY_KEYS
 
 SCENARIO = "paper-open"
-# sensing noise, neighbour latency and loss on: executors must agree bit for bit with them too
+# sensing noise, neighbour latency, loss and latency compensation on: executors must
+# agree bit for bit with them too (tests/test_dask.py runs the same without compensation)
 OVERRIDES = [
     "sim.t_end_s=8",
     "sim.dt_s=0.05",
@@ -48,6 +49,7 @@ OVERRIDES = [
     "sensing.bias_sigma_m=0.3",
     "sensing.neighbour_latency_s=0.1",
     "sensing.neighbour_loss=0.1",
+    "sensing.neighbour_compensation=extrapolate",
 ]
 METHODS = ["dpaf-sa", "hungarian-dp", "static"]
 TRIALS = 4

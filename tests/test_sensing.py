@@ -17,6 +17,7 @@ from dpafsa.sensing import (
     measure_state,
     measurement_steps,
 )
+from dpafsa.sim import simulate
 
 DT = 0.02
 
@@ -256,3 +257,90 @@ def test_the_kernels_run_inside_a_compiled_loop_and_agree_with_the_sensor(calls)
         s = sensor.step(k, p_hist[k], v_hist[k])
         np.testing.assert_array_equal(out_p[k], s.p)
         np.testing.assert_array_equal(out_nb[k], s.neighbours)
+
+
+# ----------------------------------------------------------------------------- compensation
+def _constant_velocity(n, k):
+    """Vehicle j at step k: p0_j + v_j k DT (exact arithmetic up to one rounding)."""
+    p0 = np.array([[100.0 * j, -30.0 * j, 40.0 + j] for j in range(n)])
+    vel = np.array([[3.0, 3.0, 0.0], [-2.5, 1.0, 0.5], [0.0, -4.0, 1.0], [1.5, 0.0, -0.5]])[:n]
+    return p0 + vel * (k * DT), vel
+
+
+@pytest.mark.parametrize("rate", [None, 30.0])
+@pytest.mark.parametrize("loss", [0.0, 0.3])
+def test_extrapolation_sees_a_constant_velocity_neighbour_where_it_is(rate, loss):
+    """With latency L (and loss), extrapolate: exact at the receiver's measurement instant;
+    none: exactly v * age behind (v L without loss)."""
+    lat, n, steps = 5, 4, 80
+    common = dict(neighbour_latency_s=lat * DT, neighbour_loss=loss, measurement_rate_hz=rate)
+    on = Sensor(SensingParams(**common, neighbour_compensation="extrapolate"),
+                np.random.default_rng(3), n_vehicles=n, dt_s=DT, n_steps=steps)  # fmt: skip
+    off = Sensor(SensingParams(**common), np.random.default_rng(3), n_vehicles=n, dt_s=DT,
+                 n_steps=steps)  # fmt: skip
+    meas = set(measurement_steps(on.params, dt_s=DT, n_steps=steps).tolist())
+    k_own = 0
+    ages = set()
+    for k in range(steps + 1):
+        p, vel = _constant_velocity(n, k)
+        a, b = on.step(k, p, vel), off.step(k, p, vel)
+        np.testing.assert_array_equal(a.age_steps, b.age_steps)
+        k_own = k if k in meas else k_own  # the receiver's own (held) measurement step
+        want, _ = _constant_velocity(n, k_own)
+        for i in range(n):
+            np.testing.assert_allclose(a.neighbours[i, :, :3], want, rtol=0, atol=1e-12)
+            lag = a.age_steps[i][:, None] * DT * vel
+            np.testing.assert_allclose(b.neighbours[i, :, :3], want - lag, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(a.neighbours[..., 3:], b.neighbours[..., 3:])
+        off_diag = a.age_steps[~np.eye(n, dtype=bool)]
+        if loss == 0.0 and rate is None and k >= lat:
+            assert np.all(off_diag == lat)  # exact to the step
+        assert np.all(np.diag(a.age_steps) == 0) and np.all(off_diag >= 0)
+        ages.update(off_diag.tolist())
+    assert max(ages) > lat if loss else lat in ages  # lost packets age further
+
+
+def test_zero_latency_compensation_changes_nothing_bit_for_bit():
+    over = ["run.method=hungarian-dp", "sim.t_end_s=20", "sensing.neighbour_latency_s=0",
+            "sensing.neighbour_loss=0"]  # fmt: skip
+    runs = []
+    for comp in ("none", "extrapolate"):
+        over_c = [*over, f"sensing.neighbour_compensation={comp}"]
+        cfg = load_scenario("paper-obstacles-noisy", overrides=over_c)
+        prob = build_problem(cfg, method="hungarian-dp", field=None, rng=None)
+        assert prob.sensing is not None and not prob.sensing.compensates  # noise on, no exchange
+        runs.append(simulate(prob, rng=np.random.default_rng(2)).trajectory)
+    np.testing.assert_array_equal(runs[0].p, runs[1].p)
+    np.testing.assert_array_equal(runs[0].slot_of, runs[1].slot_of)
+
+
+@pytest.mark.parametrize("comp", ["none", "extrapolate"])
+def test_chain_lag_is_depth_times_v_latency_and_extrapolation_removes_it(comp):
+    """Closed loop, exact sensing but 100 ms latency, constant-velocity leader, Eq. 9 chain:
+    at steady state the vehicle d links down the chain lags d |v_0| L (none), or 0."""
+    from dpafsa.metrics.formation import formation_error_vectors
+
+    lat = 0.1
+    cfg = load_scenario("paper-open", overrides=[
+        "run.method=static", "sim.t_end_s=120", f"sensing.neighbour_latency_s={lat}",
+        f"sensing.neighbour_compensation={comp}"])  # fmt: skip
+    prob = build_problem(cfg, method="static", field=None, rng=None)
+    traj = simulate(prob, rng=np.random.default_rng(0)).trajectory
+    e = formation_error_vectors(traj)[-1]
+    v0 = traj.leader_v[-1]
+    depth = np.arange(prob.n_vehicles)  # static allocation: UAV i on slot i, chain order
+    want = np.zeros_like(e) if comp == "extrapolate" else -np.outer(depth, v0) * lat
+    np.testing.assert_allclose(e, want, rtol=0, atol=1e-9)
+
+
+def test_compensation_default_is_none_and_bad_values_are_one_line_errors():
+    assert SensingParams().neighbour_compensation == "none"
+    assert load_scenario("paper-obstacles-noisy").sensing.neighbour_compensation == "none"
+    for bad in ("predict", "1", "null"):
+        with pytest.raises(ScenarioError) as exc:
+            load_scenario("paper-open", overrides=[f"sensing.neighbour_compensation={bad}"])
+        msg = str(exc.value)
+        assert "sensing.neighbour_compensation: " in msg and "'none' or 'extrapolate'" in msg
+        assert "\n" not in msg
+    with pytest.raises(ValueError, match=r"^neighbour_compensation: must be one of none, extr"):
+        SensingParams(neighbour_compensation="Extrapolate")

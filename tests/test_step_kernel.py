@@ -198,18 +198,30 @@ def test_safety_filter_in_the_loop(mode):
         assert ctrl.safety_summary()["modified"] == res.safety["modified"]
 
 
-def test_sensing_in_the_compiled_loop_equals_the_sensor_wrapper():
-    """Noise, held measurements, neighbour latency and loss: compiled loop == Sensor + step."""
+@pytest.mark.parametrize("comp", ["none", "extrapolate"])
+def test_sensing_in_the_compiled_loop_equals_the_sensor_wrapper(comp):
+    """Noise, held measurements, neighbour latency and loss: compiled loop == Sensor + step.
+
+    With ``extrapolate`` the compiled step predicts inside ``position_terms``, the
+    Sensor in NumPy before ``FormationController.step``: the two must agree bit for bit.
+    """
     from dpafsa.sensing import Sensor
 
-    cfg = load_scenario("paper-obstacles-noisy", overrides=["run.method=dpaf-sa", "sim.t_end_s=12"])
+    over = ["run.method=dpaf-sa", "sim.t_end_s=12", f"sensing.neighbour_compensation={comp}"]
+    cfg = load_scenario("paper-obstacles-noisy", overrides=over)
     prob = build_problem(cfg, method="dpaf-sa", field=None, rng=None)
     res = simulate(prob, rng=np.random.default_rng(5))
     exact = simulate(replace(prob, sensing=None), rng=np.random.default_rng(5))
     assert not np.array_equal(res.trajectory.p, exact.trajectory.p)  # the noise acts
+    if comp == "extrapolate":  # the compensation acts
+        plain = replace(prob, sensing=replace(prob.sensing, neighbour_compensation="none"))
+        assert not np.array_equal(
+            simulate(plain, rng=np.random.default_rng(5)).trajectory.p, res.trajectory.p
+        )
     rng = np.random.default_rng(5)
     sensor = Sensor(prob.sensing, rng, n_vehicles=8, dt_s=prob.dt_s, n_steps=prob.n_steps)
     assert sensor.draws.exchange and sensor.draws.latency_steps == 5
+    assert sensor.draws.compensate == (comp == "extrapolate")
     ctrl = FormationController(prob, rng=rng)
     p, v = prob.p0.copy(), prob.v0.copy()
     alive = np.ones(8, dtype=bool)
@@ -218,3 +230,42 @@ def test_sensing_in_the_compiled_loop_equals_the_sensor_wrapper():
         seen = sensor.step(k, p, v)
         out = ctrl.step(k * prob.dt_s, seen.p, seen.v, alive, neighbours=seen.neighbours)
         p, v, _ = prob.dynamics.step(p, v, out.u, prob.dt_s)
+
+
+def test_position_terms_extrapolate_received_states_to_the_true_positions():
+    """Kernel oracle: a view lagged by its age at constant velocity, compensated, gives the
+    position terms of the true current positions (to 1e-12); uncompensated it does not."""
+    from dpafsa.control import _step
+
+    rng = np.random.default_rng(11)
+    n, dt, k1 = 6, 0.02, 0.5
+    p = rng.normal(size=(n, 3)) * 50
+    vel = rng.normal(size=(n, 3)) * 4
+    offsets = rng.normal(size=(n, 3)) * 10
+    slot_of = rng.permutation(n).astype(np.int64)
+    leader_p = rng.normal(size=3)
+    receivers = np.arange(1, n, dtype=np.int64)  # a chain over the slots
+    senders = np.arange(0, n - 1, dtype=np.int64)
+    pinned = np.zeros(n, dtype=np.bool_)
+    pinned[0] = True
+    age = rng.integers(0, 12, size=(n, n)).astype(np.int64)
+    np.fill_diagonal(age, 0)
+    rx_step = 40 - age  # own measurement at step 40, neighbour j's at 40 - age[i, j]
+    view = np.empty((n, n, 6))
+    view[..., :3] = p[None] - vel[None] * (age * dt)[..., None]
+    view[..., 3:] = vel[None]
+    inv = np.empty(n, dtype=np.int64)
+
+    def terms(v_, use_view, comp):
+        out = np.empty((n, 3))
+        _step.position_terms(p, offsets, slot_of, leader_p, receivers, senders, pinned, k1, inv,
+                             v_, use_view, rx_step, comp, dt, out)  # fmt: skip
+        return out
+
+    truth = terms(np.zeros((0, 0, 6)), False, False)
+    np.testing.assert_allclose(terms(view, True, True), truth, rtol=0, atol=1e-12)
+    assert np.abs(terms(view, True, False) - truth).max() > 1e-3
+    # all ages zero: compensation is the identity, bit for bit
+    now = np.concatenate([np.broadcast_to(p, (n, n, 3)), view[..., 3:]], axis=-1)
+    rx_step[:] = 40
+    np.testing.assert_array_equal(terms(now, True, True), terms(now, True, False))

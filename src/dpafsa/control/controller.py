@@ -204,7 +204,10 @@ class FormationController(AllocationMemory):
         p, v : (N, 3) ENU [m], [m/s], the states the vehicles see of themselves;
         alive : (N,) bool.  neighbours : (N, N, >= 3) or None, the position each
         vehicle i last received from vehicle j (``[i, j, :3]``) for the consensus
-        terms (``dpafsa.sensing``); None: every vehicle sees the others' ``p``.
+        terms (``dpafsa.sensing``; used as given, so latency compensation is the
+        caller's: ``Sensor.step`` returns predicted positions with
+        ``neighbour_compensation = "extrapolate"``); None: every vehicle sees
+        the others' ``p``.
         """
         if self._reference is not None:
             if neighbours is not None:

@@ -39,6 +39,7 @@ from dpafsa.formation import SLOT_SHAPES, TOPOLOGIES, check_slots, make_slots, m
 from dpafsa.methods import FIELDS, METHODS, plugin_failures
 from dpafsa.scenario.errors import FieldError
 from dpafsa.sensing import SensingParams
+from dpafsa.sensing.params import COMPENSATIONS
 
 __all__ = [
     "AllocationConfig",
@@ -468,8 +469,8 @@ class _SensingBase(_Model):
     The fields and defaults mirror :class:`dpafsa.sensing.SensingParams` (the
     defaults, all "exact state", live there; its own checks run on validation):
     position_sigma_m, velocity_sigma_mps, vertical_scale, bias_sigma_m,
-    bias_tau_s, measurement_rate_hz, neighbour_latency_s, neighbour_loss.
-    The metrics always use the true state.
+    bias_tau_s, measurement_rate_hz, neighbour_latency_s, neighbour_loss,
+    neighbour_compensation.  The metrics always use the true state.
     """
 
     @model_validator(mode="after")
@@ -482,7 +483,17 @@ class _SensingBase(_Model):
 
 
 SensingConfig = create_model(
-    "SensingConfig", __base__=_SensingBase, __module__=__name__, **_mirror_fields(SensingParams)
+    "SensingConfig",
+    __base__=_SensingBase,
+    __module__=__name__,
+    **{
+        **_mirror_fields(SensingParams),
+        # a closed choice: a Literal, so a bad value's error lists the allowed ones
+        "neighbour_compensation": (
+            Literal[COMPENSATIONS],  # type: ignore[valid-type]
+            SensingParams.neighbour_compensation,
+        ),
+    },
 )
 
 
