@@ -7,7 +7,11 @@ Per control step: ``measure_state`` (a measurement every step) and
 numpy yardstick measured in the same run: ``p + err`` for the measurement and
 one ``np.copyto`` of the whole (N, N, 6) buffer for the exchange.  The draws
 (``draw_sensing`` for a 120 s run at 30 Hz) beside ``rng.standard_normal`` of
-the same number of values.  Times are medians of 5 repeats.
+the same number of values.  With ``neighbour_compensation = "extrapolate"``
+the exchange also tracks each received state's measurement step (``rx_step``),
+timed beside the same exchange without it.  Last, a whole closed-loop run
+(paper-obstacles-noisy, 120 s, hungarian-dp) with compensation beside the same
+run without it.  Times are medians of 5 repeats.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -44,12 +49,16 @@ def bench(n: int, steps: int) -> dict:
         for k in range(steps):
             measure_state(k, p, v, draws.meas_steps, draws.errors, st.cursor, st.held)
 
-    def run_both():
-        st = new_state(draws)
+    def run_both(d=draws):
+        st = new_state(d)
         for k in range(steps):
-            m = measure_state(k, p, v, draws.meas_steps, draws.errors, st.cursor, st.held)
+            m = measure_state(k, p, v, d.meas_steps, d.errors, st.cursor, st.held)
             exchange_states(k, m, st.held, st.ring, st.ring_m, st.last_rx, st.rx_step, st.marks,
-                            draws.latency_steps, draws.loss_p, draws.loss_seeds)  # fmt: skip
+                            d.latency_steps, d.loss_p, d.loss_seeds)  # fmt: skip
+
+    comp = replace(params, neighbour_compensation="extrapolate")
+    draws_c = draw_sensing(comp, np.random.default_rng(0), n_vehicles=n, dt_s=DT, n_steps=steps)
+    assert draws_c.compensate and not draws.compensate
 
     err = draws.errors
     held = np.empty((n, 6))
@@ -66,6 +75,7 @@ def bench(n: int, steps: int) -> dict:
 
     run_both()  # compile / load the cache
     t_meas, t_both = _median_time(run_measure), _median_time(run_both)
+    t_both_c = _median_time(lambda: run_both(draws_c))
     y_meas, y_copy = _median_time(yard_measure), _median_time(yard_copy)
     noisy = SensingParams(position_sigma_m=0.5, measurement_rate_hz=30.0)
     run_steps = int(120 / DT)
@@ -82,6 +92,7 @@ def bench(n: int, steps: int) -> dict:
         "measure_us": 1e6 * t_meas / steps,
         "measure_numpy_us": 1e6 * y_meas / steps,
         "exchange_us": 1e6 * (t_both - t_meas) / steps,
+        "exchange_tracked_us": 1e6 * (t_both_c - t_meas) / steps,
         "copy_buffer_numpy_us": 1e6 * y_copy / steps,
         "draw_120s_ms": 1e3 * t_draw,
         "standard_normal_ms": 1e3 * y_draw,
@@ -104,9 +115,32 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['copy_buffer_numpy_us']:8.2f}, ratio "
             f"{r['exchange_us'] / r['copy_buffer_numpy_us']:.2f})  draws 120 s @ 30 Hz "
             f"{r['draw_120s_ms']:7.1f} ms (standard_normal alone {r['standard_normal_ms']:6.1f}, "
-            f"ratio {r['draw_120s_ms'] / r['standard_normal_ms']:.2f})"
+            f"ratio {r['draw_120s_ms'] / r['standard_normal_ms']:.2f})  exchange with "
+            f"compensation {r['exchange_tracked_us']:9.2f} us/step (ratio to without "
+            f"{r['exchange_tracked_us'] / r['exchange_us']:.2f})"
         )
+    t_none, t_comp = bench_loop()
+    print(
+        f"closed loop paper-obstacles-noisy 120 s hungarian-dp: extrapolate {t_comp:.3f} s, "
+        f"none {t_none:.3f} s, ratio {t_comp / t_none:.3f}"
+    )
     return 0
+
+
+def bench_loop() -> tuple[float, float]:
+    """Median wall time [s] of one whole run without and with latency compensation."""
+    from dpafsa.scenario import build_problem, load_scenario
+    from dpafsa.sim import simulate
+
+    out = []
+    for comp in ("none", "extrapolate"):
+        cfg = load_scenario(
+            "paper-obstacles-noisy", overrides=[f"sensing.neighbour_compensation={comp}"]
+        )
+        prob = build_problem(cfg, method="hungarian-dp", field=None, rng=None)
+        simulate(prob, rng=np.random.default_rng(0))  # compile / load the cache
+        out.append(_median_time(lambda prob=prob: simulate(prob, rng=np.random.default_rng(0))))
+    return out[0], out[1]
 
 
 if __name__ == "__main__":

@@ -284,7 +284,7 @@ def test_extrapolation_sees_a_constant_velocity_neighbour_where_it_is(rate, loss
     for k in range(steps + 1):
         p, vel = _constant_velocity(n, k)
         a, b = on.step(k, p, vel), off.step(k, p, vel)
-        np.testing.assert_array_equal(a.age_steps, b.age_steps)
+        assert b.age_steps is None  # tracked only with compensation (same loss draws)
         k_own = k if k in meas else k_own  # the receiver's own (held) measurement step
         want, _ = _constant_velocity(n, k_own)
         for i in range(n):

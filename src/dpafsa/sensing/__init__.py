@@ -50,7 +50,8 @@ class SensingState:
     ring : (L + 1, N, 6) and ring_m : (L + 1,) int64 broadcasts in flight;
     last_rx : (N, N, 6) last-received neighbour states ((0, 0, 6) without
     latency and loss); rx_step : (N, N) int64 control step at which each was
-    measured ((0, 0) without); marks : (2,) int64 (first broadcast seen, last step done).
+    measured ((0, 0) without compensation: not tracked); marks : (2,) int64
+    (first broadcast seen, last step done).
     """
 
     cursor: np.ndarray
@@ -67,13 +68,14 @@ def new_state(draws: SensingDraws) -> SensingState:
     n = draws.n_vehicles
     slots = draws.latency_steps + 1 if draws.exchange else 1
     nn = n if draws.exchange else 0
+    nc = n if draws.compensate else 0
     return SensingState(
         cursor=np.zeros(1, dtype=np.int64),
         held=np.zeros((n, 6)),
         ring=np.zeros((slots, nn, 6)),
         ring_m=np.full(slots, -1, dtype=np.int64),
         last_rx=np.zeros((nn, nn, 6)),
-        rx_step=np.zeros((nn, nn), dtype=np.int64),
+        rx_step=np.zeros((nc, nc), dtype=np.int64),
         marks=np.array([0, -1], dtype=np.int64),
     )
 
@@ -89,7 +91,8 @@ class SensedState:
         constant-velocity prediction ``p + v * age_steps[i, j] * dt``;
     measured : index of the measurement taken at this step, -1 if held;
     age_steps : (N, N) int64 age of ``neighbours[i, j]`` in control steps at
-        i's own measurement instant (0 on the diagonal), or None.
+        i's own measurement instant (0 on the diagonal), or None (tracked only
+        with ``extrapolate``).
     """
 
     p: np.ndarray
@@ -147,7 +150,7 @@ class Sensor:
                 d.loss_seeds,
             )
             nb = s.last_rx.copy()
-            age = np.diag(s.rx_step)[:, None] - s.rx_step
             if d.compensate:  # the compiled step does the same inside position_terms
+                age = np.diag(s.rx_step)[:, None] - s.rx_step
                 nb[..., :3] = nb[..., :3] + nb[..., 3:] * (age * self.dt_s)[..., None]
         return SensedState(s.held[:, :3].copy(), s.held[:, 3:].copy(), nb, int(m), age)

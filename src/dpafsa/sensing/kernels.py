@@ -112,6 +112,7 @@ def exchange_states(
         measured (the broadcast's timestamp; state; output); the diagonal is the
         step of the own held measurement.  ``rx_step[i, i] - rx_step[i, j]`` is
         the age of j's state at i's own measurement instant, exact to the step.
+        A (0, 0) array: nothing tracked (no compensation, no extra cost).
     marks : (2,) int64 (state): ``marks[0]`` is 0 until the first broadcast,
         from which every receiver starts (a pre-flight exchange, so nobody
         holds garbage); ``marks[1]`` the last step done (-1 initially): a second
@@ -127,7 +128,8 @@ def exchange_states(
     s = k % slots
     ring_m[s] = m
     # every vehicle measures at the same steps: the diagonal holds one common step
-    own = rx_step[0, 0] if n > 0 else 0
+    track = rx_step.shape[0] > 0
+    own = rx_step[0, 0] if track else 0
     if m >= 0:
         own = k
         for j in range(n):
@@ -137,19 +139,23 @@ def exchange_states(
             marks[0] = 1
             for i in range(n):
                 for j in range(n):
-                    rx_step[i, j] = k
                     for a in range(6):
                         last_rx[i, j, a] = held[j, a]
+                if track:
+                    for j in range(n):
+                        rx_step[i, j] = k
     if k >= latency_steps:
         r = (k - latency_steps) % slots
         mr = ring_m[r]
         sent = k - latency_steps  # slot r was written (measured) at that step
         if mr >= 0 and loss_p <= 0.0:
             for i in range(n):
-                for j in range(n):
-                    rx_step[i, j] = sent
+                for j in range(n):  # separate loops: each stays a contiguous copy
                     for a in range(6):
                         last_rx[i, j, a] = ring[r, j, a]
+                if track:
+                    for j in range(n):
+                        rx_step[i, j] = sent
         elif mr >= 0:
             keys = np.empty(n, dtype=np.uint64)
             for j in range(n):
@@ -158,10 +164,12 @@ def exchange_states(
                 seed = loss_seeds[i]
                 for j in range(n):
                     if j != i and not _lost(seed, keys[j], loss_p):
-                        rx_step[i, j] = sent
+                        if track:
+                            rx_step[i, j] = sent
                         for a in range(6):
                             last_rx[i, j, a] = ring[r, j, a]
     for i in range(n):
-        rx_step[i, i] = own
+        if track:
+            rx_step[i, i] = own
         for a in range(6):
             last_rx[i, i, a] = held[i, a]
