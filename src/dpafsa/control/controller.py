@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = ["ControlOutput", "FormationController", "compiled_params"]
 
 _NO_VIEW = np.zeros((0, 0, 6))
+_NO_RX = np.zeros((0, 0), dtype=np.int64)  # the neighbours given to step() are already compensated
 
 
 def compiled_params(problem: Problem) -> np.ndarray:
@@ -203,7 +204,10 @@ class FormationController(AllocationMemory):
         p, v : (N, 3) ENU [m], [m/s], the states the vehicles see of themselves;
         alive : (N,) bool.  neighbours : (N, N, >= 3) or None, the position each
         vehicle i last received from vehicle j (``[i, j, :3]``) for the consensus
-        terms (``dpafsa.sensing``); None: every vehicle sees the others' ``p``.
+        terms (``dpafsa.sensing``; used as given, so latency compensation is the
+        caller's: ``Sensor.step`` returns predicted positions with
+        ``neighbour_compensation = "extrapolate"``); None: every vehicle sees
+        the others' ``p``.
         """
         if self._reference is not None:
             if neighbours is not None:
@@ -234,7 +238,8 @@ class FormationController(AllocationMemory):
         while True:
             n_due = _step.control_inputs(
                 float(t_s), p, v, alive, self.slot_of, leader_p, leader_v, *self.kernel_args,
-                *self.escape_memory, draws, draws.shape[0] > 0, view, use_view, *self.plan_args,
+                *self.escape_memory, draws, draws.shape[0] > 0, view, use_view, _NO_RX, False,
+                *self.plan_args,
                 u,
             )  # fmt: skip
             if not n_due:
