@@ -325,3 +325,17 @@ def test_demo_injects_the_scenario_failures_at_mission_time(tmp_path) -> None:
     assert doc["sil"]["lost_vehicles"] == doc["hil"]["lost_vehicles"] == [2, 3]
     assert 2.0 <= doc["hil"]["lost"]["2"]["t_s"] <= 3.5
     _sil_rerun_matches(tmp_path / "run", doc)
+
+
+@pytest.mark.network
+def test_fly_says_the_scenario_sensing_is_not_applied(tmp_path) -> None:
+    """A non-exact sensing section gets one note; the exact default none."""
+    base = ["fly", "--connect-timeout", "0.3", "--quiet"]
+    noisy = [*base, "paper-obstacles-noisy", "--connect", f"px4://127.0.0.1:{free_base()}"]
+    res = runner.invoke(app, noisy)  # nobody answers
+    assert res.exit_code != 0
+    lines = [ln for ln in res.output.splitlines() if "sensing section" in ln]
+    assert len(lines) == 1 and "not applied by the companion" in lines[0], res.output
+    exact = [*base, "paper-obstacles", "--connect", f"px4://127.0.0.1:{free_base()}"]
+    res = runner.invoke(app, exact)
+    assert res.exit_code != 0 and "sensing section" not in res.output, res.output

@@ -462,6 +462,14 @@ def fly(
             "companion (vehicles fail on the simulator side: hil demo injects them)",
             err=True,
         )
+    if not cfg.sensing.params().exact:
+        typer.echo(
+            "hil fly: note: the scenario's sensing section is not applied by the companion "
+            "(it sees the autopilots' telemetry, noisy as the simulator's sensor options make "
+            "it, and extrapolates every state by its age, as "
+            "sensing.neighbour_compensation: extrapolate)",
+            err=True,
+        )
     _install_stop(comp.request_stop)
     res = comp.fly()
     summary = res.summary()
