@@ -16,30 +16,52 @@ error into a one-line :class:`~dpafsa.scenario.errors.ScenarioError`.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import re
 from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import (
-    BaseModel,
-    ConfigDict,
     Field,
-    Strict,
-    create_model,
     field_validator,
     model_validator,
 )
 
-from dpafsa.allocation.milp import MilpParams
-from dpafsa.control.consensus import ConsensusGains
-from dpafsa.control.escape import EscapeParams
-from dpafsa.formation import SLOT_SHAPES, TOPOLOGIES, check_slots, make_slots, make_topology
-from dpafsa.methods import FIELDS, METHODS, plugin_failures
+from dpafsa.formation import check_slots, make_slots, make_topology
+from dpafsa.methods import METHODS, plugin_failures
+from dpafsa.scenario._schema_base import (
+    Bit,
+    Bool,
+    FieldName,
+    Int,
+    NonNegFloat,
+    PosFloat,
+    ShapeName,
+    Str,
+    TopologyName,
+    Vec3,
+    _Model,
+    _strip_prefix,
+)
 from dpafsa.scenario.errors import FieldError
-from dpafsa.sensing import SensingParams
-from dpafsa.sensing.params import COMPENSATIONS
+from dpafsa.scenario.schema_control import (
+    AllocationConfig,
+    ClassicParams,
+    ControlConfig,
+    CotangentParams,
+    EscapeConfig,
+    FieldConfig,
+    MILPConfig,
+    SAConfig,
+    SensingConfig,
+    SwitchingConfig,
+)
+from dpafsa.scenario.schema_obstacles import (
+    BoxConfig,
+    CylinderConfig,
+    ObstaclesConfig,
+    SphereConfig,
+)
+from dpafsa.scenario.start_checks import check_obstacle_clearance, check_start_positions
 
 __all__ = [
     "AllocationConfig",
@@ -70,26 +92,6 @@ __all__ = [
     "TopologyConfig",
     "VehiclesConfig",
 ]
-
-Float = Annotated[float, Strict()]
-Int = Annotated[int, Strict()]
-Bool = Annotated[bool, Strict()]
-Str = Annotated[str, Strict()]
-PosFloat = Annotated[float, Strict(), Field(gt=0)]
-NonNegFloat = Annotated[float, Strict(), Field(ge=0)]
-Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
-Vec2 = Annotated[list[Float], Field(min_length=2, max_length=2)]
-Bit = Annotated[int, Strict(), Field(ge=0, le=1)]
-
-FieldName = Literal[tuple(FIELDS)]  # type: ignore[valid-type]
-ShapeName = Literal[(*SLOT_SHAPES, "explicit")]  # type: ignore[valid-type]
-TopologyName = Literal[tuple(TOPOLOGIES)]  # type: ignore[valid-type]
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(
-        extra="forbid", allow_inf_nan=False, frozen=True, validate_default=True
-    )
 
 
 # ----------------------------------------------------------------------------- run
@@ -329,398 +331,6 @@ class TopologyConfig(_Model):
                         name, f"only used with topology.kind = matrix, not {self.kind}"
                     )
         return self
-
-
-# ----------------------------------------------------------------------------- mirrors
-_SCALAR_TYPES = {"float": Float, "int": Int, "bool": Bool, "str": Str}
-
-
-def _mirror_fields(dc: type, *, skip: tuple[str, ...] = ()) -> dict:
-    """pydantic field definitions for the defaulted fields of dataclass ``dc``.
-
-    Scalar types (``float``, ``int``, ``bool``, ``str``, each optionally
-    ``| None``) map to strict pydantic types; numbers get ``>= 0``.  The
-    dataclass's own ``__post_init__`` checks the rest (run by the model
-    validator), so the schema cannot drift from the core.
-    """
-    out = {}
-    for f in dataclasses.fields(dc):
-        if f.name in skip or f.default is dataclasses.MISSING:
-            continue
-        name = str(f.type).replace("builtins.", "").replace(" ", "")
-        optional = name.endswith("|None")
-        tp = _SCALAR_TYPES.get(name.removesuffix("|None"))
-        if tp is None:  # pragma: no cover - guards a future non-scalar field
-            raise TypeError(f"{dc.__name__}.{f.name}: cannot mirror type {f.type!r}")
-        if tp is Float or tp is Int:
-            tp = Annotated[tp, Field(ge=0)]
-        out[f.name] = (tp | None if optional else tp, f.default)
-    return out
-
-
-def _run_core(model: BaseModel, dc: type, section: str) -> None:
-    """Construct ``dc`` from the model's values; its ValueError/TypeError becomes a FieldError."""
-    try:
-        dc(**model.model_dump())
-    except (ValueError, TypeError) as exc:
-        msg = str(exc)
-        m = re.match(rf"^(?:{section}\.)?([a-z_0-9]+)(?: and [^:]*)?: (.*)$", msg)
-        if m and m.group(1) in type(model).model_fields:
-            raise FieldError(m.group(1), m.group(2)) from None
-        raise FieldError("", _strip_prefix(msg)) from None
-
-
-# ----------------------------------------------------------------------------- allocation
-class SAConfig(_Model):
-    """Simulated annealing (Eq. 5, Table 2; MODEL.md sec. 6)."""
-
-    t_initial: PosFloat = Field(500.0, description="T_c (Table 2)")
-    cooling: Float = Field(0.95, gt=0, lt=1, description="annealing coefficient k (Table 2)")
-    inner_iterations: Int = Field(100, ge=1, description="L_iter (Table 2)")
-    t_min: PosFloat = Field(1e-3, description="stop temperature; not in the paper")
-    move_probabilities: Annotated[
-        list[Annotated[float, Strict(), Field(ge=0)]], Field(min_length=3, max_length=3)
-    ] = Field(
-        default_factory=lambda: [1 / 3, 1 / 3, 1 / 3],
-        description="swap, reversal, insertion (Fig. 3); not in the paper",
-    )
-
-    @model_validator(mode="after")
-    def _check(self) -> SAConfig:
-        if self.t_min >= self.t_initial:
-            raise FieldError("t_min", f"{self.t_min} must be < t_initial = {self.t_initial}")
-        total = math.fsum(self.move_probabilities)
-        if abs(total - 1.0) > 1e-9:
-            raise FieldError("move_probabilities", f"sum to {total:.6g}; they must sum to 1")
-        return self
-
-
-class SwitchingConfig(_Model):
-    """Switching cost of the consistent allocators (``consistent``, ``sa-penalised``); not in
-    the paper.
-
-    The allocation minimises Eq. 4 plus ``price_m`` per vehicle that changes slot
-    and keeps the previous assignment unless the penalised total improves by more
-    than ``margin_m`` (:mod:`dpafsa.allocation.consistent`).  Used only by the
-    methods ``consistent-dp`` and ``dpaf-sa-penalised``.
-    """
-
-    price_m: NonNegFloat = Field(
-        1.0,
-        description="price per vehicle that changes slot [m of Eq. 4 cost]; not in the paper; "
-        "our default 1 m: a switch must save more than the ~1 m position uncertainty of a "
-        "GPS-class estimator (paper-obstacles-noisy), so noise alone does not buy one",
-    )
-    margin_m: NonNegFloat = Field(
-        0.0,
-        description="hysteresis margin on the penalised total [m]; not in the paper; our "
-        "default 0: the price alone decides",
-    )
-
-
-class _MILPBase(_Model):
-    """Receding-horizon MILP baseline (ref. [18]); not in the paper's text.
-
-    The fields and defaults mirror :class:`dpafsa.allocation.milp.MilpParams`
-    (horizon_steps, plan_dt_s, time_limit_s, mip_rel_gap, ...; the defaults
-    live there) and its own checks run on validation.
-    """
-
-    @model_validator(mode="after")
-    def _check(self):
-        _run_core(self, MilpParams, "milp")
-        return self
-
-    def params(self) -> dict:
-        return self.model_dump()
-
-
-MILPConfig = create_model(
-    "MILPConfig", __base__=_MILPBase, __module__=__name__, **_mirror_fields(MilpParams)
-)
-
-
-class AllocationConfig(_Model):
-    """The allocation layer (Eq. 4)."""
-
-    period_s: NonNegFloat = Field(
-        0.1, description="time between reallocations [s], 0 = every step; not in the paper"
-    )
-    centre: Literal["method", "centroid", "leader"] = Field(
-        "method",
-        description="reference of the cost matrix: method = the method preset's reading "
-        "(MethodSpec.centre; dpaf-sa: centroid, hungarian-dp/static/milp: leader, "
-        "docs/MODEL.md), centroid = the swarm centroid (Eq. 4's dynamic virtual centre), "
-        "leader = the virtual leader's slots; centroid/leader override the preset. Our "
-        "default: method, because the paper gives the dynamic virtual centre to DPAF-SA only",
-    )
-    planar_centre: Bool = Field(
-        False, description="x-y centroid only (as printed) instead of 3-D; our default 3-D"
-    )
-    sa: SAConfig = Field(default_factory=SAConfig)
-    milp: MILPConfig = Field(default_factory=MILPConfig)
-    switching: SwitchingConfig = Field(default_factory=SwitchingConfig)
-
-
-# ----------------------------------------------------------------------------- sensing
-class _SensingBase(_Model):
-    """What the controller sees (dpafsa.sensing, issue 7); not in the paper.
-
-    The fields and defaults mirror :class:`dpafsa.sensing.SensingParams` (the
-    defaults, all "exact state", live there; its own checks run on validation):
-    position_sigma_m, velocity_sigma_mps, vertical_scale, bias_sigma_m,
-    bias_tau_s, measurement_rate_hz, neighbour_latency_s, neighbour_loss,
-    neighbour_compensation.  The metrics always use the true state.
-    """
-
-    @model_validator(mode="after")
-    def _check(self):
-        _run_core(self, SensingParams, "sensing")
-        return self
-
-    def params(self) -> SensingParams:
-        return SensingParams(**self.model_dump())
-
-
-SensingConfig = create_model(
-    "SensingConfig",
-    __base__=_SensingBase,
-    __module__=__name__,
-    **{
-        **_mirror_fields(SensingParams),
-        # a closed choice: a Literal, so a bad value's error lists the allowed ones
-        "neighbour_compensation": (
-            Literal[COMPENSATIONS],  # type: ignore[valid-type]
-            SensingParams.neighbour_compensation,
-        ),
-    },
-)
-
-
-# ----------------------------------------------------------------------------- field
-class ClassicParams(_Model):
-    k_r: PosFloat = Field(1000.0, description="Eq. 6 gain k_r; not in the paper")
-
-
-class CotangentParams(_Model):
-    k: PosFloat = Field(5.0, description="Eq. 7 gain k; not in the paper")
-
-
-class FieldConfig(_Model):
-    """Repulsive potential fields (Eq. 6, Eq. 7); influence distances R_o (Sec. 3.2)."""
-
-    influence_uav_m: PosFloat = Field(8.0, description="R_o for UAV pairs [m]; not in the paper")
-    influence_obs_m: PosFloat = Field(15.0, description="R_o for obstacles [m]; not in the paper")
-    classic: ClassicParams = Field(default_factory=ClassicParams)
-    cotangent: CotangentParams = Field(default_factory=CotangentParams)
-
-
-# ----------------------------------------------------------------------------- control
-class _ControlBase(_Model):
-    """Gains of Eq. 8.  Not in the paper: placeholders, to be tuned (kept only here).
-
-    k_u1 : position consensus and leader pinning; k_u2 : velocity damping;
-    k_u3 : repulsive force.  Further options mirror the defaulted fields of
-    :class:`dpafsa.control.consensus.ConsensusGains` (e.g. ``saturate_consensus``).
-    """
-
-    k_u1: PosFloat = Field(0.5, description="position consensus / pinning gain; not in the paper")
-    k_u2: PosFloat = Field(1.4, description="velocity damping gain; not in the paper")
-    k_u3: NonNegFloat = Field(3.0, description="repulsive-force gain; not in the paper")
-
-    @model_validator(mode="after")
-    def _check(self):
-        _run_core(self, ConsensusGains, "control")
-        return self
-
-    def gains(self) -> ConsensusGains:
-        return ConsensusGains(**self.model_dump())
-
-
-ControlConfig = create_model(
-    "ControlConfig",
-    __base__=_ControlBase,
-    __module__=__name__,
-    **_mirror_fields(ConsensusGains, skip=("k_u1", "k_u2", "k_u3")),
-)
-
-
-class _EscapeBase(_Model):
-    """Local-minimum escape (dpafsa.control.escape, MODEL.md sec. 9); not in the paper.
-
-    Used only when the method enables escape (dpaf-sa).  The fields and their
-    defaults mirror :class:`dpafsa.control.escape.EscapeParams` exactly (the
-    defaults live there); its own checks run on validation.
-    """
-
-    @model_validator(mode="after")
-    def _check(self):
-        _run_core(self, EscapeParams, "escape")
-        return self
-
-    def params(self) -> EscapeParams:
-        return EscapeParams(**self.model_dump())
-
-
-EscapeConfig = create_model(
-    "EscapeConfig", __base__=_EscapeBase, __module__=__name__, **_mirror_fields(EscapeParams)
-)
-
-
-# ----------------------------------------------------------------------------- obstacles
-class SphereConfig(_Model):
-    centre_m: Vec3
-    radius_m: PosFloat
-
-
-class CylinderConfig(_Model):
-    """Vertical finite cylinder."""
-
-    centre_m: Vec2 = Field(description="axis position (x, y) [m]")
-    radius_m: PosFloat
-    z_min_m: Float
-    z_max_m: Float
-
-    @model_validator(mode="after")
-    def _check(self) -> CylinderConfig:
-        if self.z_max_m <= self.z_min_m:
-            raise FieldError("z_max_m", f"{self.z_max_m} must be > z_min_m = {self.z_min_m}")
-        return self
-
-
-class BoxConfig(_Model):
-    """Axis-aligned box."""
-
-    min_m: Vec3
-    max_m: Vec3
-
-    @model_validator(mode="after")
-    def _check(self) -> BoxConfig:
-        for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
-            if hi <= lo:
-                raise FieldError("max_m", f"{axis} = {hi} must be > min_m {axis} = {lo}")
-        return self
-
-
-class RandomObstaclesConfig(_Model):
-    """A random field of vertical cylinders added to the listed obstacles (not in the paper).
-
-    ``count`` cylinders with axes uniform in the x-y rectangle ``region_min_m`` ..
-    ``region_max_m``, radii uniform in ``radius_range_m`` and the vertical extent
-    ``z_range_m``; each is redrawn (at most ``max_redraws`` times) until its surface
-    is at least ``clearance_m`` from every start position and from every other
-    obstacle.  ``count`` per region area is the obstacle density a sweep varies
-    (``--grid obstacles.random.count=0,10,20``).  The field is drawn from
-    ``SeedSequence(seed)``: the same in every run and trial, or, with ``per_trial``,
-    from the trial's scenario generator (``dpafsa.scenario.seeding``; before the
-    obstacle jitter and the start noise), different in every trial and the same for
-    every method of a trial.
-    """
-
-    count: Int = Field(
-        0, ge=0, le=10_000, description="number of random cylinders (0: none); not in the paper"
-    )
-    region_min_m: Vec2 = Field(default_factory=lambda: [0.0, 0.0], description="x, y [m]")
-    region_max_m: Vec2 = Field(default_factory=lambda: [100.0, 100.0], description="x, y [m]")
-    radius_range_m: Vec2 = Field(default_factory=lambda: [2.0, 6.0], description="[m]")
-    z_range_m: Vec2 = Field(default_factory=lambda: [0.0, 80.0], description="z_min, z_max [m]")
-    clearance_m: NonNegFloat = Field(5.0, description="surface gap to starts/obstacles [m]")
-    seed: Int = Field(0, ge=0, description="seed of the field (without per_trial)")
-    per_trial: Bool = Field(False, description="draw a new field in every Monte Carlo trial")
-    max_redraws: Int = Field(1000, ge=1, description="draws per cylinder before giving up")
-
-    @model_validator(mode="after")
-    def _check(self) -> RandomObstaclesConfig:
-        for axis, lo, hi in zip("xy", self.region_min_m, self.region_max_m, strict=True):
-            if hi <= lo:
-                raise FieldError(
-                    "region_max_m", f"{axis} = {hi} must be > region_min_m {axis} = {lo}"
-                )
-        r0, r1 = self.radius_range_m
-        if not 0 < r0 <= r1:
-            raise FieldError("radius_range_m", f"need 0 < min <= max, got [{r0}, {r1}]")
-        z0, z1 = self.z_range_m
-        if z1 <= z0:
-            raise FieldError("z_range_m", f"z_max = {z1} must be > z_min = {z0}")
-        return self
-
-
-class DenseObstaclesConfig(_Model):
-    """A random dense scene of cylinders, spheres and boxes (not in the paper; issue 9).
-
-    ``density_per_ha`` obstacles per hectare of the x-y region, drawn by
-    :func:`dpafsa.scenario.scenes.random_dense_scene` (kinds by ``kind_weights``
-    cylinder : sphere : box, sizes uniform in ``size_range_m``, every surface at
-    least ``clearance_m`` from every start, bounding boxes ``gap_m`` apart) and
-    added to the listed obstacles.  From ``SeedSequence(seed)``, or with
-    ``per_trial`` from each Monte Carlo trial's scenario generator (a new scene per
-    trial, the same for every method and every grid point of a sweep).
-    """
-
-    density_per_ha: NonNegFloat = Field(0.0, description="obstacles per hectare (0: none)")
-    region_min_m: Vec2 = Field(default_factory=lambda: [20.0, 20.0], description="x, y [m]")
-    region_max_m: Vec2 = Field(default_factory=lambda: [120.0, 120.0], description="x, y [m]")
-    z_range_m: Vec2 = Field(default_factory=lambda: [0.0, 80.0], description="z_min, z_max [m]")
-    kind_weights: Vec3 = Field(
-        default_factory=lambda: [0.5, 0.25, 0.25], description="cylinder, sphere, box"
-    )
-    size_range_m: Vec2 = Field(
-        default_factory=lambda: [2.0, 5.0], description="radius / box half-extent [m]"
-    )
-    clearance_m: NonNegFloat = Field(8.0, description="surface distance to every start [m]")
-    gap_m: NonNegFloat = Field(3.0, description="gap between obstacle bounding boxes [m]")
-    seed: Int = Field(0, ge=0, description="seed of the scene (without per_trial)")
-    per_trial: Bool = Field(False, description="draw a new scene in every Monte Carlo trial")
-    max_draws: Int = Field(200, ge=1, description="draws per obstacle before stopping")
-
-    @model_validator(mode="after")
-    def _check(self) -> DenseObstaclesConfig:
-        for axis, lo, hi in zip("xy", self.region_min_m, self.region_max_m, strict=True):
-            if hi <= lo:
-                raise FieldError(
-                    "region_max_m", f"{axis} = {hi} must be > region_min_m {axis} = {lo}"
-                )
-        if not self.z_range_m[1] > self.z_range_m[0]:
-            raise FieldError("z_range_m", f"z_max must be > z_min, got {self.z_range_m}")
-        if not 0 < self.size_range_m[0] <= self.size_range_m[1]:
-            raise FieldError("size_range_m", f"need 0 < min <= max, got {self.size_range_m}")
-        if min(self.kind_weights) < 0 or sum(self.kind_weights) <= 0:
-            raise FieldError(
-                "kind_weights", f"need 3 values >= 0, not all 0, got {self.kind_weights}"
-            )
-        return self
-
-
-class ObstaclesConfig(_Model):
-    """Static obstacles (the paper gives no geometry; MODEL.md sec. 10)."""
-
-    spheres: list[SphereConfig] = Field(default_factory=list)
-    cylinders: list[CylinderConfig] = Field(default_factory=list)
-    boxes: list[BoxConfig] = Field(default_factory=list)
-    random: RandomObstaclesConfig = Field(default_factory=RandomObstaclesConfig)
-    dense: DenseObstaclesConfig = Field(default_factory=DenseObstaclesConfig)
-
-    def __len__(self) -> int:
-        return len(self.spheres) + len(self.cylinders) + len(self.boxes)
-
-    def to_set(self):
-        """The ``dpafsa.fields.ObstacleSet``; columns: spheres, cylinders, boxes."""
-        from dpafsa.fields import ObstacleSet
-
-        return ObstacleSet.from_lists(
-            spheres=[(s.centre_m, s.radius_m) for s in self.spheres],
-            cylinders=[(c.centre_m, c.radius_m, c.z_min_m, c.z_max_m) for c in self.cylinders],
-            boxes=[(b.min_m, b.max_m) for b in self.boxes],
-        )
-
-    def column_path(self, col: int) -> str:
-        """Scenario path of column ``col`` of ``to_set().distance``."""
-        for name in ("spheres", "cylinders", "boxes"):
-            items = getattr(self, name)
-            if col < len(items):
-                return f"obstacles.{name}[{col}]"
-            col -= len(items)
-        raise IndexError(col)
 
 
 # ----------------------------------------------------------------------------- the rest
@@ -971,69 +581,3 @@ class ScenarioConfig(_Model):
                 "safety.d_min_m",
                 f"{d_min} m must be > 2 * vehicles.radius_m = {2 * r} (UAVs touch at 2 r_o)",
             )
-
-
-def check_start_positions(
-    cfg: ScenarioConfig, p: np.ndarray, need_m: float, *, what: str = "safety.d_min_m"
-) -> None:
-    """Raise FieldError naming the first pair of starts closer than ``need_m``."""
-    bad = close_pairs(p, need_m)
-    if not bad.size:
-        return
-    i, j = (int(x) for x in bad[0])
-    d = float(np.linalg.norm(p[i] - p[j]))
-    if cfg.vehicles.initial_grid is not None:
-        raise FieldError(
-            "vehicles.initial_grid.spacing_m",
-            f"starts {i} and {j} are {d:.3g} m apart; need >= {what} = {need_m}",
-        )
-    raise FieldError(
-        f"vehicles.initial_positions_m[{i}]",
-        f"is {d:.3g} m from [{j}]; need >= {what} = {need_m}",
-    )
-
-
-def close_pairs(p: np.ndarray, need_m: float) -> np.ndarray:
-    """Pairs (K, 2), i < j, lexicographically sorted, with |p_i - p_j| < need_m."""
-    if len(p) < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(p).query_pairs(need_m, output_type="ndarray")
-    if not len(pairs):
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs = np.sort(pairs, axis=1)
-    d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-    pairs = pairs[d < need_m]
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-
-
-def check_obstacle_clearance(cfg: ScenarioConfig, p: np.ndarray, obstacles) -> None:
-    """Raise FieldError for the first start closer than d_min to (or inside) an obstacle."""
-    d_min = cfg.safety.d_min_m
-    dist = obstacles.distance(p)
-    nearest = dist.min(axis=1)
-    bad = np.flatnonzero(nearest < d_min)
-    if not bad.size:
-        return
-    i = int(bad[0])
-    col = int(np.argmin(dist[i]))
-    obs = cfg.obstacles.column_path(col)
-    where = (
-        f"vehicles.initial_positions_m[{i}]"
-        if cfg.vehicles.initial_grid is None
-        else f"vehicles.initial_grid (start {i})"
-    )
-    if nearest[i] < 0:
-        raise FieldError(where, f"is inside {obs}; need >= safety.d_min_m = {d_min} m clearance")
-    raise FieldError(
-        where, f"is {nearest[i]:.3g} m from {obs}; need >= safety.d_min_m = {d_min} m clearance"
-    )
-
-
-_PREFIX = re.compile(r"^[a-z_]+(\.[a-z_]+)*: ")
-
-
-def _strip_prefix(msg: str) -> str:
-    """Core messages start with their own field name ("topology.matrix: ..."); drop it."""
-    return _PREFIX.sub("", msg, count=1)
