@@ -132,20 +132,153 @@ def test_cell_verdict_follows_the_reproduce_rule():
     assert al.cell_verdict(c, "dpaf-sa", "f_rmse_m", -46.1) == "undefined"
 
 
+def _synthetic_summary(values: dict) -> dict:
+    """A compare summary (as ``Experiment.finalize`` returns) of per-trial ``values``."""
+    from dpafsa.experiments.stats import describe
+
+    return {
+        "per_method": {
+            m: {
+                "stats": {k: describe(v) for k, v in values[m].items()},
+                "status_counts": {"ok": len(values[m]["switches"])},
+            }
+            for m in values
+        },  # fmt: skip
+        "paired": [
+            {
+                "method_a": m,
+                "method_b": "hungarian-dp",
+                "metric": k,
+                **paired_comparison(values[m][k], values["hungarian-dp"][k]),
+            }
+            for m in values
+            if m != "hungarian-dp"
+            for k in values[m]
+        ],  # fmt: skip
+    }
+
+
+#: consistent-dp / hungarian-dp per metric in the synthetic compensated cells (all met)
+_COMPENSATED_RATIOS = {"f_rmse_m": 0.5, "d_min_m": 1.5, "t_conv_s": 0.9, "switches": 0.05}
+
+
+def _synthetic_values(point: dict, trials: int, rng) -> dict:
+    """Per method and metric: at 100 ms without compensation nothing converges; with it
+    consistent-dp beats hungarian-dp by _COMPENSATED_RATIOS; at 0 ms they tie but for
+    the switches."""
+    lat = float(point[al.LATENCY_KEY])
+    comp = point.get(al.COMPENSATION_KEY, "none")
+    lo_hi = {"f_rmse_m": (1, 3), "d_min_m": (2, 3), "t_conv_s": (50, 110), "switches": (5, 10)}
+    base = {k: rng.uniform(lo, hi, trials) for k, (lo, hi) in lo_hi.items()}
+    if lat > 0 and comp == "none":
+        base["f_rmse_m"] = base["t_conv_s"] = [None] * trials
+    out = {}
+    for m in al.STUDY_METHODS:
+        v = {k: list(x) for k, x in base.items()}
+        if m == "consistent-dp":
+            factors = _COMPENSATED_RATIOS if comp == "extrapolate" else {"switches": 0.05}
+            for k, f in factors.items():
+                v[k] = [None if x is None else f * x for x in v[k]]
+        out[m] = v
+    return out
+
+
+def test_compensated_cells_are_built_labelled_and_goal_checked_without_simulation(tmp_path):
+    from types import SimpleNamespace
+
+    from dpafsa.experiments.sweep import grid_points
+
+    rng = np.random.default_rng(0)
+    trials = al.GOAL_TRIALS
+    scene = next(s for s in al.study_scenarios() if s.label == al.GOAL_SCENE)
+    grids = al.study_grids(("0", "0.5"), al.LATENCIES_S, al.COMPENSATIONS)
+    assert [c for c, _ in grids] == ["none", "extrapolate"]
+    assert grids[1][1][al.LATENCY_KEY] == [x for x in al.LATENCIES_S if float(x) > 0]
+    cells = []
+    for comp, grid in grids[::-1]:  # the compensated sweep first: the study sorts
+        points = grid_points(grid)
+        plan = SimpleNamespace(
+            points=points,
+            experiments=[SimpleNamespace(trials=trials, out=tmp_path / comp / str(i))
+                         for i in range(len(points))],
+        )  # fmt: skip
+        cells += al.cells_of(scene, plan, [_synthetic_summary(_synthetic_values(p, trials, rng))
+                                           for p in points])  # fmt: skip
+    study = al.study_from_cells(tmp_path, [scene], cells)
+    assert [(c.condition, c.sigma_m) for c in study.cells] == [
+        (k, x) for k in ("0 ms", "100 ms", "100 ms + extrapolate") for x in (0.0, 0.5)]  # fmt: skip
+    assert [c.compensation for c in study.cells] == ["none"] * 4 + ["extrapolate"] * 2
+    # the Goal at 100 ms as the issue states it: undefined F_RMSE, T_Conv -> not met
+    g = study.goal
+    assert (g.latency_s, g.compensation, g.sigma_m) == (0.1, "none", al.GOAL_SIGMA_M)
+    assert {i.metric: i.met for i in g.items} == {
+        "f_rmse_m": None, "d_min_m": False, "t_conv_s": None, "switches": True}  # fmt: skip
+    assert not g.met
+    # with compensation: every ratio as constructed, every bound met
+    gc = study.goal_compensated
+    assert (gc.latency_s, gc.compensation, gc.condition) == (0.1, "extrapolate",
+                                                             "100 ms + extrapolate")  # fmt: skip
+    for i in gc.items:
+        assert i.ratio == pytest.approx(_COMPENSATED_RATIOS[i.metric]) and i.met
+        assert i.n_new == trials
+    assert gc.met
+    assert study.goal_context.condition == "0 ms" and not study.goal_context.met
+    # the report says so, per bound, with the numbers
+    sec = al.allocation_section(study, tmp_path)
+    titles = [t.title for t in sec.tables]
+    assert any(t.startswith("Goal (the issue's") and "latency 100 ms," in t and
+               t.endswith("NOT MET") for t in titles)  # fmt: skip
+    assert any(t.startswith("Goal's bounds with latency compensation")
+               and "latency 100 ms + extrapolate," in t and t.endswith(": MET")
+               for t in titles)  # fmt: skip
+    assert any(t.startswith("Same bounds at 0 ms") for t in titles)
+    (comp_line,) = [p for p in sec.paragraphs if p.startswith("**Goal's bounds with latency")]
+    assert "100 ms + extrapolate: met**" in comp_line
+    for i in gc.items:
+        assert f"= {i.ratio:.3f}, bound {i.op} {i.bound:g}: met" in comp_line
+    (goal_line,) = [p for p in sec.paragraphs if p.startswith("**Goal at")]
+    assert "100 ms: not met**" in goal_line and "F_RMSE (m) undefined" in goal_line
+    assert any("100 ms + extrapolate" in p for p in sec.paragraphs if "extrapolate`" in p)
+    (table,) = [t for t in sec.tables if t.title.startswith(al.GOAL_SCENE)]
+    assert [r[0] for r in table.rows][::4] == [c.condition for c in study.cells]
+    doc = json.loads(json.dumps(study.to_dict()))
+    assert doc["goal_compensated"]["compensation"] == "extrapolate"
+    assert doc["goal_compensated"]["met"] and not doc["goal"]["met"]
+    assert doc["goal_latency_0"]["latency_s"] == 0.0
+
+
 def test_the_study_runs_end_to_end_and_its_numbers_come_from_the_trials(tmp_path):
     out = tmp_path / "allocation"
     short = {s.label: ("sim.t_end_s=2",) for s in al.study_scenarios()}
-    plans = al.prepare_allocation_study(
-        out, trials=2, seed=0, overrides=short, sigmas=("0", "1"), latencies=("0.1",)
-    )
+
+    def prepare():
+        return al.prepare_allocation_study(
+            out, trials=2, seed=0, overrides=short, sigmas=("1",), latencies=("0", "0.1")
+        )
+
+    plans = prepare()
+    # per scene: 0 and 100 ms without compensation, 100 ms with it (not 0 ms again)
     n = run_experiments([e for _, p in plans for e in p.experiments], SerialExecutor())
-    assert n == 3 * 2 * 4 * 2
+    assert n == 3 * 3 * 4 * 2
+    again = prepare()  # a resume finds every trial on disk and runs none
+    assert sum(p.n_done for _, p in again) == n
+    assert run_experiments([e for _, p in again for e in p.experiments], SerialExecutor()) == 0
     study = al.finish_allocation_study(plans, out, figures=True, point_figures=False)
-    assert len(study.cells) == 6 and study.goal is None  # no 0.5 m / 100 ms cell here
+    assert len(study.cells) == 9 and study.goal is None  # no 0.5 m / 100 ms cell here
+    conds = [(c.scene, c.condition) for c in study.cells]
+    assert conds == [(s.label, k) for s in al.study_scenarios()
+                     for k in ("0 ms", "100 ms", "100 ms + extrapolate")]  # fmt: skip
     for key in al.STUDY_METRICS:
         assert (out / "figures" / f"{key}_vs_noise.png").stat().st_size > 1000
     for s in al.study_scenarios():
         assert (out / s.label / "sweep.csv").is_file()
+        assert (out / "extrapolate" / s.label / "sweep.csv").is_file()
+    # every cell's runs saw its own compensation, and the compensated cells' only
+    for c in study.cells:
+        text = (c.folder / "scenario.yaml").read_text()
+        assert f"neighbour_compensation: {c.compensation}" in text
+        assert f"neighbour_latency_s: {c.latency_s}" in text
+        assert (c.compensation == "extrapolate") == (out / "extrapolate" in c.folder.parents)
     # differential oracle: the cell statistics recomputed from trials.csv
     for c in study.cells:
         rows = list(csv.DictReader((c.folder / "trials.csv").read_text().splitlines()))
@@ -166,12 +299,26 @@ def test_the_study_runs_end_to_end_and_its_numbers_come_from_the_trials(tmp_path
     # the report section and its JSON
     sec = al.allocation_section(study, tmp_path)
     assert sec.anchor == "allocation" and len(sec.tables) == 3
-    assert all(len(t.rows) == 2 * 4 for t in sec.tables)
+    assert all(len(t.rows) == 3 * 4 for t in sec.tables)
+    assert {r[0] for t in sec.tables for r in t.rows} == {"0 ms", "100 ms",
+                                                          "100 ms + extrapolate"}  # fmt: skip
     assert any("undefined" in p or "differs" in p or "holds" in p for p in sec.paragraphs)
     n_hit = sum(c.status_counts[m].get("collision", 0) for c in study.cells for m in c.stats)
     (line,) = [p for p in sec.paragraphs if p.startswith("**Collisions**")]
     assert ("none in any cell" in line) == (n_hit == 0)
-    json.dumps(study.to_dict())
+    (line,) = [p for p in sec.paragraphs if p.startswith("**Latency compensation**")]
+    for s in al.study_scenarios():  # converged trials per condition, from the cells
+        want = ", ".join(
+            f"{c.stats['hungarian-dp']['t_conv_s']['n']} / "
+            f"{c.stats['consistent-dp']['t_conv_s']['n']} of 2 at {c.condition}"
+            for c in study.cells
+            if c.scene == s.label
+        )
+        assert f"{s.label}: {want}" in line
+    doc = json.loads(json.dumps(study.to_dict()))
+    assert [(c["condition"], c["compensation"]) for c in doc["cells"][:3]] == [
+        ("0 ms", "none"), ("100 ms", "none"), ("100 ms + extrapolate", "extrapolate")]  # fmt: skip
+    assert doc["goal"] is doc["goal_compensated"] is doc["goal_latency_0"] is None
 
 
 def test_reproduce_refuses_bad_allocation_options(tmp_path):
@@ -212,7 +359,10 @@ def test_reproduce_quick_with_the_allocation_study_writes_its_section(tmp_path):
     assert "### gap-column (1 paired trials per cell)" in md
     doc = json.loads((res.out / "reproduce.json").read_text())
     cells = doc["allocation_study"]["cells"]
-    assert len(cells) == 3 * 2 * 2  # quick grid: sigma 0, 1 m x latency 0, 100 ms
+    # quick grid: sigma 0, 1 m x latency 0, 100 ms, 100 ms + extrapolate
+    assert len(cells) == 3 * 2 * 3
+    assert sum(c["compensation"] == "extrapolate" for c in cells) == 3 * 2
+    assert "| 100 ms + extrapolate | 1 | consistent-dp |" in md
     for key in al.STUDY_METRICS:
         assert (res.out / "allocation" / "figures" / f"{key}_vs_noise.png").is_file()
     assert f"({key}_vs_noise.png)" in md or "vs_noise.png" in md

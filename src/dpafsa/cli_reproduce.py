@@ -46,8 +46,9 @@ def reproduce(
         bool,
         typer.Option(
             "--allocation-study",
-            help="also run 'Where allocation matters' (issue 7): sensing noise x latency x "
-            "allocator on three scenes (long: 3 x 10 cells x 4 methods x trials)",
+            help="also run 'Where allocation matters' (issue 7): sensing noise x latency "
+            "(0, 100 ms, 100 ms + extrapolate) x allocator on three scenes (long: 3 x 15 "
+            "cells x 4 methods x trials)",
         ),
     ] = False,
     allocation_trials: Annotated[

@@ -249,9 +249,17 @@ def reproduce(
             f"{', '.join(TRAP_SCENARIOS)}, {', '.join(TRAP_METHODS)}, {trials} trials"
         )
         if alloc_exps:
+            n_scenes = len({scene.label for scene, _ in alloc_plans})
+            conditions = dict.fromkeys(
+                alloc.condition_label(
+                    float(pt[alloc.LATENCY_KEY]), pt.get(alloc.COMPENSATION_KEY, "none")
+                )
+                for _, plan in alloc_plans
+                for pt in plan.points
+            )
             log(
-                f"allocation study: {len(alloc_plans)} scenes x "
-                f"{len(alloc_exps) // len(alloc_plans)} cells, trials {dict(allocation_trials)}"
+                f"allocation study: {n_scenes} scenes x {len(alloc_exps) // n_scenes} cells "
+                f"(latency {', '.join(conditions)}), trials {dict(allocation_trials)}"
             )
         if safety_exps:
             log(
@@ -325,8 +333,9 @@ def reproduce(
     study = None
     if alloc_plans:
         study = alloc.finish_allocation_study(alloc_plans, out / "allocation", figures=True)
-        if study.goal is not None:
-            log(f"allocation study goal: {'met' if study.goal.met else 'not met'}")
+        for g in (study.goal, study.goal_compensated):
+            if g is not None:
+                log(f"allocation study goal at {g.condition}: {'met' if g.met else 'not met'}")
     safety = None
     if safety_plan is not None:
         safety = saf.finish_safety_study(safety_plan, out / "safety", figures=True)
