@@ -232,7 +232,7 @@ def test_compensated_cells_are_built_labelled_and_goal_checked_without_simulatio
                and "latency 100 ms + extrapolate," in t and t.endswith(": MET")
                for t in titles)  # fmt: skip
     assert any(t.startswith("Same bounds at 0 ms") for t in titles)
-    (comp_line,) = [p for p in sec.paragraphs if p.startswith("**Goal's bounds with latency")]
+    (comp_line,) = [p for p in sec.paragraphs if p.startswith("**Goal with latency comp")]
     assert "100 ms + extrapolate: met**" in comp_line
     for i in gc.items:
         assert f"= {i.ratio:.3f}, bound {i.op} {i.bound:g}: met" in comp_line

@@ -131,11 +131,18 @@ def goal_table(goal: GoalCheck, *, what: str = "Goal"):
     )
 
 
-#: What each Goal check is, in the report (key of GOAL_CONDITIONS -> table title's start).
-_GOAL_TITLES = {
-    "goal": "Goal (the issue's: no compensation)",
-    "goal_compensated": "Goal's bounds with latency compensation (not in the issue)",
-    "goal_latency_0": "Same bounds at 0 ms latency (context, not the Goal)",
+#: What each Goal check is in the report (key of GOAL_CONDITIONS -> (name in the
+#: sentence, table title's start)).
+_GOAL_NAMES = {
+    "goal": ("Goal", "Goal (the issue's: no compensation)"),
+    "goal_compensated": (
+        "Goal with latency compensation",
+        "Goal's bounds with latency compensation (not in the issue)",
+    ),
+    "goal_latency_0": (
+        "Goal's bounds without latency (context, not the Goal)",
+        "Same bounds at 0 ms latency (context, not the Goal)",
+    ),
 }
 
 
@@ -154,7 +161,7 @@ def goal_sentence(goal: GoalCheck, what: str) -> str:
             f"{STUDY_METRICS[i.metric]} {nums}, bound {i.op} {i.bound:g}: {verdict[i.met]}"
             + (f" (paired t p {_p(i.p_value)}, n {i.n_new})" if i.n_new else "")
         )
-    short = "" if goal.trials >= GOAL_TRIALS else f" (the Goal asks for {GOAL_TRIALS})"
+    short = "" if goal.trials >= GOAL_TRIALS else f", the Goal asks for {GOAL_TRIALS}"
     return (
         f"**{what} at {goal.sigma_m:g} m, {goal.condition}: "
         + ("met" if goal.met else "not met")
@@ -208,17 +215,17 @@ def allocation_section(study: AllocationStudy, root: Path):
         *study.statements,
     ]
     tables = []
-    for key, what in _GOAL_TITLES.items():
+    for key, (name, title) in _GOAL_NAMES.items():
         g = study.goals.get(key)
         if g is None:
             lat, comp = GOAL_CONDITIONS[key]
             paragraphs.append(
-                f"**{what.split(' (')[0]}**: not evaluated (the grid has no {GOAL_SCENE} "
+                f"**{name}**: not evaluated (the grid has no {GOAL_SCENE} "
                 f"cell at {GOAL_SIGMA_M:g} m and {condition_label(lat, comp)})."
             )
             continue
-        paragraphs.append(goal_sentence(g, what.split(" (")[0]))
-        tables.append(goal_table(g, what=what))
+        paragraphs.append(goal_sentence(g, name))
+        tables.append(goal_table(g, what=title))
     tables += [_cell_table(study, s.label) for s in study.scenes]
     figures = ()
     if study.figures:
