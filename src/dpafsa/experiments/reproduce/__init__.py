@@ -33,7 +33,8 @@ Modules: :mod:`.plan` (what runs), :mod:`.claims` (claim rule and verdicts),
 :mod:`.defaults` (values the paper leaves open, from the scenario files'
 comments), :mod:`.runs` (single runs and their reuse), :mod:`.sections`
 (report content), :mod:`.driver` (:func:`reproduce`), :mod:`.allocation`
-(``--allocation-study``: "Where allocation matters", issue 7; folder ``allocation/``),
+(``--allocation-study``: "Where allocation matters", issue 7; folder ``allocation/``; a
+package: ``cells`` plan and cells, ``goal`` Goal and claims, ``report`` figures and section),
 :mod:`.safety` (``--safety-study``: "Guaranteed separation", issue 9; folder ``safety/``),
 :mod:`.centre` ("Allocation reference: both readings", issue 7 item 3; folder ``centre/``).
 """
