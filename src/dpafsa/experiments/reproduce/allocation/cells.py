@@ -3,12 +3,12 @@
 The grid is sensing noise sigma (``sensing.position_sigma_m``) x latency condition:
 neighbour latency (``sensing.neighbour_latency_s``) without compensation, and every
 non-zero latency again with ``sensing.neighbour_compensation = extrapolate``
-(:data:`COMPENSATIONS`).  At latency 0 compensation changes nothing (the received
-states have age 0 and the runs are bit-identical, ``tests/test_sensing.py``); with the
-scenes' 2 % loss it extrapolates only a lost packet's replacement, by its age (one
-measurement period, 33 ms at 30 Hz, for one loss), so the 0 ms cells are not run again
-with it: not in the issue; our choice, to spend the trials on the condition the
-compensation is for.
+(:data:`COMPENSATIONS`).  At latency 0 and no loss compensation changes nothing (the
+received states have age 0; bit-identical runs, ``tests/test_sensing.py``).  With the
+scenes' 2 % loss it acts only where a packet was lost (the state kept instead is older
+and gets extrapolated), so every trial differs a little but the 0 ms cells are not run
+again with it: not in the issue; our choice, to spend the trials on the condition the
+compensation is for (README, allocation study, gives the measured size of the change).
 """
 
 from __future__ import annotations
