@@ -48,14 +48,13 @@ from dpafsa.experiments.montecarlo import (
     Progress,
     _check_builds,
     _check_trials,
-    atomic_write_text,
     code_fingerprint,
-    open_results_folder,
     parse_methods,
     resolve_scenario,
     run_experiments,
     sha256_text,
 )
+from dpafsa.experiments.results_folder import atomic_write_text, open_results_folder
 from dpafsa.experiments.run_folder import write_json
 from dpafsa.metrics import SUMMARY_KEYS
 
