@@ -28,207 +28,65 @@ from __future__ import annotations
 import math
 import select
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from dpafsa.hil.dynamics import make_dynamics
-from dpafsa.hil.frames import DEFAULT_HOME, GeoPoint, enu_to_geodetic, enu_to_ned, ned_to_enu
-from dpafsa.hil.links import FaultSpec, FaultyChannel, Transport, autopilot_links, open_transport
+from dpafsa.hil.links import FaultSpec, FaultyChannel, autopilot_links, open_transport
 from dpafsa.hil.mavlink import (
-    APM_BRAKE,
     APM_GUIDED,
-    APM_LAND,
     APM_LOITER,
     APM_STABILIZE,
     AUTOPILOT_ARDUPILOT,
     AUTOPILOT_PX4,
-    MODE_FLAG_ARMED,
-    MODE_FLAG_CUSTOM,
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
     PX4_MAIN_POSCTL,
-    PX4_SUB_AUTO_LAND,
     PX4_SUB_AUTO_LOITER,
     PX4_SUB_AUTO_TAKEOFF,
     LinkCounters,
     MavCodec,
-    mavlink,
     px4_custom_mode,
     px4_mode_parts,
-    type_mask_fields,
 )
+from dpafsa.hil.vehicle_sim_commands import CommandHandling
+from dpafsa.hil.vehicle_sim_config import (
+    _ACK_NAME,
+    _HOLD_KP,
+    _MAX_EVENTS,
+    ACK,
+    APM_GUIDED_TIMEOUT_S,
+    AUTO_DISARM_S,
+    DEFAULT_RATES_HZ,
+    PEER_MOVE_SILENCE_S,
+    PX4_OFFBOARD_LOSS_S,
+    PX4_STREAM_GAP_S,
+    PX4_STREAM_MIN_S,
+    PX4_TAKEOFF_DEFAULT_M,
+    STREAM_IDS,
+    M,
+    SimConfig,
+    _Vehicle,
+)
+from dpafsa.hil.vehicle_sim_telemetry import TelemetryStreams
 
-M = mavlink
-ACK = {
-    "accepted": M.MAV_RESULT_ACCEPTED,
-    "temporarily_rejected": M.MAV_RESULT_TEMPORARILY_REJECTED,
-    "denied": M.MAV_RESULT_DENIED,
-    "unsupported": M.MAV_RESULT_UNSUPPORTED,
-    "failed": M.MAV_RESULT_FAILED,
-}
-_ACK_NAME = {v: k for k, v in ACK.items()}
-
-#: default telemetry rates [Hz of vehicle time]; SET_MESSAGE_INTERVAL changes them.
-DEFAULT_RATES_HZ: dict[int, float] = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 30.0,
-    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
-    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
-}
-STREAM_IDS = tuple(DEFAULT_RATES_HZ)
-_MAX_RATE_HZ = 200.0
-
-PX4_OFFBOARD_LOSS_S = 1.0  # COM_OF_LOSS_T
-PX4_STREAM_MIN_S = 1.0  # setpoints for more than 1 s ...
-PX4_STREAM_GAP_S = 0.5  # ... at more than 2 Hz
-APM_GUIDED_TIMEOUT_S = 3.0
-AUTO_DISARM_S = 10.0  # COM_DISARM_PRFLT / DISARM_DELAY
-PX4_TAKEOFF_DEFAULT_M = 2.5  # MIS_TAKEOFF_ALT
-_HOLD_KP = 1.0  # 1/s, position-hold gain of the simulated autopilot
-_EARTH_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
-_MAX_EVENTS = 2000
+__all__ = [
+    "ACK",
+    "APM_GUIDED_TIMEOUT_S",
+    "AUTO_DISARM_S",
+    "DEFAULT_RATES_HZ",
+    "PX4_OFFBOARD_LOSS_S",
+    "PX4_STREAM_GAP_S",
+    "PX4_STREAM_MIN_S",
+    "PX4_TAKEOFF_DEFAULT_M",
+    "STREAM_IDS",
+    "SimConfig",
+    "VehicleSimulator",
+]
 
 
-#: a UDP peer may move to a new address only after this much silence [s, vehicle time]
-PEER_MOVE_SILENCE_S = 2.0
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Configuration of :class:`VehicleSimulator`.
-
-    spawn_enu : (N, 3) start positions [m] in the scenario's ENU frame.
-    spawn : ``ground`` (vehicles start landed and disarmed below ``spawn_enu``;
-        the ground points must be at least 1 m apart) or ``air`` (vehicles start
-        armed, hovering in a hold mode at ``spawn_enu``, like a SIL start).
-    v_max_mps, a_max_mps2 : limits of the simulated velocity loop.
-    speed : vehicle-clock seconds per wall second (``--speed``).
-    base_port : companion base port of the profile's layout (None: default).
-    local_origin : ``spawn`` (each vehicle's LOCAL_POSITION_NED origin is its
-        own spawn point, like separate PX4/ArduPilot instances; GPS_GLOBAL_ORIGIN
-        tells where) or ``shared`` (all origins at ``home``).
-    faults : one :class:`FaultSpec` per vehicle link (applied both ways).
-    fail_at_s : {vehicle index: vehicle time it fails (motors stop, EMERGENCY)}.
-    duration_s : stop after this much vehicle time (None: until stopped).
-    """
-
-    spawn_enu: np.ndarray
-    v_max_mps: float
-    a_max_mps2: float
-    profile: str = "px4"
-    dynamics: str = "point-mass"
-    spawn: str = "ground"
-    vel_tau_s: float = 0.02
-    speed: float = 1.0
-    physics_hz: float = 100.0
-    host: str = "127.0.0.1"
-    base_port: int | None = None
-    transport: str = "udp"
-    home: GeoPoint = DEFAULT_HOME
-    local_origin: str = "spawn"
-    gps_sigma_m: float = 0.5
-    imu_accel_sigma_mps2: float = 0.05
-    imu_gyro_sigma_rps: float = 0.005
-    lpn_sigma_m: float = 0.0
-    climb_speed_mps: float = 2.5
-    land_speed_mps: float = 1.0
-    faults: tuple[FaultSpec, ...] = ()
-    fail_at_s: dict[int, float] = field(default_factory=dict)
-    signing_key: bytes | None = None
-    duration_s: float | None = None
-
-    def __post_init__(self) -> None:
-        sp = np.asarray(self.spawn_enu, dtype=np.float64)
-        if sp.ndim != 2 or sp.shape[1] != 3 or len(sp) < 1 or len(sp) > 254:
-            raise ValueError(f"spawn_enu must have shape (N, 3) with 1 <= N <= 254, got {sp.shape}")
-        if not np.all(np.isfinite(sp)):
-            raise ValueError("spawn_enu must be finite")
-        if self.spawn not in ("ground", "air"):
-            raise ValueError(f"--spawn must be ground or air, got {self.spawn!r}")
-        if self.spawn == "ground" and len(sp) > 1:
-            d = np.linalg.norm(sp[:, None, :2] - sp[None, :, :2], axis=-1)
-            d[np.diag_indices(len(sp))] = np.inf
-            i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-            if d[i, j] < 1.0:
-                raise ValueError(
-                    f"vehicles {min(i, j)} and {max(i, j)} would spawn on the same ground point "
-                    f"({sp[i, 0]:g}, {sp[i, 1]:g}); use --spawn air"
-                )
-        if self.spawn == "air" and np.any(sp[:, 2] < 0.5):
-            raise ValueError("--spawn air needs every start altitude >= 0.5 m")
-        if self.profile not in ("px4", "ardupilot"):
-            raise ValueError(f"--profile must be px4 or ardupilot, got {self.profile!r}")
-        if not (0.01 <= self.speed <= 100.0):
-            raise ValueError(f"--speed must be in [0.01, 100], got {self.speed}")
-        if not (20.0 <= self.physics_hz <= 2000.0):
-            raise ValueError(f"physics_hz must be in [20, 2000], got {self.physics_hz}")
-        if self.local_origin not in ("spawn", "shared"):
-            raise ValueError(f"--local-origin must be spawn or shared, got {self.local_origin!r}")
-        if self.faults and len(self.faults) != len(sp):
-            raise ValueError(
-                f"faults: need one FaultSpec per vehicle ({len(sp)}), got {len(self.faults)}"
-            )
-        for i, t in self.fail_at_s.items():
-            if not (0 <= int(i) < len(sp)) or not (t >= 0):
-                raise ValueError(f"--fail-vehicle: bad vehicle {i} or time {t}")
-        for name in ("gps_sigma_m", "imu_accel_sigma_mps2", "imu_gyro_sigma_rps", "lpn_sigma_m"):
-            if not (getattr(self, name) >= 0):
-                raise ValueError(f"{name} must be >= 0")
-        if not (self.climb_speed_mps > 0 and self.land_speed_mps > 0):
-            raise ValueError("climb and land speeds must be > 0")
-
-    @property
-    def n_vehicles(self) -> int:
-        return int(np.asarray(self.spawn_enu).shape[0])
-
-
-@dataclass
-class _Vehicle:
-    """Autopilot state of one simulated vehicle (protocol side)."""
-
-    idx: int
-    sysid: int
-    codec: MavCodec
-    transport: Transport
-    origin_enu: np.ndarray  # local NED origin of this vehicle, in scenario ENU
-    out_ch: FaultyChannel | None = None
-    in_ch: FaultyChannel | None = None
-    armed: bool = False
-    mode: int = 0
-    failed: bool = False
-    airborne: bool = False
-    armed_at: float = 0.0
-    landed_since: float | None = None
-    sp_vel_enu: np.ndarray | None = None
-    sp_pos_enu: np.ndarray | None = None
-    sp_yaw_ned: float | None = None
-    sp_last: float = -math.inf
-    sp_stream_start: float = -math.inf
-    hold_enu: np.ndarray | None = None
-    takeoff_z: float | None = None
-    landing: bool = False
-    setpoints: int = 0
-    bad_setpoints: int = 0
-    clamped_setpoints: int = 0
-    ignored_setpoints: int = 0
-    type_masks: dict[int, int] = field(default_factory=dict)
-    commands: dict[str, int] = field(default_factory=dict)
-    refusals: list[str] = field(default_factory=list)
-    failsafes: int = 0
-    peer_identity: tuple[int, int] | None = None
-    peer_seen_t: float = -1e9  # vehicle time of the last valid packet from the current peer
-    peer_fixed: bool = False  # the profile's layout names the companion's address: never learn
-
-
-class VehicleSimulator:
+class VehicleSimulator(CommandHandling, TelemetryStreams):
     """N simulated autopilots behind MAVLink links.
 
     Parameters
@@ -415,467 +273,6 @@ class VehicleSimulator:
             self.t - veh.sp_last <= PX4_STREAM_GAP_S
             and self.t - veh.sp_stream_start >= PX4_STREAM_MIN_S
         )
-
-    # ------------------------------------------------------------------ commands
-    def _handle_command(self, veh: _Vehicle, msg: Any, src: tuple[int, int]) -> None:
-        cmd = int(msg.command)
-        p = [
-            msg.param1,
-            msg.param2,
-            msg.param3,
-            msg.param4,
-            msg.param5,
-            msg.param6,
-            float(msg.z) if msg.get_type() == "COMMAND_INT" else msg.param7,
-        ]
-        # integer-valued parameters: a NaN or a huge value must be refused, not crash int();
-        # optional ones may be NaN ("unused", as MAVSDK sends them) and then read as 0
-        needed = {
-            M.MAV_CMD_DO_SET_MODE: 2,
-            M.MAV_CMD_SET_MESSAGE_INTERVAL: 2,
-            M.MAV_CMD_REQUEST_MESSAGE: 1,
-            M.MAV_CMD_COMPONENT_ARM_DISARM: 1,
-        }.get(cmd, 0)
-        if not all(math.isfinite(x) and abs(x) < 1e9 for x in p[:needed]):
-            self._ack(veh, cmd, ACK["denied"], src)
-            return
-        if needed:
-            p[needed:6] = [x if math.isfinite(x) and abs(x) < 1e9 else 0.0 for x in p[needed:6]]
-        i = veh.idx
-        cfg = self.cfg
-        if veh.failed:
-            self._ack(veh, cmd, ACK["failed"], src)
-            return
-        if cmd == M.MAV_CMD_DO_SET_MODE:
-            if not (int(p[0]) & MODE_FLAG_CUSTOM):
-                self._refuse(veh, cmd, ACK["unsupported"], src, "only custom modes are supported")
-                return
-            if cfg.profile == "px4":
-                main, sub = int(p[1]), int(p[2])
-                if (main, sub) not in {(1, 0), (3, 0), (6, 0), (4, 2), (4, 3), (4, 6)}:
-                    self._refuse(
-                        veh,
-                        cmd,
-                        ACK["denied"],
-                        src,
-                        f"PX4 mode main {main} sub {sub} not available",
-                    )
-                    return
-                if main == PX4_MAIN_OFFBOARD and not self._stream_ok(veh):
-                    self._refuse(
-                        veh,
-                        cmd,
-                        ACK["denied"],
-                        src,
-                        "Offboard refused: no setpoint stream (> 2 Hz for > 1 s)",
-                    )
-                    return
-                self._set_mode(veh, px4_custom_mode(main, sub), "commanded")
-                takeoff = (main, sub) == (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF)
-                veh.takeoff_z = (
-                    max(self.dyn.p[i, 2], 0.0) + PX4_TAKEOFF_DEFAULT_M if takeoff else None
-                )
-                veh.landing = (main, sub) == (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
-            else:
-                mode = int(p[1])
-                if mode not in (APM_STABILIZE, APM_GUIDED, APM_LOITER, APM_LAND, APM_BRAKE):
-                    self._refuse(
-                        veh, cmd, ACK["denied"], src, f"ArduCopter mode {mode} not available"
-                    )
-                    return
-                self._set_mode(veh, mode, "commanded")
-                veh.landing = mode == APM_LAND
-                veh.takeoff_z = None
-            self._ack(veh, cmd, ACK["accepted"], src)
-        elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == 21196
-            if p[0] >= 0.5:
-                if veh.armed:
-                    self._ack(veh, cmd, ACK["accepted"], src)
-                    return
-                if cfg.profile == "px4" and self._in_offboard(veh) and not self._stream_ok(veh):
-                    self._refuse(
-                        veh, cmd, ACK["denied"], src, "Arming denied: no offboard setpoints"
-                    )
-                    return
-                if cfg.profile == "ardupilot" and veh.mode not in (
-                    APM_STABILIZE,
-                    APM_GUIDED,
-                    APM_LOITER,
-                ):
-                    self._refuse(veh, cmd, ACK["failed"], src, "Arm: mode not armable")
-                    return
-                if not bool(self.dyn.on_ground()[i]) and not force:
-                    self._refuse(veh, cmd, ACK["denied"], src, "Arming denied: not landed")
-                    return
-                veh.armed, veh.armed_at, veh.airborne = True, self.t, False
-                self._event(veh, "armed")
-                self._ack(veh, cmd, ACK["accepted"], src)
-            else:
-                if veh.armed and veh.airborne and not force:
-                    self._refuse(veh, cmd, ACK["denied"], src, "Disarming denied: not landed")
-                    return
-                veh.armed = False
-                self._event(veh, "disarmed", "commanded")
-                self._ack(veh, cmd, ACK["accepted"], src)
-        elif cmd == M.MAV_CMD_NAV_TAKEOFF:
-            if not veh.armed:
-                self._refuse(veh, cmd, ACK["denied"], src, "Takeoff denied: disarmed")
-                return
-            if cfg.profile == "px4":
-                z_t = (
-                    (p[6] - cfg.home.alt_m - veh.origin_enu[2]) if math.isfinite(p[6]) else math.nan
-                )
-                if not math.isfinite(z_t) or z_t <= self.dyn.p[i, 2]:
-                    z_t = self.dyn.p[i, 2] + PX4_TAKEOFF_DEFAULT_M
-                self._set_mode(veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF), "takeoff")
-            else:
-                if veh.mode != APM_GUIDED:
-                    self._refuse(veh, cmd, ACK["failed"], src, "Takeoff: mode must be GUIDED")
-                    return
-                if not math.isfinite(p[6]) or p[6] <= 0:
-                    self._refuse(veh, cmd, ACK["failed"], src, "Takeoff: altitude must be > 0")
-                    return
-                z_t = veh.origin_enu[2] + p[6]
-            veh.takeoff_z = float(min(z_t, 500.0))
-            self._event(veh, "takeoff", f"to z = {veh.takeoff_z:.1f} m")
-            self._ack(veh, cmd, ACK["accepted"], src)
-        elif cmd == M.MAV_CMD_NAV_LAND:
-            if cfg.profile == "px4":
-                self._set_mode(veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND), "land")
-            else:
-                self._set_mode(veh, APM_LAND, "land")
-            veh.landing = True
-            self._ack(veh, cmd, ACK["accepted"], src)
-        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            mid, us = int(p[0]), p[1]
-            if mid not in DEFAULT_RATES_HZ or mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-                self._refuse(veh, cmd, ACK["unsupported"], src, f"message {mid} cannot be streamed")
-                return
-            j = self._col[mid]
-            if us == -1:
-                self._period[i, j] = math.inf
-            elif us == 0:
-                self._period[i, j] = 1.0 / DEFAULT_RATES_HZ[mid]
-            elif math.isfinite(us) and 1e6 / _MAX_RATE_HZ <= us <= 1e8:
-                self._period[i, j] = us * 1e-6
-            else:
-                self._refuse(
-                    veh,
-                    cmd,
-                    ACK["denied"],
-                    src,
-                    f"interval {us} us out of range (>= {1e6 / _MAX_RATE_HZ:.0f} us, 0 or -1)",
-                )
-                return
-            self._due[i, j] = self.t if math.isfinite(self._period[i, j]) else math.inf
-            self._ack(veh, cmd, ACK["accepted"], src)
-        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
-            if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self._ack(veh, cmd, ACK["accepted"], src)
-                self._send_autopilot_version(veh)
-            elif mid in DEFAULT_RATES_HZ:
-                self._ack(veh, cmd, ACK["accepted"], src)
-                self._send_stream(veh, mid)
-            else:
-                self._ack(veh, cmd, ACK["unsupported"], src)
-        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(veh, cmd, ACK["accepted"], src)
-            self._send_autopilot_version(veh)
-        else:
-            self._ack(veh, cmd, ACK["unsupported"], src)
-
-    def _handle_setpoint(self, veh: _Vehicle, msg: Any) -> None:
-        cfg = self.cfg
-        veh.type_masks[int(msg.type_mask)] = veh.type_masks.get(int(msg.type_mask), 0) + 1
-        used = type_mask_fields(int(msg.type_mask))
-        frame = int(msg.coordinate_frame)
-        allowed = (
-            (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED)
-            if cfg.profile == "px4"
-            else (
-                M.MAV_FRAME_LOCAL_NED,
-                M.MAV_FRAME_LOCAL_OFFSET_NED,
-                M.MAV_FRAME_BODY_NED,
-                M.MAV_FRAME_BODY_OFFSET_NED,
-            )
-        )
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
-        pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
-        if frame not in allowed or not (used["velocity"] or used["position"]):
-            veh.bad_setpoints += 1
-            return
-        if (
-            (used["velocity"] and not np.all(np.isfinite(vel)))
-            or (used["position"] and not np.all(np.isfinite(pos)))
-            or (used["yaw"] and not math.isfinite(msg.yaw))
-        ):
-            veh.bad_setpoints += 1
-            return
-        # the stream counts for PX4's "proof of life" whatever the mode
-        if self.t - veh.sp_last > PX4_STREAM_GAP_S:
-            veh.sp_stream_start = self.t
-        veh.sp_last = self.t
-        veh.setpoints += 1
-        if not self._in_offboard(veh) or (cfg.profile == "ardupilot" and veh.takeoff_z is not None):
-            veh.ignored_setpoints += 1
-            return
-        yaw = float(self.dyn.yaw_ned[veh.idx])
-        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-            c, s = math.cos(yaw), math.sin(yaw)
-            vel = np.array([c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2]])
-            pos = np.array([c * pos[0] - s * pos[1], s * pos[0] + c * pos[1], pos[2]])
-        if used["velocity"]:
-            v_enu = ned_to_enu(vel)
-            if np.linalg.norm(v_enu) > cfg.v_max_mps * (1 + 1e-6):
-                veh.clamped_setpoints += 1
-            veh.sp_vel_enu = v_enu
-            veh.sp_pos_enu = None
-        else:
-            p_enu = ned_to_enu(pos)
-            if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-                p_enu = p_enu + self.dyn.p[veh.idx]
-            else:
-                p_enu = p_enu + veh.origin_enu
-            veh.sp_pos_enu = p_enu
-            veh.sp_vel_enu = None
-        if used["yaw"]:
-            veh.sp_yaw_ned = float(msg.yaw)
-
-    def _handle(self, veh: _Vehicle, msg: Any) -> None:
-        mtype = msg.get_type()
-        hdr = msg.get_header()
-        src = (hdr.srcSystem, hdr.srcComponent)
-        c = veh.codec.counters
-        tgt = getattr(msg, "target_system", None)
-        if tgt is not None and tgt not in (0, veh.sysid):
-            c.wrong_target += 1
-            return
-        tcomp = getattr(msg, "target_component", None)
-        if tcomp is not None and tcomp not in (0, 1):
-            c.wrong_target += 1
-            return
-        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            self._handle_command(veh, msg, src)
-        elif mtype == "SET_POSITION_TARGET_LOCAL_NED":
-            if not veh.failed:
-                self._handle_setpoint(veh, msg)
-        elif mtype == "SET_MODE":
-            fake = M.MAVLink_command_long_message(
-                veh.sysid,
-                1,
-                M.MAV_CMD_DO_SET_MODE,
-                0,
-                float(msg.base_mode),
-                float(px4_mode_parts(msg.custom_mode)[0])
-                if self.cfg.profile == "px4"
-                else float(msg.custom_mode),
-                float(px4_mode_parts(msg.custom_mode)[1]),
-                0,
-                0,
-                0,
-                0,
-            )
-            self._handle_command(veh, fake, src)
-        elif mtype == "TIMESYNC":
-            if msg.tc1 == 0:
-                now_ns = int(self.t * 1e9)
-                self._send(veh, veh.codec.factory.timesync_encode(now_ns, msg.ts1))
-        elif mtype == "HEARTBEAT":
-            pass
-        else:
-            c.ignored += 1
-
-    # ------------------------------------------------------------------ telemetry
-    def _send_autopilot_version(self, veh: _Vehicle) -> None:
-        caps = (
-            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        )
-        if self.cfg.signing_key is not None:
-            caps |= M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | getattr(
-                M, "MAV_PROTOCOL_CAPABILITY_SIGNING", 0
-            )
-        sw = (
-            (1 << 24) | (15 << 16) | (0 << 8) | 255
-            if self.cfg.profile == "px4"
-            else (4 << 24) | (5 << 16)
-        )
-        msg = veh.codec.factory.autopilot_version_encode(
-            caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011, 1000 + veh.sysid
-        )
-        self._send(veh, msg)
-
-    def _heartbeat(self, veh: _Vehicle) -> Any:
-        base = MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if veh.armed else 0)
-        if self._in_offboard(veh) or (
-            self.cfg.profile == "px4" and px4_mode_parts(veh.mode)[0] == PX4_MAIN_AUTO
-        ):
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if veh.failed:
-            status = M.MAV_STATE_EMERGENCY
-        elif veh.armed:
-            status = M.MAV_STATE_ACTIVE
-        else:
-            status = M.MAV_STATE_STANDBY
-        return veh.codec.factory.heartbeat_encode(
-            M.MAV_TYPE_QUADROTOR, self.autopilot, base, veh.mode, status
-        )
-
-    def _snapshot(self) -> dict[str, np.ndarray]:
-        """Everything the telemetry of this instant needs, computed once for all vehicles."""
-        dyn = self.dyn
-        att, rates = dyn.attitude()
-        return {
-            "p_loc": enu_to_ned(dyn.p - self._origins),
-            "v_ned": enu_to_ned(dyn.v),
-            "att": att,
-            "rates": rates,
-        }
-
-    def _send_stream(
-        self, veh: _Vehicle, mid: int, snap: dict[str, np.ndarray] | None = None
-    ) -> None:
-        if snap is None:
-            snap = self._snapshot()
-        i = veh.idx
-        f = veh.codec.factory
-        t = self.t
-        tb = int(t * 1000) & 0xFFFFFFFF
-        dyn = self.dyn
-        p_loc = snap["p_loc"][i]
-        v_ned = snap["v_ned"][i]
-        att, rates = snap["att"][i], snap["rates"][i]
-        rng = self.noise_rng
-        cfg = self.cfg
-        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            msg = self._heartbeat(veh)
-        elif mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            if cfg.lpn_sigma_m > 0:
-                p_loc = p_loc + rng.normal(0.0, cfg.lpn_sigma_m, 3)
-            msg = f.local_position_ned_encode(tb, *p_loc.tolist(), *v_ned.tolist())
-        elif mid == M.MAVLINK_MSG_ID_ATTITUDE:
-            msg = f.attitude_encode(tb, *att.tolist(), *rates.tolist())
-        elif mid == M.MAVLINK_MSG_ID_HIGHRES_IMU:
-            roll, pitch, yaw = att
-            r = _rot_ned_from_frd(roll, pitch, yaw)
-            a_ned = enu_to_ned(dyn.a[i])
-            z = rng.standard_normal(10)
-            f_body = (
-                r.T @ (a_ned - np.array([0.0, 0.0, 9.80665])) + cfg.imu_accel_sigma_mps2 * z[:3]
-            )
-            gyro = rates + cfg.imu_gyro_sigma_rps * z[3:6]
-            mag = r.T @ _EARTH_MAG_NED_GAUSS + 0.005 * z[6:9]
-            alt = cfg.home.alt_m + dyn.p[i, 2]
-            press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588 + 0.01 * z[9]
-            msg = f.highres_imu_encode(
-                int(t * 1e6),
-                *f_body.tolist(),
-                *gyro.tolist(),
-                *mag.tolist(),
-                press,
-                0.0,
-                alt,
-                15.0 - 0.0065 * alt,
-                0x1FFF,
-                0,
-            )
-        elif mid == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-            noise = rng.normal(0.0, cfg.gps_sigma_m, 3) * np.array([1.0, 1.0, 1.5])
-            lla = enu_to_geodetic(dyn.p[i] + noise, cfg.home)
-            gs = float(np.hypot(v_ned[0], v_ned[1]))
-            cog = (
-                (math.degrees(math.atan2(v_ned[1], v_ned[0])) % 360.0) * 100 if gs > 0.2 else 65535
-            )
-            msg = f.gps_raw_int_encode(
-                int(t * 1e6),
-                3,
-                int(lla[0] * 1e7),
-                int(lla[1] * 1e7),
-                int(lla[2] * 1000),
-                80,
-                120,
-                int(gs * 100),
-                int(cog),
-                14,
-                int(lla[2] * 1000),
-                int(cfg.gps_sigma_m * 1000),
-                int(cfg.gps_sigma_m * 1500),
-                100,
-                0,
-                0,
-            )
-        elif mid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lla = enu_to_geodetic(dyn.p[i], cfg.home)
-            hdg = int((math.degrees(att[2]) % 360.0) * 100)
-            msg = f.global_position_int_encode(
-                tb,
-                int(lla[0] * 1e7),
-                int(lla[1] * 1e7),
-                int(lla[2] * 1000),
-                int((dyn.p[i, 2] - veh.origin_enu[2]) * 1000),
-                *[int(np.clip(x * 100, -32767, 32767)) for x in v_ned],
-                hdg,
-            )
-        elif mid == M.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = 0b1111 | M.MAV_SYS_STATUS_SENSOR_GPS
-            c = veh.codec.counters
-            rx = max(1, c.rx_messages + c.rejected)
-            drop = int(min(10000, 10000 * c.rejected / rx))
-            batt = self._battery[i]
-            msg = f.sys_status_encode(
-                sensors,
-                sensors,
-                0 if veh.failed else sensors,
-                200,
-                int(14800 + 2000 * batt),
-                1500 if veh.armed else 50,
-                int(100 * batt),
-                drop,
-                min(c.rejected, 65535),
-                0,
-                0,
-                0,
-                0,
-            )
-        elif mid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
-            msg = f.system_time_encode(self._boot_unix_us + int(t * 1e6), tb)
-        elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            if not veh.airborne:
-                landed = M.MAV_LANDED_STATE_ON_GROUND
-            elif veh.landing:
-                landed = M.MAV_LANDED_STATE_LANDING
-            elif veh.takeoff_z is not None:
-                landed = M.MAV_LANDED_STATE_TAKEOFF
-            else:
-                landed = M.MAV_LANDED_STATE_IN_AIR
-            msg = f.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
-        elif mid == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
-            lla = enu_to_geodetic(veh.origin_enu, cfg.home)
-            msg = f.gps_global_origin_encode(
-                int(round(lla[0] * 1e7)),
-                int(round(lla[1] * 1e7)),
-                int(round(lla[2] * 1000)),
-                int(t * 1e6),
-            )
-        else:  # pragma: no cover - guarded by DEFAULT_RATES_HZ
-            return
-        self._send(veh, msg)
-
-    def _telemetry(self) -> None:
-        t = self.t
-        due = self._due
-        if not (due <= t).any():
-            return
-        rows, cols = np.nonzero(due <= t)
-        snap = self._snapshot()
-        mids = self._mids
-        for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-            self._send_stream(self.vehicles[i], mids[j], snap)
-            nxt = due[i, j] + self._period[i, j]
-            due[i, j] = nxt if nxt > t else t + self._period[i, j]
 
     # ------------------------------------------------------------------ autopilot logic
     def _autopilot_step(self) -> np.ndarray:
@@ -1197,16 +594,3 @@ class VehicleSimulator:
             "events": list(self.events),
             "events_dropped": self.events_dropped,
         }
-
-
-def _rot_ned_from_frd(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
