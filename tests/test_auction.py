@@ -173,7 +173,7 @@ def test_bad_cold_start_and_bad_auction_parameters_are_rejected():
 )
 def test_block_violations_equal_brute_force(s, d, bs, flat, spread, seed):
     """The certificate's block scan finds exactly the pairs a full scan finds."""
-    from dpafsa.allocation import _sparse_kernels as kern
+    from dpafsa.allocation import _block_kernels as kern
 
     rng = np.random.default_rng(seed)
     y = rng.uniform(-100, 100, size=(s, d))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dpafsa.allocation import _block_kernels as _bk
 from dpafsa.allocation import _sparse_kernels as _k
 
 #: not in the paper; our default: slots per block of the certificate scan (as the auction's)
@@ -37,9 +38,9 @@ class SlotGrid:
 
     @property
     def blocks(self):
-        """``(perm, bstart, box_lo, box_hi)`` of ``_sparse_kernels.slot_blocks`` (built once)."""
+        """``(perm, bstart, box_lo, box_hi)`` of ``_block_kernels.slot_blocks`` (built once)."""
         if self._blocks is None:
-            self._blocks = _k.slot_blocks(self.y, BLOCK)
+            self._blocks = _bk.slot_blocks(self.y, BLOCK)
         return self._blocks
 
     def matches(self, y: np.ndarray) -> bool:
@@ -74,13 +75,13 @@ class _PointCosts:
     def violations(self, rows, thresh, prev, v):
         """Pairs (row, slot != prev) with c - v[slot] < thresh (+ slack); thresh per row.
 
-        Scanned per block of slots (``_sparse_kernels.block_violations``): a
+        Scanned per block of slots (``_block_kernels.block_violations``): a
         block whose box distance minus its top price reaches the threshold is
         skipped, which keeps the scan short when the prices span far more
         than a slot spacing (after a shape change).
         """
         perm, bstart, box_lo, box_hi = self.grid.blocks
-        return _k.block_violations(
+        return _bk.block_violations(
             self.x, np.ascontiguousarray(rows, dtype=np.int64),
             np.ascontiguousarray(thresh + self.slack), prev, v, perm, bstart, box_lo,
             box_hi, self.y,

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from dpafsa.allocation._sparse_kernels import slot_blocks
+from dpafsa.allocation._block_kernels import slot_blocks
 
 __all__ = ["AuctionSeed", "auction_points", "slot_pitch"]
 
