@@ -667,12 +667,7 @@ _FUZZ_VALUES = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(name=st.sampled_from(sorted(_FUZZ_KEYS)), data=st.data(), value=_FUZZ_VALUES)
-def test_property_any_override_loads_or_fails_with_one_line(name, data, value) -> None:
-    """Property: `--set KEY=VALUE` with any key of the resolved scenario and any value
-    either gives a runnable problem or one ScenarioError line naming the file; never
-    another exception (the CLI turns ScenarioError into `error: ...`, exit 2)."""
+def _override_loads_or_fails_with_one_line(name, data, value) -> None:
     key = data.draw(st.sampled_from(_FUZZ_KEYS[name]))
     try:
         cfg = load_scenario(name, overrides=[f"{key}={value}"])
@@ -680,6 +675,49 @@ def test_property_any_override_loads_or_fails_with_one_line(name, data, value) -
     except ScenarioError as exc:
         msg = str(exc)
         assert msg.startswith(f"{name}: ") and "\n" not in msg.strip(), msg
+
+
+_FUZZ_GIVEN = given(name=st.sampled_from(sorted(_FUZZ_KEYS)), data=st.data(), value=_FUZZ_VALUES)
+
+
+# derandomized: the suite draws the same 300 examples on every run (CI stays reproducible);
+# the opt-in slow variant below draws fresh ones every time to keep hunting
+@settings(
+    max_examples=300,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@_FUZZ_GIVEN
+def test_property_any_override_loads_or_fails_with_one_line(name, data, value) -> None:
+    """Property: `--set KEY=VALUE` with any key of the resolved scenario and any value
+    either gives a runnable problem or one ScenarioError line naming the file; never
+    another exception (the CLI turns ScenarioError into `error: ...`, exit 2)."""
+    _override_loads_or_fails_with_one_line(name, data, value)
+
+
+@pytest.mark.slow
+@settings(max_examples=3000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@_FUZZ_GIVEN
+def test_property_any_override_random_examples(name, data, value) -> None:
+    """The same property on fresh random examples (opt-in: ``pytest -m slow``)."""
+    _override_loads_or_fails_with_one_line(name, data, value)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("obstacles.dense.density_per_ha=1e9", "asks for 1000000000 obstacles; allowed: at most"),
+        ("obstacles.dense.max_draws=1000000", "allowed: <= 100000"),
+        ("obstacles.random.max_redraws=1000000", "allowed: <= 100000"),
+    ],
+)
+def test_unbounded_scene_sizes_are_rejected_in_one_line(override, message) -> None:
+    """Regression (found by the fuzz above): a huge dense-scene density asked numpy for
+    23 GB and raised MemoryError instead of a one-line error."""
+    with pytest.raises(ScenarioError, match=message) as exc:
+        load_scenario("paper-open", overrides=[override])
+    assert "\n" not in str(exc.value)
 
 
 # ------------------------------------------------------------------ random obstacle field

@@ -15,6 +15,9 @@ import numpy as np
 
 from dpafsa.fields import ObstacleSet
 
+#: not in the paper; our limit: obstacles one dense scene may ask for (density x area)
+MAX_DENSE_OBSTACLES = 10_000
+
 __all__ = ["DenseScene", "random_dense_scene"]
 
 KINDS = ("cylinder", "sphere", "box")
@@ -132,6 +135,11 @@ def random_dense_scene(
             raise ValueError(f"starts: expected a finite (N, 3) array, got shape {starts.shape}")
     area = float(np.prod(hi - lo))
     n_req = int(round(density_per_ha * area / 1e4))
+    if n_req > MAX_DENSE_OBSTACLES:
+        raise ValueError(
+            f"density_per_ha: {density_per_ha:g} per ha over {area / 1e4:.3g} ha asks for "
+            f"{n_req} obstacles; allowed: at most {MAX_DENSE_OBSTACLES}"
+        )
     p_kind = w / w.sum()
     spheres, cylinders, boxes = [], [], []
     box_lo = np.empty((n_req, 3))

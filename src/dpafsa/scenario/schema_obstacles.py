@@ -18,6 +18,7 @@ from dpafsa.scenario._schema_base import (
     _Model,
 )
 from dpafsa.scenario.errors import FieldError
+from dpafsa.scenario.scenes import MAX_DENSE_OBSTACLES
 
 
 # ----------------------------------------------------------------------------- obstacles
@@ -80,7 +81,9 @@ class RandomObstaclesConfig(_Model):
     clearance_m: NonNegFloat = Field(5.0, description="surface gap to starts/obstacles [m]")
     seed: Int = Field(0, ge=0, description="seed of the field (without per_trial)")
     per_trial: Bool = Field(False, description="draw a new field in every Monte Carlo trial")
-    max_redraws: Int = Field(1000, ge=1, description="draws per cylinder before giving up")
+    max_redraws: Int = Field(
+        1000, ge=1, le=100_000, description="draws per cylinder before giving up"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> RandomObstaclesConfig:
@@ -124,7 +127,7 @@ class DenseObstaclesConfig(_Model):
     gap_m: NonNegFloat = Field(3.0, description="gap between obstacle bounding boxes [m]")
     seed: Int = Field(0, ge=0, description="seed of the scene (without per_trial)")
     per_trial: Bool = Field(False, description="draw a new scene in every Monte Carlo trial")
-    max_draws: Int = Field(200, ge=1, description="draws per obstacle before stopping")
+    max_draws: Int = Field(200, ge=1, le=100_000, description="draws per obstacle before stopping")
 
     @model_validator(mode="after")
     def _check(self) -> DenseObstaclesConfig:
@@ -140,6 +143,19 @@ class DenseObstaclesConfig(_Model):
         if min(self.kind_weights) < 0 or sum(self.kind_weights) <= 0:
             raise FieldError(
                 "kind_weights", f"need 3 values >= 0, not all 0, got {self.kind_weights}"
+            )
+        ha = (
+            (self.region_max_m[0] - self.region_min_m[0])
+            * (self.region_max_m[1] - self.region_min_m[1])
+            / 1e4
+        )
+        n_req = round(self.density_per_ha * ha)
+        if n_req > MAX_DENSE_OBSTACLES:
+            raise FieldError(
+                "density_per_ha",
+                f"{self.density_per_ha:g} per ha over the {ha:.3g} ha region asks for {n_req} "
+                f"obstacles; allowed: at most {MAX_DENSE_OBSTACLES} (lower the density or the "
+                "region)",
             )
         return self
 
