@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 from dpafsa import __version__
 from dpafsa.experiments.reproduce.allocation import allocation_section
-from dpafsa.experiments.reproduce.claims import CLAIM_RULE, ClaimResult
+from dpafsa.experiments.reproduce.claims import CLAIM_RULE
+from dpafsa.experiments.reproduce.context import _Context
 from dpafsa.experiments.reproduce.defaults import OpenDefault, open_defaults
-from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct, _rel
+from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
     OBSTACLE_METHODS,
@@ -20,221 +18,19 @@ from dpafsa.experiments.reproduce.plan import (
     OPEN_METHODS,
     OPEN_SCENARIO,
     PAPER_NAMES,
-    REPLAY_FRAMES,
     TABLE5_METRICS,
     TRAP_METHODS,
 )
 from dpafsa.experiments.reproduce.runs import SingleRun, _resolved
 from dpafsa.experiments.reproduce.safety import safety_section
+from dpafsa.experiments.reproduce.tables import (
+    _paired_table,
+    _single_table,
+    _table5,
+    claims_table,
+)
 
-
-@dataclass
-class _Context:
-    out: Path
-    paper: dict
-    trials: int
-    seed: int
-    quick: bool
-    singles: dict[tuple[str, str], SingleRun]
-    mc_summary: dict
-    mc_folder: Path
-    claims: list[ClaimResult]
-    overrides: dict[str, Sequence[str]]
-    timings: dict[str, float]
-    executor_desc: str
-    extra_figures: dict[str, Path] = field(default_factory=dict)
-    traps: dict[str, tuple[Path, dict]] = field(default_factory=dict)  # name -> folder, summary
-    allocation: Any = None  # allocation.AllocationStudy of --allocation-study, or None
-    safety: Any = None  # safety.SafetyStudy of --safety-study, or None
-
-    @property
-    def replay_frames(self) -> int:
-        return REPLAY_FRAMES[1] if self.quick else REPLAY_FRAMES[0]
-
-
-def claims_table(claims: Sequence[ClaimResult]):
-    """The claim / paper value / our value / 95 % CI / p / verdict table."""
-    from dpafsa.viz.report import Table
-
-    rows, classes = [], []
-    for c in claims:
-        rows.append(
-            (
-                c.label + ("" if c.headline else " (not a headline claim)"),
-                c.quantity,
-                _pct(c.paper_pct),
-                _pct(c.ours_pct),
-                "-" if c.ci_pct is None else f"[{c.ci_pct[0]:+.1f}, {c.ci_pct[1]:+.1f}] %",
-                _p(c.p_value),
-                _p(c.wilcoxon_p),
-                str(c.n),
-                c.verdict,
-                c.reason,
-            )
-        )
-        classes.append({"reproduces": "ok", "does not reproduce": "bad"}.get(c.verdict, "warn"))
-    return Table(
-        columns=(
-            "claim",
-            "quantity",
-            "paper",
-            "ours",
-            "95% CI (ours)",
-            "t-test p",
-            "Wilcoxon p",
-            "n",
-            "verdict",
-            "why",
-        ),
-        rows=tuple(rows),
-        row_classes=tuple(classes),
-        note="Rule: " + CLAIM_RULE.replace("**", "") + " The CI of a Monte Carlo relative "
-        "difference is the paired t interval of the mean difference divided by |mean of "
-        "Hungarian-DP|.",
-    )
-
-
-def _table5(ctx: _Context):
-    from dpafsa.viz.report import Table
-
-    t5 = ctx.paper["monte_carlo"]["table5"]
-    text = ctx.paper["monte_carlo"]["text_means"]
-    rows = []
-    for key, label in TABLE5_METRICS.items():
-        for m in MC_METHODS:
-            p = t5[m][key]
-            ours = ctx.mc_summary["per_method"][m]["stats"][key]
-            rows.append(
-                (
-                    label,
-                    PAPER_NAMES[m],
-                    f"{p['mean']:.3f}",
-                    f"{p['std']:.3f}",
-                    _ci(*p["ci95"]),
-                    f"{text[m][key]:.3f}",
-                    _num(ours["mean"]),
-                    _num(ours["std"]),
-                    _ci(ours["ci95_low"], ours["ci95_high"]),
-                    f"{ours['n']}"
-                    + (f" ({ours['n_missing']} undefined)" if ours["n_missing"] else ""),
-                    _pct(_rel(ours["mean"], p["mean"])),
-                )
-            )
-    return Table(
-        title="Table 5 beside ours (obstacle-rich Monte Carlo)",
-        columns=(
-            "metric",
-            "method",
-            "paper mean",
-            "paper std",
-            "paper 95% CI",
-            "paper text mean",
-            "our mean",
-            "our std",
-            "our 95% CI",
-            "our n",
-            "ours vs paper (mean)",
-        ),
-        rows=tuple(rows),
-        note="Paper: Table 5 (and the means quoted in the Sec. 4.1 text, from which the headline "
-        "percentages are computed). Ours: Student-t 95 % intervals over the trials where the "
-        "metric is defined (T_Conv and F_RMSE are undefined in a trial that never converges). "
-        "The paper prints Hungarian-DP's F_RMSE std as 1.492 (equal to its mean); its CI "
-        "implies about 0.48.",
-    )
-
-
-#: rows of the paired table besides Table 5's metrics: summary key -> label
-PAIRED_EXTRA = {
-    "switches": "switches",
-    "collisions": "collisions",
-    "switch_rate_per_uav_min": "switches per UAV per minute",
-    "chatter": "chatter (switches undone within 2 s)",
-    "time_reassigned_s": "time re-assigned (s, mean per UAV)",
-    "alloc_regret_mean_m": "allocation cost regret (m, vs Eq. 4 optimum on true positions)",
-}
-
-
-def _paired_table(ctx: _Context):
-    from dpafsa.viz.report import Table
-
-    rows = []
-    for p in ctx.mc_summary["paired"]:
-        if p["metric"] not in TABLE5_METRICS and p["metric"] not in PAIRED_EXTRA:
-            continue
-        rows.append(
-            (
-                TABLE5_METRICS.get(p["metric"], PAIRED_EXTRA.get(p["metric"])),
-                f"{p['method_a']} - {p['method_b']}",
-                str(p["n"]),
-                _num(p.get("mean_diff")),
-                _ci(p.get("ci95_low"), p.get("ci95_high")),
-                _pct(p.get("rel_diff_pct")),
-                _p(p.get("t_pvalue")),
-                _p(p.get("wilcoxon_pvalue")),
-                _num(p.get("cohen_dz"), digits=2),
-            )
-        )
-    return Table(
-        title="Paired differences (same trial seeds for both methods)",
-        columns=(
-            "metric",
-            "difference",
-            "n",
-            "mean diff",
-            "95% CI",
-            "relative",
-            "t-test p",
-            "Wilcoxon p",
-            "Cohen d_z",
-        ),
-        rows=tuple(rows),
-    )
-
-
-def _single_table(ctx: _Context, scenario: str, methods: Sequence[str], paper_times: dict):
-    from dpafsa.viz.report import Table
-
-    rows = []
-    for m in methods:
-        r = ctx.singles[(scenario, m)]
-        mm = r.metrics
-        rows.append(
-            (
-                PAPER_NAMES.get(m, m),
-                r.doc["status"],
-                _num(mm.get("t_conv_s"), digits=2),
-                _num(mm.get("t_settle_s"), digits=2),
-                _num(r.axis_settle_s[0], digits=2),
-                _num(r.axis_settle_s[1], digits=2),
-                paper_times.get(m, "-"),
-                _num(mm.get("f_rmse_m")),
-                _num(mm.get("d_min_m")),
-                str(mm.get("switches")),
-                str(mm.get("collisions")),
-                _num(r.doc["timing"]["wall_time_s"], digits=1),
-            )
-        )
-    return Table(
-        columns=(
-            "method",
-            "status",
-            "T_Conv (s)",
-            "T_Settle (s)",
-            "x settle (s)",
-            "y settle (s)",
-            "paper (s)",
-            "F_RMSE (m)",
-            "D_Min (m)",
-            "switches",
-            "collisions",
-            "wall (s)",
-        ),
-        rows=tuple(rows),
-        note="T_Conv: first time E(t) <= eps; T_Settle: from when on E(t) stays <= eps; "
-        "x/y settle: from when on every UAV's |x| (|y|) slot error stays <= eps (the paper "
-        "reads its times off the x/y error curves). '-': never within the run.",
-    )
+__all__ = ["_Context", "build_report_data", "claims_table", "identical_outcomes"]
 
 
 def _fig_grid(run: SingleRun, title: str):
