@@ -25,17 +25,16 @@ from dpafsa.allocation import (
     cost_matrix,
     make_allocator,
 )
-from dpafsa.allocation.annealing import (
+from dpafsa.allocation._annealing_kernels import (
     _LNU_HI,
     _LNU_LO,
-    SimulatedAnnealingAllocator,
     _anneal_kernel,
     _anneal_small,
-    _initial_permutation,
     _metropolis,
     _move_table,
     _splitmix64,
 )
+from dpafsa.allocation.annealing import SimulatedAnnealingAllocator, _initial_permutation
 
 # Allocators that need an AllocationContext are tested in their own files.
 NEEDS_CONTEXT = {"milp"}
@@ -598,7 +597,7 @@ def test_sa_kernel_source_stays_in_bounds(n, s, monkeypatch):
     The compiled kernel skips bounds checks, so a stray read would return
     garbage silently; the interpreted source must also give the compiled result.
     """
-    from dpafsa.allocation import annealing
+    from dpafsa.allocation import _annealing_kernels as annealing
 
     rng = np.random.default_rng(10 * n + s)
     cost = _random_problem(rng, n, s)
@@ -609,7 +608,7 @@ def test_sa_kernel_source_stays_in_bounds(n, s, monkeypatch):
     for helper in ("_splitmix64", "_unit", "_energy", "_metropolis"):
         monkeypatch.setattr(annealing, helper, getattr(annealing, helper).py_func)
     with np.errstate(over="ignore"):  # uint64 wrap-around is the PRNG's arithmetic
-        interpreted = annealing._anneal_kernel.py_func(cost, perm.copy(), *args)
+        interpreted = _anneal_kernel.py_func(cost, perm.copy(), *args)
     np.testing.assert_array_equal(interpreted[0], compiled[0])
     assert interpreted[2:] == compiled[2:]
 
@@ -712,7 +711,7 @@ def test_metropolis_bracket_gives_the_plain_exp_decision():
 @pytest.mark.parametrize(("n", "s"), [(1, 2), (2, 9), (5, 9), (4, 4), (16, 16)])
 def test_sa_small_kernel_source_stays_in_bounds(n, s, monkeypatch):
     """The small kernel's Python source on numpy arrays (any stray index raises) = compiled."""
-    from dpafsa.allocation import annealing
+    from dpafsa.allocation import _annealing_kernels as annealing
 
     rng = np.random.default_rng(100 * n + s)
     cost = _random_problem(rng, n, s)
@@ -732,7 +731,7 @@ def test_sa_small_kernel_source_stays_in_bounds(n, s, monkeypatch):
         monkeypatch.setattr(annealing, helper, getattr(annealing, helper).py_func)
     table = np.asarray(_move_table(n, s))
     with np.errstate(over="ignore"):  # uint64 wrap-around is the PRNG's arithmetic
-        interpreted = annealing._anneal_small.py_func(*args, table)
+        interpreted = _anneal_small.py_func(*args, table)
     assert interpreted[0] and compiled[0]
     np.testing.assert_array_equal(interpreted[1], compiled[1])
     assert interpreted[2:] == compiled[2:]

@@ -25,7 +25,7 @@ from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation import cost_matrix, make_allocator
-from dpafsa.allocation.annealing import _splitmix64
+from dpafsa.allocation._annealing_kernels import _splitmix64
 from dpafsa.formation.slots import make_slots
 
 __all__ = ["bench_allocation", "bench_sa", "host_info", "main", "sa_time_breakdown"]
@@ -238,7 +238,7 @@ def sa_time_breakdown(count: int = 200, *, seed: int = 0, noise_m: float = 15.0)
     (the branch on the kind is then predictable).  ``scipy_ms`` is the yardstick
     (``linear_sum_assignment`` on the same matrices).
     """
-    from dpafsa.allocation.annealing import _anneal_kernel, _anneal_small, _move_table
+    from dpafsa.allocation._annealing_kernels import _anneal_kernel, _anneal_small, _move_table
 
     n = 8
     costs = _problems(n, count, seed, noise_m)

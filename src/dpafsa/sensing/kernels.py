@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 # SplitMix64 (the SA kernel's generator) as a counter-based hash: output = mix(input + gamma)
-from dpafsa.allocation.annealing import _splitmix64, _unit
+from dpafsa.allocation._annealing_kernels import _splitmix64, _unit
 
 __all__ = ["exchange_states", "is_lost", "measure_state"]
 
