@@ -310,24 +310,22 @@ def _solve(
             k_max=int(k_row.max()),
             info=info,
         )
+    # the diagnostics of a result without a certificate (FAILED, FALLBACK)
+    unproven = dict(
+        prices=v, row_duals=u, certified=False, n_edges=len(graph.col), rounds=rounds,
+        augmentations=n_aug, k_max=int(k_row.max()), info=info,
+    )  # fmt: skip
     if n * s > dense_limit:
         return SparseAssignment(
             slot_of=np.where(row_match >= 0, row_match, -1),
             cost=math.nan,
             objective=math.nan,
-            prices=v,
-            row_duals=u,
             status=Status.FAILED,
             message=(
                 f"no certificate after {rounds} rounds and N*S = {n * s} > dense_limit "
                 f"= {dense_limit}"
             ),
-            certified=False,
-            n_edges=len(graph.col),
-            rounds=rounds,
-            augmentations=n_aug,
-            k_max=int(k_row.max()),
-            info=info,
+            **unproven,
         )
     full = dense_matrix() + lam[:, None]
     if previous is not None:
@@ -340,19 +338,12 @@ def _solve(
         slot_of=slot_of,
         cost=float(c_true.sum()),
         objective=float(full[np.arange(n), slot_of].sum()),
-        prices=v,
-        row_duals=u,
         status=Status.FALLBACK,
         message=(
             f"no certificate after {rounds} rounds with {len(graph.col)} candidate edges "
             f"({len(graph.col) / (n * s):.0%} of all pairs); solved densely with scipy"
         ),
-        certified=False,
-        n_edges=len(graph.col),
-        rounds=rounds,
-        augmentations=n_aug,
-        k_max=int(k_row.max()),
-        info=info,
+        **unproven,
     )
 
 

@@ -67,8 +67,7 @@ from __future__ import annotations
 import csv
 import io
 import os
-import re
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from pathlib import Path
@@ -81,8 +80,12 @@ from dpafsa.experiments.executors import Executor, SerialExecutor, TaskError
 from dpafsa.experiments.results_folder import (
     SCHEMA,
     ExperimentError,
+    _atomic_figure,
+    _cell,
     _read_json,
     _remove_temp_files,
+    _trial_index,
+    _write_csv,
     atomic_write_text,
     open_results_folder,
 )
@@ -412,15 +415,6 @@ class Experiment:
         )
 
 
-def _atomic_figure(path: Path, draw: Callable[[Path], Any]) -> None:
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    try:
-        draw(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 class _CurveMean:
     """Running mean of E(t) curves over trials, per sample (None values left out)."""
 
@@ -453,28 +447,6 @@ class _CurveMean:
             "mean_E_m": [float(x) if np.isfinite(x) else None for x in mean],
             "n": self.n,
         }
-
-
-def _trial_index(path: Path) -> int | None:
-    m = re.fullmatch(r"trial-(\d{4,})\.json", path.name)
-    return int(m.group(1)) if m else None
-
-
-def _cell(v: Any) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for row in rows:
-        w.writerow([_cell(v) for v in row])
-    atomic_write_text(path, buf.getvalue())
 
 
 # ----------------------------------------------------------------------------- running

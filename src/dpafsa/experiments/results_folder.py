@@ -8,11 +8,13 @@ interrupted run never leaves a complete-looking result.  Split from
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import re
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -102,3 +104,34 @@ def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str
 
 
 #: Manifest keys that must match for a compare folder to be resumed.
+
+
+def _atomic_figure(path: Path, draw: Callable[[Path], Any]) -> None:
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    try:
+        draw(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _trial_index(path: Path) -> int | None:
+    m = re.fullmatch(r"trial-(\d{4,})\.json", path.name)
+    return int(m.group(1)) if m else None
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for row in rows:
+        w.writerow([_cell(v) for v in row])
+    atomic_write_text(path, buf.getvalue())

@@ -54,7 +54,7 @@ from dpafsa.experiments.montecarlo import (
     run_experiments,
     sha256_text,
 )
-from dpafsa.experiments.results_folder import atomic_write_text, open_results_folder
+from dpafsa.experiments.results_folder import _cell, atomic_write_text, open_results_folder
 from dpafsa.experiments.run_folder import write_json
 from dpafsa.metrics import SUMMARY_KEYS
 
@@ -274,9 +274,3 @@ def run_sweep(
     ran = run_experiments(plan.experiments, executor or SerialExecutor(), progress=progress)
     finish_sweep(plan, figures=figures)
     return SweepResult(plan.out, [e.out for e in plan.experiments], ran, reused)
-
-
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    return repr(v) if isinstance(v, float) else str(v)
