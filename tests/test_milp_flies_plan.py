@@ -49,3 +49,23 @@ def test_plan_tracking_trials_bit_identical_on_one_and_two_workers(tmp_path):
                 for d in ("one", "two"))  # fmt: skip
         assert a["milp"]["track"] == "plan" and a["milp"]["plans"] == 5
         assert deterministic_view(a) == deterministic_view(b)
+
+
+def test_plan_tracking_error_is_counted_once_per_step_on_escape_proposal_steps():
+    """The escape's re-entry (proposal draws from Python, the step recomputed) must not
+    count the plan-tracking error of that step twice: every vehicle is planned and alive
+    at every step, so there are exactly N x steps samples (main counted 492 of 300)."""
+    from dataclasses import replace
+
+    from dpafsa.control.escape import EscapeParams
+    from dpafsa.scenario import build_problem
+    from dpafsa.sim import simulate
+
+    near_the_wall = "vehicles.initial_positions_m=[[-10,-8,40],[0,-8,40],[10,-8,40]]"
+    cfg = load_scenario("apf-trap", overrides=["run.method=milp", "sim.t_end_s=2", near_the_wall])
+    prob = build_problem(cfg, method="milp", field=None, rng=None)
+    # an escape that stalls at once: proposals on many steps
+    esc = EscapeParams(stall_error_m=0.0, stall_speed_mps=1e3, stall_time_s=0.05, retry_s=0.02)
+    res = simulate(replace(prob, escape=esc), rng=np.random.default_rng(0))
+    assert res.escape["accepted"] + res.escape["rejected"] > 10  # the re-entry happened
+    assert res.milp["tracking_error"]["samples"] == prob.n_vehicles * prob.n_steps

@@ -57,7 +57,7 @@ def _pair_rate(p, v, i, j) -> float:
 
 def barriers(flt: SafetyFilter, p, v, alive) -> dict:
     """{key: (h, e, f(e))} of every barrier in range (pairs once per alive owner)."""
-    prm = flt.params.vector(all_pairs=True)
+    prm = flt.params.barrier_params(all_pairs=True)
     out = {}
     for i in np.flatnonzero(alive):
         for j in range(len(p)):

@@ -12,11 +12,15 @@ SCHEDULE = (
 )
 
 
-def _run(method="hungarian-dp", t_end=18.0, reference=False):
+def _problem(method, t_end):
     cfg = load_scenario("paper-open", overrides=[f"run.method={method}", f"sim.t_end_s={t_end}",
                                                  SCHEDULE])  # fmt: skip
-    prob = build_problem(cfg, method=method, field=None, rng=None)
-    return prob, simulate(prob, rng=np.random.default_rng(0), reference=reference)
+    return build_problem(cfg, method=method, field=None, rng=None)
+
+
+def _run(method="hungarian-dp", t_end=18.0):
+    prob = _problem(method, t_end)
+    return prob, simulate(prob, rng=np.random.default_rng(0))
 
 
 def test_slots_switch_at_the_scheduled_times():
@@ -34,10 +38,12 @@ def test_slots_switch_at_the_scheduled_times():
 
 
 def test_schedule_compiled_equals_reference():
-    _, a = _run("dpaf-sa", t_end=14.0)
-    _, b = _run("dpaf-sa", t_end=14.0, reference=True)
-    np.testing.assert_array_equal(a.trajectory.slot_of, b.trajectory.slot_of)
-    np.testing.assert_allclose(a.trajectory.p, b.trajectory.p, rtol=1e-12, atol=1e-9)
+    from reference_law import fly_reference
+
+    prob, a = _run("dpaf-sa", t_end=14.0)
+    b = fly_reference(prob, rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(a.trajectory.slot_of, b["slot_of"])
+    np.testing.assert_allclose(a.trajectory.p, b["p"], rtol=1e-12, atol=1e-9)
 
 
 def test_the_formation_reforms_after_a_change():

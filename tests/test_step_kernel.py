@@ -1,4 +1,8 @@
-"""The compiled control step (control/_step.py) against the NumPy reference controller.
+"""The compiled control pipeline (control/pipeline.py) against the NumPy oracle.
+
+The oracle is ``tests/reference_law.py`` (not importable from production code),
+flown step by step with ``fly_reference``: allocation, field, escape, Eq. 8,
+the neighbour view of the sensing model, MILP plan tracking and the safety filter.
 
 Tolerance: trajectories agree to 1e-9 m in position (rtol 1e-12) and exactly in
 slot assignments and escape counts.  On the x86-64 machines we run on they
@@ -17,8 +21,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_law import fly_reference
 
-from dpafsa.control import _kernel_base, _neighbours
+from dpafsa.control import _kernel_base, _neighbours, pipeline, structures
 from dpafsa.control.controller import FormationController
 from dpafsa.fields import CotangentField, ObstacleSet, repulsive_force
 from dpafsa.fields._kernels import dense_pair_forces
@@ -46,6 +51,23 @@ CASES = {
             "sim.record_every=7",
         ],
     ),
+    # the filter changes inputs on many steps
+    "paper-obstacles-safety": (
+        "paper-obstacles",
+        [
+            "run.method=hungarian-dp",
+            "safety.filter=decentralized",
+            "sim.t_end_s=20",
+            "safety.margin_obs_m=6.0",
+        ],
+    ),  # fmt: skip
+    # noise, held measurements, neighbour latency and loss (the exchange's view)
+    "paper-obstacles-noisy-sa": (
+        "paper-obstacles-noisy",
+        ["run.method=dpaf-sa", "sim.t_end_s=8", "sensing.neighbour_compensation=extrapolate"],
+    ),
+    # the vehicles track the MILP plan (offsets and damping from the plan)
+    "paper-open-milp-plan": ("paper-open", ["run.method=milp", "sim.t_end_s=3"]),
 }
 
 
@@ -58,47 +80,66 @@ def _problem(name):
         else trial_rngs(cfg.run.seed, cfg.run.trial)
     )
     prob = build_problem(cfg, method=cfg.run.method, field=cfg.run.field, rng=scen_rng)
-    return prob, sim_rng.bit_generator.state
+
+    def sim_rngs():  # fresh from the seed sequence (sensing spawns per-vehicle generators)
+        if cfg.run.trial is None:
+            return np.random.default_rng(np.random.SeedSequence(cfg.run.seed))
+        return trial_rngs(cfg.run.seed, cfg.run.trial)[1]
+
+    return prob, sim_rngs
 
 
 def _assert_same(a, b):
-    ta, tb = a.trajectory, b.trajectory
-    np.testing.assert_array_equal(ta.t, tb.t)
-    np.testing.assert_array_equal(ta.slot_of, tb.slot_of)
-    np.testing.assert_array_equal(ta.alive, tb.alive)
-    for name in ("p", "v", "u", "leader_p", "leader_v"):
-        np.testing.assert_allclose(getattr(ta, name), getattr(tb, name), rtol=1e-12, atol=1e-9)
-    assert a.escape == b.escape
-    assert a.alloc_status == b.alloc_status
-    assert a.status == b.status
+    """SimResult ``a`` of the compiled pipeline against ``fly_reference``'s dict ``b``."""
+    ta = a.trajectory
+    np.testing.assert_array_equal(ta.slot_of, b["slot_of"])
+    np.testing.assert_array_equal(ta.alive, b["alive"])
+    for name in ("p", "v", "u"):
+        np.testing.assert_allclose(getattr(ta, name), b[name], rtol=1e-12, atol=1e-9)
+    assert a.escape == b["escape"]
+    assert a.alloc_status == b["alloc_status"]
+    assert a.status == b["status"]
+    if a.safety:
+        assert a.safety["steps"] == len(ta.t) - 1
+        for key in ("modified", "fallbacks", "inside_margin"):
+            assert a.safety[key] == b["safety"][key], key
+    if a.milp:
+        te, (ss, cnt, mx) = a.milp["tracking_error"], b["plan_stats"]
+        assert te["samples"] == cnt
+        np.testing.assert_allclose([te["rms_m"], te["max_m"]], [np.sqrt(ss / cnt), mx], rtol=1e-12)
+
+
+def _both(prob, sim_rngs):
+    rng_a, rng_b = sim_rngs(), sim_rngs()
+    a = simulate(prob, rng=rng_a)
+    b = fly_reference(prob, rng=rng_b)
+    # both consumed the run's generator identically (SA seeds, escape proposals, sensing)
+    assert rng_a.bit_generator.state == rng_b.bit_generator.state
+    return a, b
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_compiled_step_equals_reference(name):
-    prob, state = _problem(name)
-    rng_a, rng_b = np.random.default_rng(), np.random.default_rng()
-    rng_a.bit_generator.state = state
-    rng_b.bit_generator.state = state
-    a = simulate(prob, rng=rng_a)
-    b = simulate(prob, rng=rng_b, reference=True)
+def test_compiled_pipeline_equals_reference(name):
+    prob, sim_rngs = _problem(name)
+    a, b = _both(prob, sim_rngs)
     _assert_same(a, b)
-    # both consumed the run's generator identically (SA seeds, escape proposals)
-    assert rng_a.bit_generator.state == rng_b.bit_generator.state
     if name.startswith("apf-trap"):
         assert a.escape["accepted"] >= 1  # the case really exercises the escape
     if name.endswith("failures"):
         assert not a.trajectory.alive[-1, [2, 5]].any()
+    if name.endswith("safety"):
+        assert a.safety["modified"] > 0  # the filter acts
+    if name.endswith("milp-plan"):
+        assert a.milp["tracking_error"]["samples"] == prob.n_vehicles * prob.n_steps
 
 
 def test_one_step_per_call_equals_many():
     """The HIL companion's path (FormationController.step + Eq. 1) is the simulator's."""
-    prob, state = _problem("apf-trap-dpaf-sa")
-    rng_a, rng_b = np.random.default_rng(), np.random.default_rng()
-    rng_a.bit_generator.state = state
-    rng_b.bit_generator.state = state
+    prob, sim_rngs = _problem("apf-trap-dpaf-sa")
+    rng_a, rng_b = sim_rngs(), sim_rngs()
     ref = simulate(prob, rng=rng_a).trajectory
     ctrl = FormationController(prob, rng=rng_b)
-    assert ctrl.compiled
+    assert ctrl.field.compiled
     p, v = prob.p0.copy(), prob.v0.copy()
     alive = np.ones(prob.n_vehicles, dtype=bool)
     every = int(prob.record_every)
@@ -115,26 +156,46 @@ def test_large_swarm_cell_list_matches_kdtree_reference():
     prob = build_problem(cfg, method="hungarian-dp", field=None, rng=None)
     assert prob.n_vehicles > 64  # above DENSE_FORCE_LIMIT: cell list vs KD-tree
     a = simulate(prob, rng=np.random.default_rng(1))
-    b = simulate(prob, rng=np.random.default_rng(1), reference=True)
+    b = fly_reference(prob, rng=np.random.default_rng(1))
     _assert_same(a, b)
 
 
-def test_field_without_compiled_parameters_uses_the_reference():
-    class MyField(CotangentField):
-        def _kernel_params(self):
-            return None
+class _PlugInField(CotangentField):
+    """A user's field: the cotangent field's maths without compiled parameters."""
 
-    prob, state = _problem("paper-obstacles-hd-trial3")
+    def _kernel_params(self):
+        return None
+
+
+def _plug_in(prob):
     f = prob.field
-    mine = MyField(k=f.k, influence_uav_m=f.influence_uav_m, influence_obs_m=f.influence_obs_m,
-                   r_o_m=f.r_o_m)  # fmt: skip
-    from dataclasses import replace
+    mine = _PlugInField(k=f.k, influence_uav_m=f.influence_uav_m,
+                        influence_obs_m=f.influence_obs_m, r_o_m=f.r_o_m)  # fmt: skip
+    return replace(prob, field=mine)
 
-    prob2 = replace(prob, field=mine, t_end_s=4.0)
-    assert not FormationController(prob2, rng=np.random.default_rng(0)).compiled
-    a = simulate(replace(prob, t_end_s=4.0), rng=np.random.default_rng(0))
-    b = simulate(prob2, rng=np.random.default_rng(0))
+
+@pytest.mark.parametrize(
+    "name, t_end", [("paper-obstacles-hd-trial3", 4.0), ("apf-trap-dpaf-sa", 40.0),
+                    ("paper-obstacles-safety", 20.0), ("paper-obstacles-noisy-sa", 4.0)],
+)  # fmt: skip
+def test_plug_in_field_is_a_force_stage_of_the_same_pipeline(name, t_end):
+    """A field without compiled parameters: its forces (and the escape's potentials) come
+    from Python, the law, safety filter, sensing and dynamics stay the compiled stages:
+    it flies what the built-in field flies (the same maths) and what the oracle flies."""
+    prob, sim_rngs = _problem(name)
+    prob = replace(prob, t_end_s=t_end)
+    mine = _plug_in(prob)
+    ctrl = FormationController(mine, rng=np.random.default_rng(0))
+    assert not ctrl.field.compiled
+    a, b = _both(mine, sim_rngs)
     _assert_same(a, b)
+    built_in = simulate(prob, rng=sim_rngs())
+    np.testing.assert_allclose(a.trajectory.p, built_in.trajectory.p, rtol=1e-12, atol=1e-9)
+    assert a.escape == built_in.escape and a.safety.keys() == built_in.safety.keys()
+    if name.startswith("apf-trap"):
+        assert a.escape["accepted"] >= 1  # the plug-in escape asked for potentials
+    if "safety" in name:
+        assert a.safety["modified"] == built_in.safety["modified"] > 0
 
 
 COT = CotangentField(k=5.0, influence_uav_m=8.0, influence_obs_m=15.0, r_o_m=0.06)
@@ -235,8 +296,6 @@ def test_sensing_in_the_compiled_loop_equals_the_sensor_wrapper(comp):
 def test_position_terms_extrapolate_received_states_to_the_true_positions():
     """Kernel oracle: a view lagged by its age at constant velocity, compensated, gives the
     position terms of the true current positions (to 1e-12); uncompensated it does not."""
-    from dpafsa.control import _step
-
     rng = np.random.default_rng(11)
     n, dt, k1 = 6, 0.02, 0.5
     p = rng.normal(size=(n, 3)) * 50
@@ -255,11 +314,12 @@ def test_position_terms_extrapolate_received_states_to_the_true_positions():
     view[..., :3] = p[None] - vel[None] * (age * dt)[..., None]
     view[..., 3:] = vel[None]
     inv = np.empty(n, dtype=np.int64)
+    form = structures.Formation(np.zeros((n, 3)), receivers, senders, pinned, slot_of, 0)
 
     def terms(v_, use_view, comp):
         out = np.empty((n, 3))
-        _step.position_terms(p, offsets, slot_of, leader_p, receivers, senders, pinned, k1, inv,
-                             v_, use_view, rx_step, comp, dt, out)  # fmt: skip
+        view = structures.NeighbourView(use_view, v_, rx_step, comp)
+        pipeline.position_terms(p, offsets, form, leader_p, view, k1, dt, inv, out)
         return out
 
     truth = terms(np.zeros((0, 0, 6)), False, False)

@@ -2,7 +2,8 @@
 
 The kernels of ``control/escape.py``'s algorithm (stall test, Metropolis
 proposal on the fused potential, detour); the random numbers come from the run's
-Generator in Python (:func:`draw_escape`), in the reference's order.
+Generator in Python (:func:`draw_escape`), in the reference's order.  Arguments
+are the structures of :mod:`dpafsa.control.structures`.
 """
 
 from __future__ import annotations
@@ -12,27 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dpafsa.control._kernel_base import (
-    ESC_ACCEPTED,
-    ESC_REJECTED,
-    P_A_MAX,
-    P_CLEARANCE,
-    P_COOLING,
-    P_DT,
-    P_HOLD_TIME,
-    P_K1,
-    P_K3,
-    P_LOOKAHEAD,
-    P_RETRY,
-    P_SATURATE,
-    P_STALL_ERROR,
-    P_STALL_SPEED,
-    P_STALL_TIME,
-    P_T_INITIAL,
-    _norm3,
-    _np_sum,
-    _orthogonal_unit,
-)
+from dpafsa.control._kernel_base import _norm3, _np_sum, _orthogonal_unit
 from dpafsa.fields._kernels import (
     PAR_CONTACT,
     ROW_OBSTACLE,
@@ -42,10 +23,15 @@ from dpafsa.fields._kernels import (
     field_value,
 )
 
+ESC_ACCEPTED, ESC_REJECTED = 0, 1
+"""Indices of ``EscapeMemory.counts`` (``escape.EscapeState.counts``)."""
+
 
 @njit(cache=True)
-def _fused_potential(i, y, p, alive, goal, par, geom, ms, mc, prm):
-    """Phi_i(y) of the escape's Metropolis test (``controller._fused_potential``)."""
+def _repulsive_potential(i, y, p, alive, field):
+    """U_rep(y) of vehicle i: the others' and the obstacles' Eq. 6/7 potential at y
+    (``fields.point_potential``; inf at contact)."""
+    par, geom, ms, mc = field.par, field.geom, field.n_spheres, field.n_cylinders
     n = p.shape[0]
     buf = np.empty(max(n, geom.shape[0]))
     m = 0
@@ -73,10 +59,17 @@ def _fused_potential(i, y, p, alive, goal, par, geom, ms, mc, prm):
         u_rep = u_rep + _np_sum(buf, 0, geom.shape[0])
         if contact:
             u_rep = np.inf
-    k1, k3, a_max = prm[P_K1], prm[P_K3], prm[P_A_MAX]
+    return u_rep
+
+
+@njit(cache=True)
+def _fused_potential(i, y, goal, u_rep, control):
+    """Phi_i(y) of the escape's Metropolis test (``control/escape.py``, step 3): the
+    attraction to the goal (its saturated form beyond a_max / k1) plus k3 U_rep(y)."""
+    k1, k3, a_max = control.k1, control.k3, control.a_max_mps2
     dist = _norm3(y[0] - goal[i, 0], y[1] - goal[i, 1], y[2] - goal[i, 2])
     r_sat = a_max / k1
-    if prm[P_SATURATE] != 0.0 and dist > r_sat:
+    if control.saturate and dist > r_sat:
         att = a_max * (dist - 0.5 * r_sat)
     else:
         att = 0.5 * k1 * dist * dist
@@ -103,28 +96,35 @@ def _line_clear(a, b, geom, ms, mc, clearance):
 
 
 @njit(cache=True)
-def escape_update(
-    t, p, v, goal, pull, obstacle_force, alive, par, geom, ms, mc, prm,
-    timer, direction, active, active_since, pending, retry_left, n_prop, counts, draws,
-    have_draws, delta,
-):  # fmt: skip
+def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta):
     """Advance the escape (``escape.EscapeState.update``, module docstring of
     ``control/escape.py``) and write the detour ``delta`` (N, 3).
 
     Returns ``(n_due, detour)``.  The random numbers of the proposals come from
     the run's Generator in Python, in the reference's order (per due vehicle, in
     index order: ``standard_normal(3)``, ``uniform(0, backward_bias)``,
-    ``uniform()``; :func:`draw_escape`): a first call (``have_draws`` False)
+    ``uniform()``; :func:`draw_escape`): a first call (``escape.n_ready[0]`` 0)
     ends the escapes that are over, advances the stall timers and, when some
     vehicles are due to propose, returns their number ``n_due > 0`` without
-    proposing; the caller draws ``draws`` (n_due, 5) and calls again with
-    ``have_draws`` True, which skips the timers (already advanced) and makes
-    the proposals.  Otherwise ``n_due`` is 0 and ``detour`` says whether any
-    vehicle has a detour.
+    proposing; the caller writes the draws into ``escape.draws``, sets
+    ``n_ready[0]`` and calls again, which skips the timers (already advanced)
+    and makes the proposals.  With a plug-in field (``field.compiled`` False)
+    that second call writes the points whose repulsive potential it needs into
+    ``escape.query`` and returns ``-n_due`` (nothing decided); the caller writes
+    ``escape.rep_u``, sets ``n_ready[2]`` and calls a third time.  Otherwise
+    ``n_due`` is 0 and ``detour`` says whether any vehicle has a detour.
     """
+    p, v, alive = vehicles.p, vehicles.v, vehicles.alive
+    obstacle_force = forces.obstacle_force
+    geom, ms, mc = field.geom, field.n_spheres, field.n_cylinders
+    timer, direction, active = escape.timer_s, escape.direction, escape.active
+    active_since, pending, retry_left = escape.active_since_s, escape.pending, escape.retry_left_s
+    n_prop, counts, draws = escape.n_proposals, escape.counts, escape.draws
+    have_draws = escape.n_ready[0] > 0
+    ask = have_draws and not field.compiled and escape.n_ready[2] == 0
     n = p.shape[0]
-    dt = prm[P_DT]
-    s_err, s_speed = prm[P_STALL_ERROR], prm[P_STALL_SPEED]
+    dt = control.dt_s
+    s_err, s_speed = control.stall_error_m, control.stall_speed_mps
     speed = np.empty(n)
     busy = False
     for i in range(n):
@@ -147,7 +147,7 @@ def escape_update(
         f = obstacle_force
         opposed[i] = (f[i, 0] * gdir[i, 0] + f[i, 2] * gdir[i, 2]) + f[i, 1] * gdir[i, 1] < 0.0
     if not have_draws:
-        clearance = prm[P_CLEARANCE]
+        clearance = control.clearance_m
         for i in range(n):
             if not active[i]:
                 continue
@@ -155,7 +155,7 @@ def escape_update(
             if not alive[i] or err[i] <= s_err or clear:
                 active[i] = False
                 pending[i] = False
-            elif t - active_since[i] >= prm[P_HOLD_TIME]:
+            elif t - active_since[i] >= control.hold_time_s:
                 active[i] = False
                 pending[i] = True
         n_due = 0
@@ -171,7 +171,7 @@ def escape_update(
             )
             timer[i] = timer[i] + dt if stalled else 0.0
             retry_left[i] = max(retry_left[i] - dt, 0.0)
-            due = timer[i] >= prm[P_STALL_TIME] or (pending[i] and retry_left[i] <= 0.0)
+            due = timer[i] >= control.stall_time_s or (pending[i] and retry_left[i] <= 0.0)
             if due and not active[i]:
                 n_due += 1
         if n_due:
@@ -179,12 +179,12 @@ def escape_update(
     g = np.empty(3)
     d = np.empty(3)
     q = np.empty(3)
-    look = prm[P_LOOKAHEAD]
+    look = control.lookahead_m
     m = 0
     for i in range(n):
         if not have_draws:
             break
-        due = timer[i] >= prm[P_STALL_TIME] or (pending[i] and retry_left[i] <= 0.0)
+        due = timer[i] >= control.stall_time_s or (pending[i] and retry_left[i] <= 0.0)
         if not due or active[i]:
             continue
         if pull_n[i] > 0:
@@ -203,9 +203,20 @@ def escape_update(
         for c in range(3):
             d[c] = d[c] / dn
             q[c] = p[i, c] + look * d[c]
-        phi_q = _fused_potential(i, q, p, alive, goal, par, geom, ms, mc, prm)
-        d_phi = phi_q - _fused_potential(i, p[i], p, alive, goal, par, geom, ms, mc, prm)
-        temp = prm[P_T_INITIAL] * prm[P_COOLING] ** float(n_prop[i])
+        if ask:
+            for c in range(3):
+                escape.query[m - 1, 0, c] = q[c]
+                escape.query[m - 1, 1, c] = p[i, c]
+            escape.query_vehicle[m - 1] = i
+            continue
+        if field.compiled:
+            u_q = _repulsive_potential(i, q, p, alive, field)
+            u_p = _repulsive_potential(i, p[i], p, alive, field)
+        else:
+            u_q, u_p = escape.rep_u[m - 1, 0], escape.rep_u[m - 1, 1]
+        phi_q = _fused_potential(i, q, goal, u_q, control)
+        d_phi = phi_q - _fused_potential(i, p[i], goal, u_p, control)
+        temp = control.t_initial * control.cooling ** float(n_prop[i])
         n_prop[i] += 1
         accept = math.isfinite(d_phi) and (d_phi < 0 or u01 < math.exp(-d_phi / temp))
         if accept:
@@ -217,9 +228,15 @@ def escape_update(
             timer[i] = 0.0
             counts[ESC_ACCEPTED] += 1
         else:
-            timer[i] = prm[P_STALL_TIME] - prm[P_RETRY]
-            retry_left[i] = prm[P_RETRY]
+            timer[i] = control.stall_time_s - control.retry_s
+            retry_left[i] = control.retry_s
             counts[ESC_REJECTED] += 1
+    if ask and m:
+        escape.n_ready[1] = m
+        return -m, False
+    escape.n_ready[0] = 0
+    escape.n_ready[1] = 0
+    escape.n_ready[2] = 0
     any_active = False
     for i in range(n):
         if not active[i]:
@@ -248,6 +265,3 @@ def draw_escape(rng: np.random.Generator, n_due: int, backward_bias: float) -> n
         out[m, 3] = rng.uniform(0.0, backward_bias)
         out[m, 4] = rng.uniform()
     return out
-
-
-NO_DRAWS = np.zeros((0, 5))

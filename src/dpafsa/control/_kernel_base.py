@@ -1,8 +1,7 @@
-"""Shared pieces of the compiled control step (private): parameter layout, NumPy-order sums.
+"""Shared numeric helpers of the compiled pipeline (private): NumPy-order sums and norms.
 
-The parameter vector ``prm`` of :mod:`dpafsa.control._step` (indices ``P_*``),
-the escape counters' layout, and scalar helpers that repeat NumPy's
-floating-point operations in NumPy's order (see the ``_step`` module docstring).
+Scalar helpers that repeat NumPy's floating-point operations in NumPy's order
+(see the :mod:`dpafsa.control.pipeline` module docstring).
 """
 
 from __future__ import annotations
@@ -11,33 +10,6 @@ import math
 
 import numpy as np
 from numba import njit
-
-(
-    P_DT,
-    P_K1,
-    P_K2,
-    P_K3,
-    P_A_MAX,
-    P_V_MAX,
-    P_SATURATE,
-    P_ESCAPE,
-    P_STALL_ERROR,
-    P_STALL_SPEED,
-    P_STALL_TIME,
-    P_LOOKAHEAD,
-    P_BACKWARD_BIAS,
-    P_HOLD_TIME,
-    P_CLEARANCE,
-    P_RETRY,
-    P_T_INITIAL,
-    P_COOLING,
-    P_DENSE_LIMIT,
-) = range(19)
-N_PRM = 19
-
-ESC_ACCEPTED, ESC_REJECTED = 0, 1
-"""Indices of the escape counters array."""
-
 
 # ---------------------------------------------------------------------------- helpers
 

@@ -1,7 +1,10 @@
 """What every controller does at an allocation event (Eq. 4 cost, the allocator call).
 
-Shared by the compiled :class:`~dpafsa.control.controller.FormationController`
-and the NumPy :class:`~dpafsa.control.reference.ReferenceController`.
+The allocation memory of :class:`~dpafsa.control.controller.FormationController`
+(and of the NumPy oracle of the tests): the current slot set as a
+:class:`~dpafsa.control.structures.Formation` and the MILP plan as a
+:class:`~dpafsa.control.structures.PlanReference`, the structures the compiled
+stages read.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dpafsa.allocation.cost import swarm_cost
+from dpafsa.control import structures
 from dpafsa.types import AllocationContext, Assignment, Status
 
 if TYPE_CHECKING:
@@ -54,11 +58,7 @@ class AllocationMemory:
         self._epoch = -1
         self._enter_epoch(0)
         self.plan_stats = np.zeros(3)  # tracking error: sum of squares, samples, max [m]
-        z = np.zeros((2, n, 3))
-        self.plan_args = (
-            False, 0.0, 1.0, z, z.copy(), z[:1].copy(), np.zeros(3), np.zeros(n, np.bool_),
-            self.plan_stats,
-        )  # fmt: skip
+        self.plan = structures.no_plan(n, self.plan_stats)
 
     def plan_summary(self) -> dict:
         """Tracking error to the MILP plan over the run ({} when no plan was tracked)."""
@@ -74,6 +74,7 @@ class AllocationMemory:
         self._slots = np.array(e.slots, dtype=np.float64, order="C")
         self.topology = e.topology
         self.slot_base = e.base
+        self.formation = structures.formation(self._slots, e.topology, self.slot_of, e.base)
 
     def next_change_s(self) -> float:
         """Time of the next formation change [s] (inf when none is left)."""
@@ -181,14 +182,11 @@ class AllocationMemory:
         return res, elapsed
 
     def _set_plan(self, res: Assignment) -> None:
-        """The plan the vehicles track from now on (a plan-tracking MILP), as kernel arguments."""
+        """The plan the vehicles track from now on (a plan-tracking MILP), :attr:`plan`."""
         if getattr(self.problem.allocator, "track", "slot") != "plan":
             return
         from dpafsa.allocation.milp.result import plan_arrays
 
         pl = res.info.get("plan") if res.info else None
         a = plan_arrays(pl if pl is not None and pl.has_trajectory else None, self.slot_of)
-        self.plan_args = (
-            bool(a.planned.any()), float(a.t0_s), float(a.dt_s), a.p, a.v, a.u,
-            np.ascontiguousarray(a.leader_v, dtype=np.float64), a.planned, self.plan_stats,
-        )  # fmt: skip
+        self.plan = structures.plan_reference(a, self.plan_stats)

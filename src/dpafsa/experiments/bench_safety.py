@@ -79,7 +79,7 @@ def _median_ms(fn, repeats: int) -> float:
 
 def _vehicle_rows(p, v, alive, flt, pairs, all_pairs):
     """Per-vehicle (rows, rhs) of the decentralized QPs, from the joint constraint rows."""
-    prm = flt.params.vector(all_pairs=all_pairs)
+    prm = flt.params.barrier_params(all_pairs=all_pairs)
     vi, vj, c, b, _h, _e = constraint_rows(p, v, alive, flt.geom, flt.ms, flt.mc, prm, pairs)
     share = np.where(vj >= 0, 0.5, 1.0)
     rows = {i: ([], []) for i in range(len(p))}

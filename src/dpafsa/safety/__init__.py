@@ -17,7 +17,6 @@ from dpafsa.safety.barrier import (
     FLAG_LOST,
     FLAG_MODIFIED,
     FLAG_UNCHANGED,
-    N_PRM,
     N_STATS,
     STAT_FALLBACK,
     STAT_INSIDE,
@@ -25,6 +24,7 @@ from dpafsa.safety.barrier import (
     STAT_MODIFIED,
     STAT_ROWS,
     STAT_SUM_CHANGE,
+    BarrierParams,
     filter_decentralized,
 )
 from dpafsa.safety.filter import (
@@ -37,12 +37,12 @@ from dpafsa.safety.filter import (
 )
 
 __all__ = [
+    "BarrierParams",
     "FILTER_MODES",
     "FLAG_FALLBACK",
     "FLAG_LOST",
     "FLAG_MODIFIED",
     "FLAG_UNCHANGED",
-    "N_PRM",
     "N_STATS",
     "STAT_FALLBACK",
     "STAT_INSIDE",

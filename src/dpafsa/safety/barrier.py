@@ -59,7 +59,7 @@ hypothesis, the measured worst being -4e-15).  The margin between D_s and
 d_min is left for what the model does not see (lost vehicles that still
 move, obstacles outside the obstacle set).
 
-Parameter vector ``prm`` (float64, ``N_PRM``), columns ``PRM_*``; statistics
+Parameters ``prm`` (:class:`BarrierParams`); statistics
 accumulator ``stats`` (float64, ``N_STATS``), columns ``STAT_*``; per-vehicle
 ``flags`` (int64) ``FLAG_*``.
 """
@@ -67,6 +67,7 @@ accumulator ``stats`` (float64, ``N_STATS``), columns ``STAT_*``; per-vehicle
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -74,26 +75,31 @@ from numba import njit
 from dpafsa.fields._kernels import _sdf_one
 from dpafsa.safety._qp import QP_OK, project_polyhedron_ball
 
-(
-    PRM_A_MAX,
-    PRM_V_MAX,
-    PRM_DS_UAV,
-    PRM_DS_OBS,
-    PRM_GAMMA,
-    PRM_RANGE_UAV,
-    PRM_RANGE_OBS,
-    PRM_A_BRAKE,
-    PRM_ALL_PAIRS,
-    PRM_TOL,
-    PRM_SLACK,
-    PRM_E0,
-) = range(12)
-"""Columns of ``prm``: a_max [m/s^2], v_max [m/s], D_s between UAV centres [m], D_s from a
-UAV centre to an obstacle surface [m], gamma [1/s], neighbour range [m], obstacle range [m],
-barrier braking deceleration a_b per vehicle [m/s^2], 1.0 = all pairs (ignore ``pairs``),
-feasibility tolerance of the QP [m/s^2], slack below D_s [m] tolerated before a vehicle
-counts as inside the margin, half-width e0 of the barrier's linear zone [m]."""
-N_PRM = 12
+
+class BarrierParams(NamedTuple):
+    """Parameters of the barrier kernels, declared once and typed (numba reads the fields).
+
+    a_max_mps2, v_max_mps : input and speed limits; ds_uav_m : D_s between UAV centres;
+    ds_obs_m : D_s from a UAV centre to an obstacle surface; gamma_per_s : class-K gain;
+    range_uav_m, range_obs_m : neighbour and obstacle ranges; a_brake_mps2 : braking
+    deceleration a_b per vehicle; all_pairs : test every pair (ignore ``pairs``);
+    tol_mps2 : feasibility tolerance of the QP; slack_m : slack below D_s tolerated before a
+    vehicle counts as inside the margin; e0_m : half-width of the barrier's linear zone.
+    """
+
+    a_max_mps2: float
+    v_max_mps: float
+    ds_uav_m: float
+    ds_obs_m: float
+    gamma_per_s: float
+    range_uav_m: float
+    range_obs_m: float
+    a_brake_mps2: float
+    all_pairs: bool
+    tol_mps2: float
+    slack_m: float
+    e0_m: float
+
 
 STAT_MODIFIED, STAT_FALLBACK, STAT_SUM_CHANGE, STAT_MAX_CHANGE, STAT_INSIDE, STAT_ROWS = range(6)
 """Columns of ``stats`` (accumulated, never reset by the kernel): vehicles whose input was
@@ -148,7 +154,7 @@ def pair_barrier(p, v, i, j, alive_j, prm):
     dy = p[i, 1] - p[j, 1]
     dz = p[i, 2] - p[j, 2]
     d = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if d > prm[PRM_RANGE_UAV]:
+    if d > prm.range_uav_m:
         return 0.0, 0.0, 0.0, math.inf, math.inf, math.inf, 0.0
     if d > 0.0:
         nx, ny, nz = dx / d, dy / d, dz / d
@@ -158,12 +164,12 @@ def pair_barrier(p, v, i, j, alive_j, prm):
     wy = v[i, 1] - v[j, 1]
     wz = v[i, 2] - v[j, 2]
     s = nx * wx + ny * wy + nz * wz
-    a_b = prm[PRM_A_BRAKE]
+    a_b = prm.a_brake_mps2
     a_cap = 2.0 * a_b if alive_j else a_b
     share = 0.5 if alive_j else 1.0
-    e = d - prm[PRM_DS_UAV]
+    e = d - prm.ds_uav_m
     tang = (wx * wx + wy * wy + wz * wz - s * s) / d if d > 0.0 else 0.0
-    h, b = barrier_row(e, s, _maximum0(tang), a_cap, prm[PRM_GAMMA], prm[PRM_E0])
+    h, b = barrier_row(e, s, _maximum0(tang), a_cap, prm.gamma_per_s, prm.e0_m)
     return nx, ny, nz, e, h, b, share
 
 
@@ -180,12 +186,12 @@ def obstacle_barrier(p, v, i, geom, m, ms, mc, prm):
     e = inf when the surface is farther than the obstacle range.
     """
     d, gx, gy, gz = _sdf_one(p[i, 0], p[i, 1], p[i, 2], geom, m, ms, mc)
-    if d > prm[PRM_RANGE_OBS]:
+    if d > prm.range_obs_m:
         return 0.0, 0.0, 0.0, math.inf, math.inf, math.inf
     s = gx * v[i, 0] + gy * v[i, 1] + gz * v[i, 2]
-    a_b = prm[PRM_A_BRAKE]
-    e = d - prm[PRM_DS_OBS]
-    h, b = barrier_row(e, s, 0.0, a_b, prm[PRM_GAMMA], prm[PRM_E0])
+    a_b = prm.a_brake_mps2
+    e = d - prm.ds_obs_m
+    h, b = barrier_row(e, s, 0.0, a_b, prm.gamma_per_s, prm.e0_m)
     return gx, gy, gz, e, h, b
 
 
@@ -247,7 +253,7 @@ def filter_vehicle(rows, b, hs, k, inside, u_nom_i, prm, u_i):
     rows (>= k, 3), b (>= k,), hs (>= k,): constraint ``rows[c] . u <= b[c]`` with barrier
     value ``hs[c]``; ``inside``: some barrier has d <= D_s.  ``u_i`` (3,) is written.
     """
-    a_max = prm[PRM_A_MAX]
+    a_max = prm.a_max_mps2
     if not inside:
         sx, sy, sz = _sat_norm(u_nom_i[0], u_nom_i[1], u_nom_i[2], a_max)
         ok = True
@@ -258,7 +264,7 @@ def filter_vehicle(rows, b, hs, k, inside, u_nom_i, prm, u_i):
         if ok:
             u_i[0], u_i[1], u_i[2] = u_nom_i[0], u_nom_i[1], u_nom_i[2]
             return FLAG_UNCHANGED
-        st = project_polyhedron_ball(u_nom_i, rows, b, k, a_max, prm[PRM_TOL], u_i)
+        st = project_polyhedron_ball(u_nom_i, rows, b, k, a_max, prm.tol_mps2, u_i)
         if st == QP_OK:
             return FLAG_MODIFIED
     # fallback: full braking along the gradient of the most critical barrier
@@ -289,16 +295,16 @@ def filter_decentralized(p, v, u_nom, alive, geom, ms, mc, prm, pairs, u_out, fl
         standing neighbours for the others.
     geom, ms, mc : obstacle rows and sphere/cylinder counts (``ObstacleSet._geometry``,
         ``_n_spheres``, ``_n_cylinders``); (0, 6) for none.
-    prm : (N_PRM,) float64, see ``PRM_*``.
+    prm : BarrierParams.
     pairs : (P, 2) int64 candidate neighbour pairs (each unordered pair once, e.g.
-        ``cKDTree.query_pairs(range)``), ignored when ``prm[PRM_ALL_PAIRS] > 0``.
+        ``cKDTree.query_pairs(range)``), ignored when ``prm.all_pairs > 0``.
     u_out : (N, 3) float64, written: filtered inputs [m/s^2] (|u| <= a_max unless unchanged).
     flags : (N,) int64, written: ``FLAG_*`` per vehicle.
     stats : (N_STATS,) float64, accumulated: see ``STAT_*``.
     """
     n = p.shape[0]
     n_obs = geom.shape[0]
-    all_pairs = prm[PRM_ALL_PAIRS] > 0.0
+    all_pairs = prm.all_pairs
     if all_pairs:
         start = np.zeros(1, dtype=np.int64)
         nbr = np.zeros(0, dtype=np.int64)
@@ -314,8 +320,8 @@ def filter_decentralized(p, v, u_nom, alive, geom, ms, mc, prm, pairs, u_out, fl
     hs = np.empty(cap)
     u_i = np.empty(3)
     bc, br = bounding_spheres(geom, ms, mc)
-    r_obs = prm[PRM_RANGE_OBS]
-    r_uav2 = prm[PRM_RANGE_UAV] * prm[PRM_RANGE_UAV] * (1.0 + 1e-12)
+    r_obs = prm.range_obs_m
+    r_uav2 = prm.range_uav_m * prm.range_uav_m * (1.0 + 1e-12)
     for i in range(n):
         if not alive[i]:
             u_out[i, 0], u_out[i, 1], u_out[i, 2] = u_nom[i, 0], u_nom[i, 1], u_nom[i, 2]
@@ -339,7 +345,7 @@ def filter_decentralized(p, v, u_nom, alive, geom, ms, mc, prm, pairs, u_out, fl
             rows[k, 0], rows[k, 1], rows[k, 2] = -nx, -ny, -nz
             b[k] = share * bij
             hs[k] = h
-            inside = inside or e < -prm[PRM_SLACK]
+            inside = inside or e < -prm.slack_m
             k += 1
         for m in range(n_obs):
             qx = p[i, 0] - bc[m, 0]
@@ -354,7 +360,7 @@ def filter_decentralized(p, v, u_nom, alive, geom, ms, mc, prm, pairs, u_out, fl
             rows[k, 0], rows[k, 1], rows[k, 2] = -gx, -gy, -gz
             b[k] = bm
             hs[k] = h
-            inside = inside or e < -prm[PRM_SLACK]
+            inside = inside or e < -prm.slack_m
             k += 1
         stats[STAT_ROWS] += k
         if inside:

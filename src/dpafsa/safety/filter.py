@@ -153,22 +153,22 @@ class SafetyParams:
         e0 = 0.5 * self.linear_zone_m
         return self.ds_obs_m + e0 + self.v_max_mps**2 / (2.0 * self.a_brake_mps2)
 
-    def vector(self, *, all_pairs: bool) -> np.ndarray:
-        """The kernel parameter vector ``prm`` (``N_PRM``,) float64 (columns ``PRM_*``)."""
-        prm = np.zeros(_b.N_PRM)
-        prm[_b.PRM_A_MAX] = self.a_max_mps2
-        prm[_b.PRM_V_MAX] = self.v_max_mps
-        prm[_b.PRM_DS_UAV] = self.ds_uav_m
-        prm[_b.PRM_DS_OBS] = self.ds_obs_m
-        prm[_b.PRM_GAMMA] = self.gamma_per_s
-        prm[_b.PRM_RANGE_UAV] = self.range_uav_m
-        prm[_b.PRM_RANGE_OBS] = self.range_obs_m
-        prm[_b.PRM_A_BRAKE] = self.a_brake_mps2
-        prm[_b.PRM_ALL_PAIRS] = 1.0 if all_pairs else 0.0
-        prm[_b.PRM_TOL] = self.tol_mps2
-        prm[_b.PRM_SLACK] = self.slack_m
-        prm[_b.PRM_E0] = 0.5 * self.linear_zone_m
-        return prm
+    def barrier_params(self, *, all_pairs: bool) -> _b.BarrierParams:
+        """The parameters of the barrier kernels (:class:`~dpafsa.safety.barrier.BarrierParams`)."""
+        return _b.BarrierParams(
+            a_max_mps2=float(self.a_max_mps2),
+            v_max_mps=float(self.v_max_mps),
+            ds_uav_m=float(self.ds_uav_m),
+            ds_obs_m=float(self.ds_obs_m),
+            gamma_per_s=float(self.gamma_per_s),
+            range_uav_m=float(self.range_uav_m),
+            range_obs_m=float(self.range_obs_m),
+            a_brake_mps2=float(self.a_brake_mps2),
+            all_pairs=bool(all_pairs),
+            tol_mps2=float(self.tol_mps2),
+            slack_m=float(self.slack_m),
+            e0_m=float(0.5 * self.linear_zone_m),
+        )
 
 
 def _finite(name: str, val) -> float:
@@ -259,10 +259,15 @@ class SafetyFilter:
     def __repr__(self) -> str:
         return f"SafetyFilter(mode={self.mode!r}, pairs={self.pairs!r}, params={self.params!r})"
 
-    def kernel_args(self, n: int) -> tuple[np.ndarray, int, int, np.ndarray]:
+    def kernel_args(self, n: int) -> tuple[np.ndarray, int, int, _b.BarrierParams]:
         """``(geom, ms, mc, prm)`` for :func:`~dpafsa.safety.barrier.filter_decentralized`
         at swarm size ``n`` (``prm`` in all-pairs mode when :meth:`uses_all_pairs`)."""
-        return self.geom, self.ms, self.mc, self.params.vector(all_pairs=self.uses_all_pairs(n))
+        return (
+            self.geom,
+            self.ms,
+            self.mc,
+            self.params.barrier_params(all_pairs=self.uses_all_pairs(n)),
+        )
 
     def uses_all_pairs(self, n: int) -> bool:
         """Whether swarm size ``n`` is filtered without a pair list."""
@@ -311,7 +316,7 @@ def _run_decentralized(p, v, u_nom, alive, flt: SafetyFilter, pairs, all_pairs) 
     u = np.empty((n, 3))
     flags = np.empty(n, dtype=np.int64)
     stats = np.zeros(_b.N_STATS)
-    prm = flt.params.vector(all_pairs=all_pairs)
+    prm = flt.params.barrier_params(all_pairs=all_pairs)
     _b.filter_decentralized(
         p, v, u_nom, alive, flt.geom, flt.ms, flt.mc, prm, pairs, u, flags, stats
     )
@@ -343,13 +348,13 @@ def constraint_rows(p, v, alive, geom, ms, mc, prm, pairs):
     Row r reads  c_r . u_{vi[r]} - c_r . u_{vj[r]} <= b[r]  (``vj[r] = -1``: no second
     vehicle, an obstacle or a lost neighbour), with c_r = -n (pair) or -g (obstacle), the
     full pair budget (A = 2 a_b for two alive vehicles).  ``pairs`` as in
-    ``filter_decentralized``; all pairs when ``prm[PRM_ALL_PAIRS] > 0``.
+    ``filter_decentralized``; all pairs when ``prm.all_pairs``.
 
     Returns ``(vi, vj, c (R, 3), b, h, e)``; ``e < -slack`` marks a vehicle inside a margin.
     """
     n = p.shape[0]
     n_obs = geom.shape[0]
-    if prm[_b.PRM_ALL_PAIRS] > 0.0:
+    if prm.all_pairs:
         cand = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)
         k = 0
         for i in range(n):
@@ -385,7 +390,7 @@ def constraint_rows(p, v, alive, geom, ms, mc, prm, pairs):
             continue
         for m in range(n_obs):
             d2 = (p[i, 0] - bc[m, 0]) ** 2 + (p[i, 1] - bc[m, 1]) ** 2 + (p[i, 2] - bc[m, 2]) ** 2
-            if d2 > (prm[_b.PRM_RANGE_OBS] + br[m]) ** 2 * (1.0 + 1e-12):
+            if d2 > (prm.range_obs_m + br[m]) ** 2 * (1.0 + 1e-12):
                 continue
             gx, gy, gz, e_r, h_r, b_r = _b.obstacle_barrier(p, v, i, geom, m, ms, mc, prm)
             if e_r == math.inf:
@@ -423,7 +428,7 @@ def filter_centralized(
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
-    prm_dec = flt.params.vector(all_pairs=pairs is None)
+    prm_dec = flt.params.barrier_params(all_pairs=pairs is None)
     pl = np.zeros((0, 2), dtype=np.int64) if pairs is None else np.ascontiguousarray(pairs)
     n = p.shape[0]
     a_max = flt.params.a_max_mps2
