@@ -110,3 +110,42 @@ def test_a_broken_plugin_is_named_when_its_method_is_asked_for(tmp_path) -> None
     assert r.returncode == 2 and "plug-in broken failed" in r.stderr, r.stderr
     r = _dpafsa(path, "run", "paper-open", "--set", "sim.t_end_s=2", "--out", "ok", cwd=tmp_path)
     assert r.returncode == 0, r.stderr  # the built-in methods still work
+
+
+def test_a_registered_field_flies_from_a_scenario_file_with_the_safety_filter() -> None:
+    """A plug-in field (no compiled parameters) named in a scenario: the same pipeline
+    (here with the safety filter) as the built-in field it copies; unknown names fail."""
+    from dataclasses import replace
+
+    from dpafsa.fields import CotangentField, register_field
+    from dpafsa.scenario import ScenarioError, build_problem, load_scenario
+    from dpafsa.sim import simulate
+
+    @register_field("test-plug-in-cotangent")
+    class PlugIn(CotangentField):
+        def _kernel_params(self):
+            return None
+
+    over = ["run.method=hungarian-dp", "sim.t_end_s=20", "safety.filter=decentralized",
+            "safety.margin_obs_m=6.0"]  # fmt: skip
+    cfg = load_scenario("paper-obstacles", overrides=over)
+    mine = load_scenario(
+        "paper-obstacles", overrides=[*over, "run.field=test-plug-in-cotangent",
+                                      f"field.params={{k: {cfg.field.cotangent.k}}}"]
+    )  # fmt: skip
+    prob = build_problem(mine, method="hungarian-dp", field=None, rng=None)
+    assert isinstance(prob.field, PlugIn) and prob.field.r_o_m == cfg.vehicles.radius_m
+    a = simulate(prob, rng=np.random.default_rng(0))
+    b = simulate(
+        replace(prob, field=build_problem(cfg, rng=None).field), rng=np.random.default_rng(0)
+    )
+    assert a.safety["modified"] == b.safety["modified"] > 0
+    np.testing.assert_allclose(a.trajectory.p, b.trajectory.p, rtol=1e-12, atol=1e-9)
+    with pytest.raises(ScenarioError, match=r"run\.field: got 'nosuch'; allowed: 'classic'"):
+        load_scenario("paper-obstacles", overrides=["run.field=nosuch"])
+    with pytest.raises(ScenarioError, match=r"field\.test-plug-in-cotangent.*unknown parameter"):
+        build_problem(
+            load_scenario("paper-obstacles", overrides=["run.field=test-plug-in-cotangent",
+                                                        "field.params={k: 5.0, q: 1.0}"]),
+            rng=None,
+        )  # fmt: skip

@@ -124,7 +124,7 @@ def run(
         None, help="dpaf-sa | hungarian-dp | static | milp (default: the file's run.method)"
     ),
     field: str | None = typer.Option(
-        None, help="cotangent | classic (default: the method's field)"
+        None, help="a registered field: cotangent, classic or a plug-in's (default: the method's)"
     ),
     seed: int | None = typer.Option(None, min=0, help="seed (default: the file's run.seed)"),
     trial: int | None = typer.Option(

@@ -20,7 +20,14 @@ import re
 from dataclasses import dataclass, replace
 from importlib import metadata
 
-FIELDS = ("cotangent", "classic")
+
+def field_names() -> list[str]:
+    """Names of the registered repulsive fields (``dpafsa.fields.register_field``), sorted."""
+    from dpafsa.fields.potentials import available_fields
+
+    return available_fields()
+
+
 #: allocation references a preset can allocate against (docs/MODEL.md, "Which reference
 #: each method allocates against"): the swarm centroid (Eq. 4's dynamic virtual centre)
 #: or the virtual leader (absolute slot targets)
@@ -135,9 +142,9 @@ def register_method(spec: MethodSpec) -> MethodSpec:
         raise TypeError(f"register_method: expected a MethodSpec, got {type(spec).__name__}")
     if not _NAME.match(spec.name):
         raise ValueError(f"method name {spec.name!r}: use lower-case letters, digits, '-', '_'")
-    if spec.field not in FIELDS:
+    if spec.field not in field_names():
         raise ValueError(
-            f"method {spec.name!r}: field {spec.field!r}; allowed: {', '.join(FIELDS)}"
+            f"method {spec.name!r}: field {spec.field!r}; allowed: {', '.join(field_names())}"
         )
     if spec.centre not in CENTRES:
         raise ValueError(
@@ -191,8 +198,8 @@ def resolve_method(name: str, field: str | None = None) -> MethodSpec:
         ) from None
     if field is None:
         return spec
-    if field not in FIELDS:
-        raise ValueError(f"field: unknown {field!r}; allowed: {', '.join(FIELDS)}")
+    if field not in field_names():
+        raise ValueError(f"field: unknown {field!r}; allowed: {', '.join(field_names())}")
     return replace(spec, field=field)
 
 

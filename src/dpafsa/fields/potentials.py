@@ -16,9 +16,10 @@ clamps are documented on each class.  Equation numbers refer to
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, is_dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -344,6 +345,25 @@ def available_fields() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _field_class(name: str) -> type:
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        known = ", ".join(available_fields())
+        raise ValueError(f"unknown field {name!r}; known: {known}") from None
+
+
+def field_parameters(name: str) -> list[str]:
+    """The constructor parameters of the registered field ``name`` (its dataclass fields,
+    or its ``__init__``'s keyword parameters)."""
+    cls = _field_class(name)
+    if is_dataclass(cls):
+        return [f.name for f in fields(cls) if f.init]
+    sig = inspect.signature(cls)
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return [p.name for p in sig.parameters.values() if p.kind in kinds]
+
+
 def make_field(name: str, **params: float) -> RepulsiveField:
     """Instantiate a registered field, e.g. ``make_field("cotangent", k=1.0, ...)``.
 
@@ -354,12 +374,8 @@ def make_field(name: str, **params: float) -> RepulsiveField:
     TypeError
         Unknown or missing parameters (the message lists the accepted ones).
     """
-    try:
-        cls = _REGISTRY[name]
-    except (KeyError, TypeError):
-        known = ", ".join(available_fields())
-        raise ValueError(f"unknown field {name!r}; known: {known}") from None
-    accepted = [f.name for f in fields(cls) if f.init]
+    cls = _field_class(name)
+    accepted = field_parameters(name)
     unknown = sorted(set(params) - set(accepted))
     missing = [a for a in accepted if a not in params]
     if unknown or missing:

@@ -14,7 +14,6 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, Strict
 
 from dpafsa.formation import SLOT_SHAPES, TOPOLOGIES
-from dpafsa.methods import FIELDS
 from dpafsa.scenario.errors import FieldError
 
 Float = Annotated[float, Strict()]
@@ -27,7 +26,6 @@ Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
 Vec2 = Annotated[list[Float], Field(min_length=2, max_length=2)]
 Bit = Annotated[int, Strict(), Field(ge=0, le=1)]
 
-FieldName = Literal[tuple(FIELDS)]  # type: ignore[valid-type]
 ShapeName = Literal[(*SLOT_SHAPES, "explicit")]  # type: ignore[valid-type]
 TopologyName = Literal[tuple(TOPOLOGIES)]  # type: ignore[valid-type]
 

@@ -47,6 +47,21 @@ def _spec(cfg: ScenarioConfig, method: str | None, field: str | None) -> MethodS
         raise ScenarioError(cfg.name, path, _strip_prefix(str(exc))) from None
 
 
+def plugin_field_params(name: str, cfg: ScenarioConfig) -> dict:
+    """Parameters of the registered plug-in field ``name``: ``field.params`` plus the
+    scenario's influence distances and vehicle radius where its class accepts them."""
+    from dpafsa.fields.potentials import field_parameters
+
+    accepted = field_parameters(name)
+    f = cfg.field
+    common = {
+        "influence_uav_m": f.influence_uav_m,
+        "influence_obs_m": f.influence_obs_m,
+        "r_o_m": cfg.vehicles.radius_m,
+    }
+    return {**{k: v for k, v in common.items() if k in accepted}, **f.params}
+
+
 def allocation_centre(cfg: ScenarioConfig, spec: MethodSpec) -> str:
     """The reference a run of ``spec`` on ``cfg`` allocates against: ``centroid`` or ``leader``.
 
@@ -276,8 +291,10 @@ def build_problem(
         common = {"influence_uav_m": f.influence_uav_m, "influence_obs_m": f.influence_obs_m}
         if spec.field == "classic":
             fld = make_field("classic", k_r=f.classic.k_r, **common)
-        else:
+        elif spec.field == "cotangent":
             fld = make_field("cotangent", k=f.cotangent.k, r_o_m=cfg.vehicles.radius_m, **common)
+        else:  # a registered plug-in field
+            fld = make_field(spec.field, **plugin_field_params(spec.field, cfg))
     alloc_path = {
         "sa": "allocation.sa",
         "milp": "allocation.milp",

@@ -27,11 +27,10 @@ from pydantic import (
 )
 
 from dpafsa.formation import check_slots, make_slots, make_topology
-from dpafsa.methods import METHODS, plugin_failures
+from dpafsa.methods import METHODS, field_names, plugin_failures
 from dpafsa.scenario._schema_base import (
     Bit,
     Bool,
-    FieldName,
     Int,
     NonNegFloat,
     PosFloat,
@@ -95,6 +94,12 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- run
+def _one_of(names) -> str:
+    """``'a', 'b' or 'c'``."""
+    q = [repr(n) for n in names]
+    return ", ".join(q[:-1]) + " or " + q[-1] if len(q) > 1 else q[0]
+
+
 class RunConfig(_Model):
     """Which method runs and how it is seeded (seeding: :mod:`dpafsa.scenario.seeding`)."""
 
@@ -102,8 +107,10 @@ class RunConfig(_Model):
         "dpaf-sa",
         description="method preset of dpafsa.methods.METHODS (Sec. 4.1, or a plug-in's)",
     )
-    field: FieldName | None = Field(
-        None, description="repulsive field; null = the method's default (cotangent, Eq. 7)"
+    field: Str | None = Field(
+        None,
+        description="repulsive field: a registered name (classic, Eq. 6; cotangent, Eq. 7; or "
+        "a plug-in's, dpafsa.fields.register_field); null = the method's default",
     )
     seed: Int = Field(0, ge=0, description="root seed of numpy.random.SeedSequence")
     trial: Int | None = Field(
@@ -115,9 +122,15 @@ class RunConfig(_Model):
     def _known_method(cls, v: str) -> str:
         # checked at validation time, not as a Literal, so plug-in methods are allowed
         if v not in METHODS:
-            names = [repr(m) for m in METHODS]
-            allowed = ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
-            raise FieldError("", f"got {v!r}; allowed: {allowed}{plugin_failures()}")
+            raise FieldError("", f"got {v!r}; allowed: {_one_of(METHODS)}{plugin_failures()}")
+        return v
+
+    @field_validator("field")
+    @classmethod
+    def _known_field(cls, v: str | None) -> str | None:
+        # checked at validation time, not as a Literal, so registered plug-in fields are allowed
+        if v is not None and v not in field_names():
+            raise FieldError("", f"got {v!r}; allowed: {_one_of(field_names())}{plugin_failures()}")
         return v
 
 

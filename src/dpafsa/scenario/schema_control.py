@@ -171,6 +171,12 @@ class FieldConfig(_Model):
     influence_obs_m: PosFloat = Field(15.0, description="R_o for obstacles [m]; not in the paper")
     classic: ClassicParams = Field(default_factory=ClassicParams)
     cotangent: CotangentParams = Field(default_factory=CotangentParams)
+    params: dict[str, Float] = Field(
+        default_factory=dict,
+        description="parameters of a registered plug-in field (run.field other than classic "
+        "and cotangent), passed to its class together with influence_uav_m, influence_obs_m "
+        "and r_o_m (vehicles.radius_m) where the class accepts them; empty by default",
+    )
 
 
 # ----------------------------------------------------------------------------- control
