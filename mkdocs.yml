@@ -1,8 +1,8 @@
 # Reference documentation: `make docs` builds it offline into site/ (mkdocs build --strict).
 # mkdocs + mkdocstrings-python, pinned in requirements.lock (the `docs` extra). Chosen because the
-# project's documents are already Markdown (README, docs/MODEL.md, docs/ARCHITECTURE.md) and
-# become pages as they are; griffe reads the numpydoc docstrings statically (no import of the
-# package, so the build needs neither matplotlib nor numba), and --strict turns every warning
+# project's documents are already Markdown (README, docs/*.md) and become pages as they are;
+# griffe reads the numpydoc docstrings statically (no import of the package, so the build needs
+# neither matplotlib nor numba), and --strict turns every warning
 # (a broken link or cross-reference, a docstring parameter that is not in the signature) into
 # an error.
 site_name: dpafsa
@@ -23,12 +23,22 @@ extra_css:
   - css/pygments.css   # colours of the server-side (Pygments) highlighting; no CDN
 nav:
   - Home: index.md
-  - User guide: guide.md
-  - Python API: python-api.md
-  - API reference: reference.md
-  - The model: MODEL.md
-  - Architecture: ARCHITECTURE.md
-  - HIL with PX4 and ArduPilot SITL: hil.md
+  - Using dpafsa:
+      - User guide: guide.md
+      - Python API: python-api.md
+      - Plug-ins: plugins.md
+      - HIL with PX4 and ArduPilot SITL: hil.md
+  - Results:
+      - Results and reproduction: results.md
+      - Sensing, delays and consistent allocation: sensing.md
+      - Safety filter: safety.md
+      - Allocation at scale: scale.md
+      - Performance: performance.md
+  - Inside:
+      - The model: MODEL.md
+      - The model in the code: model-in-code.md
+      - Architecture: ARCHITECTURE.md
+      - API reference: reference.md
 markdown_extensions:
   - toc:
       permalink: true

@@ -1,4 +1,4 @@
-"""mkdocs hook: pages pull sections of README.md, so the user guide never drifts from it.
+"""mkdocs hook: pages pull sections of README.md, so the home page never drifts from it.
 
 A line ``<!-- readme: TITLE -->`` in a page is replaced by the README section
 whose heading is TITLE (``## TITLE`` or ``### TITLE``, up to the next heading
