@@ -50,7 +50,19 @@ def test_docs_build_strict_and_document_every_public_name(site):
     for name in dpafsa.api.__all__:
         assert f'id="dpafsa.api.{name}"' in ref, f"{name} is not on the reference page"
     guide = (site / "guide.html").read_text(encoding="utf-8")
-    assert "Monte Carlo experiments" in guide and "Built-in scenarios" in guide  # from README
+    assert "Monte Carlo experiments" in guide and "Built-in scenarios" in guide
+    home = (site / "index.html").read_text(encoding="utf-8")
+    assert "Results at a glance" in home and "-46.1" in home  # pulled from README.md
+    for page, text in {
+        "results": "The MILP baseline flies its plan",
+        "sensing": "Where allocation matters",
+        "safety": "safety-forest",
+        "scale": "swarm-10k",
+        "performance": "What one SA reallocation costs",
+        "plugins": "dpafsa.plugins",
+        "model-in-code": "Local-minimum escape",
+    }.items():
+        assert text in (site / f"{page}.html").read_text(encoding="utf-8"), page
     hil = (site / "hil.html").read_text(encoding="utf-8")
     assert "ardupilot-tcp" in hil and "14540" in hil
     api_page = re.sub(r"<[^>]+>", "", (site / "python-api.html").read_text("utf-8"))
