@@ -5,6 +5,7 @@ from dpafsa.allocation.registry import (
     assignment_cost,
     available_allocators,
     check_cost,
+    has_points_path,
     make_allocator,
     register_allocator,
 )
@@ -14,6 +15,7 @@ __all__ = [
     "assignment_cost",
     "available_allocators",
     "check_cost",
+    "has_points_path",
     "make_allocator",
     "register_allocator",
 ]

@@ -54,6 +54,15 @@ def available_allocators() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def has_points_path(name: str) -> bool:
+    """True if the registered allocator ``name`` takes positions (``allocate_points``).
+
+    Such an allocator is called without the dense (N, S) cost matrix at large N
+    (``control.allocation_step``); unknown names are False.
+    """
+    return hasattr(_REGISTRY.get(name), "allocate_points")
+
+
 def make_allocator(name: str, **params) -> Allocator:
     """Instantiate a registered allocator; unknown names list the known ones."""
     try:

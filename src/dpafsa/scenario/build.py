@@ -11,7 +11,8 @@ from dpafsa.dynamics import DoubleIntegrator
 from dpafsa.fields import make_field
 from dpafsa.formation import ConstantVelocityLeader, WaypointLeader, make_topology
 from dpafsa.methods import MethodSpec, resolve_method
-from dpafsa.scenario.errors import ScenarioError
+from dpafsa.scenario.errors import FieldError, ScenarioError
+from dpafsa.scenario.resources import check_run_size, estimate_run, memory_limit
 from dpafsa.scenario.schema import ScenarioConfig, _strip_prefix
 from dpafsa.scenario.seeding import run_rng, trial_rngs
 from dpafsa.scenario.start_checks import close_pairs
@@ -214,7 +215,8 @@ def build_problem(
     Raises
     ------
     ScenarioError
-        Unknown method/field, or a section the core refuses.
+        Unknown method/field, a section the core refuses, or a run that would
+        not fit in memory (:mod:`dpafsa.scenario.resources`).
     """
     if not isinstance(cfg, ScenarioConfig):
         raise TypeError(f"cfg: expected a ScenarioConfig, got {type(cfg).__name__}")
@@ -222,6 +224,10 @@ def build_problem(
         raise TypeError(f"rng: expected numpy.random.Generator or None, got {type(rng).__name__}")
     spec = _spec(cfg, method, field)
     n = cfg.n_vehicles
+    try:  # the method may differ from the one the validator checked
+        check_run_size(estimate_run(cfg, allocator=spec.allocator), *memory_limit())
+    except FieldError as exc:
+        raise ScenarioError(cfg.name, exc.path, exc.message) from None
 
     with _Section(cfg, "obstacles"):
         obstacles = cfg.obstacles.to_set()

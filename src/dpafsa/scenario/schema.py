@@ -61,6 +61,12 @@ from dpafsa.scenario.schema_obstacles import (
     ObstaclesConfig,
     SphereConfig,
 )
+from dpafsa.scenario.resources import (
+    check_run_size,
+    check_step_count,
+    estimate_run,
+    memory_limit,
+)
 from dpafsa.scenario.start_checks import check_obstacle_clearance, check_start_positions
 
 __all__ = [
@@ -343,6 +349,7 @@ class SimConfig(_Model):
     def _check(self) -> SimConfig:
         if self.t_end_s <= self.dt_s:
             raise FieldError("t_end_s", f"{self.t_end_s} must be > sim.dt_s = {self.dt_s}")
+        check_step_count(self)
         return self
 
 
@@ -469,6 +476,7 @@ class ScenarioConfig(_Model):
         self._check_slots()
         self._check_topology()
         self._check_radii()
+        self._check_run_size()
         p = self.vehicles.positions()
         check_start_positions(self, p, self.safety.d_min_m)
         self._check_safety_filter()
@@ -489,6 +497,11 @@ class ScenarioConfig(_Model):
             seen.add(f.vehicle)
         self._check_sensing()
         return self
+
+    def _check_run_size(self) -> None:
+        """Fail before any work if the run would not fit in memory (``scenario.resources``)."""
+        est = estimate_run(self, allocator=METHODS[self.run.method].allocator)
+        check_run_size(est, *memory_limit())
 
     def _check_sensing(self) -> None:
         try:
