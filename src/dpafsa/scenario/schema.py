@@ -43,6 +43,12 @@ from dpafsa.scenario._schema_base import (
     _strip_prefix,
 )
 from dpafsa.scenario.errors import FieldError
+from dpafsa.scenario.resources import (
+    check_run_size,
+    check_step_count,
+    estimate_run,
+    memory_limit,
+)
 from dpafsa.scenario.schema_control import (
     AllocationConfig,
     ClassicParams,
@@ -60,12 +66,6 @@ from dpafsa.scenario.schema_obstacles import (
     CylinderConfig,
     ObstaclesConfig,
     SphereConfig,
-)
-from dpafsa.scenario.resources import (
-    check_run_size,
-    check_step_count,
-    estimate_run,
-    memory_limit,
 )
 from dpafsa.scenario.start_checks import check_obstacle_clearance, check_start_positions
 
