@@ -50,17 +50,17 @@ def test_recording_part_is_the_trajectorys_bytes_exactly() -> None:
 
 
 def test_estimate_is_within_a_factor_of_two_of_the_traced_peak() -> None:
-    """Oracle: tracemalloc's peak over a step-dominated run (numpy reports its buffers to
-    tracemalloc) is within [1/2, 2] x the estimate; the kernels are compiled first."""
-    over = ["sim.t_end_s=400", "sim.record_every=1"]
-    cfg = load_scenario("paper-open", overrides=over)
-    prob, rng = prepare_run(cfg, method="hungarian-dp")
-    warm, wrng = prepare_run(load_scenario("paper-open", overrides=["sim.t_end_s=1"]))
-    simulate(warm, rng=wrng)
+    """Oracle: tracemalloc's peak over a whole step-dominated run (simulate and metrics, what
+    `dpafsa run` does before writing; numpy reports its buffers to tracemalloc) is within
+    [1/2, 2] x the estimate; the kernels are compiled first."""
+    from dpafsa import api
+
+    cfg = load_scenario("paper-open", overrides=["sim.t_end_s=400", "sim.record_every=1"])
+    api.run("paper-open", method="hungarian-dp", sim={"t_end_s": 1})
     tracemalloc.start()
     try:
         base = tracemalloc.get_traced_memory()[0]
-        simulate(prob, rng=rng)
+        api.run(cfg, method="hungarian-dp")
         peak = tracemalloc.get_traced_memory()[1] - base
     finally:
         tracemalloc.stop()

@@ -18,6 +18,8 @@ The parts mirror these allocations (keep them in sync when those change):
 - recording -- ``sim/simulate.py:_Recording``: p, v, u (n_rec, N, 3) float64,
   lp, lv (n_rec, 3), slot (n_rec, N) int64, alive (n_rec, N) bool, and the
   trajectory's ``t``.  ``--summary-only`` only skips writing it: it is held.
+- metrics -- ``metrics/formation.py:formation_error_vectors`` and the path
+  length's ``np.diff(p)`` in ``metrics/run.py``: two (n_rec, N, 3) float64.
 - sensing draws -- ``sensing/draws.py:draw_sensing``: bias (M, N, 3), white
   (M, N, 6), innov (M, N, 3) and errors (M, N, 6) float64 at its peak, M
   measurements (every step without a rate).
@@ -33,7 +35,7 @@ The parts mirror these allocations (keep them in sync when those change):
   ``BYTES_PER_VEHICLE`` (a rough figure, not a mirror of one array).
 
 Not counted: MILP plans (bounded by ``allocation.milp``'s horizon and
-time limit), figures, metrics temporaries (a few (n_rec, N) arrays).
+time limit), figures, smaller metrics temporaries ((n_rec, N) arrays).
 """
 
 from __future__ import annotations
@@ -149,6 +151,7 @@ def estimate_run(cfg, *, allocator: str, n_slots: int | None = None) -> Resource
             n_rec * (81 * n + 56),
             step_f if n_rec > n else veh_f,
         ),
+        Part(f"metrics over {n_rec:.3g} samples", 48 * n * n_rec, step_f if n_rec > n else veh_f),
         Part(f"{n} vehicles' state", BYTES_PER_VEHICLE * n, veh_f),
     ]
     try:
