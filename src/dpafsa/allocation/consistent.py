@@ -165,6 +165,12 @@ class ConsistentAllocator:
     def switching(self) -> SwitchingCost:
         return SwitchingCost(self.price_m, self.margin_m)
 
+    def kernel_spec(self, n_slots: int):
+        """Parameters of the compiled event (``_event_kernels.allocate_event``)."""
+        from dpafsa.allocation._event_kernels import ALLOC_CONSISTENT, alloc_params
+
+        return alloc_params(ALLOC_CONSISTENT, price_m=self.price_m, margin_m=self.margin_m)
+
     def allocate_points(
         self,
         x: np.ndarray,
@@ -309,6 +315,15 @@ class PenalisedAnnealingAllocator:
     @property
     def switching(self) -> SwitchingCost:
         return SwitchingCost(self.price_m, self.margin_m)
+
+    def kernel_spec(self, n_slots: int):
+        """Parameters of the compiled event (``_event_kernels.allocate_event``) for S slots."""
+        from dpafsa.allocation._event_kernels import ALLOC_SA_PENALISED, alloc_params
+
+        return alloc_params(
+            ALLOC_SA_PENALISED, price_m=self.price_m, margin_m=self.margin_m,
+            sa=self.annealer._sa_params(n_slots),
+        )  # fmt: skip
 
     @property
     def annealer(self) -> SimulatedAnnealingAllocator:

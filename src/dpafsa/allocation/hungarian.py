@@ -24,6 +24,12 @@ class HungarianAllocator:
     def __repr__(self) -> str:
         return "HungarianAllocator()"
 
+    def kernel_spec(self, n_slots: int):
+        """Parameters of the compiled event (``_event_kernels.allocate_event``)."""
+        from dpafsa.allocation._event_kernels import ALLOC_HUNGARIAN, alloc_params
+
+        return alloc_params(ALLOC_HUNGARIAN)
+
     def allocate(
         self,
         cost: np.ndarray,

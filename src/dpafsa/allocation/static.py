@@ -22,6 +22,12 @@ class StaticAllocator:
     def __repr__(self) -> str:
         return "StaticAllocator()"
 
+    def kernel_spec(self, n_slots: int):
+        """Parameters of the compiled event (``_event_kernels.allocate_event``)."""
+        from dpafsa.allocation._event_kernels import ALLOC_STATIC, alloc_params
+
+        return alloc_params(ALLOC_STATIC)
+
     def allocate(
         self,
         cost: np.ndarray,
