@@ -74,15 +74,14 @@ def _solve_wide(cost, col4row):
             x = cost[i, j]
             if x != x or x == -np.inf:
                 return LSAP_INVALID
-    u = np.zeros(nr)
-    v = np.zeros(nc)
-    spc = np.empty(nc)
-    path = np.full(nc, -1, dtype=np.int64)
+    # three work arrays instead of eight (allocation dominates at N ~ 8)
+    fw = np.zeros(nr + 2 * nc)
+    u, v, spc = fw[:nr], fw[nr : nr + nc], fw[nr + nc :]
+    iw = np.full(3 * nc, -1, dtype=np.int64)
+    path, row4col, remaining = iw[:nc], iw[nc : 2 * nc], iw[2 * nc :]
     col4row[:] = -1
-    row4col = np.full(nc, -1, dtype=np.int64)
-    sr = np.zeros(nr, dtype=np.bool_)
-    sc = np.zeros(nc, dtype=np.bool_)
-    remaining = np.empty(nc, dtype=np.int64)
+    bw = np.zeros(nr + nc, dtype=np.bool_)
+    sr, sc = bw[:nr], bw[nr:]
     for cur in range(nr):
         sink, min_val = _augmenting_path(nc, cost, u, v, path, row4col, spc, cur, sr, sc, remaining)
         if sink < 0:
