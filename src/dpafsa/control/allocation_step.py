@@ -75,6 +75,24 @@ class AllocationMemory:
         self.topology = e.topology
         self.slot_base = e.base
         self.formation = structures.formation(self._slots, e.topology, self.slot_of, e.base)
+        self.allocation = structures.allocation_state(
+            self.problem, self._slots, in_kernel=self._kernel_allocation()
+        )
+
+    def _kernel_allocation(self) -> bool:
+        """Whether the compiled loop can run this run's allocation events itself: a
+        built-in allocator (a compiled event, ``kernel_spec``) on the dense Eq. 4 matrix
+        (not the positions path above ``POINTS_MIN_ENTRIES``), no plan to track."""
+        prob = self.problem
+        alloc = prob.allocator
+        if not callable(getattr(alloc, "kernel_spec", None)):
+            return False
+        if getattr(alloc, "track", "slot") == "plan" or prob.centre not in ("centroid", "leader"):
+            return False
+        return not (
+            hasattr(alloc, "allocate_points")
+            and prob.n_vehicles * len(self._slots) > self.POINTS_MIN_ENTRIES
+        )
 
     def next_change_s(self) -> float:
         """Time of the next formation change [s] (inf when none is left)."""

@@ -5,6 +5,8 @@ state; every stage takes a few structures of :mod:`dpafsa.control.structures`
 (nothing is passed by position in a tuple or by index in a vector):
 
 - :func:`sense` -- the sensing model and the neighbour exchange (``dpafsa.sensing``);
+- :func:`allocate` -- at an allocation event, Eq. 4's cost and a built-in allocator
+  (static, hungarian, sa, consistent, sa-penalised: ``allocation._event_kernels``);
 - :func:`forces` -- the repulsive field, Eq. 6/7 (a plug-in field's forces come from
   Python instead, ``FormationController``);
 - :func:`law` -- Eq. 8 with its saturation, the slot topology (Eq. 3, 9), MILP plan
@@ -12,9 +14,10 @@ state; every stage takes a few structures of :mod:`dpafsa.control.structures`
 - :func:`safety` -- the decentralized safety filter (``dpafsa.safety``; not in the paper);
 - :func:`integrate` -- Eq. 1, the double integrator with |u| <= a_max, |v| <= v_max;
 - :func:`record` -- one sample of the trajectory;
-- :func:`advance` -- the loop: many steps of sense, forces, law, safety, integrate and
-  record per call, back in Python only when an allocation is due, escape proposals
-  need the run's Generator, the run ends or the state became non-finite.
+- :func:`advance` -- the loop: many steps of sense, allocate, forces, law, safety,
+  integrate and record per call, back in Python only when an allocation needs Python
+  (a plug-in allocator, a MILP plan, a formation change), escape proposals need the
+  run's Generator, progress is due, the run ends or the state became non-finite.
 
 :class:`dpafsa.control.controller.FormationController` calls the same stages
 once per control cycle (the HIL companion does that).
@@ -40,6 +43,7 @@ import math
 import numpy as np
 from numba import njit
 
+from dpafsa.allocation._event_kernels import EVENT_OK, allocate_event, eq4_cost, previous_of
 from dpafsa.allocation.milp.result import plan_state_into
 from dpafsa.control._escape import escape_update
 from dpafsa.control._kernel_base import _norm3, _saturate_rows
@@ -48,9 +52,9 @@ from dpafsa.control.structures import Forces, Leader, VehicleState
 from dpafsa.safety.barrier import filter_decentralized
 from dpafsa.sensing.kernels import exchange_states, measure_state
 
-EV_DONE, EV_ALLOC, EV_NONFINITE, EV_DRAWS = 0, 1, 2, 3
-"""Why :func:`advance` returned: run finished, allocation due, non-finite state,
-escape proposals need random numbers."""
+EV_DONE, EV_ALLOC, EV_NONFINITE, EV_DRAWS, EV_PAUSE = 0, 1, 2, 3, 4
+"""Why :func:`advance` returned: run finished, an allocation due that Python runs,
+non-finite state, escape proposals need random numbers, ``clock.stop_k`` reached."""
 
 
 # ---------------------------------------------------------------------------- Eq. 8
@@ -165,6 +169,38 @@ def sense(k, vehicles, sensing):
         )  # fmt: skip
     held = sensing.held
     return VehicleState(held[:, :3].copy(), held[:, 3:].copy(), vehicles.alive)
+
+
+@njit(cache=True)
+def allocate(t, vehicles, leader, formation, alloc):
+    """Allocation stage: Eq. 4 cost of the alive vehicles and the built-in allocator.
+
+    What ``AllocationMemory._allocate`` does for a built-in allocator, compiled: the
+    warm start (the alive vehicles' slots, if all have one), the Eq. 4 matrix
+    (``_event_kernels.eq4_cost``, bit for bit ``swarm_cost``), the allocation event
+    (``allocate_event``: the same slots, cost and generator draws as the Python
+    allocator, from ``alloc.rng_state``), then ``formation.slot_of`` and the time of
+    the next allocation.  Returns False, changing nothing and drawing nothing, where
+    the Python path would raise (a non-finite cost, ...): the loop then hands the
+    event to Python, which reports it as before.
+    """
+    alive = vehicles.alive
+    idx = np.flatnonzero(alive)
+    slot_of = formation.slot_of
+    previous = previous_of(slot_of, idx, alloc.has_allocated[0])
+    ok, cost, _ = eq4_cost(vehicles.p, idx, alloc.geometry, leader.p)
+    if not ok:
+        return False
+    res = allocate_event(cost, previous, alloc.rng_state, alloc.params)
+    if res.status != EVENT_OK:
+        return False
+    slot_of[:] = -1
+    for a in range(idx.shape[0]):
+        slot_of[idx[a]] = res.slot_of[a]
+    alloc.has_allocated[0] = True
+    alloc.next_alloc_s[0] = t + alloc.period_s
+    alloc.n_events[0] += 1
+    return True
 
 
 @njit(cache=True)
@@ -306,23 +342,25 @@ def record(j, vehicles, leader, slot_of, recording):
 
 
 @njit(cache=True)
-def advance(clock, vehicles, mission, recording, formation, field, control, escape, flt, sensing,
-            plan):  # fmt: skip
+def advance(clock, vehicles, mission, recording, formation, alloc, field, control, escape, flt,
+            sensing, plan):  # fmt: skip
     """Fly steps k, k+1, ... of the closed loop until an event; return ``(k, j, event, n_due)``.
 
     Step k (``clock.k``): vehicles whose failure time has passed are marked dead
     (their slot freed, state frozen, velocity zeroed); the sensing stage runs; if
-    an allocation is due (``t + 1e-9 >= clock.next_event_s``, or a vehicle was lost
-    since the last step) and ``clock.skip_alloc`` is False, return ``EV_ALLOC`` at k
-    before touching the state, else the force, law and safety stages give the
+    an allocation is due (``t + 1e-9 >= alloc.next_alloc_s[0]``, a vehicle was lost
+    since the last step, or a formation change is due, ``t + 1e-9 >=
+    clock.next_change_s``) and ``clock.skip_alloc`` is False, the allocation stage
+    runs it (``alloc.on``, no formation change) or the loop returns ``EV_ALLOC`` at k
+    before touching the state; then the force, law and safety stages give the
     input, sample ``j`` is recorded when ``recording.steps[j] == k``, and Eq. 1
     integrates.  ``EV_DONE`` after the last sample (k == n_steps), ``EV_NONFINITE``
     when the new state is not finite (k is that step), ``EV_DRAWS`` when escape
     proposals are due at step k: fill ``escape.draws`` and call again at k with
-    ``skip_alloc`` True.  ``vehicles`` is updated in place (``alive`` from the failure
+    ``skip_alloc`` True; ``EV_PAUSE`` at k == ``clock.stop_k`` (nothing done at k yet).  ``vehicles`` is updated in place (``alive`` from the failure
     times).
     """
-    k, j, skip_alloc, next_alloc_s = clock.k, clock.j, clock.skip_alloc, clock.next_event_s
+    k, j, skip_alloc, next_change_s = clock.k, clock.j, clock.skip_alloc, clock.next_change_s
     p, v = vehicles.p, vehicles.v
     slot_of, slot_base = formation.slot_of, formation.slot_base
     fail_t, steps = mission.fail_t_s, mission.n_steps
@@ -339,6 +377,8 @@ def advance(clock, vehicles, mission, recording, formation, field, control, esca
     n_rec = recording.steps.shape[0]
     view = sensing.neighbours
     while True:
+        if k == clock.stop_k and k != clock.k:
+            return k, j, EV_PAUSE, 0
         t = k * dt
         leader = Leader(mission.leader_p[k], mission.leader_v[k])
         lost = False
@@ -353,8 +393,14 @@ def advance(clock, vehicles, mission, recording, formation, field, control, esca
                 if not alive[i]:
                     slot_of[i] = -1
             seen = sense(k, state, sensing)
-            if not skip_alloc and any_alive and (t + 1e-9 >= next_alloc_s or lost):
-                return k, j, EV_ALLOC, 0
+            change = t + 1e-9 >= next_change_s
+            if (
+                not skip_alloc
+                and any_alive
+                and (t + 1e-9 >= alloc.next_alloc_s[0] or lost or change)
+            ):
+                if change or not alloc.on or not allocate(t, seen, leader, formation, alloc):
+                    return k, j, EV_ALLOC, 0
             skip_alloc = False
             forces(seen, field, control, rep)
             n_due = law(t, seen, leader, formation, view, plan, rep, control, field, escape, u)

@@ -22,6 +22,9 @@ Structures (fields in the class docstrings):
 - :class:`Sensing` -- the sensing model's draws and buffers;
 - :class:`PlanReference` -- a MILP plan the vehicles track;
 - :class:`FilterParams` -- the safety filter (``dpafsa.safety``) and its statistics;
+- :class:`AllocationState` -- a built-in allocator run inside the compiled loop (Eq. 4
+  cost and the allocation event of ``allocation._event_kernels``), its memory and the
+  run's PCG64 state;
 - :class:`Mission` / :class:`Recording` / :class:`Clock` -- what the compiled loop flies,
   where it records, and where it stands.
 
@@ -36,6 +39,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numba import typeof
 
+from dpafsa.allocation._event_kernels import AllocParams, Eq4Geometry, alloc_params
 from dpafsa.control.escape import EscapeParams, EscapeState
 from dpafsa.fields.forces import DENSE_FORCE_LIMIT
 from dpafsa.safety.barrier import N_STATS, BarrierParams
@@ -248,14 +252,38 @@ class Mission(NamedTuple):
     leader_v: np.ndarray
 
 
+class AllocationState(NamedTuple):
+    """The allocation the compiled loop runs itself (built-in allocators).
+
+    on : allocation events run in the kernel (else the loop returns to Python for them);
+    params : the allocator's ``kernel_spec(n_slots)``; geometry : Eq. 4's slots and
+    centre; period_s : time to the next allocation after one [s]; next_alloc_s (1,)
+    float64 : when the next one is due (read in every mode, written in the kernel);
+    has_allocated (1,) bool : a warm start exists; n_events (1,) int64 : events run in
+    the kernel since Python last looked; rng_state (6,) uint64 : the run's PCG64 state
+    (``allocation.pcg64``; exported before and imported after each kernel call).
+    """
+
+    on: bool
+    params: AllocParams
+    geometry: Eq4Geometry
+    period_s: float
+    next_alloc_s: np.ndarray
+    has_allocated: np.ndarray
+    n_events: np.ndarray
+    rng_state: np.ndarray
+
+
 class Clock(NamedTuple):
     """Where the compiled loop stands: step k, next sample j, skip_alloc : the allocation
-    due at k has run, next_event_s : time of the next allocation or formation change [s]."""
+    due at k has run, next_change_s : time of the next formation change [s] (Python
+    applies it), stop_k : return (``EV_PAUSE``) on reaching this step (progress)."""
 
     k: int
     j: int
     skip_alloc: bool
-    next_event_s: float
+    next_change_s: float
+    stop_k: int
 
 
 # ---------------------------------------------------------------------------- builders
@@ -435,50 +463,62 @@ def recording(n_steps: int, record_every: int, n: int) -> Recording:
     )  # fmt: skip
 
 
+def allocation_state(problem: Problem, slots: np.ndarray, *, in_kernel: bool) -> AllocationState:
+    """:class:`AllocationState` of ``problem``'s allocator on the slot set ``slots``.
+
+    ``in_kernel``: the caller checked that the allocator has a compiled event
+    (``kernel_spec``) and takes the dense Eq. 4 matrix at this size.
+    """
+    alloc = problem.allocator
+    params = alloc.kernel_spec(len(slots)) if in_kernel else alloc_params(0)
+    renewal = getattr(alloc, "renewal_period_s", None)
+    period = problem.alloc_period_s if renewal is None else renewal
+    return AllocationState(
+        on=bool(in_kernel),
+        params=params,
+        geometry=Eq4Geometry(_c(slots), problem.centre == "leader", bool(problem.planar_centre)),
+        period_s=float(period),
+        next_alloc_s=np.full(1, -np.inf),
+        has_allocated=np.zeros(1, dtype=np.bool_),
+        n_events=np.zeros(1, dtype=np.int64),
+        rng_state=np.zeros(6, dtype=np.uint64),
+    )
+
+
 # ---------------------------------------------------------------------------- calls
 
 
+def _layout_key(a):
+    """What numba's type of ``a`` depends on, cheaply: arrays by dtype, ndim, contiguity,
+    writeability and alignment; structures by class and fields; scalars by class."""
+    if isinstance(a, np.ndarray):
+        fl = a.flags
+        return (a.dtype.str, a.ndim, fl.c_contiguous, fl.f_contiguous, fl.writeable, fl.aligned)
+    if isinstance(a, tuple):
+        return (type(a), *map(_layout_key, a))
+    return type(a)
+
+
 class KernelCall:
-    """Call a compiled function with arguments whose numba types are cached per object.
+    """Call a compiled function with its arguments' numba types computed cheaply.
 
     numba types a named tuple field by field in Python at every call (about 1 us per
-    field); the structures here are built once and keep their types, so the type of
-    each structure argument is computed the first time that object is seen (the object
-    is kept, so its id is not reused; at most ``_MAX_CACHED`` of them; a structure of
-    scalars only is typed by its class and its fields' Python types) and the compiled
+    field, more for arrays); here the type of each argument is looked up by
+    :func:`_layout_key` (the fields' classes, dtypes and array layouts, which decide
+    numba's type) and computed with ``numba.typeof`` once per key, and the compiled
     specialisation is called directly (``Dispatcher.compile`` + ``get_overload``).
-    Scalars are typed by their Python type (bool, int -> int64, float -> float64).
     """
-
-    _SCALARS = {bool: typeof(True), int: typeof(0), float: typeof(0.0)}
 
     def __init__(self, dispatcher) -> None:
         self.dispatcher = dispatcher
-        self._types: dict[int, tuple] = {}
-        self._scalar_tuples: dict[tuple, object] = {}
+        self._types: dict[tuple, object] = {}
         self._entries: dict[tuple, object] = {}
 
-    _MAX_CACHED = 64
-
     def _type(self, a):
-        t = self._SCALARS.get(type(a))
-        if t is not None:
-            return t
-        if not isinstance(a, tuple):
-            return typeof(a)
-        hit = self._types.get(id(a))
-        if hit is not None and hit[0] is a:
-            return hit[1]
-        key = (type(a), *map(type, a))
-        if all(k in self._SCALARS for k in key[1:]):  # a structure of scalars (Clock)
-            t = self._scalar_tuples.get(key)
-            if t is None:
-                t = self._scalar_tuples[key] = typeof(a)
-            return t
-        if len(self._types) >= self._MAX_CACHED:
-            self._types.clear()
-        t = typeof(a)
-        self._types[id(a)] = (a, t)
+        key = _layout_key(a)
+        t = self._types.get(key)
+        if t is None:
+            t = self._types[key] = typeof(a)
         return t
 
     def __call__(self, *args):

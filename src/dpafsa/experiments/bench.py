@@ -135,7 +135,9 @@ def bench_step(*, repeats: int = 5) -> dict:
     per_step = []
     for _ in range(repeats):
         res = simulate(prob, rng=np.random.default_rng(0))
-        per_step.append((res.wall_time_s - float(res.alloc_times_s.sum())) / prob.n_steps * 1e6)
+        per_step.append(
+            (res.wall_time_s - float(np.nansum(res.alloc_times_s))) / prob.n_steps * 1e6
+        )
     naive = bench_naive(repeats=1, allocation="static", overrides=over)
     naive_us = naive["median_s"] / naive["steps"] * 1e6
     return _row(

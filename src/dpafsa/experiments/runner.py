@@ -33,6 +33,7 @@ class RunOutcome:
         cfg = self.config
         res = self.result
         alloc = res.alloc_times_s
+        timed = alloc[~np.isnan(alloc)]  # NaN: allocated inside the compiled loop, not timed
         doc = {
             "scenario": cfg.name,
             "method": cfg.run.method,
@@ -53,8 +54,8 @@ class RunOutcome:
             "timing": {
                 "wall_time_s": res.wall_time_s,
                 "n_allocations": int(len(alloc)),
-                "alloc_ms_median": float(np.median(alloc) * 1e3) if len(alloc) else None,
-                "alloc_ms_p99": float(np.percentile(alloc, 99) * 1e3) if len(alloc) else None,
+                "alloc_ms_median": float(np.median(timed) * 1e3) if len(timed) else None,
+                "alloc_ms_p99": float(np.percentile(timed, 99) * 1e3) if len(timed) else None,
                 "milp": res.milp.get("timing", {}),
             },
         }

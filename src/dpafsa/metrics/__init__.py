@@ -51,7 +51,8 @@ key                         meaning
                             dt_k = t_{k+1} - t_k (zero-order hold; last sample reuses the last step)
 ``effort_m2ps3``            sum over UAVs of the above
 ``n_alloc_calls``           length of ``alloc_times_s`` (0 if not given)
-``alloc_ms_median``         median allocation time per call [ms]; None without ``alloc_times_s``
+``alloc_ms_median``         median allocation time per timed call [ms]; None without timed calls
+                            (a built-in allocator runs inside the compiled loop, untimed: NaN)
 ``alloc_ms_p99``            99th percentile (linear interpolation) of the same [ms]
 ==========================  ===================================================================
 

@@ -151,7 +151,8 @@ def compute_metrics(
         distance, obstacle contact below ``r_o`` surface distance.
     d_min_m : required safety distance d_min [m] (Sec. 2).
     eps_m : convergence threshold on E(t) [m], > 0.
-    alloc_times_s : (K,) wall-clock time of each allocation call [s], or None.
+    alloc_times_s : (K,) wall-clock time of each allocation call [s] (NaN: not timed, an
+        allocation run inside the compiled loop), or None.
     centre, planar_centre : the run's allocation reference (``Problem.centre``,
         ``Problem.planar_centre``), for the allocation regret
         (:mod:`dpafsa.metrics.consistency`).
@@ -269,9 +270,10 @@ def _alloc_stats(alloc_times_s: np.ndarray | None) -> tuple[int, float | None, f
     a = np.asarray(alloc_times_s, dtype=float)
     if a.ndim != 1:
         raise ValueError(f"alloc_times_s must have shape (K,), got {a.shape}")
-    if not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError("alloc_times_s must be finite and >= 0")
-    if a.size == 0:
-        return 0, None, None
-    ms = 1e3 * a
+    timed = a[~np.isnan(a)]  # NaN: a call that was not timed (allocation in the kernel)
+    if not np.all(np.isfinite(timed)) or np.any(timed < 0):
+        raise ValueError("alloc_times_s must be finite and >= 0 (or NaN: not timed)")
+    if timed.size == 0:
+        return int(a.size), None, None
+    ms = 1e3 * timed
     return int(a.size), float(np.median(ms)), float(np.percentile(ms, 99))

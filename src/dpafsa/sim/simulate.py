@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dpafsa.allocation.pcg64 import export_state, import_state
 from dpafsa.control import pipeline, structures
 from dpafsa.control.controller import FormationController
 from dpafsa.control.structures import Clock, KernelCall, Mission, VehicleState
@@ -19,7 +20,9 @@ from dpafsa.types import Status, Trajectory
 @dataclass(frozen=True)
 class SimResult:
     """trajectory; status (OK, or FAILED on a non-finite state); alloc_times_s (K,)
-    wall time of each allocation call; alloc_status: counts of allocator statuses;
+    wall time of each allocation call [s], NaN for a call not timed (a built-in
+    allocator run inside the compiled loop: there is no clock there; the metrics'
+    ``alloc_ms_*`` are then None); alloc_status: counts of allocator statuses;
     escape: counts of escape proposals accepted/rejected; wall_time_s; safety: the
     safety filter's statistics (``FormationController.safety_summary``, {} when off);
     milp: the MILP plans' statistics (``allocation.milp.plan_statistics``, the track
@@ -50,8 +53,13 @@ def simulate(
     marked dead; the controller reallocates the survivors.
 
     The closed loop runs in the compiled pipeline (``control/pipeline.advance``),
-    many steps per call; Python is entered at allocation events only (and
-    ``progress(k, steps)`` is called there and at the end).  A plug-in field
+    many steps per call: with a built-in allocator (static, hungarian, sa,
+    consistent) the allocation events run there too, so a trial is one kernel
+    call; Python is entered for other allocation events (a plug-in allocator, a
+    MILP plan, a formation change), escape proposals (their random numbers come
+    from ``rng`` in Python) and, with ``progress``, every 1/``PROGRESS_CHUNKS`` of
+    the run (``progress(k, steps)`` is called there, at Python allocation events
+    and at the end).  A plug-in field
     (no compiled parameters) or the centralized safety filter (a QP per step)
     flies step by step: ``FormationController.step`` (the compiled law and
     safety stages around the field's Python force stage), ``sensing.Sensor``
@@ -113,6 +121,11 @@ class _Allocations:
         self.status: dict[str, int] = {}
         self.plans: list = []  # assignments carrying a MILP plan (plan_statistics)
 
+    def count_in_kernel(self, n_events: int) -> None:
+        """``n_events`` allocations the compiled loop ran (status OK, not timed)."""
+        self.times_s.extend([np.nan] * n_events)
+        self.status["ok"] = self.status.get("ok", 0) + n_events
+
     def count(self, assignment, elapsed_s: float) -> None:
         self.times_s.append(elapsed_s)
         key = str(assignment.status)
@@ -124,19 +137,41 @@ class _Allocations:
 _ADVANCE = KernelCall(pipeline.advance)
 
 
+PROGRESS_CHUNKS = 100
+"""With a ``progress`` callback the compiled loop returns this many times over a run
+(our default: a percent per call, ~20 us each) besides its events."""
+
+
 def _fly_compiled(problem, ctrl, rng, p, v, fail_t, out, allocs, progress):
     steps, dt = problem.n_steps, problem.dt_s
     lp_all, lv_all = leader_states(problem.leader, np.arange(steps + 1) * dt)
     mission = Mission(steps, fail_t, np.ascontiguousarray(lp_all), np.ascontiguousarray(lv_all))
     sense = structures.sensing(problem, rng)
     vehicles = VehicleState(p, v, np.ones(len(p), dtype=np.bool_))
+    chunk = max(1, steps // PROGRESS_CHUNKS) if progress is not None else 0
     k, j, skip = 0, 0, False
     while True:
-        clock = Clock(int(k), int(j), skip, float(min(ctrl._next_alloc_s, ctrl.next_change_s())))
+        alloc = ctrl.allocation  # a new one after a formation change
+        alloc.next_alloc_s[0] = ctrl._next_alloc_s
+        alloc.has_allocated[0] = ctrl._has_allocated
+        if alloc.on:  # the kernel draws from the run's stream (SA seeds)
+            alloc.rng_state[:] = export_state(rng)
+        stop = min(k + chunk, steps) if chunk else -1
+        clock = Clock(int(k), int(j), skip, float(ctrl.next_change_s()), int(stop))
         k, j, event, n_due = _ADVANCE(
-            clock, vehicles, mission, out, ctrl.formation, ctrl.field, ctrl.control,
+            clock, vehicles, mission, out, ctrl.formation, alloc, ctrl.field, ctrl.control,
             ctrl.escape_memory, ctrl.filter, sense, ctrl.plan,
         )  # fmt: skip
+        if alloc.on:
+            import_state(rng, alloc.rng_state)
+        ctrl._next_alloc_s = float(alloc.next_alloc_s[0])
+        ctrl._has_allocated = bool(alloc.has_allocated[0])
+        if alloc.n_events[0]:
+            allocs.count_in_kernel(int(alloc.n_events[0]))
+            alloc.n_events[0] = 0
+        if event == pipeline.EV_PAUSE:
+            progress(k, steps)
+            continue
         if event == pipeline.EV_DRAWS:
             skip = True
             ctrl.escape_draws(n_due)
