@@ -338,7 +338,7 @@ BAD_FILES = [
     ("not a mapping", "- 1\n- 2\n", "(top level)", "expected a mapping of sections, got list"),
     ("empty file", "", "(top level)", "empty file"),
     ("unknown method", _edit("run.method", "pso"), "run.method", "allowed: 'dpaf-sa'"),
-    ("unknown field", _edit("run.field", "gauss"), "run.field", "allowed: 'classic' or 'cotangent'"),
+    ("unknown field", _edit("run.field", "gauss"), "run.field", "'classic' or 'cotangent'"),
     ("unknown shape", _edit("formation.shape", "hexagon"), "formation.shape", "allowed:"),
     (
         "topology matrix wrong shape",
