@@ -503,28 +503,45 @@ class KernelCall:
     """Call a compiled function with its arguments' numba types computed cheaply.
 
     numba types a named tuple field by field in Python at every call (about 1 us per
-    field, more for arrays); here the type of each argument is looked up by
-    :func:`_layout_key` (the fields' classes, dtypes and array layouts, which decide
-    numba's type) and computed with ``numba.typeof`` once per key, and the compiled
-    specialisation is called directly (``Dispatcher.compile`` + ``get_overload``).
+    field, more for arrays).  Here each argument gets a small integer token: a
+    structure seen before (the same object: the structures of a run are built once) by
+    its identity, anything else by :func:`_layout_key` (the fields' classes, dtypes and
+    array layouts, which decide numba's type); ``numba.typeof`` runs once per token,
+    and the compiled specialisation of a token tuple is called directly
+    (``Dispatcher.compile`` + ``get_overload``).
     """
+
+    _MAX_BY_ID = 256  # structures remembered by identity (then forgotten, recomputed)
 
     def __init__(self, dispatcher) -> None:
         self.dispatcher = dispatcher
-        self._types: dict[tuple, object] = {}
-        self._entries: dict[tuple, object] = {}
+        self._tokens: dict[tuple, int] = {}  # layout key -> token
+        self._types: list = []  # token -> numba type
+        self._by_id: dict[int, tuple] = {}  # id -> (structure, token)
+        self._entries: dict[tuple, object] = {}  # token tuple -> compiled entry point
 
-    def _type(self, a):
+    def _token(self, a) -> int:
+        structure = isinstance(a, tuple)
+        if structure:
+            hit = self._by_id.get(id(a))
+            if hit is not None and hit[0] is a:
+                return hit[1]
         key = _layout_key(a)
-        t = self._types.get(key)
-        if t is None:
-            t = self._types[key] = typeof(a)
-        return t
+        tok = self._tokens.get(key)
+        if tok is None:
+            tok = self._tokens[key] = len(self._types)
+            self._types.append(typeof(a))
+        if structure and any(isinstance(x, np.ndarray | tuple) for x in a):
+            if len(self._by_id) >= self._MAX_BY_ID:
+                self._by_id.clear()
+            self._by_id[id(a)] = (a, tok)  # the object is kept: its id is not reused
+        return tok
 
     def __call__(self, *args):
-        sig = tuple(map(self._type, args))
-        entry = self._entries.get(sig)
+        toks = tuple(map(self._token, args))
+        entry = self._entries.get(toks)
         if entry is None:
+            sig = tuple(self._types[t] for t in toks)
             self.dispatcher.compile(sig)
-            entry = self._entries[sig] = self.dispatcher.get_overload(sig)
+            entry = self._entries[toks] = self.dispatcher.get_overload(sig)
         return entry(*args)
