@@ -329,3 +329,29 @@ def test_position_terms_extrapolate_received_states_to_the_true_positions():
     now = np.concatenate([np.broadcast_to(p, (n, n, 3)), view[..., 3:]], axis=-1)
     rx_step[:] = 40
     np.testing.assert_array_equal(terms(now, True, True), terms(now, True, False))
+
+
+def test_kernel_call_types_each_layout_and_reuses_structures():
+    """KernelCall: the same results as numba's own dispatch for C-contiguous, strided and
+    read-only arrays inside a structure (each gets its own specialisation)."""
+    from numba import njit
+
+    @njit
+    def weighted(vehicles, w):
+        s = 0.0
+        for i in range(vehicles.p.shape[0]):
+            if vehicles.alive[i]:
+                s += w * (vehicles.p[i, 0] + 2.0 * vehicles.v[i, 2])
+        return s
+
+    call = structures.KernelCall(weighted)
+    rng = np.random.default_rng(0)
+    big = rng.normal(size=(10, 6))
+    ro = big[:, :3].copy()
+    ro.flags.writeable = False
+    alive = rng.uniform(size=10) > 0.3
+    for p in (big[:, :3].copy(), big[:, 3:], big[::2, :3], ro):
+        n = p.shape[0]
+        vs = structures.VehicleState(p, big[:n, 3:].copy(), alive[:n].copy())
+        assert call(vs, 0.5) == weighted(vs, 0.5)
+        assert call(vs, 0.5) == weighted(vs, 0.5)  # the structure again, by identity

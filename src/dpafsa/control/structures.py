@@ -34,7 +34,7 @@ types computed once (typing a named tuple at every call costs microseconds per f
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 import numpy as np
 from numba import typeof
@@ -489,11 +489,11 @@ def allocation_state(problem: Problem, slots: np.ndarray, *, in_kernel: bool) ->
 
 
 def _layout_key(a):
-    """What numba's type of ``a`` depends on, cheaply: arrays by dtype, ndim, contiguity,
-    writeability and alignment; structures by class and fields; scalars by class."""
+    """What numba's type of ``a`` depends on, cheaply: arrays by dtype, ndim and flags
+    (contiguity, writeability, alignment); structures by class and fields; scalars by
+    class."""
     if isinstance(a, np.ndarray):
-        fl = a.flags
-        return (a.dtype.str, a.ndim, fl.c_contiguous, fl.f_contiguous, fl.writeable, fl.aligned)
+        return (a.dtype.str, a.ndim, a.flags.num)
     if isinstance(a, tuple):
         return (type(a), *map(_layout_key, a))
     return type(a)
@@ -506,35 +506,37 @@ class KernelCall:
     field, more for arrays).  Here each argument gets a small integer token: a
     structure seen before (the same object: the structures of a run are built once) by
     its identity, anything else by :func:`_layout_key` (the fields' classes, dtypes and
-    array layouts, which decide numba's type); ``numba.typeof`` runs once per token,
-    and the compiled specialisation of a token tuple is called directly
-    (``Dispatcher.compile`` + ``get_overload``).
+    array flags, which decide numba's type); ``numba.typeof`` runs once per token, and
+    the compiled specialisation of a token tuple is called directly
+    (``Dispatcher.compile`` + ``get_overload``).  The token tables are shared by every
+    ``KernelCall``.
     """
 
-    _MAX_BY_ID = 256  # structures remembered by identity (then forgotten, recomputed)
+    _MAX_BY_ID = 512  # structures remembered by identity (then forgotten, recomputed)
+    _tokens: ClassVar[dict[tuple, int]] = {}  # layout key -> token
+    _types: ClassVar[list] = []  # token -> numba type
+    _by_id: ClassVar[dict[int, tuple]] = {}  # id -> (structure, token)
 
     def __init__(self, dispatcher) -> None:
         self.dispatcher = dispatcher
-        self._tokens: dict[tuple, int] = {}  # layout key -> token
-        self._types: list = []  # token -> numba type
-        self._by_id: dict[int, tuple] = {}  # id -> (structure, token)
         self._entries: dict[tuple, object] = {}  # token tuple -> compiled entry point
 
-    def _token(self, a) -> int:
+    @classmethod
+    def _token(cls, a) -> int:
         structure = isinstance(a, tuple)
         if structure:
-            hit = self._by_id.get(id(a))
+            hit = cls._by_id.get(id(a))
             if hit is not None and hit[0] is a:
                 return hit[1]
         key = _layout_key(a)
-        tok = self._tokens.get(key)
+        tok = cls._tokens.get(key)
         if tok is None:
-            tok = self._tokens[key] = len(self._types)
-            self._types.append(typeof(a))
-        if structure and any(isinstance(x, np.ndarray | tuple) for x in a):
-            if len(self._by_id) >= self._MAX_BY_ID:
-                self._by_id.clear()
-            self._by_id[id(a)] = (a, tok)  # the object is kept: its id is not reused
+            tok = cls._tokens[key] = len(cls._types)
+            cls._types.append(typeof(a))
+        if structure:
+            if len(cls._by_id) >= cls._MAX_BY_ID:
+                cls._by_id.clear()
+            cls._by_id[id(a)] = (a, tok)  # the object is kept: its id is not reused
         return tok
 
     def __call__(self, *args):
