@@ -150,7 +150,8 @@ def consensus(pull, v, slot_of, v_ref, force, control, u):
 
 @njit(cache=True)
 def sense(k, vehicles, sensing):
-    """Sensing stage: what the controller sees at control step k (``dpafsa.sensing``).
+    """Sensing stage: what the controller sees at control step k (``dpafsa.sensing``; not
+    in the paper, whose Eq. 8 reads the exact state).
 
     Takes the measurement due at k (noise, bias, held samples) and runs the
     neighbour exchange (latency, loss) into ``sensing.neighbours``; returns the measured
@@ -173,7 +174,8 @@ def sense(k, vehicles, sensing):
 
 @njit(cache=True)
 def allocate(t, vehicles, leader, formation, alloc):
-    """Allocation stage: Eq. 4 cost of the alive vehicles and the built-in allocator.
+    """Allocation stage: the Eq. 4 cost of the alive vehicles and a built-in allocator
+    (static, Hungarian, the Eq. 5 simulated annealing, consistent, sa-penalised).
 
     What ``AllocationMemory._allocate`` does for a built-in allocator, compiled: the
     warm start (the alive vehicles' slots, if all have one), the Eq. 4 matrix
@@ -342,8 +344,8 @@ def record(j, vehicles, leader, slot_of, recording):
 
 
 @njit(cache=True)
-def advance(clock, vehicles, mission, recording, formation, alloc, field, control, escape, flt,
-            sensing, plan):  # fmt: skip
+def advance(clock, vehicles, mission, formation, alloc, field, control, escape, flt, sensing,
+            plan):  # fmt: skip
     """Fly steps k, k+1, ... of the closed loop until an event; return ``(k, j, event, n_due)``.
 
     Step k (``clock.k``): vehicles whose failure time has passed are marked dead
@@ -374,6 +376,7 @@ def advance(clock, vehicles, mission, recording, formation, alloc, field, contro
     u_app = np.empty((n, 3))
     rep = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
     slot_now = np.empty(n, dtype=np.int64)
+    recording = mission.recording
     n_rec = recording.steps.shape[0]
     view = sensing.neighbours
     while True:

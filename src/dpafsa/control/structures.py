@@ -243,13 +243,15 @@ class Recording(NamedTuple):
 
 
 class Mission(NamedTuple):
-    """What the compiled loop flies: n_steps; fail_t_s (N,) failure time of each vehicle
-    [s] (inf: none); leader_p, leader_v (n_steps + 1, 3) the leader at every step."""
+    """What the compiled loop flies and where it records: n_steps; fail_t_s (N,) failure
+    time of each vehicle [s] (inf: none); leader_p, leader_v (n_steps + 1, 3) the leader
+    at every step; recording : the samples (:class:`Recording`)."""
 
     n_steps: int
     fail_t_s: np.ndarray
     leader_p: np.ndarray
     leader_v: np.ndarray
+    recording: Recording
 
 
 class AllocationState(NamedTuple):

@@ -145,7 +145,9 @@ PROGRESS_CHUNKS = 100
 def _fly_compiled(problem, ctrl, rng, p, v, fail_t, out, allocs, progress):
     steps, dt = problem.n_steps, problem.dt_s
     lp_all, lv_all = leader_states(problem.leader, np.arange(steps + 1) * dt)
-    mission = Mission(steps, fail_t, np.ascontiguousarray(lp_all), np.ascontiguousarray(lv_all))
+    mission = Mission(
+        steps, fail_t, np.ascontiguousarray(lp_all), np.ascontiguousarray(lv_all), out
+    )
     sense = structures.sensing(problem, rng)
     vehicles = VehicleState(p, v, np.ones(len(p), dtype=np.bool_))
     chunk = max(1, steps // PROGRESS_CHUNKS) if progress is not None else 0
@@ -159,7 +161,7 @@ def _fly_compiled(problem, ctrl, rng, p, v, fail_t, out, allocs, progress):
         stop = min(k + chunk, steps) if chunk else -1
         clock = Clock(int(k), int(j), skip, float(ctrl.next_change_s()), int(stop))
         k, j, event, n_due = _ADVANCE(
-            clock, vehicles, mission, out, ctrl.formation, alloc, ctrl.field, ctrl.control,
+            clock, vehicles, mission, ctrl.formation, alloc, ctrl.field, ctrl.control,
             ctrl.escape_memory, ctrl.filter, sense, ctrl.plan,
         )  # fmt: skip
         if alloc.on:
