@@ -82,10 +82,13 @@ class AllocationMemory:
     def _kernel_allocation(self) -> bool:
         """Whether the compiled loop can run this run's allocation events itself: a
         built-in allocator (a compiled event, ``kernel_spec``) on the dense Eq. 4 matrix
-        (not the positions path above ``POINTS_MIN_ENTRIES``), no plan to track."""
+        (not the positions path above ``POINTS_MIN_ENTRIES``), no plan to track, and a
+        PCG64 generator (the kernel draws from its state, ``allocation.pcg64``)."""
         prob = self.problem
         alloc = prob.allocator
         if not callable(getattr(alloc, "kernel_spec", None)):
+            return False
+        if not isinstance(getattr(self.rng, "bit_generator", None), np.random.PCG64):
             return False
         if getattr(alloc, "track", "slot") == "plan" or prob.centre not in ("centroid", "leader"):
             return False
