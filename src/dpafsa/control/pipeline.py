@@ -244,7 +244,7 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
     for i in range(n):
         for c in range(3):
             v_ref[i, c] = leader.v[c]
-    p_ref = np.empty((n if plan.on else 0, 3))
+    p_ref = np.empty((n, 3)) if plan.on else v_ref  # (v_ref: a placeholder, never read)
     if plan.on:
         plan_state_into(t, plan.t0_s, plan.dt_s, plan.p, plan.v, plan.u, plan.leader_v,
                         plan.planned, p_ref, v_ref)  # fmt: skip
