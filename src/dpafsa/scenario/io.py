@@ -30,8 +30,10 @@ __all__ = [
     "dump_scenario",
     "list_scenarios",
     "load_scenario",
+    "check_override_key",
     "parse_yaml",
     "scenario_text",
+    "translate_validation_error",
     "validate_scenario",
 ]
 
@@ -101,9 +103,11 @@ def _is_model(tp: Any) -> bool:
     return isinstance(tp, type) and issubclass(tp, BaseModel)
 
 
-def _model_at(loc: Iterable[str | int]) -> type[BaseModel] | None:
+def _model_at(
+    loc: Iterable[str | int], root: type[BaseModel] = ScenarioConfig
+) -> type[BaseModel] | None:
     """The schema model that holds the last element of ``loc`` (for 'allowed' lists)."""
-    tp: Any = ScenarioConfig
+    tp: Any = root
     for part in loc:
         tp = _unwrap(tp)
         if isinstance(part, int):
@@ -118,8 +122,8 @@ def _model_at(loc: Iterable[str | int]) -> type[BaseModel] | None:
     return tp if _is_model(tp) else None
 
 
-def _allowed_keys(loc: tuple) -> str:
-    model = _model_at(loc[:-1])
+def _allowed_keys(loc: tuple, root: type[BaseModel] = ScenarioConfig) -> str:
+    model = _model_at(loc[:-1], root)
     return ", ".join(model.model_fields) if model is not None else "?"
 
 
@@ -141,8 +145,10 @@ _TYPES = {
 }
 
 
-def _translate(exc: ValidationError, source: str) -> ScenarioError:
-    """The first pydantic error as a one-line ScenarioError."""
+def translate_validation_error(
+    exc: ValidationError, source: str, *, root: type[BaseModel] = ScenarioConfig
+) -> ScenarioError:
+    """The first pydantic error of a ``root`` model as a one-line ScenarioError."""
     err = exc.errors(include_url=False)[0]
     loc = tuple(err.get("loc", ()))
     path = format_loc(loc)
@@ -153,7 +159,7 @@ def _translate(exc: ValidationError, source: str) -> ScenarioError:
         fe: FieldError = ctx["error"]
         return ScenarioError(source, join_path(format_loc(loc) if loc else "", fe.path), fe.message)
     if kind == "extra_forbidden":
-        msg = f"unknown key; allowed: {_allowed_keys(loc)}"
+        msg = f"unknown key; allowed: {_allowed_keys(loc, root)}"
     elif kind == "missing":
         msg = "required field is missing"
     elif kind == "literal_error":
@@ -166,7 +172,7 @@ def _translate(exc: ValidationError, source: str) -> ScenarioError:
     elif kind in _TYPES:
         msg = f"expected {_TYPES[kind]}, got {got}"
     elif kind in ("too_short", "too_long"):
-        lo, hi = _length_bounds(loc)
+        lo, hi = _length_bounds(loc, root)
         want = f"{lo}" if lo == hi else f"{lo}..{hi if hi is not None else ''}"
         msg = f"has {ctx.get('actual_length')} items; allowed: {want} items"
     elif kind == "string_pattern_mismatch":
@@ -178,9 +184,11 @@ def _translate(exc: ValidationError, source: str) -> ScenarioError:
     return ScenarioError(source, path, msg)
 
 
-def _length_bounds(loc: tuple) -> tuple[int | None, int | None]:
+def _length_bounds(
+    loc: tuple, root: type[BaseModel] = ScenarioConfig
+) -> tuple[int | None, int | None]:
     """min/max length of the list at ``loc`` from the schema metadata (best effort)."""
-    tp: Any = ScenarioConfig
+    tp: Any = root
     meta: list = []
     for part in loc:
         meta = []
@@ -267,6 +275,11 @@ def _check_key(parts: list[str | int], source: str) -> None:
         done.append(part)
 
 
+def check_override_key(key: str, *, source: str = "<overrides>") -> None:
+    """Raise :class:`ScenarioError` unless ``key`` is a ``--set`` path of the schema."""
+    _check_key(_parse_key(key.strip(), source, key), source)
+
+
 def apply_overrides(
     data: Mapping[str, Any], overrides: Iterable[str], *, source: str = "<overrides>"
 ) -> dict[str, Any]:
@@ -327,7 +340,7 @@ def validate_scenario(
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
-        raise _translate(exc, source) from None
+        raise translate_validation_error(exc, source) from None
 
 
 def builtin_names() -> list[str]:

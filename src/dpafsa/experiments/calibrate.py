@@ -1,0 +1,647 @@
+"""Calibration (``dpafsa calibrate``): fit a scenario's open continuous parameters to targets.
+
+A *search space* (:class:`dpafsa.scenario.calibration.CalibrationSpace`:
+scenario paths with a range and a scale) and *targets*
+(:class:`dpafsa.scenario.calibration.CalibrationTargets`: a statistic of a
+Monte Carlo metric of a method, a value, a tolerance and a weight) go in.
+Every *evaluation* is one configuration of the parameters, run as a paired
+Monte Carlo comparison (:func:`dpafsa.experiments.montecarlo.prepare_compare`)
+of the methods the targets name, in its own resumable compare folder, through
+the executor given (this process, local workers or Dask; bit-identical).
+
+Distance
+--------
+For target i with statistic m_i (over the trials of its method), value v_i,
+tolerance tol_i and weight w_i, ``z_i = (m_i - v_i) / tol_i`` and::
+
+    distance = sqrt( sum_i w_i z2_i / sum_i w_i ),
+    z2_i     = (1 - f_i) z_i^2 + f_i P^2
+
+where f_i is the fraction of trials in which the metric is undefined (T_Conv
+of a trial that never converged) and ``P = UNDEFINED_PENALTY = 10``: an
+undefined trial counts as ten tolerances off, and a statistic undefined in
+every trial gives ``z2_i = P^2`` (never 0).  ``distance <= 1`` means the
+weighted RMS miss is within one tolerance; status ``within_tolerance`` of a
+configuration means *every* target has ``|z_i| <= 1`` and no undefined
+trial, otherwise ``outside_tolerance``.
+
+Search
+------
+Optuna's TPE sampler (``TPESampler`` with its defaults: 10 random start-up
+evaluations, then the Parzen-estimator search), one evaluation at a time.
+Before evaluation n the sampler is rebuilt with the seed
+``SeedSequence([seed, n]).generate_state(1)[0]``; TPE ignores running
+trials, so the configuration of evaluation n is a function of the seed and
+the finished evaluations 0..n-1 only: the same seed and number of
+evaluations give the same configurations and distances, whether the run was
+interrupted and resumed or not, and whatever executor ran the trials.  The
+Monte Carlo root seed of every evaluation is the same ``seed`` (common
+random numbers: all configurations fly the same randomised starts, so
+differences between them are not sampling noise).
+
+Study storage and resume
+------------------------
+The study is an Optuna ``JournalStorage`` file (``study.journal``, study
+name ``"calibrate"``) in the output folder, opened with
+``load_if_exists=True``.  Rerunning the same command resumes: finished
+evaluations are read back (not re-run), an evaluation left running by an
+interrupted process is finished with its stored parameters (its Monte Carlo
+folder resumes at the last finished trial), and ``--evals`` may grow.  A
+folder whose manifest differs in scenario, space, targets, trials, seed,
+field or code is refused with one line.  Concurrent ``dpafsa calibrate``
+processes on one folder are not supported: each would treat the other's
+running evaluation as interrupted and TPE's suggestions would depend on the
+order evaluations finish, so determinism would be lost.  To use many
+machines, share the *trials* of each evaluation with ``--scheduler`` (Dask)
+instead; that keeps the study sequential and bit-identical.
+
+Results folder
+--------------
+::
+
+    manifest.json        {"schema": "dpafsa.compare/1", "kind": "calibrate", "scenario",
+                          "scenario_sha256", "methods", "field", "trials", "seed", "version",
+                          "code", "space": [...], "targets": [...], "sampler"}
+    scenario.yaml        the resolved base scenario (parameters at their file values)
+    study.journal        the Optuna study (its own format; optuna can open it)
+    evals/<n:04d>/       the compare folder of evaluation n
+    evaluations.csv      one row per evaluation: eval, status, distance, each parameter,
+                         then per target its metric value, z and n_missing
+    best.json            {"status", "eval", "distance", "params", "targets": [{label, metric,
+                          method, statistic, value, tolerance, weight, measured, z,
+                          n_missing}], "folder", "n_evals", "seed", "trials"}
+    best_scenario.yaml   the resolved scenario at the best configuration (`dpafsa run` it)
+    sensitivity.csv      one row per quantity (distance, each target) x parameter:
+                         spearman_rho, spearman_p, n, ped_anova_importance
+    sensitivity.json     the same, plus the method notes
+    figures/landscape.png  distance vs each parameter (viz.calibration)
+
+Sensitivity: Spearman's rank correlation (:func:`scipy.stats.spearmanr`) of
+each target's measured statistic and of the distance with each parameter
+over the evaluations where both are defined (None when fewer than 3 or a
+constant column), and Optuna's PED-ANOVA importance
+(``PedAnovaImportanceEvaluator``: which parameters matter for reaching the
+lowest 10 % of the distance, or of a target's ``|z|``; offline, no random
+numbers).  fANOVA is not used: Optuna's implementation needs scikit-learn.
+
+Nothing here prints; results are :class:`CalibrationResult` objects.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dpafsa import __version__
+from dpafsa.experiments.executors import Executor, SerialExecutor
+from dpafsa.experiments.montecarlo import (
+    SCHEMA,
+    ExperimentError,
+    Progress,
+    _check_trials,
+    code_fingerprint,
+    parse_methods,
+    prepare_compare,
+    resolve_scenario,
+    run_experiments,
+    sha256_text,
+)
+from dpafsa.experiments.results_folder import (
+    _atomic_figure,
+    _write_csv,
+    atomic_write_text,
+    open_results_folder,
+)
+from dpafsa.experiments.run_folder import write_json
+from dpafsa.experiments.trials import NONDETERMINISTIC_METRICS
+from dpafsa.metrics import SUMMARY_KEYS
+from dpafsa.scenario.calibration import (
+    CalibrationSpace,
+    CalibrationTargets,
+    Parameter,
+    Target,
+    load_space,
+    load_targets,
+)
+from dpafsa.scenario.errors import ScenarioError
+
+__all__ = [
+    "CALIBRATE_KEYS",
+    "TARGET_METRICS",
+    "UNDEFINED_PENALTY",
+    "CalibrationResult",
+    "Evaluation",
+    "TargetFit",
+    "distance",
+    "run_calibration",
+]
+
+#: z of a trial whose metric is undefined (e.g. never converged): ten tolerances off.
+UNDEFINED_PENALTY = 10.0
+#: Metrics a target may name: the deterministic summary metrics of a trial.
+TARGET_METRICS = tuple(k for k in SUMMARY_KEYS if k not in NONDETERMINISTIC_METRICS)
+#: Manifest keys that must match for a calibration folder to be resumed.
+CALIBRATE_KEYS = (
+    "scenario",
+    "scenario_sha256",
+    "methods",
+    "field",
+    "trials",
+    "seed",
+    "code",
+    "space",
+    "targets",
+    "sampler",
+)
+SAMPLER = "optuna.samplers.TPESampler(seed=SeedSequence([seed, n]))"
+STUDY_NAME = "calibrate"
+
+EvalCallback = Callable[["Evaluation", "Evaluation"], None]
+
+
+# ----------------------------------------------------------------------------- distance
+@dataclass(frozen=True)
+class TargetFit:
+    """One target at one configuration: the measured statistic, its z and missing trials."""
+
+    target: Target
+    measured: float | None
+    n_missing: int
+    n_trials: int
+
+    @property
+    def z(self) -> float | None:
+        """``(measured - value) / tolerance``; None when the statistic is undefined."""
+        if self.measured is None:
+            return None
+        return (self.measured - self.target.value) / self.target.tolerance
+
+    @property
+    def z2(self) -> float:
+        """The squared miss with the undefined-trial penalty (module docstring)."""
+        f = self.n_missing / self.n_trials if self.n_trials else 1.0
+        if self.z is None:
+            return UNDEFINED_PENALTY**2
+        return (1.0 - f) * self.z**2 + f * UNDEFINED_PENALTY**2
+
+    @property
+    def within(self) -> bool:
+        return self.z is not None and self.n_missing == 0 and abs(self.z) <= 1.0
+
+
+def distance(fits: Sequence[TargetFit]) -> float:
+    """``sqrt(sum w_i z2_i / sum w_i)`` (module docstring); needs a positive total weight."""
+    wsum = sum(f.target.weight for f in fits)
+    if wsum <= 0:
+        raise ValueError("targets: the total weight must be > 0")
+    return math.sqrt(sum(f.target.weight * f.z2 for f in fits) / wsum)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluated configuration: its parameters, target fits, distance and compare folder."""
+
+    number: int
+    params: dict[str, float | int]
+    fits: tuple[TargetFit, ...]
+    distance: float
+    folder: Path
+
+    @property
+    def status(self) -> str:
+        """``within_tolerance`` (every target |z| <= 1, none undefined) or ``outside_tolerance``."""
+        return "within_tolerance" if all(f.within for f in self.fits) else "outside_tolerance"
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """A finished calibration: folder, status of the best, all evaluations, sensitivity."""
+
+    out: Path
+    status: str
+    best: Evaluation
+    evaluations: list[Evaluation]
+    sensitivity: list[dict]
+    ran: int
+    reused: int
+
+
+# ----------------------------------------------------------------------------- helpers
+def _value_text(p: Parameter, value: float | int) -> str:
+    """The --set text of a value; ``repr`` of a float round-trips exactly through YAML."""
+    return str(int(value)) if p.int_ else repr(float(value))
+
+
+def _overrides(space: CalibrationSpace, params: dict) -> list[str]:
+    return [f"{p.path}={_value_text(p, params[p.path])}" for p in space.parameters]
+
+
+def _distributions(space: CalibrationSpace) -> dict:
+    from optuna.distributions import FloatDistribution, IntDistribution
+
+    out = {}
+    for p in space.parameters:
+        log = p.scale == "log"
+        if p.int_:
+            out[p.path] = IntDistribution(int(p.low), int(p.high), log=log)
+        else:
+            out[p.path] = FloatDistribution(p.low, p.high, log=log)
+    return out
+
+
+def _sampler_seed(seed: int, n: int) -> int:
+    return int(np.random.SeedSequence([seed, n]).generate_state(1)[0])
+
+
+def _check_space_in_scenario(
+    scenario, space: CalibrationSpace, source: str, overrides, seed, field
+) -> None:
+    """Each parameter at its low and its high end must give a valid scenario (one line if not)."""
+    for i, p in enumerate(space.parameters):
+        for end in ("low", "high"):
+            v = getattr(p, end)
+            try:
+                resolve_scenario(
+                    scenario,
+                    overrides=[*overrides, f"{p.path}={_value_text(p, v)}"],
+                    seed=seed,
+                    field=field,
+                )
+            except ScenarioError as exc:
+                raise ScenarioError(
+                    source,
+                    f"parameters[{i}].{end}",
+                    f"{p.path} = {v!r} is not valid in the scenario ({exc.path}: {exc.message})",
+                ) from None
+
+
+def _open_study(out: Path):
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = JournalStorage(JournalFileBackend(str(out / "study.journal")))
+    return optuna.create_study(
+        storage=storage, study_name=STUDY_NAME, direction="minimize", load_if_exists=True
+    )
+
+
+# ----------------------------------------------------------------------------- running
+def run_calibration(
+    scenario: str | os.PathLike,
+    *,
+    space: str | os.PathLike | CalibrationSpace,
+    targets: str | os.PathLike | CalibrationTargets,
+    out: str | os.PathLike,
+    evals: int = 50,
+    trials: int = 30,
+    seed: int | None = None,
+    field: str | None = None,
+    overrides: Sequence[str] = (),
+    executor: Executor | None = None,
+    progress: Progress | None = None,
+    on_evaluation: EvalCallback | None = None,
+    figures: bool = True,
+) -> CalibrationResult:
+    """Run (or resume) a calibration of ``space`` to ``targets`` into ``out``.
+
+    Parameters
+    ----------
+    scenario : built-in name or YAML path; ``overrides`` as for ``--set`` (fixed values).
+    space, targets : file paths (see :mod:`dpafsa.scenario.calibration`) or loaded specs.
+    out : results folder (created, or resumed if it holds this calibration).
+    evals : configurations to evaluate (>= 1); trials : paired trials per method and
+        evaluation (>= 1); seed : sampler and Monte Carlo root seed (default: run.seed).
+    field : repulsive field for every method (default: the scenario's run.field).
+    executor : where trials run (default :class:`SerialExecutor`); not closed here.
+    progress : ``progress(done, total)`` in trials over the whole calibration.
+    on_evaluation : ``on_evaluation(evaluation, best_so_far)`` after each new evaluation.
+    figures : render ``figures/landscape.png``.
+
+    Raises
+    ------
+    ScenarioError : a bad scenario, space or targets file (one line, nothing written).
+    ExperimentError : bad options or a folder of another experiment (one line).
+    TaskError : a trial raised (finished evaluations and trials stay; re-run resumes).
+    """
+    from dpafsa.methods import METHODS
+
+    if isinstance(evals, bool) or not isinstance(evals, int) or evals < 1:
+        raise ExperimentError(f"--evals must be an integer >= 1, got {evals!r}")
+    trials = _check_trials(trials)
+    space_source = str(space) if not isinstance(space, CalibrationSpace) else "<space>"
+    if not isinstance(space, CalibrationSpace):
+        space = load_space(space)
+    if not isinstance(targets, CalibrationTargets):
+        targets = load_targets(targets, metrics=TARGET_METRICS, methods=list(METHODS))
+    methods = parse_methods(list(dict.fromkeys(t.method for t in targets.targets)))
+    base_cfg, base_yaml = resolve_scenario(scenario, overrides=overrides, seed=seed, field=field)
+    seed = int(base_cfg.run.seed)
+    _check_space_in_scenario(scenario, space, space_source, overrides, seed, field)
+
+    out = Path(out)
+    manifest = {
+        "schema": SCHEMA,
+        "kind": "calibrate",
+        "scenario": base_cfg.name,
+        "scenario_sha256": sha256_text(base_yaml),
+        "methods": methods,
+        "field": base_cfg.run.field,
+        "trials": trials,
+        "seed": seed,
+        "version": __version__,
+        "code": code_fingerprint(),
+        "space": space.model_dump(mode="json", by_alias=True)["parameters"],
+        "targets": targets.model_dump(mode="json")["targets"],
+        "sampler": SAMPLER,
+    }
+    old = open_results_folder(out, manifest, compare_keys=CALIBRATE_KEYS)
+    out.mkdir(parents=True, exist_ok=True)
+    spath = out / "scenario.yaml"
+    if old is None or not spath.exists():
+        atomic_write_text(spath, base_yaml)
+    if old != manifest:
+        write_json(out / "manifest.json", manifest)
+
+    study = _open_study(out)
+    ex = executor or SerialExecutor()
+    per_eval = len(methods) * trials
+    total = evals * per_eval
+    tlist = targets.targets
+
+    def evaluate(number: int, params: dict) -> Evaluation:
+        folder = out / "evals" / f"{number:04d}"
+        exp = prepare_compare(
+            scenario,
+            out=folder,
+            methods=methods,
+            trials=trials,
+            seed=seed,
+            field=field,
+            overrides=[*overrides, *_overrides(space, params)],
+            extra={"calibration": {"eval": number, "params": params}},
+        )
+        base = n_finished() * per_eval
+
+        def inner(done: int, _total: int) -> None:
+            if progress is not None:
+                progress(min(base + done, total), total)
+
+        run_experiments([exp], ex, progress=inner)
+        summary = exp.finalize(figures=False)
+        fits = tuple(_fit(t, summary, trials) for t in tlist)
+        return Evaluation(number, dict(params), fits, distance(fits), folder)
+
+    def finished() -> dict[int, object]:
+        import optuna
+
+        return {
+            t.number: t
+            for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        }
+
+    def n_finished() -> int:
+        return sum(1 for n in finished() if n < evals)
+
+    import optuna
+
+    ran = 0
+    reused = n_finished()
+    if progress is not None:
+        progress(min(reused * per_eval, total), total)
+    best: Evaluation | None = None
+    # an evaluation left running by an interrupted process: finish it with its parameters
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        ev = evaluate(t.number, dict(t.params))
+        study.tell(t.number, ev.distance)
+        ran += 1
+        best = _better(best, ev)
+        if on_evaluation is not None:
+            on_evaluation(ev, best)
+    dists = _distributions(space)
+    while len(finished()) < evals:
+        n = len(study.get_trials(deepcopy=False))
+        study.sampler = optuna.samplers.TPESampler(seed=_sampler_seed(seed, n))
+        trial = study.ask(dists)
+        ev = evaluate(trial.number, dict(trial.params))
+        study.tell(trial.number, ev.distance)
+        ran += 1
+        best = _better(best, ev)
+        if on_evaluation is not None:
+            on_evaluation(ev, best)
+
+    evaluations = _read_evaluations(out, space, tlist, methods, trials, finished(), evals)
+    best = min(evaluations, key=lambda e: (e.distance, e.number))
+    sensitivity = _sensitivity(evaluations, space, tlist)
+    _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, figures)
+    return CalibrationResult(out, best.status, best, evaluations, sensitivity, ran, reused)
+
+
+def _better(best: Evaluation | None, ev: Evaluation) -> Evaluation:
+    return ev if best is None or (ev.distance, ev.number) < (best.distance, best.number) else best
+
+
+def _fit(target: Target, summary: dict, trials: int) -> TargetFit:
+    stats = summary["per_method"][target.method]["stats"][target.metric]
+    value = stats[target.statistic]
+    return TargetFit(target, None if value is None else float(value), stats["n_missing"], trials)
+
+
+def _read_evaluations(out, space, tlist, methods, trials, done: dict, evals: int):
+    """Evaluations 0..evals-1 re-derived from their compare folders' summary.json."""
+    from dpafsa.experiments.results_folder import _read_json
+
+    result = []
+    for n in sorted(k for k in done if k < evals):
+        folder = out / "evals" / f"{n:04d}"
+        summary = _read_json(folder / "summary.json")
+        if not isinstance(summary, dict) or "per_method" not in summary:
+            raise ExperimentError(
+                f"{folder}: summary.json is missing or unreadable; delete {out / 'study.journal'} "
+                "to recompute (the trials are kept)"
+            )
+        params = dict(done[n].params)
+        fits = tuple(_fit(t, summary, trials) for t in tlist)
+        result.append(Evaluation(n, params, fits, distance(fits), folder))
+    return result
+
+
+# ----------------------------------------------------------------------------- sensitivity
+def _quantities(evaluations: list[Evaluation], tlist: Sequence[Target]) -> dict[str, list]:
+    q: dict[str, list] = {"distance": [e.distance for e in evaluations]}
+    for i, t in enumerate(tlist):
+        q[t.label] = [e.fits[i].measured for e in evaluations]
+    return q
+
+
+def _spearman(x: list, y: list) -> tuple[float | None, float | None, int]:
+    from scipy import stats as sps
+
+    pairs = [(a, b) for a, b in zip(x, y, strict=True) if b is not None]
+    n = len(pairs)
+    if n < 3:
+        return None, None, n
+    xa, ya = np.array(pairs, dtype=float).T
+    if np.ptp(xa) == 0 or np.ptp(ya) == 0:
+        return None, None, n
+    r = sps.spearmanr(xa, ya)
+    rho, p = float(r.statistic), float(r.pvalue)
+    return (rho if math.isfinite(rho) else None), (p if math.isfinite(p) else None), n
+
+
+def _ped_anova(evaluations, space, tlist) -> dict[str, dict[str, float] | None]:
+    """PED-ANOVA importances of each parameter for low distance and for each target's low |z|."""
+    import optuna
+    from optuna.importance import PedAnovaImportanceEvaluator, get_param_importances
+
+    dists = _distributions(space)
+    study = optuna.create_study(direction="minimize")
+    for e in evaluations:
+        study.add_trial(
+            optuna.trial.create_trial(
+                params=e.params,
+                distributions=dists,
+                value=e.distance,
+                user_attrs={"absz": [math.sqrt(f.z2) for f in e.fits]},
+            )
+        )
+    out: dict[str, dict[str, float] | None] = {}
+    targets: dict[str, Callable | None] = {"distance": None}
+    for i, t in enumerate(tlist):
+        targets[t.label] = lambda tr, i=i: tr.user_attrs["absz"][i]
+    for name, fn in targets.items():
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                imp = get_param_importances(
+                    study, evaluator=PedAnovaImportanceEvaluator(), target=fn, normalize=True
+                )
+            out[name] = {k: float(v) for k, v in imp.items()}
+        except (ValueError, RuntimeError, ZeroDivisionError):
+            out[name] = None
+    return out
+
+
+def _sensitivity(evaluations, space, tlist) -> list[dict]:
+    quantities = _quantities(evaluations, tlist)
+    ped = _ped_anova(evaluations, space, tlist) if len(evaluations) >= 2 else {}
+    rows = []
+    for name, values in quantities.items():
+        for p in space.parameters:
+            x = [e.params[p.path] for e in evaluations]
+            rho, pval, n = _spearman(x, values)
+            imp = (ped.get(name) or {}).get(p.path)
+            rows.append(
+                {
+                    "quantity": name,
+                    "parameter": p.path,
+                    "spearman_rho": rho,
+                    "spearman_p": pval,
+                    "n": n,
+                    "ped_anova_importance": imp,
+                }
+            )
+    return rows
+
+
+# ----------------------------------------------------------------------------- outputs
+def _target_doc(f: TargetFit) -> dict:
+    t = f.target
+    return {
+        "label": t.label,
+        "metric": t.metric,
+        "method": t.method,
+        "statistic": t.statistic,
+        "value": t.value,
+        "tolerance": t.tolerance,
+        "weight": t.weight,
+        "measured": f.measured,
+        "z": f.z,
+        "n_missing": f.n_missing,
+        "within_tolerance": f.within,
+    }
+
+
+def _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, figures) -> None:
+    paths = [p.path for p in space.parameters]
+    header = ["eval", "status", "distance", *paths]
+    for t in tlist:
+        header += [t.label, f"{t.label}:z", f"{t.label}:n_missing"]
+    rows = []
+    for e in evaluations:
+        row = [e.number, e.status, e.distance, *(e.params[p] for p in paths)]
+        for f in e.fits:
+            row += [f.measured, f.z, f.n_missing]
+        rows.append(row)
+    _write_csv(out / "evaluations.csv", header, rows)
+    cols = ["quantity", "parameter", "spearman_rho", "spearman_p", "n", "ped_anova_importance"]
+    _write_csv(out / "sensitivity.csv", cols, ([r[c] for c in cols] for r in sensitivity))
+    write_json(
+        out / "sensitivity.json",
+        {
+            "method": {
+                "spearman": "scipy.stats.spearmanr of the parameter against the quantity over "
+                "the evaluations where the quantity is defined (None if n < 3 or constant)",
+                "ped_anova_importance": "optuna PedAnovaImportanceEvaluator (normalized): "
+                "importance for reaching the lowest 10 % of the distance or of the target's "
+                "|z| (penalised for undefined trials)",
+            },
+            "n_evals": len(evaluations),
+            "rows": sensitivity,
+        },
+    )
+    best_overrides = _overrides(space, best.params)
+    _, best_yaml = resolve_scenario(
+        out / "scenario.yaml", overrides=best_overrides, seed=manifest["seed"]
+    )
+    atomic_write_text(out / "best_scenario.yaml", best_yaml)
+    write_json(
+        out / "best.json",
+        {
+            "schema": "dpafsa.calibration/1",
+            "status": best.status,
+            "eval": best.number,
+            "distance": best.distance,
+            "params": best.params,
+            "overrides": best_overrides,
+            "targets": [_target_doc(f) for f in best.fits],
+            "folder": best.folder.relative_to(out).as_posix(),
+            "n_evals": len(evaluations),
+            "trials": manifest["trials"],
+            "seed": manifest["seed"],
+            "methods": manifest["methods"],
+            "undefined_penalty": UNDEFINED_PENALTY,
+        },
+    )
+    if figures:
+        _landscape(out, space, evaluations, best)
+
+
+def _landscape(out: Path, space, evaluations, best) -> None:
+    try:
+        from dpafsa.viz.calibration import plot_fit_landscape
+    except ImportError:  # viz is optional on headless installs; the data files are complete
+        return
+    fig_dir = out / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    params = [(p.path, p.scale) for p in space.parameters]
+    values = {p: [e.params[p] for e in evaluations] for p, _ in params}
+    dist = [e.distance for e in evaluations]
+    _atomic_figure(
+        fig_dir / "landscape.png",
+        lambda path: plot_fit_landscape(
+            params,
+            values,
+            dist,
+            path,
+            best_index=evaluations.index(best),
+            title=f"calibration: {len(evaluations)} evaluations",
+        ),
+    )

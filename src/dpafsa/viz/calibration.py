@@ -1,0 +1,57 @@
+"""The fit landscape of a calibration (``dpafsa calibrate``): distance against each parameter.
+
+matplotlib (Agg) comes from :mod:`dpafsa.viz.figures`, which sets the backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from dpafsa.viz.figures import _saving, plt
+
+
+def plot_fit_landscape(
+    params: Sequence[tuple[str, str]],
+    values: Mapping[str, Sequence[float]],
+    distances: Sequence[float],
+    path: str | Path,
+    *,
+    best_index: int,
+    title: str = "",
+) -> Path:
+    """One panel per parameter: the distance of every evaluation against its value.
+
+    Parameters
+    ----------
+    params : ``(path, scale)`` per parameter; scale ``"log"`` gives a log x axis.
+    values : the parameter's value in every evaluation (same order as ``distances``).
+    distances : distance to the targets of every evaluation (>= 0; log y axis when all > 0).
+    best_index : position of the best evaluation (drawn as a red star).
+    """
+    path = Path(path)
+    d = np.asarray(distances, dtype=float)
+    order = np.arange(d.size)
+    n = len(params)
+    ncol = min(n, 3)
+    nrow = -(-n // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), squeeze=False)
+    with _saving(fig, path):
+        for ax, (name, scale) in zip(axes.flat, params, strict=False):
+            x = np.asarray(values[name], dtype=float)
+            sc = ax.scatter(x, d, c=order, cmap="viridis", s=22, edgecolors="none")
+            ax.scatter([x[best_index]], [d[best_index]], marker="*", s=160, color="red", zorder=3)
+            ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+            if scale == "log":
+                ax.set_xscale("log")
+            if d.size and np.all(d > 0):
+                ax.set_yscale("log")
+            ax.set_xlabel(name)
+            ax.set_ylabel("distance to targets")
+        for ax in list(axes.flat)[n:]:
+            ax.set_visible(False)
+        fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation")
+        fig.suptitle(title or "fit landscape (dashed: within tolerance, star: best)")
+    return path
