@@ -256,12 +256,14 @@ def bench(
 
 
 def _register_experiments() -> None:
+    from dpafsa.cli_calibrate import calibrate
     from dpafsa.cli_experiments import compare, sweep
     from dpafsa.cli_reproduce import reproduce
 
     app.command("compare")(compare)
     app.command("sweep")(sweep)
     app.command("reproduce")(reproduce)
+    app.command("calibrate")(calibrate)
 
 
 _register_experiments()

@@ -17,18 +17,30 @@ tolerance tol_i and weight w_i, ``z_i = (m_i - v_i) / tol_i`` and::
     distance = sqrt( sum_i w_i z2_i / sum_i w_i ),
     z2_i     = (1 - f_i) z_i^2 + f_i P^2
 
-where f_i is the fraction of trials in which the metric is undefined (T_Conv
-of a trial that never converged) and ``P = UNDEFINED_PENALTY = 10``: an
-undefined trial counts as ten tolerances off, and a statistic undefined in
-every trial gives ``z2_i = P^2`` (never 0).  ``distance <= 1`` means the
-weighted RMS miss is within one tolerance; status ``within_tolerance`` of a
-configuration means *every* target has ``|z_i| <= 1`` and no undefined
-trial, otherwise ``outside_tolerance``.
+Undefined values are never silently 0:
+
+- T_Conv and T_Settle of a trial that never converged are *censored* at the
+  run length ``sim.t_end_s`` of that evaluation (the true time is longer):
+  the statistic is taken over all trials with t_end for those, and
+  ``z2_i = z_i^2``.  This keeps the metric monotone (not converging is
+  always worse than converging late), which the search needs.
+- Any other metric undefined in a fraction f_i of the trials (F_RMSE of a
+  run that never converged, D_Min to obstacles without obstacles): the
+  statistic is over the defined trials and
+  ``z2_i = (1 - f_i) z_i^2 + f_i P^2`` with ``P = UNDEFINED_PENALTY = 10``
+  (an undefined trial counts as ten tolerances off; undefined in every
+  trial gives ``z2_i = P^2``).
+
+``distance <= 1`` means the weighted RMS miss is within one tolerance;
+status ``within_tolerance`` of a configuration means *every* target has
+``|z_i| <= 1`` and no undefined (or censored) trial, otherwise
+``outside_tolerance``.
 
 Search
 ------
-Optuna's TPE sampler (``TPESampler`` with its defaults: 10 random start-up
-evaluations, then the Parzen-estimator search), one evaluation at a time.
+Optuna's TPE sampler (``TPESampler``: ``startup`` random start-up
+evaluations, default 10 as in Optuna, then the Parzen-estimator search; its
+other options at Optuna's defaults), one evaluation at a time.
 Before evaluation n the sampler is rebuilt with the seed
 ``SeedSequence([seed, n]).generate_state(1)[0]``; TPE ignores running
 trials, so the configuration of evaluation n is a function of the seed and
@@ -134,6 +146,7 @@ from dpafsa.scenario.errors import ScenarioError
 __all__ = [
     "CALIBRATE_KEYS",
     "TARGET_METRICS",
+    "CENSORED_METRICS",
     "UNDEFINED_PENALTY",
     "CalibrationResult",
     "Evaluation",
@@ -144,6 +157,8 @@ __all__ = [
 
 #: z of a trial whose metric is undefined (e.g. never converged): ten tolerances off.
 UNDEFINED_PENALTY = 10.0
+#: Metrics whose undefined value means "not converged by sim.t_end_s": censored at t_end.
+CENSORED_METRICS = ("t_conv_s", "t_settle_s")
 #: Metrics a target may name: the deterministic summary metrics of a trial.
 TARGET_METRICS = tuple(k for k in SUMMARY_KEYS if k not in NONDETERMINISTIC_METRICS)
 #: Manifest keys that must match for a calibration folder to be resumed.
@@ -159,7 +174,7 @@ CALIBRATE_KEYS = (
     "targets",
     "sampler",
 )
-SAMPLER = "optuna.samplers.TPESampler(seed=SeedSequence([seed, n]))"
+SAMPLER = "optuna.samplers.TPESampler(seed=SeedSequence([seed, n]), n_startup_trials={startup})"
 STUDY_NAME = "calibrate"
 
 EvalCallback = Callable[["Evaluation", "Evaluation"], None]
@@ -168,12 +183,17 @@ EvalCallback = Callable[["Evaluation", "Evaluation"], None]
 # ----------------------------------------------------------------------------- distance
 @dataclass(frozen=True)
 class TargetFit:
-    """One target at one configuration: the measured statistic, its z and missing trials."""
+    """One target at one configuration: the measured statistic, its z and missing trials.
+
+    ``censored_at_s`` is the run length that replaced the undefined values of a
+    time metric (:data:`CENSORED_METRICS`), None when nothing was replaced.
+    """
 
     target: Target
     measured: float | None
     n_missing: int
     n_trials: int
+    censored_at_s: float | None = None
 
     @property
     def z(self) -> float | None:
@@ -188,6 +208,8 @@ class TargetFit:
         f = self.n_missing / self.n_trials if self.n_trials else 1.0
         if self.z is None:
             return UNDEFINED_PENALTY**2
+        if self.censored_at_s is not None:
+            return self.z**2
         return (1.0 - f) * self.z**2 + f * UNDEFINED_PENALTY**2
 
     @property
@@ -255,6 +277,13 @@ def _distributions(space: CalibrationSpace) -> dict:
     return out
 
 
+def _sampler_description(startup: int) -> str:
+    """The sampler and the optuna version (its suggestions may change between versions)."""
+    import optuna
+
+    return f"{SAMPLER.format(startup=startup)}, optuna {optuna.__version__}"
+
+
 def _sampler_seed(seed: int, n: int) -> int:
     return int(np.random.SeedSequence([seed, n]).generate_state(1)[0])
 
@@ -303,6 +332,7 @@ def run_calibration(
     evals: int = 50,
     trials: int = 30,
     seed: int | None = None,
+    startup: int = 10,
     field: str | None = None,
     overrides: Sequence[str] = (),
     executor: Executor | None = None,
@@ -319,6 +349,7 @@ def run_calibration(
     out : results folder (created, or resumed if it holds this calibration).
     evals : configurations to evaluate (>= 1); trials : paired trials per method and
         evaluation (>= 1); seed : sampler and Monte Carlo root seed (default: run.seed).
+    startup : random evaluations before TPE models the results (>= 1; Optuna's 10).
     field : repulsive field for every method (default: the scenario's run.field).
     executor : where trials run (default :class:`SerialExecutor`); not closed here.
     progress : ``progress(done, total)`` in trials over the whole calibration.
@@ -336,6 +367,8 @@ def run_calibration(
     if isinstance(evals, bool) or not isinstance(evals, int) or evals < 1:
         raise ExperimentError(f"--evals must be an integer >= 1, got {evals!r}")
     trials = _check_trials(trials)
+    if isinstance(startup, bool) or not isinstance(startup, int) or startup < 1:
+        raise ExperimentError(f"--startup must be an integer >= 1, got {startup!r}")
     space_source = str(space) if not isinstance(space, CalibrationSpace) else "<space>"
     if not isinstance(space, CalibrationSpace):
         space = load_space(space)
@@ -360,7 +393,7 @@ def run_calibration(
         "code": code_fingerprint(),
         "space": space.model_dump(mode="json", by_alias=True)["parameters"],
         "targets": targets.model_dump(mode="json")["targets"],
-        "sampler": SAMPLER,
+        "sampler": _sampler_description(startup),
     }
     old = open_results_folder(out, manifest, compare_keys=CALIBRATE_KEYS)
     out.mkdir(parents=True, exist_ok=True)
@@ -395,9 +428,8 @@ def run_calibration(
                 progress(min(base + done, total), total)
 
         run_experiments([exp], ex, progress=inner)
-        summary = exp.finalize(figures=False)
-        fits = tuple(_fit(t, summary, trials) for t in tlist)
-        return Evaluation(number, dict(params), fits, distance(fits), folder)
+        exp.finalize(figures=False)
+        return _evaluation(number, params, folder, tlist)
 
     def finished() -> dict[int, object]:
         import optuna
@@ -417,6 +449,8 @@ def run_calibration(
     if progress is not None:
         progress(min(reused * per_eval, total), total)
     best: Evaluation | None = None
+    for ev in _read_evaluations(out, tlist, finished(), evals):
+        best = _better(best, ev)
     # an evaluation left running by an interrupted process: finish it with its parameters
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         ev = evaluate(t.number, dict(t.params))
@@ -428,7 +462,9 @@ def run_calibration(
     dists = _distributions(space)
     while len(finished()) < evals:
         n = len(study.get_trials(deepcopy=False))
-        study.sampler = optuna.samplers.TPESampler(seed=_sampler_seed(seed, n))
+        study.sampler = optuna.samplers.TPESampler(
+            seed=_sampler_seed(seed, n), n_startup_trials=startup
+        )
         trial = study.ask(dists)
         ev = evaluate(trial.number, dict(trial.params))
         study.tell(trial.number, ev.distance)
@@ -437,7 +473,7 @@ def run_calibration(
         if on_evaluation is not None:
             on_evaluation(ev, best)
 
-    evaluations = _read_evaluations(out, space, tlist, methods, trials, finished(), evals)
+    evaluations = _read_evaluations(out, tlist, finished(), evals)
     best = min(evaluations, key=lambda e: (e.distance, e.number))
     sensitivity = _sensitivity(evaluations, space, tlist)
     _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, figures)
@@ -448,29 +484,48 @@ def _better(best: Evaluation | None, ev: Evaluation) -> Evaluation:
     return ev if best is None or (ev.distance, ev.number) < (best.distance, best.number) else best
 
 
-def _fit(target: Target, summary: dict, trials: int) -> TargetFit:
-    stats = summary["per_method"][target.method]["stats"][target.metric]
-    value = stats[target.statistic]
-    return TargetFit(target, None if value is None else float(value), stats["n_missing"], trials)
+def _fit(target: Target, rows: list[dict], t_end_s: float) -> TargetFit:
+    """The target's statistic over the trials of its method (``rows`` of trials.csv)."""
+    from dpafsa.experiments.stats import describe
+
+    raw = [r[target.metric] for r in rows if r["method"] == target.method]
+    values = [float(v) if v != "" else None for v in raw]
+    n_missing = sum(v is None for v in values)
+    censored = None
+    if target.metric in CENSORED_METRICS and n_missing:
+        values = [t_end_s if v is None else v for v in values]
+        censored = t_end_s
+    value = describe(values)[target.statistic]
+    measured = None if value is None else float(value)
+    return TargetFit(target, measured, n_missing, len(values), censored)
 
 
-def _read_evaluations(out, space, tlist, methods, trials, done: dict, evals: int):
-    """Evaluations 0..evals-1 re-derived from their compare folders' summary.json."""
-    from dpafsa.experiments.results_folder import _read_json
+def _evaluation(number: int, params: dict, folder: Path, tlist) -> Evaluation:
+    """An evaluation derived from its finished compare folder (trials.csv, scenario.yaml)."""
+    import csv
 
-    result = []
-    for n in sorted(k for k in done if k < evals):
-        folder = out / "evals" / f"{n:04d}"
-        summary = _read_json(folder / "summary.json")
-        if not isinstance(summary, dict) or "per_method" not in summary:
-            raise ExperimentError(
-                f"{folder}: summary.json is missing or unreadable; delete {out / 'study.journal'} "
-                "to recompute (the trials are kept)"
-            )
-        params = dict(done[n].params)
-        fits = tuple(_fit(t, summary, trials) for t in tlist)
-        result.append(Evaluation(n, params, fits, distance(fits), folder))
-    return result
+    from dpafsa.scenario import load_scenario
+
+    path = folder / "trials.csv"
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        t_end_s = float(load_scenario(folder / "scenario.yaml").sim.t_end_s)
+    except (OSError, ScenarioError) as exc:
+        raise ExperimentError(
+            f"{folder}: {path.name} or scenario.yaml is unreadable ({exc}); delete that folder "
+            "and the study.journal beside it to recompute"
+        ) from None
+    fits = tuple(_fit(t, rows, t_end_s) for t in tlist)
+    return Evaluation(number, dict(params), fits, distance(fits), folder)
+
+
+def _read_evaluations(out, tlist, done: dict, evals: int) -> list[Evaluation]:
+    """Evaluations 0..evals-1 re-derived from their compare folders."""
+    return [
+        _evaluation(n, dict(done[n].params), out / "evals" / f"{n:04d}", tlist)
+        for n in sorted(k for k in done if k < evals)
+    ]
 
 
 # ----------------------------------------------------------------------------- sensitivity
@@ -565,6 +620,7 @@ def _target_doc(f: TargetFit) -> dict:
         "measured": f.measured,
         "z": f.z,
         "n_missing": f.n_missing,
+        "censored_at_s": f.censored_at_s,
         "within_tolerance": f.within,
     }
 

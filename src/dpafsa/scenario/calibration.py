@@ -61,7 +61,9 @@ STATISTICS = ("mean", "median", "min", "max", "std")
 
 
 class _Closed(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, populate_by_name=True)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, allow_inf_nan=False, populate_by_name=True
+    )
 
 
 class Parameter(_Closed):
@@ -82,7 +84,9 @@ class Parameter(_Closed):
         try:
             check_override_key(path, source="path")
         except ScenarioError as exc:
-            raise FieldError("", f"{path!r} is not a scenario key ({exc.path}: {exc.message})")
+            raise FieldError(
+                "", f"{path!r} is not a scenario key ({exc.path}: {exc.message})"
+            ) from None
         return path
 
     @model_validator(mode="after")
@@ -116,7 +120,7 @@ class CalibrationSpace(_Closed):
 
 
 class Target(_Closed):
-    """One target: ``statistic`` of ``metric`` for ``method`` should be ``value`` +- ``tolerance``."""
+    """One target: ``statistic`` of ``metric`` for ``method`` is ``value`` +- ``tolerance``."""
 
     metric: str
     method: str
