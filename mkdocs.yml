@@ -28,6 +28,7 @@ nav:
   - API reference: reference.md
   - The model: MODEL.md
   - Architecture: ARCHITECTURE.md
+  - Calibration: calibrate.md
   - HIL with PX4 and ArduPilot SITL: hil.md
 markdown_extensions:
   - toc:

@@ -83,8 +83,8 @@ def test_recovers_the_gain_that_produced_the_target(tmp_path):
     """Targets measured at k_u1 = 0.6 (same trials, same seed): the fit must find them again.
 
     T_Conv falls monotonically with k_u1 here (asserted over the evaluations;
-    runs that do not converge are censored at t_end), so a configuration within tolerance of T_Conv(0.6) has
-    k_u1 near 0.6.
+    runs that do not converge are censored at t_end), so a configuration
+    within tolerance of T_Conv(0.6) has k_u1 near 0.6.
     """
     k_true = 0.6
     ref = run_compare(
@@ -139,11 +139,9 @@ def test_resume_after_interruption_and_two_workers_are_bit_identical(tmp_path, f
     ref = _calibrate(tmp_path / "ref", files, seed=3)
     ref_csv = (ref.out / "evaluations.csv").read_text()
     assert ref.ran == 5 and ref.reused == 0 and len(ref.evaluations) == 5
-    # same seed again: identical configurations and results
-    again = _calibrate(tmp_path / "again", files, seed=3)
-    assert (again.out / "evaluations.csv").read_text() == ref_csv
 
-    # interrupt in the middle of evaluation 3 (2 methods x ... here 1 method x 2 trials each)
+    # interrupt in the middle of evaluation 3 (1 method x 2 trials per evaluation), resume on
+    # two worker processes: the same configurations and results as the uninterrupted run
     out = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
         _calibrate(out, files, seed=3, progress=_Interrupt(3 * 2 + 1))
@@ -284,3 +282,12 @@ def test_cli_end_to_end_error_has_no_traceback(tmp_path, files):
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and "parameters[0].path" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_calibrate_module_imports_optuna_and_matplotlib_only_when_used():
+    code = (
+        "import sys\nimport dpafsa.experiments.calibrate, dpafsa.cli_calibrate\n"
+        "print(','.join(m for m in ('optuna', 'matplotlib') if m in sys.modules))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == ""

@@ -27,6 +27,7 @@ EDGE_LIBS = [
     "rich",
     "pydantic",
     "clarabel",  # the centralized safety filter imports it on first use only
+    "optuna",  # dpafsa calibrate only
 ]
 
 

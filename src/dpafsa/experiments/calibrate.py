@@ -214,6 +214,7 @@ class TargetFit:
 
     @property
     def within(self) -> bool:
+        """``|z| <= 1`` with every trial defined (none censored or missing)."""
         return self.z is not None and self.n_missing == 0 and abs(self.z) <= 1.0
 
 
