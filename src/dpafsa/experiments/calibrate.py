@@ -445,21 +445,24 @@ def run_calibration(
 
     import optuna
 
-    ran = 0
     reused = n_finished()
     if progress is not None:
         progress(min(reused * per_eval, total), total)
-    best: Evaluation | None = None
+    state: dict = {"ran": 0, "best": None}
     for ev in _read_evaluations(out, tlist, finished(), evals):
-        best = _better(best, ev)
+        state["best"] = _better(state["best"], ev)
+
+    def record(number: int, params: dict) -> None:
+        ev = evaluate(number, params)
+        study.tell(number, ev.distance)
+        state["ran"] += 1
+        state["best"] = _better(state["best"], ev)
+        if on_evaluation is not None:
+            on_evaluation(ev, state["best"])
+
     # an evaluation left running by an interrupted process: finish it with its parameters
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        ev = evaluate(t.number, dict(t.params))
-        study.tell(t.number, ev.distance)
-        ran += 1
-        best = _better(best, ev)
-        if on_evaluation is not None:
-            on_evaluation(ev, best)
+        record(t.number, dict(t.params))
     dists = _distributions(space)
     while len(finished()) < evals:
         n = len(study.get_trials(deepcopy=False))
@@ -467,18 +470,13 @@ def run_calibration(
             seed=_sampler_seed(seed, n), n_startup_trials=startup
         )
         trial = study.ask(dists)
-        ev = evaluate(trial.number, dict(trial.params))
-        study.tell(trial.number, ev.distance)
-        ran += 1
-        best = _better(best, ev)
-        if on_evaluation is not None:
-            on_evaluation(ev, best)
+        record(trial.number, dict(trial.params))
 
     evaluations = _read_evaluations(out, tlist, finished(), evals)
     best = min(evaluations, key=lambda e: (e.distance, e.number))
     sensitivity = _sensitivity(evaluations, space, tlist)
     _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, figures)
-    return CalibrationResult(out, best.status, best, evaluations, sensitivity, ran, reused)
+    return CalibrationResult(out, best.status, best, evaluations, sensitivity, state["ran"], reused)
 
 
 def _better(best: Evaluation | None, ev: Evaluation) -> Evaluation:

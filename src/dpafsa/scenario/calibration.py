@@ -43,7 +43,12 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from dpafsa.scenario.errors import FieldError, ScenarioError
-from dpafsa.scenario.io import check_override_key, parse_yaml, translate_validation_error
+from dpafsa.scenario.io import (
+    check_override_key,
+    parse_yaml,
+    read_text_file,
+    translate_validation_error,
+)
 
 __all__ = [
     "STATISTICS",
@@ -58,6 +63,15 @@ __all__ = [
 #: Statistics of a metric over the Monte Carlo trials that a target may name
 #: (keys of :func:`dpafsa.experiments.stats.describe`).
 STATISTICS = ("mean", "median", "min", "max", "std")
+
+
+def _check_unique(keys: list[str], suffix: str) -> None:
+    """FieldError at ``[i]<suffix>`` for the first key that repeats an earlier one."""
+    seen: set[str] = set()
+    for i, key in enumerate(keys):
+        if key in seen:
+            raise FieldError(f"[{i}]{suffix}", f"{key} given more than once")
+        seen.add(key)
 
 
 class _Closed(BaseModel):
@@ -111,11 +125,7 @@ class CalibrationSpace(_Closed):
     @field_validator("parameters")
     @classmethod
     def _unique(cls, params: list[Parameter]) -> list[Parameter]:
-        seen: set[str] = set()
-        for i, p in enumerate(params):
-            if p.path in seen:
-                raise FieldError(f"[{i}].path", f"{p.path} given more than once")
-            seen.add(p.path)
+        _check_unique([p.path for p in params], ".path")
         return params
 
 
@@ -143,11 +153,7 @@ class CalibrationTargets(_Closed):
     @field_validator("targets")
     @classmethod
     def _weights(cls, targets: list[Target]) -> list[Target]:
-        seen: set[str] = set()
-        for i, t in enumerate(targets):
-            if t.label in seen:
-                raise FieldError(f"[{i}]", f"{t.label} given more than once")
-            seen.add(t.label)
+        _check_unique([t.label for t in targets], "")
         if sum(t.weight for t in targets) <= 0:
             raise FieldError("", "all weights are 0; allowed: at least one weight > 0")
         return targets
@@ -155,17 +161,7 @@ class CalibrationTargets(_Closed):
 
 def _read(path: str | os.PathLike) -> tuple[object, str]:
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(source, "(file)", "no such file") from None
-    except OSError as exc:
-        raise ScenarioError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(
-            source, "(file)", f"not UTF-8 text (byte {exc.start}); allowed: a YAML file"
-        ) from None
-    data = parse_yaml(text, source=source)
+    data = parse_yaml(read_text_file(Path(path), source), source=source)
     if not isinstance(data, dict):
         kind = "an empty file" if data is None else type(data).__name__
         raise ScenarioError(source, "(top level)", f"expected a mapping, got {kind}")

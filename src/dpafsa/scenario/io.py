@@ -32,6 +32,7 @@ __all__ = [
     "load_scenario",
     "check_override_key",
     "parse_yaml",
+    "read_text_file",
     "scenario_text",
     "translate_validation_error",
     "validate_scenario",
@@ -366,6 +367,20 @@ def _is_path(name_or_path: str | os.PathLike) -> bool:
     return s.endswith((".yaml", ".yml")) or os.sep in s or "/" in s or os.path.isfile(s)
 
 
+def read_text_file(path: Path, source: str) -> str:
+    """The UTF-8 text of a YAML file; a missing or unreadable file is a one-line ScenarioError."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(source, "(file)", "no such file") from None
+    except OSError as exc:
+        raise ScenarioError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            source, "(file)", f"not UTF-8 text (byte {exc.start}); allowed: a YAML file"
+        ) from None
+
+
 def load_scenario(
     name_or_path: str | os.PathLike, *, overrides: Iterable[str] = ()
 ) -> ScenarioConfig:
@@ -387,16 +402,7 @@ def load_scenario(
     if _is_path(name_or_path):
         path = Path(name_or_path)
         source = str(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ScenarioError(source, "(file)", "no such file") from None
-        except OSError as exc:
-            raise ScenarioError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(
-                source, "(file)", f"not UTF-8 text (byte {exc.start}); allowed: a YAML file"
-            ) from None
+        text = read_text_file(path, source)
         default_name = re.sub(r"[^A-Za-z0-9._-]", "-", path.stem) or "scenario"
     else:
         source = str(name_or_path)
