@@ -39,7 +39,7 @@ def plot_fit_landscape(
     nrow = -(-n // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), squeeze=False)
     with _saving(fig, path):
-        for ax, (name, scale) in zip(axes.flat, params, strict=False):
+        for k, (ax, (name, scale)) in enumerate(zip(axes.flat, params, strict=False)):
             x = np.asarray(values[name], dtype=float)
             sc = ax.scatter(x, d, c=order, cmap="viridis", s=22, edgecolors="none")
             ax.scatter([x[best_index]], [d[best_index]], marker="*", s=160, color="red", zorder=3)
@@ -48,10 +48,13 @@ def plot_fit_landscape(
                 ax.set_xscale("log")
             if d.size and np.all(d > 0):
                 ax.set_yscale("log")
+            ax.tick_params(which="minor", labelbottom=False, labelleft=False)  # no crowding
             ax.set_xlabel(name)
-            ax.set_ylabel("distance to targets")
+            if k % ncol == 0:
+                ax.set_ylabel("distance to targets")
         for ax in list(axes.flat)[n:]:
             ax.set_visible(False)
         fig.colorbar(sc, ax=axes.ravel().tolist(), label="evaluation")
-        fig.suptitle(title or "fit landscape (dashed: within tolerance, star: best)")
+        legend = "dashed: distance 1 (within tolerance), star: best"
+        fig.suptitle(f"{title}\n{legend}" if title else legend)
     return path
