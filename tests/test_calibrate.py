@@ -291,3 +291,26 @@ def test_calibrate_module_imports_optuna_and_matplotlib_only_when_used():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == ""
+
+
+def test_invalid_combination_stops_with_one_line_and_is_not_retried(tmp_path, files):
+    # each end is valid with the other value at its scenario default; t_end <= dt is not
+    space = _write(
+        tmp_path,
+        "space.yaml",
+        "parameters:\n  - {path: sim.dt_s, low: 0.3, high: 0.5}\n"
+        "  - {path: sim.t_end_s, low: 0.31, high: 0.49}\n",
+    )
+    out = tmp_path / "out"
+    numbers = []
+    for _ in range(4):
+        try:
+            res = _calibrate(out, (space, files[1]), evals=4, trials=1, seed=1)
+            break
+        except ExperimentError as exc:
+            assert "\n" not in str(exc) and "is not a valid scenario" in str(exc)
+            numbers.append(int(str(exc).split()[1].rstrip(":")))
+    assert numbers and numbers == sorted(set(numbers))  # a failed configuration is not retried
+    for e in res.evaluations:
+        assert e.params["sim.t_end_s"] > e.params["sim.dt_s"]
+    assert len(res.evaluations) == 4

@@ -59,6 +59,10 @@ name ``"calibrate"``) in the output folder, opened with
 evaluations are read back (not re-run), an evaluation left running by an
 interrupted process is finished with its stored parameters (its Monte Carlo
 folder resumes at the last finished trial), and ``--evals`` may grow.  A
+configuration that is valid at both ends of every range but not in
+combination (two searched values constrained together) stops the run with
+one line and is marked failed in the study, so that a rerun goes on with the
+next configuration.  A
 folder whose manifest differs in scenario, space, targets, trials, seed,
 field or code is refused with one line.  Concurrent ``dpafsa calibrate``
 processes on one folder are not supported: each would treat the other's
@@ -404,6 +408,8 @@ def run_calibration(
     if old != manifest:
         write_json(out / "manifest.json", manifest)
 
+    import optuna
+
     study = _open_study(out)
     ex = executor or SerialExecutor()
     per_eval = len(methods) * trials
@@ -412,16 +418,26 @@ def run_calibration(
 
     def evaluate(number: int, params: dict) -> Evaluation:
         folder = out / "evals" / f"{number:04d}"
-        exp = prepare_compare(
-            scenario,
-            out=folder,
-            methods=methods,
-            trials=trials,
-            seed=seed,
-            field=field,
-            overrides=[*overrides, *_overrides(space, params)],
-            extra={"calibration": {"eval": number, "params": params}},
-        )
+        try:
+            exp = prepare_compare(
+                scenario,
+                out=folder,
+                methods=methods,
+                trials=trials,
+                seed=seed,
+                field=field,
+                overrides=[*overrides, *_overrides(space, params)],
+                extra={"calibration": {"eval": number, "params": params}},
+            )
+        except ScenarioError as exc:
+            # valid at each end of every range, invalid in combination: marked FAIL so that
+            # a rerun goes on with the next configuration instead of retrying this one
+            study.tell(number, state=optuna.trial.TrialState.FAIL)
+            raise ExperimentError(
+                f"evaluation {number}: {', '.join(_overrides(space, params))} is not a valid "
+                f"scenario ({exc}); narrow the ranges in the space file, or run again to "
+                "go on with the next configuration"
+            ) from None
         base = n_finished() * per_eval
 
         def inner(done: int, _total: int) -> None:
@@ -433,17 +449,13 @@ def run_calibration(
         return _evaluation(number, params, folder, tlist)
 
     def finished() -> dict[int, object]:
-        import optuna
-
         return {
             t.number: t
             for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
         }
 
     def n_finished() -> int:
-        return sum(1 for n in finished() if n < evals)
-
-    import optuna
+        return min(len(finished()), evals)
 
     reused = n_finished()
     if progress is not None:
@@ -520,10 +532,14 @@ def _evaluation(number: int, params: dict, folder: Path, tlist) -> Evaluation:
 
 
 def _read_evaluations(out, tlist, done: dict, evals: int) -> list[Evaluation]:
-    """Evaluations 0..evals-1 re-derived from their compare folders."""
+    """The first ``evals`` finished evaluations (by number), re-derived from their folders.
+
+    Numbers are Optuna's trial numbers; a failed configuration keeps its number,
+    so they may have gaps.
+    """
     return [
         _evaluation(n, dict(done[n].params), out / "evals" / f"{n:04d}", tlist)
-        for n in sorted(k for k in done if k < evals)
+        for n in sorted(done)[:evals]
     ]
 
 
