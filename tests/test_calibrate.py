@@ -17,6 +17,7 @@ from dpafsa.experiments.calibrate import (
 )
 from dpafsa.experiments.executors import ProcessExecutor
 from dpafsa.experiments.montecarlo import ExperimentError, run_compare
+from dpafsa.experiments.trials import TrialTask, deterministic_view, run_trial
 from dpafsa.scenario import ScenarioError, load_scenario
 from dpafsa.scenario.calibration import Target
 
@@ -111,9 +112,14 @@ def test_recovers_the_gain_that_produced_the_target(tmp_path):
     assert all(a >= b for a, b in zip(t_by_k, t_by_k[1:], strict=False))  # monotone
     rho = {(r["quantity"], r["parameter"]): r["spearman_rho"] for r in res.sensitivity}
     assert rho[("dpaf-sa:t_conv_s:mean", "control.k_u1")] < -0.95
-    # the resolved best scenario runs as it is and carries the best gain
+    # the resolved best scenario runs as it is, carries the best gain and reproduces the
+    # best evaluation's trial 0 bit for bit
     cfg = load_scenario(res.out / "best_scenario.yaml")
     assert cfg.control.k_u1 == res.best.params["control.k_u1"]
+    text = (res.out / "best_scenario.yaml").read_text()
+    rerun = run_trial(TrialTask(text, "dpaf-sa", 0, 0))
+    stored = json.loads((res.best.folder / "trials" / "dpaf-sa" / "trial-0000.json").read_text())
+    assert deterministic_view(rerun) == deterministic_view(stored)
     best = json.loads((res.out / "best.json").read_text())
     assert best["eval"] == res.best.number and best["status"] == "within_tolerance"
     assert best["targets"][0]["measured"] == pytest.approx(t_ref, abs=0.5)
