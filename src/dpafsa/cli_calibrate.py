@@ -71,6 +71,7 @@ def calibrate(
             f"(best {best.distance:.4g}, eval {best.number})",
             highlight=False,
             markup=False,
+            soft_wrap=True,
         )
 
     def call(executor, progress):
