@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from dpafsa.experiments.bench import run_benchmarks
+from dpafsa.bench.suite import run_benchmarks
 
 
 def main() -> None:

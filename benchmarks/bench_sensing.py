@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from dpafsa.experiments.bench_allocation import host_info
+from dpafsa.bench.record import host_info
 from dpafsa.sensing import SensingParams, draw_sensing, exchange_states, measure_state, new_state
 
 DT = 0.02

@@ -4,7 +4,7 @@ Usage:  python benchmarks/naive_reference.py [--method hungarian-dp|static] [--t
 
 Prints the naive loop's wall time, dpafsa's for the same flight, their ratio and
 the largest position difference between the two trajectories (the loop is in
-src/dpafsa/experiments/bench_naive.py so that ``dpafsa bench`` can run it too).
+src/dpafsa/bench/naive.py so that ``dpafsa bench`` can run it too).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from dpafsa.experiments.bench_naive import naive_run
+from dpafsa.bench.naive import naive_run
 from dpafsa.scenario import build_problem, load_scenario
 from dpafsa.sim import simulate
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dpafsa.experiments.bench_naive import naive_run
+from dpafsa.bench.naive import naive_run
 from dpafsa.scenario import build_problem, load_scenario
 from dpafsa.sim import simulate
 

@@ -2,7 +2,7 @@
 
 import math
 
-from dpafsa.experiments.bench_allocation import bench_sa, sa_time_breakdown
+from dpafsa.bench.allocation import bench_sa, sa_time_breakdown
 
 
 def test_bench_sa_reports_sa_beside_scipy():

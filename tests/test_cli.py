@@ -176,8 +176,8 @@ def test_failure_while_writing_leaves_nothing(tmp_path, monkeypatch):
 
 
 def test_bench_sa_row_and_host_record():
-    from dpafsa.experiments.bench import bench_sa_reallocation
-    from dpafsa.experiments.bench_allocation import host_info
+    from dpafsa.bench.record import host_info
+    from dpafsa.bench.runs import bench_sa_reallocation
 
     row = bench_sa_reallocation(n_calls=25)
     assert row["name"] == "sa_reallocation_n8" and row["unit"] == "ms" and row["calls"] == 25

@@ -339,7 +339,7 @@ def test_allocator_failed_status_still_returns_a_valid_assignment(monkeypatch):
 
 def test_bench_scale_rows_small():
     """The benchmark functions run and report exactness (timings are not asserted)."""
-    from dpafsa.experiments.bench_scale import bench_scale, sa_at_scale
+    from dpafsa.bench.scale import bench_scale, sa_at_scale
 
     (row,) = bench_scale([100], repeats=1)
     assert row["n"] == 100 and row["exact"] is True and row["certified"] is True

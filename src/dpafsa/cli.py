@@ -210,26 +210,18 @@ def bench(
     Yardsticks are measured in the same run on the same machine: a naive NumPy
     loop of the same law on the same scenario, and scipy's linear_sum_assignment.
     """
-    from dpafsa.experiments.bench import run_benchmarks
+    from dpafsa.bench.suite import run_benchmarks
 
     if json_path is not None and not json_path.parent.is_dir():
         fail(f"--json: folder {json_path.parent} does not exist")
     if json_path is not None and json_path.is_dir():
         fail(f"--json: {json_path} is a folder; give a file name")
     if scale:
-        from dpafsa.experiments.bench_scale import bench_swarm10k
-        from dpafsa.experiments.bench_scale import main as scale_main
+        from dpafsa.bench.scale import bench_swarm10k, swarm10k_line
+        from dpafsa.bench.scale import main as scale_main
 
         scale_main(["--json", str(json_path)] if json_path else [])
-        r = bench_swarm10k()
-        out.print(
-            f"swarm-10k, {r['t_flight_s']:g} s of flight with two shape changes: simulation "
-            f"{r['sim_s']:.1f} s ({r['realtime_factor']:.2f}x real time; process "
-            f"{r['wall_s']:.1f} s), peak memory {r['peak_rss_mb']:.0f} MB, "
-            f"{r['per_step_ms']:.1f} ms per control step incl. {r['n_allocations']} "
-            f"reallocations (median {r['alloc_ms_median']:.0f} ms, p99 "
-            f"{r['alloc_ms_p99']:.0f} ms)"
-        )
+        out.print(swarm10k_line(bench_swarm10k()))
         return
     results = run_benchmarks(repeats=repeats, experiments=not quick)
     t = Table(title="dpafsa bench")

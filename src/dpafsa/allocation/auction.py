@@ -38,7 +38,7 @@ for the assignment problem", Ann. Oper. Res. 14, 1988; min-cost form):
   first, then blocks with bound ``- lam_i`` removed only for that slot).
 
 Defaults (not in the paper; measured on grid -> rings and 8 m -> 6 m grid
-changes at N = 1,000 .. 10,000, ``python -m dpafsa.experiments.bench_scale``):
+changes at N = 1,000 .. 10,000, ``python -m dpafsa.bench.scale``):
 ``eps0`` = 4 slot pitches (pitch = ``sqrt(area / S)``, the slots' mean
 spacing), ``eps_end = eps0 / 1000``, ``theta = 8``, ``block = 64``.  Measured
 on the swarm-10k grid -> rings change: eps0 of 1 pitch needs 80 bids per

@@ -121,9 +121,7 @@ _PRESENTATION = (
     "cli_experiments.py",
     "cli_reproduce.py",
     "experiments/reproduce/",
-    "experiments/bench.py",
-    "experiments/bench_allocation.py",
-    "experiments/bench_naive.py",
+    "bench/",
     "experiments/warmup.py",
 )
 

@@ -39,9 +39,10 @@ from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation import cost_matrix, make_allocator
 from dpafsa.allocation.sparse_assignment import solve_points
+from dpafsa.bench.record import host_info
 from dpafsa.formation.slots import make_slots
 
-__all__ = ["bench_scale", "main", "sa_at_scale"]
+__all__ = ["bench_scale", "bench_swarm10k", "main", "sa_at_scale", "swarm10k_line"]
 
 _SPACING_M = 8.0
 _SCATTER_M = 3.0
@@ -354,10 +355,20 @@ def bench_swarm10k(t_flight_s: float | None = None) -> dict:
     }
 
 
+def swarm10k_line(r: dict) -> str:
+    """One line summing up :func:`bench_swarm10k`'s result (``dpafsa bench --scale``)."""
+    return (
+        f"swarm-10k, {r['t_flight_s']:g} s of flight with two shape changes: simulation "
+        f"{r['sim_s']:.1f} s ({r['realtime_factor']:.2f}x real time; process "
+        f"{r['wall_s']:.1f} s), peak memory {r['peak_rss_mb']:.0f} MB, "
+        f"{r['per_step_ms']:.1f} ms per control step incl. {r['n_allocations']} "
+        f"reallocations (median {r['alloc_ms_median']:.0f} ms, p99 "
+        f"{r['alloc_ms_p99']:.0f} ms)"
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the process exit code."""
-    from dpafsa.experiments.bench_allocation import host_info
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 4096, 10_000])
     parser.add_argument("--repeats", type=int, default=5)

@@ -13,22 +13,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from collections.abc import Sequence
 
-import numba
 import numpy as np
 from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation import cost_matrix, make_allocator
 from dpafsa.allocation._annealing_kernels import _splitmix64
+from dpafsa.bench.record import host_info
 from dpafsa.formation.slots import make_slots
 
-__all__ = ["bench_allocation", "bench_sa", "host_info", "main", "sa_time_breakdown"]
+__all__ = ["bench_allocation", "bench_sa", "main", "sa_time_breakdown"]
 
 _WARMUP_CALLS = 20
 _MIN_CALLS = 20
@@ -298,39 +296,6 @@ def sa_time_breakdown(count: int = 200, *, seed: int = 0, noise_m: float = 15.0)
     out = {f"{name}_ms": _median_ms(fn, costs) for name, fn in parts.items()}
     out.update({"n_vehicles": n, "moves": moves, "problems": count})
     return out
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def host_info() -> dict:
-    """The machine and library versions a benchmark ran on (to compare results fairly)."""
-    import scipy
-
-    from dpafsa import __version__
-    from dpafsa.experiments.executors import available_cpus
-
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    return {
-        "dpafsa": __version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "numba": numba.__version__,
-        "machine": platform.machine(),
-        "cpu": _cpu_model(),
-        "cpus": available_cpus(),
-        "load_1min": load,
-        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
 
 
 def _print_table(rows: list[dict]) -> None:

@@ -28,8 +28,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dpafsa.bench.record import host_info
 from dpafsa.dynamics import DoubleIntegrator
-from dpafsa.experiments.bench_allocation import host_info
 from dpafsa.safety import N_STATS, SafetyFilter, SafetyParams, candidate_pairs
 from dpafsa.safety import barrier as _b
 from dpafsa.safety.filter import constraint_rows
