@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dpafsa.experiments import reproduce as rp
+from dpafsa.experiments.reproduce.context import ReportContext
 from dpafsa.experiments.stats import paired_comparison
 from dpafsa.fields import ObstacleSet
 from dpafsa.types import Trajectory
@@ -432,6 +433,7 @@ def test_quick_reproduce_reports_both_allocation_references(quick_out):
 def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monkeypatch):
     out, _ = quick_out
     import dpafsa.experiments.montecarlo as mc
+    from dpafsa.experiments.results_folder import ExperimentError
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
@@ -452,7 +454,7 @@ def test_reproduce_resumes_and_interrupted_run_leaves_no_report(quick_out, monke
     assert any(line.startswith("reused ") for line in lines)
     # Another experiment in the same folder fails before anything runs or is deleted.
     before = res.html_path.stat().st_mtime_ns
-    with pytest.raises(mc.ExperimentError, match="or delete .*montecarlo to redo"):
+    with pytest.raises(ExperimentError, match="or delete .*montecarlo to redo"):
         rp.reproduce(out, quick=True, workers=1, progress=False, trials=2, seed=1)
     assert res.html_path.stat().st_mtime_ns == before
 
@@ -474,7 +476,7 @@ def test_identical_outcomes_are_stated():
         "paired": [{**zero, "metric": "f_rmse_m"}, {**differ, "metric": "d_min_m"}],
         "per_method": {m: {"stats": {"switches": {"mean": 0.0}}} for m in rp.MC_METHODS},
     }
-    ctx = rp._Context(
+    ctx = ReportContext(
         out=Path("."), paper=PAPER, trials=5, seed=0, quick=False, singles={},
         mc_summary=summary, mc_folder=Path("mc"), claims=[], overrides={}, timings={},
         executor_desc="",
@@ -509,7 +511,7 @@ def test_single_runs_are_reused_only_with_the_same_scenario_and_code(quick_out, 
     out, _ = quick_out
     folder = out / "runs" / f"{rp.OPEN_SCENARIO}-static"
     text = (folder / "scenario.yaml").read_text()
-    assert rp._reusable(folder, text) is not None
-    assert rp._reusable(folder, text + "# edited\n") is None
+    assert rp.runs.reusable_run(folder, text) is not None
+    assert rp.runs.reusable_run(folder, text + "# edited\n") is None
     monkeypatch.setattr(rp.runs, "code_fingerprint", lambda: {"sha256": "other code"})
-    assert rp._reusable(folder, text) is None
+    assert rp.runs.reusable_run(folder, text) is None

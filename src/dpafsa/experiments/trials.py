@@ -112,17 +112,35 @@ def deterministic_view(record: dict) -> dict:
     return out
 
 
-#: Parts of the package that never change a number (edits there keep results resumable).
-_PRESENTATION = (
-    "api/",
-    "viz/",
-    "hil/",
-    "cli.py",
-    "cli_experiments.py",
-    "cli_reproduce.py",
-    "experiments/reproduce/",
-    "bench/",
-    "experiments/warmup.py",
+#: The parts of the package a trial's numbers depend on (paths relative to ``dpafsa/``; a
+#: folder ends in ``/``): the numerical core, the scenario builder and the Monte Carlo engine.
+#: Everything else (CLI, API, figures, reports, benchmarks, HIL, the reproduce studies'
+#: presentation) is left out, so editing it keeps saved results resumable.  A new package
+#: that changes numbers must be added here (tests/test_experiments.py checks that every
+#: package is either here or named as presentation there).
+NUMERICAL_SOURCES = (
+    "__init__.py",
+    "types.py",
+    "methods.py",
+    "dynamics/",
+    "formation/",
+    "allocation/",
+    "fields/",
+    "control/",
+    "safety/",
+    "sensing/",
+    "sim/",
+    "metrics/",
+    "scenario/",
+    "experiments/__init__.py",
+    "experiments/executors.py",
+    "experiments/montecarlo.py",
+    "experiments/results_folder.py",
+    "experiments/run_folder.py",
+    "experiments/runner.py",
+    "experiments/stats.py",
+    "experiments/sweep.py",
+    "experiments/trials.py",
 )
 
 
@@ -131,8 +149,9 @@ def code_fingerprint() -> dict[str, str]:
 
     Returns ``{"dpafsa", "source_sha256", "python", "numpy", "scipy", "numba",
     "sha256"}`` (plus ``"plugins"`` when plug-ins are installed): the package
-    version, a SHA-256 over the dpafsa ``.py`` sources (except presentation:
-    ``viz/``, ``hil/``, the CLI), the library versions, the plug-in
+    version, a SHA-256 over the dpafsa ``.py`` sources of
+    :data:`NUMERICAL_SOURCES` (not the CLI, figures, reports, benchmarks or
+    HIL), the library versions, the plug-in
     distributions and versions, and one hash over all of them.  The sources are
     read from disk once, so editing them while a run is going on can go
     unnoticed (fingerprints are meant to catch different installs, e.g. on Dask
@@ -148,16 +167,9 @@ def _code_fingerprint() -> dict[str, str]:
 
     import dpafsa
 
-    root = Path(dpafsa.__file__).resolve().parent
-    h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        rel = path.relative_to(root).as_posix()
-        if rel.startswith(_PRESENTATION):
-            continue
-        h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
     parts = {
         "dpafsa": __version__,
-        "source_sha256": h.hexdigest(),
+        "source_sha256": source_sha256(Path(dpafsa.__file__).resolve().parent),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
@@ -170,6 +182,20 @@ def _code_fingerprint() -> dict[str, str]:
         parts["plugins"] = ", ".join(f"{k}={v}" for k, v in sorted(PLUGINS.items()))
     parts["sha256"] = sha256_text(json.dumps(parts, sort_keys=True))
     return parts
+
+
+def source_sha256(root: Path) -> str:
+    """SHA-256 over the numerical ``.py`` sources under ``root`` (the ``dpafsa`` folder).
+
+    Each file of :data:`NUMERICAL_SOURCES` contributes its relative path and its
+    bytes, in sorted order; no other file counts.
+    """
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith(NUMERICAL_SOURCES):
+            h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def _highspy_version() -> str:

@@ -31,12 +31,16 @@ the rule :data:`CLAIM_RULE`.
 
 Modules: :mod:`.plan` (what runs), :mod:`.claims` (claim rule and verdicts),
 :mod:`.defaults` (values the paper leaves open, from the scenario files'
-comments), :mod:`.runs` (single runs and their reuse), :mod:`.sections`
-(report content), :mod:`.driver` (:func:`reproduce`), :mod:`.allocation`
-(``--allocation-study``: "Where allocation matters", issue 7; folder ``allocation/``; a
-package: ``cells`` plan and cells, ``goal`` Goal and claims, ``report`` figures and section),
-:mod:`.safety` (``--safety-study``: "Guaranteed separation", issue 9; folder ``safety/``),
-:mod:`.centre` ("Allocation reference: both readings", issue 7 item 3; folder ``centre/``).
+comments), :mod:`.runs` (single runs and their reuse), :mod:`.context` and
+:mod:`.sections` (report content), :mod:`.driver` (:func:`reproduce`),
+:mod:`.studies` (the studies beside the paper's experiments, a list the driver
+loops over): :mod:`.centre` ("Allocation reference: both readings"; folder
+``centre/``), :mod:`.traps` (the potential-field traps; folder ``traps/``),
+:mod:`.allocation` (``--allocation-study``: "Where allocation matters", paired
+allocators under sensing noise and latency; folder ``allocation/``; a package:
+``cells`` plan and cells, ``goal`` Goal and claims, ``report`` figures and
+section), :mod:`.safety` (``--safety-study``: "Guaranteed separation", the
+safety filter on random dense scenes; folder ``safety/``).
 """
 
 from dpafsa.experiments.reproduce.claims import (
@@ -72,8 +76,6 @@ from dpafsa.experiments.reproduce.runs import (
     run_single,
     run_singles,
 )
-from dpafsa.experiments.reproduce.runs import _reusable as _reusable
-from dpafsa.experiments.reproduce.sections import _Context as _Context
 from dpafsa.experiments.reproduce.sections import (
     build_report_data,
     claims_table,

@@ -15,7 +15,9 @@ from dpafsa.experiments.reproduce.runs import SingleRun
 
 
 @dataclass
-class _Context:
+class ReportContext:
+    """What the report sections read: the finished runs, claims, timings and study sections."""
+
     out: Path
     paper: dict
     trials: int
@@ -29,9 +31,10 @@ class _Context:
     timings: dict[str, float]
     executor_desc: str
     extra_figures: dict[str, Path] = field(default_factory=dict)
-    traps: dict[str, tuple[Path, dict]] = field(default_factory=dict)  # name -> folder, summary
-    allocation: Any = None  # allocation.AllocationStudy of --allocation-study, or None
-    safety: Any = None  # safety.SafetyStudy of --safety-study, or None
+    #: the studies' report sections (:mod:`.studies`), after the obstacle-rich one
+    study_sections: tuple[Any, ...] = ()
+    #: the studies' options on the report's command line, e.g. " --allocation-study"
+    study_options: str = ""
 
     @property
     def replay_frames(self) -> int:

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dpafsa import __version__
 from dpafsa.experiments.reproduce.claims import ClaimResult, evaluate_claims, load_paper_results
+from dpafsa.experiments.reproduce.context import ReportContext
 from dpafsa.experiments.reproduce.formatting import _pct
 from dpafsa.experiments.reproduce.plan import (
     DEFAULT_TRIALS,
@@ -23,13 +24,12 @@ from dpafsa.experiments.reproduce.plan import (
     PAPER_NAMES,
     QUICK_OVERRIDES,
     QUICK_TRIALS,
-    TRAP_METHODS,
-    TRAP_SCENARIOS,
     Log,
     ReproduceError,
 )
 from dpafsa.experiments.reproduce.runs import run_singles
-from dpafsa.experiments.reproduce.sections import _Context, build_report_data
+from dpafsa.experiments.reproduce.sections import build_report_data
+from dpafsa.experiments.reproduce.studies import STUDIES, MainRuns, ReproduceOptions, reopened
 
 
 @dataclass(frozen=True)
@@ -66,18 +66,6 @@ def _mc_progress(log: Log) -> Callable[[int, int], None]:
     return cb
 
 
-def _study_count(flag: str, option: str, asked: bool, value, *, default, check: Callable):
-    """An optional study's size: ``value`` (or ``default``) checked, None when not ``asked``."""
-    if value is not None and not asked:
-        raise ReproduceError(f"{option} needs {flag}")
-    if not asked:
-        return None
-    try:
-        return check(default if value is None else value)
-    except ValueError as exc:
-        raise ReproduceError(str(exc)) from None
-
-
 def reproduce(
     out_dir: str | Path,
     *,
@@ -103,29 +91,22 @@ def reproduce(
         all CPUs by default, 1 = in this process, or a Dask scheduler address).
     progress : print progress lines to stderr (or a callable taking one line).
     quick : short runs (``QUICK_OVERRIDES``) and few trials, for tests.
-    allocation_study : also run "Where allocation matters" (issue 7,
-        :mod:`dpafsa.experiments.reproduce.allocation`) into ``allocation/``.
+    allocation_study : also run "Where allocation matters" (paired allocators under
+        sensing noise and latency, :mod:`dpafsa.experiments.reproduce.allocation`) into
+        ``allocation/``.
     allocation_trials : its paired trials per cell (default 30; with ``quick``
         ``trials``), one integer or ``{scene label: K}``; only with ``allocation_study``.
-    safety_study : also run "Guaranteed separation" (issue 9,
-        :mod:`dpafsa.experiments.reproduce.safety`) into ``safety/``.
-    safety_scenes : its random dense scenes per method and filter (default 1,000, the
-        issue's; with ``quick`` ``trials``); only with ``safety_study``.
+    safety_study : also run "Guaranteed separation" (the safety filter on random dense
+        scenes, :mod:`dpafsa.experiments.reproduce.safety`) into ``safety/``.
+    safety_scenes : its random dense scenes per method and filter (default 1,000; with
+        ``quick`` ``trials``); only with ``safety_study``.
 
     Raises
     ------
     ReproduceError, ExperimentError, ScenarioError, ExecutorError : bad options or folder.
     """
     from dpafsa.experiments.executors import make_executor
-    from dpafsa.experiments.montecarlo import (
-        CompareResult,
-        ExperimentError,
-        prepare_compare,
-        run_experiments,
-    )
-    from dpafsa.experiments.reproduce import allocation as alloc
-    from dpafsa.experiments.reproduce import centre as cen
-    from dpafsa.experiments.reproduce import safety as saf
+    from dpafsa.experiments.montecarlo import CompareResult, prepare_compare, run_experiments
     from dpafsa.metrics import formation_error
     from dpafsa.viz.figures import plot_error_overlay
     from dpafsa.viz.report import write_report
@@ -136,15 +117,19 @@ def reproduce(
         raise ReproduceError(f"--trials must be an integer >= 1, got {trials!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ReproduceError(f"--seed must be an integer >= 0, got {seed!r}")
-    allocation_trials = _study_count(
-        "--allocation-study", "--allocation-trials", allocation_study, allocation_trials,
-        default=trials if quick else alloc.STUDY_TRIALS, check=alloc.check_study_trials,
-    )  # fmt: skip
-    safety_scenes = _study_count(
-        "--safety-study", "--safety-scenes", safety_study, safety_scenes,
-        default=trials if quick else saf.DEFAULT_SCENES, check=saf.check_safety_scenes,
-    )  # fmt: skip
     out = Path(out_dir)
+    options = ReproduceOptions(
+        out=out,
+        trials=trials,
+        seed=seed,
+        quick=quick,
+        overrides={k: tuple(v) for k, v in QUICK_OVERRIDES.items()} if quick else {},
+        allocation_study=allocation_study,
+        allocation_trials=allocation_trials,
+        safety_study=safety_study,
+        safety_scenes=safety_scenes,
+    )
+    studies = [s for s in (make(options) for make in STUDIES) if s.asked]  # checks their options
     if out.exists() and not out.is_dir():
         raise ReproduceError(f"--out: {out} is a file, not a folder")
     if (
@@ -160,72 +145,24 @@ def reproduce(
             f"--out: {out} is not empty and not a dpafsa reproduce folder; use another folder"
         )
     log = _logger(progress)
-    overrides = {k: tuple(v) for k, v in QUICK_OVERRIDES.items()} if quick else {}
+    overrides = options.overrides
     paper = load_paper_results()
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
-    # Open (or check, for a resume) the Monte Carlo folder first: a folder of another
+    # Open (or check, for a resume) the Monte Carlo folders first: a folder of another
     # experiment fails here, before any run.
-    def open_compare(name: str, folder: Path, methods: Sequence[str], what: str):
-        try:
-            return prepare_compare(
-                name,
-                out=folder,
-                methods=list(methods),
-                trials=trials,
-                seed=seed,
-                overrides=list(overrides.get(name, ())),
-            )
-        except ExperimentError as exc:
-            raise ExperimentError(
-                f"{exc}; or delete {folder} to redo {what} with the current scenario and code"
-            ) from None
-
-    exp = open_compare(OBSTACLE_SCENARIO, out / "montecarlo", MC_METHODS, "the Monte Carlo")
-    trap_exps = [
-        open_compare(name, out / "traps" / name, TRAP_METHODS, f"the {name} compare")
-        for name in TRAP_SCENARIOS
-    ]
-    try:  # the other reading of the allocation reference (centre.py); small
-        centre_plan = cen.prepare_centre_study(
-            out / cen.FOLDER, trials=trials, seed=seed, overrides=overrides
+    with reopened(out / "montecarlo", "the Monte Carlo with the current scenario and code"):
+        exp = prepare_compare(
+            OBSTACLE_SCENARIO,
+            out=out / "montecarlo",
+            methods=list(MC_METHODS),
+            trials=trials,
+            seed=seed,
+            overrides=list(overrides.get(OBSTACLE_SCENARIO, ())),
         )
-    except ExperimentError as exc:
-        raise ExperimentError(
-            f"{exc}; or delete {out / cen.FOLDER} to redo the allocation-reference runs"
-        ) from None
-    centre_exps = list(centre_plan.experiments.values())
-    alloc_plans = []
-    if allocation_study:
-        try:
-            alloc_plans = alloc.prepare_allocation_study(
-                out / "allocation",
-                trials=allocation_trials,
-                seed=seed,
-                overrides=overrides,
-                sigmas=alloc.QUICK_SIGMAS_M if quick else alloc.SIGMAS_M,
-            )
-        except ExperimentError as exc:
-            raise ExperimentError(
-                f"{exc}; or delete {out / 'allocation'} to redo the allocation study"
-            ) from None
-    alloc_exps = [e for _, plan in alloc_plans for e in plan.experiments]
-    safety_plan = None
-    if safety_study:
-        try:
-            safety_plan = saf.prepare_safety_study(
-                out / "safety",
-                scenes=safety_scenes,
-                seed=seed,
-                overrides=overrides.get(saf.SCENARIO, ()),
-            )
-        except ExperimentError as exc:
-            raise ExperimentError(
-                f"{exc}; or delete {out / 'safety'} to redo the safety study"
-            ) from None
-    safety_exps = list(safety_plan.experiments) if safety_plan is not None else []
+    study_exps = [e for study in studies for e in study.prepare()]
     executor = make_executor(workers, scheduler)
     # The options are valid: from here on a report of an earlier invocation must
     # not look like this one's, so it goes before anything runs.
@@ -240,46 +177,23 @@ def reproduce(
         singles = run_singles(
             specs, out=out, seed=seed, overrides=overrides, executor=executor, log=log
         )
-        centre_singles = cen.run_centre_singles(centre_plan, seed=seed, executor=executor, log=log)
+        for study in studies:
+            study.run_singles(executor, log)
         timings["single runs (Fig. 6, Fig. 7)"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        log(
-            f"monte carlo: {OBSTACLE_SCENARIO}, {', '.join(MC_METHODS)}, {trials} trials; "
-            f"{', '.join(TRAP_SCENARIOS)}, {', '.join(TRAP_METHODS)}, {trials} trials"
-        )
-        if alloc_exps:
-            n_scenes = len({scene.label for scene, _ in alloc_plans})
-            conditions = dict.fromkeys(
-                alloc.condition_label(
-                    float(pt[alloc.LATENCY_KEY]), pt.get(alloc.COMPENSATION_KEY, "none")
-                )
-                for _, plan in alloc_plans
-                for pt in plan.points
-            )
-            log(
-                f"allocation study: {n_scenes} scenes x {len(alloc_exps) // n_scenes} cells "
-                f"(latency {', '.join(conditions)}), trials {dict(allocation_trials)}"
-            )
-        if safety_exps:
-            log(
-                f"safety study: {saf.SCENARIO}, {', '.join(saf.SAFETY_METHODS)} x filter "
-                f"{' / '.join(saf.FILTERS)}, {safety_scenes} scenes"
-            )
-        extra_exps = [*trap_exps, *centre_exps, *alloc_exps, *safety_exps]
-        reused = exp.n_done + sum(e.n_done for e in extra_exps)
-        ran = run_experiments([exp, *extra_exps], executor, progress=_mc_progress(log))
+        log(f"monte carlo: {OBSTACLE_SCENARIO}, {', '.join(MC_METHODS)}, {trials} trials")
+        for study in studies:
+            line = study.plan_line() if study.experiments else None
+            if line:
+                log(line)
+        reused = exp.n_done + sum(e.n_done for e in study_exps)
+        ran = run_experiments([exp, *study_exps], executor, progress=_mc_progress(log))
         mc = CompareResult(exp.out, exp.finalize(figures=True), ran, reused)
-        traps = {
-            name: (e.out, e.finalize(figures=True))
-            for name, e in zip(TRAP_SCENARIOS, trap_exps, strict=True)
-        }
-        timings[
-            "Monte Carlo (Fig. 8, Table 5; trap scenarios"
-            + ("; allocation study" if alloc_exps else "")
-            + ("; safety study" if safety_exps else "")
-            + ")"
-        ] = time.perf_counter() - t0
+        labels = [s.timing_label for s in studies if s.timing_label and s.experiments]
+        timings["Monte Carlo (Fig. 8, Table 5" + "".join(f"; {x}" for x in labels) + ")"] = (
+            time.perf_counter() - t0
+        )
         executor_desc = executor.description
     finally:
         executor.close()
@@ -316,32 +230,13 @@ def reproduce(
     )
     for c in claims:
         log(f"claim {c.id}: paper {_pct(c.paper_pct)}, ours {_pct(c.ours_pct)} -> {c.verdict}")
-    for e in centre_exps:
-        e.finalize(figures=False)
-    centre_study = cen.finish_centre_study(
-        centre_plan, main_exp=exp, main_singles=singles, extra_singles=centre_singles, paper=paper
-    )
-    log(
-        "allocation reference: "
-        + ("identical under both readings" if centre_study.identical else "the readings differ")
-        + (
-            f"; verdicts differ: {', '.join(centre_study.verdicts_differ)}"
-            if centre_study.verdicts_differ
-            else ""
-        )  # fmt: skip
-    )
-    study = None
-    if alloc_plans:
-        study = alloc.finish_allocation_study(alloc_plans, out / "allocation", figures=True)
-        for g in (study.goal, study.goal_compensated):
-            if g is not None:
-                log(f"allocation study goal at {g.condition}: {'met' if g.met else 'not met'}")
-    safety = None
-    if safety_plan is not None:
-        safety = saf.finish_safety_study(safety_plan, out / "safety", figures=True)
-        log(f"safety study goal: {'met' if safety.goal_met else 'not met'}")
+    main = MainRuns(paper=paper, experiment=exp, singles=singles, log=log)
+    reports = {type(s): s.finish(main) for s in studies}
+    study_json: dict = {}
+    for make in STUDIES:  # every study's keys, None for those not asked
+        study_json.update(reports[make].json if make in reports else dict.fromkeys(make.json_keys))
     timings["total before report"] = time.perf_counter() - t_all
-    ctx = _Context(
+    ctx = ReportContext(
         out=out,
         paper=paper,
         trials=trials,
@@ -355,17 +250,10 @@ def reproduce(
         timings=timings,
         executor_desc=executor_desc,
         extra_figures=extra,
-        traps=traps,
-        allocation=study,
-        safety=safety,
+        study_sections=tuple(r.section for r in reports.values() if r.section is not None),
+        study_options="".join(s.command_options for s in studies),
     )
     data = build_report_data(ctx)
-    # the allocation-reference section after the obstacle-rich one (sections.py stays as is)
-    at = next(i for i, sec in enumerate(data.sections) if sec.anchor == "obstacles") + 1
-    data = replace(
-        data,
-        sections=(*data.sections[:at], cen.centre_section(centre_study), *data.sections[at:]),
-    )
     from dpafsa.experiments.run_folder import write_json
 
     write_json(
@@ -396,19 +284,7 @@ def reproduce(
                 }
                 for (s, m), r in singles.items()
             },
-            "traps": {
-                name: {
-                    m: {
-                        k: summary["per_method"][m]["stats"][k]
-                        for k in ("t_conv_s", "f_rmse_m", "d_min_m", "collisions")
-                    }
-                    for m in TRAP_METHODS
-                }
-                for name, (_, summary) in traps.items()
-            },
-            "allocation_reference": centre_study.to_dict(),
-            "allocation_study": None if study is None else study.to_dict(),
-            "safety_study": None if safety is None else safety.to_dict(),
+            **study_json,
             "timings_s": timings,
         },
     )

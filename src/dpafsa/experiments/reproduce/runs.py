@@ -91,12 +91,17 @@ def _resolved(name: str, method: str, seed: int, overrides: Sequence[str]):
 
 def code_fingerprint() -> dict[str, str]:
     """The Monte Carlo engine's fingerprint of the numerical code (reuse only on a match)."""
-    from dpafsa.experiments.montecarlo import code_fingerprint as fingerprint
+    from dpafsa.experiments.trials import code_fingerprint as fingerprint
 
     return fingerprint()
 
 
-def _reusable(folder: Path, yaml_text: str) -> dict | None:
+def reusable_run(folder: Path, yaml_text: str) -> dict | None:
+    """The metrics document of ``folder`` if it can be reused for ``yaml_text``, else None.
+
+    Reusable: same resolved scenario text, dpafsa version and code fingerprint, and its
+    trajectory and figures are there.
+    """
     try:
         if (folder / "scenario.yaml").read_text(encoding="utf-8") != yaml_text:
             return None
@@ -132,7 +137,7 @@ def run_singles(
         cfg, text = _resolved(name, method, seed, overrides.get(name, ()))
         cfgs[(name, method)] = (cfg, text)
         folder = out / "runs" / f"{name}-{method}"
-        doc = _reusable(folder, text)
+        doc = reusable_run(folder, text)
         if doc is not None:
             problem = build_problem(cfg)
             traj = load_trajectory(folder / "trajectory.npz")

@@ -6,11 +6,10 @@ import time
 from collections.abc import Sequence
 
 from dpafsa import __version__
-from dpafsa.experiments.reproduce.allocation import allocation_section
 from dpafsa.experiments.reproduce.claims import CLAIM_RULE
-from dpafsa.experiments.reproduce.context import _Context
+from dpafsa.experiments.reproduce.context import ReportContext
 from dpafsa.experiments.reproduce.defaults import OpenDefault, open_defaults
-from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct
+from dpafsa.experiments.reproduce.formatting import _num, _p, _pct
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
     OBSTACLE_METHODS,
@@ -19,10 +18,8 @@ from dpafsa.experiments.reproduce.plan import (
     OPEN_SCENARIO,
     PAPER_NAMES,
     TABLE5_METRICS,
-    TRAP_METHODS,
 )
 from dpafsa.experiments.reproduce.runs import SingleRun, _resolved
-from dpafsa.experiments.reproduce.safety import safety_section
 from dpafsa.experiments.reproduce.tables import (
     _paired_table,
     _single_table,
@@ -30,7 +27,7 @@ from dpafsa.experiments.reproduce.tables import (
     claims_table,
 )
 
-__all__ = ["_Context", "build_report_data", "claims_table", "identical_outcomes"]
+__all__ = ["build_report_data", "claims_table", "identical_outcomes"]
 
 
 def _fig_grid(run: SingleRun, title: str):
@@ -48,7 +45,7 @@ def _fig_grid(run: SingleRun, title: str):
     )
 
 
-def _defaults_section(ctx: _Context):
+def _defaults_section(ctx: ReportContext):
     from dpafsa.scenario import scenario_text
     from dpafsa.viz.report import Details, Section, Table, dumps_compact
 
@@ -135,7 +132,7 @@ def _defaults_section(ctx: _Context):
     )
 
 
-def identical_outcomes(ctx: _Context) -> list[str]:
+def identical_outcomes(ctx: ReportContext) -> list[str]:
     """Plain statements where DPAF-SA and Hungarian-DP gave exactly the same numbers."""
     out = []
     same = [
@@ -172,7 +169,7 @@ def identical_outcomes(ctx: _Context) -> list[str]:
     return out
 
 
-def _summary_lines(ctx: _Context) -> tuple[str, ...]:
+def _summary_lines(ctx: ReportContext) -> tuple[str, ...]:
     out = []
     for c in ctx.claims:
         if not c.headline:
@@ -195,7 +192,7 @@ def _summary_lines(ctx: _Context) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _milp_verdict(ctx: _Context, scenario: str) -> str:
+def _milp_verdict(ctx: ReportContext, scenario: str) -> str:
     """One sentence: does the MILP (flying its plan) converge slower than Hungarian-DP, as the
     paper found (Fig. 6: MILP not converged by 35 s)?"""
     milp, hd = ctx.singles.get((scenario, "milp")), ctx.singles.get((scenario, "hungarian-dp"))
@@ -226,7 +223,7 @@ def _milp_verdict(ctx: _Context, scenario: str) -> str:
 
 
 def _single_run_section(
-    ctx: _Context,
+    ctx: ReportContext,
     *,
     title: str,
     anchor: str,
@@ -264,69 +261,7 @@ def _single_run_section(
     )
 
 
-def _trap_section(ctx: _Context):
-    """Beyond the paper: the trap scenarios, where only DPAF-SA's escape gets the UAVs out."""
-    from dpafsa.viz.report import FigureGrid, FigureRef, Section, Table
-
-    rows = []
-    for name, (_, summary) in ctx.traps.items():
-        for m in TRAP_METHODS:
-            st = summary["per_method"][m]["stats"]
-            tc, fr = st["t_conv_s"], st["f_rmse_m"]
-            rows.append(
-                (
-                    name,
-                    m,
-                    f"{tc['n']} of {ctx.trials}",
-                    _num(tc["mean"]),
-                    _ci(tc["ci95_low"], tc["ci95_high"]),
-                    _num(fr["mean"]),
-                    _num(st["d_min_m"]["mean"]),
-                    _num(st["collisions"]["mean"]),
-                )
-            )
-    figures = tuple(
-        FigureGrid(
-            columns=1,
-            figures=(FigureRef(folder / "figures" / "boxplots.png", f"{name}: per-trial metrics"),),
-        )
-        for name, (folder, _) in ctx.traps.items()
-    )
-    return Section(
-        title="Where the escape matters (not in the paper)",
-        anchor="traps",
-        paragraphs=(
-            "In both paper scenarios DPAF-SA and Hungarian-DP fly the same trajectories (see "
-            "the claims). The difference DPAF-SA's local-minimum escape makes shows in "
-            "potential-field traps: `apf-trap`, a 40 m x 40 m wall across the line to the "
-            "slots, and `apf-cup`, the same wall with two side walls (a concave cup). Both are "
-            "our scenarios, not the paper's; "
-            f"{ctx.trials} paired trials per method, root seed {ctx.seed}, folders "
-            + ", ".join(f"`{f.relative_to(ctx.out).as_posix()}/`" for f, _ in ctx.traps.values())
-            + ".",
-        ),
-        tables=(
-            Table(
-                title="Trap scenarios",
-                columns=(
-                    "scenario",
-                    "method",
-                    "converged",
-                    "T_Conv mean (s)",
-                    "T_Conv 95% CI",
-                    "F_RMSE mean (m)",
-                    "D_Min mean (m)",
-                    "collisions (mean)",
-                ),
-                rows=tuple(rows),
-                note="T_Conv and F_RMSE over the trials that converge within t_end.",
-            ),
-        ),
-        figures=figures,
-    )
-
-
-def build_report_data(ctx: _Context):
+def build_report_data(ctx: ReportContext):
     """Assemble the :class:`dpafsa.viz.report.ReportData` of a finished reproduce."""
     from dpafsa.viz.report import FigureGrid, FigureRef, ReportData, Section
 
@@ -436,8 +371,7 @@ def build_report_data(ctx: _Context):
         paragraphs=(
             f"`dpafsa reproduce --trials {ctx.trials} --seed {ctx.seed}"
             + (" --quick" if ctx.quick else "")
-            + (" --allocation-study" if ctx.allocation is not None else "")
-            + (f" --safety-study --safety-scenes {ctx.safety.scenes}" if ctx.safety else "")
+            + ctx.study_options
             + "` (dpafsa "
             + __version__
             + "). "
@@ -464,9 +398,7 @@ def build_report_data(ctx: _Context):
             mc_sec,
             open_sec,
             obs_sec,
-            *((_trap_section(ctx),) if ctx.traps else ()),
-            *((allocation_section(ctx.allocation, ctx.out),) if ctx.allocation is not None else ()),
-            *((safety_section(ctx.safety, ctx.out),) if ctx.safety is not None else ()),
+            *ctx.study_sections,
             _defaults_section(ctx),
             run_sec,
         ),

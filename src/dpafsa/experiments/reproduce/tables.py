@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from dpafsa.experiments.reproduce.claims import CLAIM_RULE, ClaimResult
-from dpafsa.experiments.reproduce.context import _Context
+from dpafsa.experiments.reproduce.context import ReportContext
 from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct, _rel
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
@@ -59,7 +59,7 @@ def claims_table(claims: Sequence[ClaimResult]):
     )
 
 
-def _table5(ctx: _Context):
+def _table5(ctx: ReportContext):
     from dpafsa.viz.report import Table
 
     t5 = ctx.paper["monte_carlo"]["table5"]
@@ -120,7 +120,7 @@ PAIRED_EXTRA = {
 }
 
 
-def _paired_table(ctx: _Context):
+def _paired_table(ctx: ReportContext):
     from dpafsa.viz.report import Table
 
     rows = []
@@ -157,7 +157,7 @@ def _paired_table(ctx: _Context):
     )
 
 
-def _single_table(ctx: _Context, scenario: str, methods: Sequence[str], paper_times: dict):
+def _single_table(ctx: ReportContext, scenario: str, methods: Sequence[str], paper_times: dict):
     from dpafsa.viz.report import Table
 
     rows = []
