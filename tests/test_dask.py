@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 from dpafsa.experiments.executors import DaskExecutor, ExecutorError, ProcessExecutor
-from dpafsa.experiments.montecarlo import deterministic_view, run_compare
+from dpafsa.experiments.montecarlo import run_compare
+from dpafsa.experiments.trials import deterministic_view
 
 pytestmark = pytest.mark.network
 

@@ -30,13 +30,10 @@ from dpafsa.experiments.executors import (
     TaskError,
     make_executor,
 )
-from dpafsa.experiments.montecarlo import (
-    NONDETERMINISTIC_METRICS,
-    ExperimentError,
-    deterministic_view,
-    run_compare,
-)
+from dpafsa.experiments.montecarlo import run_compare
+from dpafsa.experiments.results_folder import ExperimentError
 from dpafsa.experiments.sweep import parse_grid, run_sweep
+from dpafsa.experiments.trials import NONDETERMINISTIC_METRICS, deterministic_view
 from dpafsa.metrics import SUMMARY_KEYS
 
 SCENARIO = "paper-open"

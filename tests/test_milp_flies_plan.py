@@ -38,7 +38,8 @@ def test_plan_tracking_trials_bit_identical_on_one_and_two_workers(tmp_path):
     import json
 
     from dpafsa.experiments.executors import ProcessExecutor, SerialExecutor
-    from dpafsa.experiments.montecarlo import deterministic_view, run_compare
+    from dpafsa.experiments.montecarlo import run_compare
+    from dpafsa.experiments.trials import deterministic_view
 
     kw = dict(methods=["milp"], trials=2, overrides=["sim.t_end_s=5"], figures=False)
     run_compare("paper-open", out=tmp_path / "one", executor=SerialExecutor(), **kw)

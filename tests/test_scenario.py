@@ -513,7 +513,7 @@ def test_faults_reach_the_problem():
 
 
 def test_escape_section_mirrors_escape_params():
-    from dpafsa.scenario.schema import EscapeConfig
+    from dpafsa.scenario.schema_control import EscapeConfig
 
     assert list(EscapeConfig.model_fields) == [f.name for f in dataclasses.fields(EscapeParams)]
     cfg = load_scenario("apf-trap")

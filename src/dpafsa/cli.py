@@ -7,12 +7,12 @@ Every expected failure (bad scenario, option, folder) prints one line
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import typer
-from rich.console import Console
 from rich.table import Table
+
+from dpafsa.console import LazyProgress, err, fail, out
 
 app = typer.Typer(
     add_completion=False,
@@ -25,47 +25,6 @@ scenarios_app = typer.Typer(
     add_completion=False, help="List or show the built-in scenarios.", invoke_without_command=True
 )
 app.add_typer(scenarios_app, name="scenarios")
-
-out = Console()
-err = Console(stderr=True)
-
-
-def fail(message: str, code: int = 2) -> None:
-    """Print a one-line error and exit (status 2 for bad input)."""
-    err.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
-    raise typer.Exit(code)
-
-
-class _LazyProgress:
-    """A rich progress bar that appears only once a run has taken over a second."""
-
-    def __init__(self, label: str) -> None:
-        self.label = label
-        self.t0 = time.perf_counter()
-        self.bar = None
-        self.task = None
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.bar is None:
-            if time.perf_counter() - self.t0 < 1.0:
-                return
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self.bar = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                TextColumn("{task.percentage:>5.1f}%"),
-                TimeRemainingColumn(),
-                console=err,
-                transient=True,
-            )
-            self.bar.start()
-            self.task = self.bar.add_task(self.label, total=total)
-        self.bar.update(self.task, completed=done)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
 
 
 def _fmt(v, unit: str = "") -> str:
@@ -151,7 +110,7 @@ def run(
     try:
         cfg = api.load_scenario(scenario, *set_, method=method, field=field, seed=seed, trial=trial)
         dest = check_run_destination(out_dir or _default_out(cfg), force=force)
-        bar = _LazyProgress(f"{cfg.name} / {cfg.run.method}")
+        bar = LazyProgress(f"{cfg.name} / {cfg.run.method}")
         try:
             result = api.run(cfg, progress=bar)
         finally:

@@ -15,13 +15,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-
-def _cli():
-    """:mod:`dpafsa.cli` (imported late: it registers this module's commands)."""
-    import dpafsa.cli
-
-    return dpafsa.cli
-
+from dpafsa.console import TrialProgress, fail, out
 
 _DEFAULT_METHODS = "dpaf-sa,hungarian-dp,static,milp"
 ScenarioArg = Annotated[
@@ -54,61 +48,6 @@ _CONSISTENCY = (
 )
 
 
-class TrialProgress:
-    """Rich progress bar on stderr: finished/total trials, elapsed time and ETA.
-
-    Drawn only when stderr is a terminal and removed when done (transient),
-    so logs and tests see nothing.
-    """
-
-    def __init__(self, label: str) -> None:
-        self.label = label
-        self.bar = None
-        self.task = None
-        self.enabled = _cli().err.is_terminal
-        self.executor = ""
-        self.announced = False
-
-    def __call__(self, done: int, total: int) -> None:
-        if not self.announced:
-            self.announced = True
-            todo = f"{total - done} of {total} trials to run" if done < total else "all trials done"
-            where = f" on {self.executor}" if done < total and self.executor else ""
-            _cli().err.print(f"{self.label}: {todo}{where}", highlight=False, markup=False)
-        if not self.enabled:
-            return
-        if self.bar is None:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
-
-            self.bar = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("trials"),
-                TimeElapsedColumn(),
-                TextColumn("ETA"),
-                TimeRemainingColumn(),
-                console=_cli().err,
-                transient=True,
-            )
-            self.bar.start()
-            # the trials already on disk are the starting point, not speed
-            self.task = self.bar.add_task(self.label, total=total, completed=done)
-        self.bar.update(self.task, completed=done, total=total)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-            self.bar = None
-
-
 def _executor(workers: int | None, scheduler: str | None):
     from dpafsa.experiments.executors import make_executor
 
@@ -118,11 +57,10 @@ def _executor(workers: int | None, scheduler: str | None):
 def _run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str | None, call):
     """Create the executor, run ``call(executor, progress)``, map errors to one line."""
     from dpafsa.experiments.executors import ExecutorError, TaskError
-    from dpafsa.experiments.montecarlo import ExperimentError
+    from dpafsa.experiments.results_folder import ExperimentError
     from dpafsa.experiments.run_folder import RunFolderError
     from dpafsa.scenario import ScenarioError
 
-    fail = _cli().fail
     bar = TrialProgress(label)
     executor = None
     t0 = time.perf_counter()
@@ -185,7 +123,7 @@ def compare(
 
     res, wall_s = _run_guarded(f"compare {scenario}", out_dir, workers, scheduler, call)
     print_summary(res.summary)
-    _cli().out.print(
+    out.print(
         f"{res.ran} trials run, {res.reused} reused, {wall_s:.1f} s; results: {res.out}",
         highlight=False,
     )
@@ -232,7 +170,7 @@ def sweep(
         )
 
     res, wall_s = _run_guarded(f"sweep {scenario}", out_dir, workers, scheduler, call)
-    _cli().out.print(
+    out.print(
         f"{len(res.points)} grid points, {res.ran} trials run, {res.reused} reused, "
         f"{wall_s:.1f} s; "
         f"results: {res.out} (summary: {res.out / 'sweep.csv'})",
@@ -261,7 +199,6 @@ def _p(v) -> str:
 
 def print_summary(summary: dict) -> None:
     """Mean [95 % CI] of the headline metrics per method; paired tests vs the first method."""
-    out = _cli().out
     methods = summary["methods"]
     t = Table(
         title=f"{summary['scenario']}: {summary['trials']} paired trials, seed {summary['seed']}"

@@ -14,12 +14,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-
-def _cli():
-    """:mod:`dpafsa.cli` (imported late: it registers this module's command)."""
-    import dpafsa.cli
-
-    return dpafsa.cli
+from dpafsa import console
 
 
 def reproduce(
@@ -77,20 +72,19 @@ def reproduce(
 ) -> None:
     """Run the paper's experiments (Fig. 6, 7, 8, Table 5); write report.html and report.md."""
     from dpafsa.experiments.executors import ExecutorError, TaskError
-    from dpafsa.experiments.montecarlo import ExperimentError
     from dpafsa.experiments.reproduce import ReproduceError
     from dpafsa.experiments.reproduce import reproduce as run_reproduce
+    from dpafsa.experiments.results_folder import ExperimentError
     from dpafsa.experiments.run_folder import RunFolderError, check_out_path
     from dpafsa.scenario import ScenarioError
 
-    cli = _cli()
     try:
         check_out_path(out)
     except RunFolderError as exc:
-        cli.fail(str(exc))
+        console.fail(str(exc))
 
     def log(msg: str) -> None:
-        cli.err.print(f"reproduce: {msg}", highlight=False, markup=False, soft_wrap=True)
+        console.err.print(f"reproduce: {msg}", highlight=False, markup=False, soft_wrap=True)
 
     try:
         res = run_reproduce(
@@ -107,13 +101,15 @@ def reproduce(
             safety_scenes=safety_scenes,
         )
     except KeyboardInterrupt:
-        cli.fail(
+        console.fail(
             f"interrupted; finished runs and trials are kept in {out} (no report written); "
             "run the command again to resume",
             code=130,
         )
     except TaskError as exc:
-        cli.fail(f"{exc}; finished runs and trials are kept in {out}; fix the cause and run again")
+        console.fail(
+            f"{exc}; finished runs and trials are kept in {out}; fix the cause and run again"
+        )
     except (
         ReproduceError,
         ExperimentError,
@@ -122,7 +118,7 @@ def reproduce(
         RunFolderError,
         ValueError,
     ) as exc:
-        cli.fail(" ".join(str(exc).split()) or type(exc).__name__)
+        console.fail(" ".join(str(exc).split()) or type(exc).__name__)
 
     t = Table(title="paper claims vs ours (DPAF-SA vs Hungarian-DP)")
     for col in ("claim", "paper", "ours", "95% CI", "p", "verdict"):
@@ -136,8 +132,8 @@ def reproduce(
             "-" if c.p_value is None else f"{c.p_value:.2g}",
             c.verdict,
         )
-    cli.out.print(t)
-    cli.out.print(
+    console.out.print(t)
+    console.out.print(
         f"report: {res.html_path} and {res.md_path} ({res.timings_s['total']:.1f} s; "
         f"{res.trials_ran} trials run, {res.trials_reused} reused, "
         f"{res.singles_reused} single runs reused)",

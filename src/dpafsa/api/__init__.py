@@ -16,7 +16,7 @@ from dpafsa.api._experiments import Comparison, Sweep, compare, sweep
 from dpafsa.api._plots import plot_boxplots, plot_error_overlay, plot_run
 from dpafsa.api._run import RunResult, RunTrajectory, run
 from dpafsa.api._scenario import load_scenario
-from dpafsa.experiments.montecarlo import ExperimentError
+from dpafsa.experiments.results_folder import ExperimentError
 from dpafsa.experiments.run_folder import RunFolderError
 from dpafsa.methods import MethodSpec, register_method
 from dpafsa.metrics import Metrics

@@ -21,7 +21,8 @@ import numpy as np
 
 from dpafsa.api._scenario import override_strings, yaml_text
 from dpafsa.experiments.executors import Executor
-from dpafsa.experiments.montecarlo import Experiment, ExperimentError, run_compare
+from dpafsa.experiments.montecarlo import Experiment, run_compare
+from dpafsa.experiments.results_folder import ExperimentError
 from dpafsa.experiments.stats import DESCRIBE_KEYS
 from dpafsa.experiments.sweep import SWEEP_STATS, parse_grid, run_sweep
 from dpafsa.metrics import SUMMARY_KEYS

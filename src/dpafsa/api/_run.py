@@ -286,9 +286,15 @@ class RunResult:
         list of pathlib.Path
             ``trajectories_3d.png``, ``formation_error.png``, ``axis_errors.png``.
         """
-        from dpafsa.api._plots import plot_run
+        from dpafsa.viz.figures import save_run_figures
 
-        return plot_run(self, out_dir)
+        return save_run_figures(
+            self.trajectory,
+            out_dir,
+            obstacles=self.problem.obstacles,
+            title=self.title,
+            eps_m=self.problem.eps_m,
+        )
 
 
 def run(

@@ -92,12 +92,10 @@ from dpafsa.experiments.results_folder import (
 from dpafsa.experiments.run_folder import write_json
 from dpafsa.experiments.stats import DESCRIBE_KEYS, PAIRED_KEYS, describe, paired_comparison
 from dpafsa.experiments.trials import (
-    NONDETERMINISTIC_METRICS,
     TRIAL_SCHEMA,
     TrialTask,
     _code_mismatch,
     code_fingerprint,
-    deterministic_view,
     run_trial,
     sha256_text,
 )
@@ -105,23 +103,15 @@ from dpafsa.metrics import SUMMARY_KEYS
 
 __all__ = [
     "COMPARE_KEYS",
-    "NONDETERMINISTIC_METRICS",
-    "SCHEMA",
     "CompareResult",
     "Experiment",
-    "ExperimentError",
-    "TrialTask",
     "chunk_size",
-    "code_fingerprint",
-    "deterministic_view",
     "parse_methods",
     "prepare_compare",
     "resolve_scenario",
     "run_compare",
     "run_experiments",
-    "run_trial",
     "run_trials",
-    "sha256_text",
 ]
 
 SUMMARY_SCHEMA = "dpafsa.summary/1"

@@ -42,20 +42,23 @@ from pathlib import Path
 from dpafsa import __version__
 from dpafsa.experiments.executors import Executor, SerialExecutor
 from dpafsa.experiments.montecarlo import (
-    SCHEMA,
     Experiment,
-    ExperimentError,
     Progress,
     _check_builds,
     _check_trials,
-    code_fingerprint,
     parse_methods,
     resolve_scenario,
     run_experiments,
-    sha256_text,
 )
-from dpafsa.experiments.results_folder import _cell, atomic_write_text, open_results_folder
+from dpafsa.experiments.results_folder import (
+    SCHEMA,
+    ExperimentError,
+    _cell,
+    atomic_write_text,
+    open_results_folder,
+)
 from dpafsa.experiments.run_folder import write_json
+from dpafsa.experiments.trials import code_fingerprint, sha256_text
 from dpafsa.metrics import SUMMARY_KEYS
 
 SWEEP_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed", "code", "grid")

@@ -11,8 +11,9 @@ from dpafsa.dynamics import DoubleIntegrator
 from dpafsa.fields import make_field
 from dpafsa.formation import ConstantVelocityLeader, WaypointLeader, make_topology
 from dpafsa.methods import MethodSpec, resolve_method
+from dpafsa.scenario._schema_base import _strip_prefix
 from dpafsa.scenario.errors import ScenarioError
-from dpafsa.scenario.schema import ScenarioConfig, _strip_prefix
+from dpafsa.scenario.schema import ScenarioConfig
 from dpafsa.scenario.seeding import run_rng, trial_rngs
 from dpafsa.scenario.start_checks import close_pairs
 from dpafsa.sim.problem import Problem, SlotEpoch

@@ -45,50 +45,28 @@ from dpafsa.scenario._schema_base import (
 from dpafsa.scenario.errors import FieldError
 from dpafsa.scenario.schema_control import (
     AllocationConfig,
-    ClassicParams,
     ControlConfig,
-    CotangentParams,
     EscapeConfig,
     FieldConfig,
-    MILPConfig,
-    SAConfig,
     SensingConfig,
-    SwitchingConfig,
 )
 from dpafsa.scenario.schema_obstacles import (
-    BoxConfig,
-    CylinderConfig,
     ObstaclesConfig,
-    SphereConfig,
 )
 from dpafsa.scenario.start_checks import check_obstacle_clearance, check_start_positions
 
 __all__ = [
-    "AllocationConfig",
-    "BoxConfig",
-    "ClassicParams",
-    "ControlConfig",
-    "CotangentParams",
-    "CylinderConfig",
-    "EscapeConfig",
     "FailureConfig",
     "FaultsConfig",
-    "FieldConfig",
     "FormationConfig",
     "GridStartConfig",
     "LeaderConfig",
-    "MILPConfig",
     "MetricsConfig",
-    "ObstaclesConfig",
     "RandomisationConfig",
     "RunConfig",
-    "SAConfig",
     "SafetyConfig",
     "ScenarioConfig",
-    "SensingConfig",
     "SimConfig",
-    "SphereConfig",
-    "SwitchingConfig",
     "TopologyConfig",
     "VehiclesConfig",
 ]

@@ -76,11 +76,8 @@ from dpafsa.experiments.reproduce.runs import (
     run_single,
     run_singles,
 )
-from dpafsa.experiments.reproduce.sections import (
-    build_report_data,
-    claims_table,
-    identical_outcomes,
-)
+from dpafsa.experiments.reproduce.sections import build_report_data, identical_outcomes
+from dpafsa.experiments.reproduce.tables import claims_table
 
 __all__ = [
     "ALPHA",

@@ -27,7 +27,7 @@ from dpafsa.experiments.reproduce.tables import (
     claims_table,
 )
 
-__all__ = ["build_report_data", "claims_table", "identical_outcomes"]
+__all__ = ["build_report_data", "identical_outcomes"]
 
 
 def _fig_grid(run: SingleRun, title: str):

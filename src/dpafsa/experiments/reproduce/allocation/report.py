@@ -21,7 +21,7 @@ from dpafsa.experiments.reproduce.allocation.goal import (
 from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct
 
 if TYPE_CHECKING:
-    from dpafsa.experiments.reproduce.allocation import AllocationStudy
+    from dpafsa.experiments.reproduce.allocation.study import AllocationStudy
 
 
 def plot_study(study: AllocationStudy) -> dict[str, Path]:
