@@ -1,4 +1,4 @@
-"""The headline benchmarks of ``dpafsa bench`` (issue 8), as a script.
+"""The headline benchmarks of ``dpafsa bench``, as a script.
 
 Usage:  python benchmarks/bench_full_run.py [--json PATH] [--repeats 3] [--quick]
 

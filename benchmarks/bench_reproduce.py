@@ -1,6 +1,6 @@
 """Wall time of ``dpafsa reproduce --trials 30`` into a temporary folder (a benchmark, not a test).
 
-Target (the issue): under 10 minutes on a 2-core machine.  Run from the
+Target: under 10 minutes on a 2-core machine.  Run from the
 repository root::
 
     .venv/bin/python benchmarks/bench_reproduce.py [--trials 30] [--workers N] [--keep DIR]

@@ -1,4 +1,4 @@
-"""Issue 7 items 5-6: the gap-column scenario and reproduce's "Where allocation matters"."""
+"""The gap-column scenario and reproduce's "Where allocation matters"."""
 
 from __future__ import annotations
 
@@ -208,7 +208,7 @@ def test_compensated_cells_are_built_labelled_and_goal_checked_without_simulatio
     assert [(c.condition, c.sigma_m) for c in study.cells] == [
         (k, x) for k in ("0 ms", "100 ms", "100 ms + extrapolate") for x in (0.0, 0.5)]  # fmt: skip
     assert [c.compensation for c in study.cells] == ["none"] * 4 + ["extrapolate"] * 2
-    # the Goal at 100 ms as the issue states it: undefined F_RMSE, T_Conv -> not met
+    # the Goal at 100 ms as stated: undefined F_RMSE, T_Conv -> not met
     g = study.goal
     assert (g.latency_s, g.compensation, g.sigma_m) == (0.1, "none", al.GOAL_SIGMA_M)
     assert {i.metric: i.met for i in g.items} == {
@@ -226,7 +226,7 @@ def test_compensated_cells_are_built_labelled_and_goal_checked_without_simulatio
     # the report says so, per bound, with the numbers
     sec = al.allocation_section(study, tmp_path)
     titles = [t.title for t in sec.tables]
-    assert any(t.startswith("Goal (the issue's") and "latency 100 ms," in t and
+    assert any(t.startswith("Goal (as stated") and "latency 100 ms," in t and
                t.endswith("NOT MET") for t in titles)  # fmt: skip
     assert any(t.startswith("Goal's bounds with latency compensation")
                and "latency 100 ms + extrapolate," in t and t.endswith(": MET")
@@ -355,7 +355,7 @@ def test_reproduce_quick_with_the_allocation_study_writes_its_section(tmp_path):
     res = reproduce(tmp_path / "r", quick=True, trials=1, workers=1, progress=False,
                     allocation_study=True, allocation_trials=1)  # fmt: skip
     md = res.md_path.read_text()
-    assert "## Where allocation matters (issue 7, not in the paper)" in md
+    assert "## Where allocation matters (not in the paper)" in md
     assert "### gap-column (1 paired trials per cell)" in md
     doc = json.loads((res.out / "reproduce.json").read_text())
     cells = doc["allocation_study"]["cells"]

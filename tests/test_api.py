@@ -297,7 +297,7 @@ def test_plot_functions_take_results(tmp_path):
     ],
 )
 def test_out_under_a_file_fails_before_any_work(tmp_path, monkeypatch, args):
-    """Issue 7: `--out` whose parent is a file flew the whole run, then a traceback (exit 1)."""
+    """Regression: `--out` whose parent is a file flew the whole run, then a traceback (exit 1)."""
     from typer.testing import CliRunner
 
     import dpafsa.cli

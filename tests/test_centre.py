@@ -1,4 +1,4 @@
-"""Which reference each method allocates against (issue 7 item 3, docs/MODEL.md sec. 17)."""
+"""Which reference each method allocates against (docs/MODEL.md sec. 17)."""
 
 from __future__ import annotations
 

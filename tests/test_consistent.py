@@ -1,4 +1,4 @@
-"""Switching-cost allocators (dpafsa.allocation.consistent): oracles of issue 7, item 4.
+"""Switching-cost allocators (dpafsa.allocation.consistent): oracles of their objective.
 
 Oracles: Hungarian at zero price, the first assignment kept at an infinite
 price, no switch for an improvement within the margin, brute force over all

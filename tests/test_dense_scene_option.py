@@ -1,4 +1,4 @@
-"""obstacles.dense: a random dense scene per run or per Monte Carlo trial (issue 9)."""
+"""obstacles.dense: a random dense scene per run or per Monte Carlo trial."""
 
 import numpy as np
 import pytest

@@ -342,11 +342,21 @@ def test_dense_and_kdtree_separation_agree():
     np.testing.assert_array_equal(dense.contacts, tree.contacts)
     assert dense.contacts.sum() > 0
     assert np.isinf(dense.min_m[5]) and np.isinf(dense.min_m[6])
-    # brute force on one sample
-    q = p[0][alive[0]]
-    d = np.linalg.norm(q[:, None] - q[None], axis=2)[np.triu_indices(q.shape[0], 1)]
-    assert dense.min_m[0] == pytest.approx(d.min())
-    assert dense.contacts[0] == np.count_nonzero(d < 0.8)
+    # brute force on every sample: all pairs of alive UAVs at once
+    ref_min, ref_contacts = _separation_brute_force(p, alive, contact_m=0.8)
+    np.testing.assert_allclose(dense.min_m, ref_min, rtol=1e-12)
+    np.testing.assert_array_equal(dense.contacts, ref_contacts)
+
+
+def _separation_brute_force(p, alive, *, contact_m):
+    """Minimum pair distance and contacts (d < contact_m) per sample, over alive UAV pairs."""
+    n = p.shape[1]
+    d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)
+    pair = alive[:, :, None] & alive[:, None, :] & np.triu(np.ones((n, n), dtype=bool), k=1)
+    return (
+        np.where(pair, d, np.inf).min(axis=(1, 2)),
+        np.count_nonzero(pair & (d < contact_m), axis=(1, 2)),
+    )
 
 
 def test_obstacle_separation_chunks_match_brute_force(monkeypatch):

@@ -1,4 +1,4 @@
-"""The MILP baseline flies its plan through the compiled step (issue 12), end to end."""
+"""The MILP baseline flies its plan through the compiled step, end to end."""
 
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Issue 9 item 4: reproduce's "Guaranteed separation" section (``--safety-study``)."""
+"""Reproduce's "Guaranteed separation" section (``--safety-study``)."""
 
 from __future__ import annotations
 

@@ -108,7 +108,7 @@ def test_dense_ties_and_rectangular_equal_scipy(n, extra, levels, k, seed):
     seed=st.integers(0, 2**31 - 1),
 )
 def test_points_switching_cost_equals_scipy(n, extra, lam, grid_pts, seed):
-    """cost'_ij = c_ij + lam [j != previous_i] (issue 7's objective), ties on grid points."""
+    """cost'_ij = c_ij + lam [j != previous_i] (switching cost), ties on grid points."""
     rng = np.random.default_rng(seed)
     s = n + extra
     if grid_pts:  # integer lattice: many equal distances

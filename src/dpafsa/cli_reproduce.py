@@ -41,7 +41,7 @@ def reproduce(
         bool,
         typer.Option(
             "--allocation-study",
-            help="also run 'Where allocation matters' (issue 7): sensing noise x latency "
+            help="also run 'Where allocation matters': sensing noise x latency "
             "(0, 100 ms, 100 ms + extrapolate) x allocator on three scenes (long: 3 x 15 "
             "cells x 4 methods x trials)",
         ),
@@ -57,7 +57,7 @@ def reproduce(
         bool,
         typer.Option(
             "--safety-study",
-            help="also run 'Guaranteed separation' (issue 9): safety-forest, 3 methods x "
+            help="also run 'Guaranteed separation': safety-forest, 3 methods x "
             "safety filter off/on (long: 6 x --safety-scenes flights of 120 s)",
         ),
     ] = False,

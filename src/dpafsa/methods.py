@@ -93,7 +93,7 @@ METHODS: dict[str, MethodSpec] = {
             "receding-horizon MILP allocation (HiGHS) + improved field",
             centre="leader",
         ),
-        # Not in the paper (issue 7): switching-cost allocation; on a scenario that fixes
+        # Not in the paper: switching-cost allocation; on a scenario that fixes
         # allocation.centre (the allocation-study scenes: centroid) the pairs differ from
         # hungarian-dp / dpaf-sa only in the allocator, so a compare isolates it.
         MethodSpec(

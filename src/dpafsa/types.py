@@ -1,4 +1,4 @@
-"""Plain data shared by every layer: states, assignments, trajectories, statuses.
+"""Plain data shared by every layer: statuses, assignments, trajectories.
 
 Frozen dataclasses without logic.  Arrays are structure-of-arrays: rows are
 vehicles, columns are x, y, z in a local ENU frame (metres, seconds).
@@ -23,18 +23,6 @@ class Status(StrEnum):
     TIME_LIMIT = "time-limit"
     FALLBACK = "fallback"
     FAILED = "failed"
-
-
-@dataclass(frozen=True)
-class SwarmState:
-    """State of the swarm at time ``t_s``.
-
-    p : (N, 3) float64, positions [m];  v : (N, 3) float64, velocities [m/s].
-    """
-
-    t_s: float
-    p: np.ndarray
-    v: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ auction when N >= 1,000 and :func:`coarse_moved_share` says more than 6 % of
 the vehicles must leave their coarse cell (a reshuffle); a scattered start
 near the slots keeps the k-NN start, which is faster there.
 
-Switching cost (the temporally consistent objective of issue 7):
+Switching cost (the temporally consistent objective):
 ``cost'_ij = c_ij + switch_price_i * [j != previous_i]``; the previous slot is
 always a candidate edge, and the certificate subtracts the switching price
 from the radius, so exactness holds for that objective too.

@@ -143,7 +143,7 @@ def bench_sa(n_calls: int = 2000, *, n: int = 8, seed: int = 0, noise_m: float =
         ``median_ms``, ``p99_ms`` (SA), ``scipy_median_ms``, ``scipy_p99_ms``,
         ``ratio_to_scipy`` (SA median / scipy median), ``optimal_fraction``
         (calls where SA's cost equals scipy's optimum to 1e-9 relative),
-        ``target_ms`` (0.25, issue 8) and ``unit`` ("ms").
+        ``target_ms`` (0.25, the SA reallocation target of ``dpafsa bench``) and ``unit`` ("ms").
     """
     if n_calls < 1:
         raise ValueError(f"n_calls: must be >= 1, got {n_calls!r}")

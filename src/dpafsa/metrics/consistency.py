@@ -2,7 +2,7 @@
 
 Not in the paper, which argues (Sec. 3.3, Sec. 4.1) that memoryless
 allocation "jumps between adjacent frames" without measuring it; these are
-our definitions (issue 7, item 2), computed from the recorded truth:
+our definitions, computed from the recorded truth:
 
 ``switch_rate_per_uav_min``
     slot switches per vehicle per minute: ``switches`` / (vehicle-minutes
@@ -61,7 +61,7 @@ __all__ = [
     "switch_events",
 ]
 
-#: Default window of a chatter event [s] (issue 7: "a switch undone within 2 s").
+#: Default window of a chatter event [s] (a slot switch undone within 2 s counts as chatter).
 CHATTER_WINDOW_S = 2.0
 MAX_REGRET_SAMPLES = 200
 MAX_REGRET_VEHICLES = 250

@@ -75,24 +75,6 @@ def _uav_separation_dense(p: np.ndarray, alive: np.ndarray, contact_m: float) ->
     return SeparationSeries(min_m=min_m, contacts=contacts)
 
 
-def _uav_separation_numpy(p: np.ndarray, alive: np.ndarray, contact_m: float) -> SeparationSeries:
-    """NumPy reference of the dense path (the compiled kernel's differential test)."""
-    n_t, n, _ = p.shape
-    min_m = np.full(n_t, np.inf)
-    contacts = np.zeros(n_t, dtype=np.int64)
-    upper = np.triu(np.ones((n, n), dtype=bool), k=1)
-    chunk = max(1, _CHUNK_ELEMS // (n * n))
-    for k0 in range(0, n_t, chunk):
-        k1 = min(n_t, k0 + chunk)
-        pc = p[k0:k1]
-        d = np.linalg.norm(pc[:, :, None, :] - pc[:, None, :, :], axis=3)
-        ac = alive[k0:k1]
-        pair = ac[:, :, None] & ac[:, None, :] & upper
-        min_m[k0:k1] = np.where(pair, d, np.inf).min(axis=(1, 2), initial=np.inf)
-        contacts[k0:k1] = np.count_nonzero(pair & (d < contact_m), axis=(1, 2))
-    return SeparationSeries(min_m=min_m, contacts=contacts)
-
-
 def _uav_separation_kdtree(p: np.ndarray, alive: np.ndarray, contact_m: float) -> SeparationSeries:
     n_t = p.shape[0]
     min_m = np.full(n_t, np.inf)

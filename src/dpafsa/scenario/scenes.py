@@ -1,7 +1,7 @@
 """Seeded random dense obstacle scenes: vertical cylinders, spheres and boxes (not in the paper).
 
-:func:`random_dense_scene` draws a scene for the safety-filter evidence of issue 9
-(a formation flying through a forest of mixed obstacles).  Obstacles are static:
+:func:`random_dense_scene` draws a scene for the evidence that the safety filter keeps
+vehicles apart (a formation flying through a forest of mixed obstacles).  Obstacles are static:
 constant-velocity moving obstacles are not generated, since
 :class:`~dpafsa.fields.ObstacleSet` and the safety filter model static geometry only.
 """

@@ -122,7 +122,7 @@ class AllocationConfig(_Model):
 
 # ----------------------------------------------------------------------------- sensing
 class _SensingBase(_Model):
-    """What the controller sees (dpafsa.sensing, issue 7); not in the paper.
+    """What the controller sees (dpafsa.sensing: noise, latency, loss); not in the paper.
 
     The fields and defaults mirror :class:`dpafsa.sensing.SensingParams` (the
     defaults, all "exact state", live there; its own checks run on validation):

@@ -102,7 +102,7 @@ class RandomObstaclesConfig(_Model):
 
 
 class DenseObstaclesConfig(_Model):
-    """A random dense scene of cylinders, spheres and boxes (not in the paper; issue 9).
+    """A random dense scene of cylinders, spheres and boxes (not in the paper; safety-filter tests).
 
     ``density_per_ha`` obstacles per hectare of the x-y region, drawn by
     :func:`dpafsa.scenario.scenes.random_dense_scene` (kinds by ``kind_weights``

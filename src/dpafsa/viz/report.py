@@ -23,7 +23,6 @@ import json
 import os
 import re
 import tempfile
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -391,17 +390,6 @@ def write_report(out_dir: str | Path, data: ReportData) -> tuple[Path, Path]:
     _atomic_write(md_path, md_text)
     _atomic_write(html_path, html_text)
     return html_path, md_path
-
-
-def table_from_dicts(
-    rows: Sequence[dict[str, str]], columns: Sequence[str], **kwargs: Any
-) -> Table:
-    """Build a :class:`Table` from dictionaries keyed by column name."""
-    return Table(
-        columns=tuple(columns),
-        rows=tuple(tuple(str(r.get(c, "")) for c in columns) for r in rows),
-        **kwargs,
-    )
 
 
 def dumps_compact(value: Any, limit: int = 120) -> str:

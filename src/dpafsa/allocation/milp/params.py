@@ -74,7 +74,7 @@ class MilpParams:
     warm_start : start each solve from the previous assignment (a partial
         MIP start through highspy's ``setSolution``; HiGHS completes the
         continuous part and uses it as the first incumbent).  Not in the
-        paper; our default True because the issue asks for it and under the
+        paper; our default True because the MILP baseline is meant to re-plan warm and under the
         node budget a start can only add an incumbent; measured
         (benchmarks/bench_milp_warm.py, two busy cores): on paper-obstacles,
         whose plans HiGHS closes at the root node, it costs 12 % (0.25 s vs

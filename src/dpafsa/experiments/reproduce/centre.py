@@ -1,6 +1,6 @@
 """``dpafsa reproduce``: the paper's claims under both readings of the allocation reference.
 
-Issue 7 item 3; docs/MODEL.md, "Which reference each method allocates against".
+docs/MODEL.md, "Which reference each method allocates against".
 
 * Reading **A**: every method allocates against the swarm centroid (Eq. 4's
   dynamic virtual centre), ``allocation.centre: centroid``.

@@ -1,4 +1,4 @@
-"""``dpafsa reproduce --safety-study``: guaranteed separation (issue 9 item 4, not in the paper).
+"""``dpafsa reproduce --safety-study``: guaranteed separation (not in the paper).
 
 The sweep preset of the README's "Guaranteed separation: the safety filter" as a
 reproduce section: the built-in scene ``safety-forest`` (a new random dense forest
@@ -31,7 +31,7 @@ FILTER_KEY = "safety.filter"
 FILTERS = ("none", "decentralized")
 FILTER_ON = "decentralized"
 FILTER_OFF = "none"
-#: The issue's 1,000 random dense scenes.
+#: The study's full size: 1,000 random dense scenes per cell.
 DEFAULT_SCENES = 1000
 
 
@@ -309,7 +309,7 @@ def safety_table(study: SafetyStudy):
 def goal_sentence(study: SafetyStudy) -> str:
     """The plain sentence whether the goal holds."""
     on = [r for r in study.rows if r.filter == FILTER_ON]
-    few = f" (the issue asks for {DEFAULT_SCENES:,})" if study.scenes < DEFAULT_SCENES else ""
+    few = f" (the full study has {DEFAULT_SCENES:,})" if study.scenes < DEFAULT_SCENES else ""
     if study.goal_met:
         return (
             f"**The goal holds**: with the filter, 0 collisions and 0 d_min violations in "

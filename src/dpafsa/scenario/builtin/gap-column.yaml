@@ -1,5 +1,5 @@
 # gap-column: the paper square becomes a column to pass a gap between two
-# walls, then re-forms the square behind it (not in the paper; issue 7 item 5).
+# walls, then re-forms the square behind it (not in the paper; the allocation study's shape change).
 #
 # Where allocation decides who flies where: at each formation change the slot
 # set is replaced (formation.schedule) and every method assigns the 8 UAVs to

@@ -1,5 +1,5 @@
 # paper-obstacles-noisy: paper-obstacles seen through a small multirotor's
-# estimator and radio (not in the paper; issue 7).
+# estimator and radio (not in the paper).
 #
 # Everything is paper-obstacles (a test keeps every other section identical);
 # only the `sensing` section at the end differs: the controller and the
@@ -115,13 +115,13 @@ randomisation:                   # Monte Carlo trials only; not in the paper
 faults:
   vehicle_failures: []
 
-sensing:                         # not in the paper (issue 7); sources per line
+sensing:                         # not in the paper; sources per line
   position_sigma_m: 0.5          # PX4 EKF2_GPS_P_NOISE default (0.5 m, the GPS position noise EKF2 assumes); also the default of `hil sim --gps-sigma`
   velocity_sigma_mps: 0.1        # u-blox M8/M9 datasheets: velocity accuracy 0.05 m/s (50 %), sigma ~0.07 m/s; rounded up for vibration and estimator lag (EKF2_GPS_V_NOISE, a floor, is 0.3 m/s)
   vertical_scale: 1.5            # PX4 EKF2 takes 1.5x the horizontal GPS noise vertically (VDOP > HDOP); the HIL simulator's GPS_RAW_INT too
   bias_sigma_m: 0.3              # our choice: the part of the GNSS error that differs between nearby receivers. u-blox NEO-M9N's 1.5 m CEP (~1.27 m per axis; M8N 2.5 m) is mostly common-mode (satellite orbit and clock, ionosphere, troposphere), shared by the whole swarm and the mission frame it flies in, so the formation cannot see it; receiver noise and multipath remain. With 1.0 m, all of it independent, E(t) never reached eps = 1 m within 120 s (T_Conv undefined; measured on a prototype run with own-state noise, hungarian-dp and consistent-dp)
   bias_tau_s: 100.0              # our choice: GPS position errors wander over minutes (first-order Gauss-Markov), so within the 120 s run each offset drifts slowly
   measurement_rate_hz: 30.0      # PX4's onboard-link LOCAL_POSITION_NED rate, also the HIL simulator's default (hil/vehicle_sim.py DEFAULT_RATES_HZ)
-  neighbour_latency_s: 0.1       # our choice: one telemetry/mesh radio hop (EKF2_GPS_DELAY, the receiver's own lag, is 0.11 s); the issue's 100 ms cell
+  neighbour_latency_s: 0.1       # our choice: one telemetry/mesh radio hop (EKF2_GPS_DELAY, the receiver's own lag, is 0.11 s); the allocation study's 100 ms cell
   neighbour_loss: 0.02           # our choice: a healthy radio link (a few percent of MAVLink packets lost)
-  neighbour_compensation: none   # our choice: the issue 7 model, received states used as they are (each lags |v_0| x 0.1 s); extrapolate predicts them by their age (docs/MODEL.md sec. 15; README: with it 29-30 of 30 trials converge, as at 0 ms)
+  neighbour_compensation: none   # our choice: received states used as they are (each lags |v_0| x 0.1 s); extrapolate predicts them by their age (docs/MODEL.md sec. 15; README: with it 29-30 of 30 trials converge, as at 0 ms)

@@ -1,4 +1,4 @@
-# safety-forest: the scene of the safety-filter experiment (issue 9; not in the paper).
+# safety-forest: the scene of the safety-filter experiment (not in the paper).
 #
 # Everything but the obstacles is paper-obstacles (Table 4 starts, the paper
 # square, leader p_0(t) = (3t, 3t, 40) m, the same gains and limits): the
@@ -98,8 +98,8 @@ obstacles:                       # not in the paper: no listed obstacles, a rand
     region_max_m: [220, 220]
     z_range_m: [0, 80]           # as paper-obstacles: cylinders span the flight band (starts z 6..70), spheres and boxes are centred in it
     kind_weights: [0.5, 0.25, 0.25]  # our choice: cylinders : spheres : boxes
-    size_range_m: [2, 5]         # the issue's radii 2-5 m (box half-extents too)
-    clearance_m: 8.0             # every start at least 8 m from every surface (as in the issue)
+    size_range_m: [2, 5]         # the study's radii 2-5 m (box half-extents too)
+    clearance_m: 8.0             # every start at least 8 m from every surface (as the study asks)
     gap_m: 3.0                   # our choice: bounding boxes 3 m apart, so passages remain
     seed: 0
     per_trial: true              # a new forest per trial, the same for every method and filter setting

@@ -1,4 +1,4 @@
-"""``dpafsa reproduce --allocation-study``: where allocation matters (issue 7, not in the paper).
+"""``dpafsa reproduce --allocation-study``: where allocation matters (not in the paper).
 
 Paired Monte Carlo trials per cell of the grid sensing noise sigma
 (``sensing.position_sigma_m``) x latency condition (``sensing.neighbour_latency_s`` 0 and
@@ -11,7 +11,7 @@ second one under ``allocation/extrapolate/<label>/``; their trials go into the s
 executor stream as the rest of reproduce.
 
 Modules: :mod:`.cells` (scenes, grid, sweep folders, :class:`Cell`), :mod:`.goal` (the
-issue's Goal, :func:`goal_check`, and :func:`claim_statements` of which paper claims hold
+study's Goal, :func:`goal_check`, and :func:`claim_statements` of which paper claims hold
 where), :mod:`.report` (figures against noise, tables, :func:`allocation_section`); here
 :func:`finish_allocation_study`, which makes an :class:`AllocationStudy` (:mod:`.study`) of them.
 """

@@ -7,7 +7,7 @@ non-zero latency again with ``sensing.neighbour_compensation = extrapolate``
 received states have age 0; bit-identical runs, ``tests/test_sensing.py``).  With the
 scenes' 2 % loss it acts only where a packet was lost (the state kept instead is older
 and gets extrapolated), so every trial differs a little but the 0 ms cells are not run
-again with it: not in the issue; our choice, to spend the trials on the condition the
+again with it: our choice, to spend the trials on the condition the
 compensation is for (README, allocation study, gives the measured size of the change).
 """
 
@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-#: Methods in display order (static = the paper's SPA; consistent-dp = ours, issue 7 item 4).
+#: Methods in display order (static = the paper's SPA; consistent-dp = ours: switching cost).
 STUDY_METHODS = ("static", "hungarian-dp", "dpaf-sa", "consistent-dp")
 #: Order of the compare experiments: every method before hungarian-dp, so the paired
 #: rows ``X - hungarian-dp`` exist and their relative difference is against Hungarian-DP.
@@ -27,12 +27,12 @@ BASELINE = "hungarian-dp"
 SIGMA_KEY = "sensing.position_sigma_m"
 LATENCY_KEY = "sensing.neighbour_latency_s"
 COMPENSATION_KEY = "sensing.neighbour_compensation"
-#: Latency compensation of the cells: ``none`` (the issue 7 model) at every latency,
+#: Latency compensation of the cells: ``none`` (received states used as they are) at every latency,
 #: ``extrapolate`` (docs/MODEL.md sec. 15) only at the non-zero latencies.
 COMPENSATIONS = ("none", "extrapolate")
 #: Folder of the compensated sweeps, beside the scenes' own: ``<out>/extrapolate/<scene>/``.
 COMPENSATED_FOLDER = "extrapolate"
-#: The issue's grid (values as YAML text, as for ``--grid``).
+#: The study's grid of noise x latency (values as YAML text, as for ``--grid``).
 SIGMAS_M = ("0", "0.25", "0.5", "1", "2")
 LATENCIES_S = ("0", "0.1")
 #: ``reproduce --quick``: a 2 x 2 grid (checks the pipeline only).
@@ -47,8 +47,8 @@ STUDY_METRICS = {
 }
 #: not in the paper; our choice: 20 random cylinders (radius 2-6 m, z 0-80 m) in the
 #: square the swarm crosses diagonally in 120 s, a new field per trial, instead of the
-#: listed obstacles, because the issue asks for random fields and 20 in 320 m x 320 m
-#: puts about 7 in the swarm's ~85 m wide band (the issue's first test used 20 forests)
+#: listed obstacles, because the study asks for random fields and 20 in 320 m x 320 m
+#: puts about 7 in the swarm's ~85 m wide band (the study's first test used 20 forests)
 RANDOM_FIELD_OVERRIDES = (
     "obstacles.spheres=[]",
     "obstacles.cylinders=[]",
@@ -132,7 +132,7 @@ def study_grids(
 ) -> list[tuple[str, dict[str, list[str]]]]:
     """``[(compensation, sweep grid)]``: one sweep per compensation of :data:`COMPENSATIONS`.
 
-    ``none``: latency x sigma (the issue's grid); ``extrapolate``: the non-zero latencies
+    ``none``: latency x sigma (the study's grid); ``extrapolate``: the non-zero latencies
     only, the compensation a grid key of its own (so the point folders and sweep.csv
     name it).  Values are YAML text, as for ``--grid``.
     """

@@ -1,4 +1,4 @@
-"""The allocation study's verdicts: the issue's Goal (:func:`goal_check`) and which of the
+"""The allocation study's verdicts: the study's Goal (:func:`goal_check`) and which of the
 paper's claims hold in which cells (:func:`claim_statements`)."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dpafsa.experiments.reproduce.claims import ALPHA
 from dpafsa.experiments.reproduce.formatting import _pct
 
 # ----------------------------------------------------------------------------- goal
-#: The issue's Goal: on paper-obstacles-noisy at 0.5 m (the file's 100 ms latency),
+#: The study's Goal: on paper-obstacles-noisy at 0.5 m (the file's 100 ms latency),
 #: consistent-dp / hungarian-dp ratios of the means.  metric -> (bound, "<=" or ">=").
 GOAL_BOUNDS = {
     "f_rmse_m": (0.54, "<="),
@@ -28,9 +28,9 @@ GOAL_SCENE = "paper-obstacles-noisy"
 GOAL_SIGMA_M = 0.5
 GOAL_TRIALS = 30
 #: Where the Goal's bounds are evaluated: key (of :func:`goal_checks` and the JSON) ->
-#: (latency [s], compensation).  ``goal``: the issue's Goal as stated (the file's 100 ms
+#: (latency [s], compensation).  ``goal``: the Goal as stated (the file's 100 ms
 #: latency, received states used as they are); ``goal_compensated``: the same cell with
-#: ``extrapolate`` (not in the issue: the model's latency lag removed, MODEL.md sec. 15);
+#: ``extrapolate`` (beyond the Goal: the model's latency lag removed, MODEL.md sec. 15);
 #: ``goal_latency_0``: no latency (context, not the Goal).
 GOAL_CONDITIONS = {
     "goal": (0.1, "none"),
@@ -97,7 +97,7 @@ def _ratio_met(mean_new, mean_base, bound: float, op: str) -> tuple[float | None
 
 
 def goal_check(cell: Cell, new: str = "consistent-dp") -> GoalCheck:
-    """The issue's Goal at ``cell``: ratios of the means ``new / hungarian-dp``.
+    """The Goal at ``cell``: ratios of the means ``new / hungarian-dp``.
 
     The means are over the paired trials, where the metric is defined for both
     methods (the ``mean_a``, ``mean_b`` of the paired row): a per-method mean of

@@ -134,10 +134,10 @@ def goal_table(goal: GoalCheck, *, what: str = "Goal"):
 #: What each Goal check is in the report (key of GOAL_CONDITIONS -> (name in the
 #: sentence, table title's start)).
 _GOAL_NAMES = {
-    "goal": ("Goal", "Goal (the issue's: no compensation)"),
+    "goal": ("Goal", "Goal (as stated: no compensation)"),
     "goal_compensated": (
         "Goal with latency compensation",
-        "Goal's bounds with latency compensation (not in the issue)",
+        "Goal's bounds with latency compensation (beyond the Goal)",
     ),
     "goal_latency_0": (
         "Goal's bounds without latency (context, not the Goal)",
@@ -173,7 +173,7 @@ def goal_sentence(goal: GoalCheck, what: str) -> str:
 
 
 def allocation_section(study: AllocationStudy, root: Path):
-    """The report section "Where allocation matters (issue 7, not in the paper)"."""
+    """The report section "Where allocation matters (not in the paper)"."""
     from dpafsa.viz.report import FigureGrid, FigureRef, Section
 
     sigmas = sorted({c.sigma_m for c in study.cells})
@@ -197,7 +197,7 @@ def allocation_section(study: AllocationStudy, root: Path):
         )
         + " (sweep.csv; per cell a compare folder with trials, summary.json, paired.csv).",
         "Known: with neighbour latency L and received states used as they are "
-        "(`sensing.neighbour_compensation: none`, the issue 7 model and "
+        "(`sensing.neighbour_compensation: none`, the study's model and "
         "paper-obstacles-noisy's value) each link of the Eq. 9 chain lags |v_0| L and the "
         "chain adds the lags up (the vehicle d links down sits d |v_0| L behind its slot), "
         "so at 100 ms E(t) may never reach eps = 1 m: T_Conv and F_RMSE (computed from "
@@ -243,7 +243,7 @@ def allocation_section(study: AllocationStudy, root: Path):
             ),
         )
     return Section(
-        title="Where allocation matters (issue 7, not in the paper)",
+        title="Where allocation matters (not in the paper)",
         anchor="allocation",
         paragraphs=tuple(paragraphs),
         tables=tuple(tables),

@@ -40,7 +40,7 @@ class AllocationStudy:
 
     @property
     def goal(self) -> GoalCheck | None:
-        """The issue's Goal as stated: 0.5 m, 100 ms, no compensation."""
+        """The Goal as stated: 0.5 m, 100 ms, no compensation."""
         return self.goals.get("goal")
 
     @property
