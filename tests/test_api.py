@@ -272,7 +272,6 @@ def test_sweep_tables_and_grid_array(tmp_path):
 
 
 def test_plot_functions_take_results(tmp_path):
-    pytest.importorskip("matplotlib")
     a = dpafsa.run("paper-open", method="static", sim={"t_end_s": 3})
     b = dpafsa.run("paper-open", method="hungarian-dp", sim={"t_end_s": 3})
     paths = dpafsa.plot_run(a, tmp_path / "fig")

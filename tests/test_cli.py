@@ -5,7 +5,7 @@ import os
 import signal
 import subprocess
 import sys
-import time
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -123,17 +123,44 @@ def test_refuses_a_foreign_folder(tmp_path):
     assert (foreign / "thesis.tex").read_text() == "precious"
 
 
+def _wait_for(stream, needle: bytes, timeout_s: float) -> bytes:
+    """Bytes read from ``stream`` until ``needle`` appears (or EOF / the time limit)."""
+    seen = bytearray()
+    done = threading.Event()
+
+    def read():
+        while needle not in seen:
+            chunk = os.read(stream.fileno(), 4096)
+            if not chunk:
+                break
+            seen.extend(chunk)
+        done.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    done.wait(timeout_s)
+    return bytes(seen)
+
+
 def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path):
     out = tmp_path / "killed"
+    # stderr is a pipe: TTY_COMPATIBLE/TTY_INTERACTIVE make rich draw the run's progress
+    # bar there, which it does only once the simulation reports steps (after ~1 s)
+    env = {**os.environ, "TTY_COMPATIBLE": "1", "TTY_INTERACTIVE": "1", "COLUMNS": "120"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "dpafsa.cli", "run", "paper-obstacles", "--out", str(out)]
         + ["--set", "sim.t_end_s=3000"],  # ~40 s of simulation: surely killed mid-run
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=env,
     )
-    time.sleep(4.0)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    try:
+        seen = _wait_for(proc.stderr, b"paper-obstacles / dpaf-sa", timeout_s=240)
+        assert b"paper-obstacles / dpaf-sa" in seen, seen[-500:]  # the run had started
+        assert proc.poll() is None  # and had not finished
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
     assert not out.exists() or not (out / "metrics.json").exists()
 
 

@@ -10,7 +10,6 @@ import json
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -127,7 +126,6 @@ def test_dask_cluster_bit_identical_to_local_processes(cluster, tmp_path):
     with DaskExecutor(cluster, connect_timeout_s=30) as ex:
         ex.wait_for_workers(2, timeout_s=60)
         assert ex.workers == 2 and "2 workers" in ex.description
-        t0 = time.perf_counter()
         res = run_compare(
             SCENARIO,
             out=remote,
@@ -137,7 +135,7 @@ def test_dask_cluster_bit_identical_to_local_processes(cluster, tmp_path):
             executor=ex,
             figures=False,
         )
-        assert res.ran == len(METHODS) * TRIALS and time.perf_counter() - t0 < 120
+        assert res.ran == len(METHODS) * TRIALS
 
     files = sorted(p.relative_to(local) for p in local.glob("trials/*/trial-*.json"))
     assert len(files) == len(METHODS) * TRIALS
@@ -149,11 +147,21 @@ def test_dask_cluster_bit_identical_to_local_processes(cluster, tmp_path):
     assert (local / "manifest.json").read_text() == (remote / "manifest.json").read_text()
 
 
-def test_unreachable_scheduler_is_one_line_error():
+def test_unreachable_scheduler_is_one_line_error(monkeypatch):
+    import distributed
+
+    asked = []
+    real_client = distributed.Client
+
+    def client(*args, **kwargs):  # the real client, recording the timeout it was given
+        asked.append(kwargs.get("timeout"))
+        return real_client(*args, **kwargs)
+
+    monkeypatch.setattr(distributed, "Client", client)
     port = _free_port()  # nothing listens here
-    t0 = time.perf_counter()
     with pytest.raises(
-        ExecutorError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1"
+        ExecutorError,
+        match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:\d+ within 2 s \(",
     ):
         DaskExecutor(f"tcp://127.0.0.1:{port}", connect_timeout_s=2)
-    assert time.perf_counter() - t0 < 15
+    assert asked == ["2s"]  # it gave up by the connect timeout, not by some other limit

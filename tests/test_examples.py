@@ -11,8 +11,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
@@ -55,7 +53,6 @@ def test_custom_allocator_is_compared_with_the_paper_methods(tmp_path):
 
 
 def test_sweep_heatmap(tmp_path):
-    pytest.importorskip("matplotlib")
     out = tmp_path / "sweep"
     text = _run("sweep_heatmap.py", out)
     assert (out / "heatmap_t_conv.png").stat().st_size > 1000

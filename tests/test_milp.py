@@ -13,12 +13,8 @@ from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation.milp import MilpAllocator, MilpParams, plan
 from dpafsa.allocation.registry import assignment_cost, make_allocator
+from dpafsa.fields import ObstacleSet
 from dpafsa.types import AllocationContext, Status
-
-try:
-    from dpafsa.fields import ObstacleSet
-except ImportError:  # fields/ is written in parallel; the fake below covers the protocol
-    ObstacleSet = None
 
 
 class FakeBoxes:
@@ -38,8 +34,6 @@ class FakeBoxes:
 def make_boxes(kind, boxes):
     if kind == "fake":
         return FakeBoxes(boxes)
-    if ObstacleSet is None:
-        pytest.skip("dpafsa.fields.ObstacleSet not available yet")
     return ObstacleSet.from_lists(boxes=[(np.array(lo), np.array(hi)) for lo, hi in boxes])
 
 
@@ -278,8 +272,6 @@ def paper_like_problem(kind="fake"):
                   (0, 30, 10), (30, -30, 50), (30, 0, 6), (30, 30, 70)], float)  # fmt: skip
     if kind == "fake":
         obstacles = FakeBoxes(PAPER_BOXES)
-    elif ObstacleSet is None:
-        pytest.skip("dpafsa.fields.ObstacleSet not available yet")
     else:
         obstacles = ObstacleSet.from_lists(**PAPER_SHAPES)
     v = np.tile([1.0, 1.0, 0.0], (8, 1))

@@ -288,7 +288,7 @@ def test_qp_satisfies_kkt_and_beats_a_grid():
 
 
 def test_qp_agrees_with_clarabel():
-    clarabel = pytest.importorskip("clarabel")
+    import clarabel
     import scipy.sparse as sp
 
     rng = np.random.default_rng(11)

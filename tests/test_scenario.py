@@ -62,8 +62,7 @@ def test_builtin_name_matches_file_and_text_is_commented(name):
 @pytest.mark.parametrize("method", list(METHODS))
 @pytest.mark.parametrize("name", BUILTINS)
 def test_every_builtin_builds_for_every_method(name, method):
-    if METHODS[method].allocator not in available_allocators():
-        pytest.skip(f"allocator {METHODS[method].allocator!r} not registered yet")
+    assert METHODS[method].allocator in available_allocators()  # every preset's is registered
     cfg = load_scenario(name)
     for field in (None, "classic"):
         prob = build_problem(cfg, method=method, field=field)
