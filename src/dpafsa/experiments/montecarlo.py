@@ -80,22 +80,22 @@ from dpafsa.experiments.executors import Executor, SerialExecutor, TaskError
 from dpafsa.experiments.results_folder import (
     SCHEMA,
     ExperimentError,
-    _atomic_figure,
-    _cell,
-    _read_json,
-    _remove_temp_files,
-    _trial_index,
-    _write_csv,
+    atomic_figure,
     atomic_write_text,
+    csv_cell,
     open_results_folder,
+    read_json,
+    remove_temp_files,
+    trial_index,
+    write_csv,
 )
 from dpafsa.experiments.run_folder import write_json
 from dpafsa.experiments.stats import DESCRIBE_KEYS, PAIRED_KEYS, describe, paired_comparison
 from dpafsa.experiments.trials import (
     TRIAL_SCHEMA,
     TrialTask,
-    _code_mismatch,
     code_fingerprint,
+    code_mismatch,
     run_trial,
     sha256_text,
 )
@@ -167,7 +167,7 @@ def resolve_scenario(
     return cfg, dump_scenario(cfg)
 
 
-def _check_builds(cfg, methods: Sequence[str]) -> None:
+def check_builds(cfg, methods: Sequence[str]) -> None:
     """Build trial 0 of every method once here, so a bad scenario fails before any worker starts."""
     from dpafsa.scenario import prepare_run
 
@@ -234,22 +234,22 @@ class Experiment:
             atomic_write_text(spath, self.yaml_text)
         if old != manifest:
             write_json(self.out / "manifest.json", manifest)
-        _remove_temp_files(self.out)
+        remove_temp_files(self.out)
         self.done = {}
         for m in self.methods:
             folder = self.out / "trials" / m
             folder.mkdir(parents=True, exist_ok=True)
-            _remove_temp_files(folder)
+            remove_temp_files(folder)
             self.done[m] = set()
             for p in sorted(folder.glob("trial-*.json")):
-                k = _trial_index(p)
+                k = trial_index(p)
                 if k is None:
                     continue
                 self._check_trial_file(p, m, k)
                 self.done[m].add(k)
 
     def _check_trial_file(self, path: Path, method: str, k: int) -> dict:
-        rec = _read_json(path)
+        rec = read_json(path)
         ok = (
             isinstance(rec, dict)
             and rec.get("schema") == TRIAL_SCHEMA
@@ -321,8 +321,8 @@ class Experiment:
                         rec["trial"],
                         st,
                         rec.get("sim_status"),
-                        *(_cell(row[k]) for k in SUMMARY_KEYS),
-                        _cell(wall),
+                        *(csv_cell(row[k]) for k in SUMMARY_KEYS),
+                        csv_cell(wall),
                     ]
                 )
             curves[m] = acc.result()
@@ -357,7 +357,7 @@ class Experiment:
             "paired": paired,
             "error_curves": curves,
         }
-        _write_csv(
+        write_csv(
             self.out / "summary.csv",
             ["method", "metric", *DESCRIBE_KEYS],
             (
@@ -366,7 +366,7 @@ class Experiment:
                 for key in SUMMARY_KEYS
             ),
         )
-        _write_csv(
+        write_csv(
             self.out / "paired.csv",
             ["metric", "method_a", "method_b", *PAIRED_KEYS, "notes"],
             (
@@ -392,14 +392,14 @@ class Experiment:
             return
         fig_dir = self.out / "figures"
         fig_dir.mkdir(exist_ok=True)
-        _remove_temp_files(fig_dir)
+        remove_temp_files(fig_dir)
         title = f"{self.scenario}: {self.trials} trials, seed {self.seed}"
-        _atomic_figure(fig_dir / "boxplots.png", lambda p: plot_boxplots(values, p, title=title))
+        atomic_figure(fig_dir / "boxplots.png", lambda p: plot_boxplots(values, p, title=title))
         overlay = {
             m: (np.asarray(c["t_s"]), np.asarray(c["mean_E_m"], dtype=float))
             for m, c in curves.items()
         }
-        _atomic_figure(
+        atomic_figure(
             fig_dir / "error_overlay.png",
             lambda p: plot_error_overlay(overlay, p, eps_m=eps_m, title=f"{title}: mean E(t)"),
         )
@@ -498,7 +498,7 @@ def run_experiments(
     ran = 0
     for ids, records in executor.map_unordered(run_trials, chunks):
         for (i, m, k), record in zip(ids, records, strict=True):
-            mismatch = _code_mismatch(record.get("code"), ours)
+            mismatch = code_mismatch(record.get("code"), ours)
             if mismatch:  # e.g. a Dask worker with another install: not bit-identical, not stored
                 raise TaskError(
                     (i, m, k),
@@ -571,9 +571,9 @@ def prepare_compare(
 ) -> Experiment:
     """Resolve the scenario and open (create or check) the results folder; run nothing."""
     names = parse_methods(methods)
-    trials = _check_trials(trials)
+    trials = check_trials(trials)
     cfg, yaml_text = resolve_scenario(scenario, overrides=overrides, seed=seed, field=field)
-    _check_builds(cfg, names)
+    check_builds(cfg, names)
     exp = Experiment(
         out=Path(out),
         scenario=cfg.name,
@@ -588,7 +588,8 @@ def prepare_compare(
     return exp
 
 
-def _check_trials(trials: int) -> int:
+def check_trials(trials: int) -> int:
+    """``trials`` if it is an integer >= 1 (else ExperimentError naming ``--trials``)."""
     if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
         raise ExperimentError(f"--trials must be an integer >= 1, got {trials!r}")
     return int(trials)

@@ -39,7 +39,8 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
-def _read_json(path: Path) -> Any:
+def read_json(path: Path) -> Any:
+    """The JSON document at ``path``, or None when it is missing, unreadable or not JSON."""
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
@@ -51,7 +52,7 @@ def _read_json(path: Path) -> Any:
 _TEMP_FILE = re.compile(r"\.[^.][^/]*\.(json|csv|yaml)\.[A-Za-z0-9_]{8}|\.[^.][^/]*\.partial\.png")
 
 
-def _remove_temp_files(folder: Path) -> None:
+def remove_temp_files(folder: Path) -> None:
     """Delete leftovers of interrupted atomic writes in ``folder`` (nothing else)."""
     if not folder.is_dir():
         return
@@ -77,7 +78,7 @@ def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str
                 "use another folder"
             )
         return None
-    old = _read_json(mpath)
+    old = read_json(mpath)
     if not isinstance(old, dict) or old.get("schema") != SCHEMA:
         raise ExperimentError(
             f"--out: {out} is not a dpafsa results folder ({mpath.name} is unreadable "
@@ -106,7 +107,8 @@ def open_results_folder(out: Path, manifest: dict, *, compare_keys: Sequence[str
 #: Manifest keys that must match for a compare folder to be resumed.
 
 
-def _atomic_figure(path: Path, draw: Callable[[Path], Any]) -> None:
+def atomic_figure(path: Path, draw: Callable[[Path], Any]) -> None:
+    """Draw a figure with ``draw(tmp_path)`` and move it to ``path`` only when complete."""
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     try:
         draw(tmp)
@@ -115,12 +117,14 @@ def _atomic_figure(path: Path, draw: Callable[[Path], Any]) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _trial_index(path: Path) -> int | None:
+def trial_index(path: Path) -> int | None:
+    """The trial number of a ``trial-NNNN.json`` file name (None for other names)."""
     m = re.fullmatch(r"trial-(\d{4,})\.json", path.name)
     return int(m.group(1)) if m else None
 
 
-def _cell(v: Any) -> str:
+def csv_cell(v: Any) -> str:
+    """One CSV cell: empty for None, ``repr`` for floats (round-trips exactly), else ``str``."""
     if v is None:
         return ""
     if isinstance(v, float):
@@ -128,10 +132,11 @@ def _cell(v: Any) -> str:
     return str(v)
 
 
-def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Write ``header`` and ``rows`` (cells by :func:`csv_cell`) to ``path`` atomically."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     for row in rows:
-        w.writerow([_cell(v) for v in row])
+        w.writerow([csv_cell(v) for v in row])
     atomic_write_text(path, buf.getvalue())

@@ -44,8 +44,8 @@ from dpafsa.experiments.executors import Executor, SerialExecutor
 from dpafsa.experiments.montecarlo import (
     Experiment,
     Progress,
-    _check_builds,
-    _check_trials,
+    check_builds,
+    check_trials,
     parse_methods,
     resolve_scenario,
     run_experiments,
@@ -53,8 +53,8 @@ from dpafsa.experiments.montecarlo import (
 from dpafsa.experiments.results_folder import (
     SCHEMA,
     ExperimentError,
-    _cell,
     atomic_write_text,
+    csv_cell,
     open_results_folder,
 )
 from dpafsa.experiments.run_folder import write_json
@@ -157,7 +157,7 @@ def prepare_sweep(
     """
     grid = dict(grid) if isinstance(grid, dict) else parse_grid(grid)
     names = parse_methods(methods)
-    trials = _check_trials(trials)
+    trials = check_trials(trials)
     out = Path(out)
     base_cfg, base_yaml = resolve_scenario(scenario, overrides=overrides, seed=seed, field=field)
     seed = int(base_cfg.run.seed)
@@ -166,7 +166,7 @@ def prepare_sweep(
     for index, point in enumerate(points):
         over = [*overrides, *(f"{k}={v}" for k, v in point.items())]
         cfg, yaml_text = resolve_scenario(scenario, overrides=over, seed=seed, field=field)
-        _check_builds(cfg, names)
+        check_builds(cfg, names)
         experiments.append(
             Experiment(
                 out=out / "points" / point_folder(index, point),
@@ -232,7 +232,7 @@ def finish_sweep(plan: SweepPlan, *, figures: bool = True) -> list[dict]:
                         *point.values(),
                         m,
                         key,
-                        *(_cell(stats[key][c]) for c in SWEEP_STATS),
+                        *(csv_cell(stats[key][c]) for c in SWEEP_STATS),
                     ]
                 )
     atomic_write_text(plan.out / "sweep.csv", buf.getvalue())

@@ -208,7 +208,7 @@ def _highspy_version() -> str:
         return "none"
 
 
-def _code_mismatch(theirs: Any, ours: dict) -> str | None:
+def code_mismatch(theirs: Any, ours: dict) -> str | None:
     """Which parts of two fingerprints differ, as text (None if equal)."""
     if not isinstance(theirs, dict):
         return "no code fingerprint"

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from dpafsa.experiments.reproduce.claims import ClaimResult, evaluate_claims
-from dpafsa.experiments.reproduce.formatting import _num, _p, _pct
+from dpafsa.experiments.reproduce.formatting import fmt_num, fmt_p, fmt_pct
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
     OBSTACLE_SCENARIO,
@@ -293,8 +293,8 @@ def centre_section(study: CentreStudy):
     for c in study.claims["A"]:
         cb = by_id["B"][c.id]
         claim_rows.append(
-            (c.label, _pct(c.paper_pct), _pct(c.ours_pct), _p(c.p_value), c.verdict,
-             _pct(cb.ours_pct), _p(cb.p_value), cb.verdict)
+            (c.label, fmt_pct(c.paper_pct), fmt_pct(c.ours_pct), fmt_p(c.p_value), c.verdict,
+             fmt_pct(cb.ours_pct), fmt_p(cb.p_value), cb.verdict)
         )  # fmt: skip
     claims = Table(
         title="The paper's claims under both readings",
@@ -306,15 +306,15 @@ def centre_section(study: CentreStudy):
     mean_rows = [
         (
             _LABELS[k],
-            *(_num(study.means[r][m][k]) for r in READINGS for m in (a, b)),
-            *(_pct(study.paired[r][k].get("rel_diff_pct")) for r in READINGS),
+            *(fmt_num(study.means[r][m][k]) for r in READINGS for m in (a, b)),
+            *(fmt_pct(study.paired[r][k].get("rel_diff_pct")) for r in READINGS),
         )
         for k in METRICS
     ]
     mean_rows.append(
         (
             f"T_Conv (s), {OPEN_SCENARIO} single run",
-            *(_num(study.open_t_conv[r][m]) for r in READINGS for m in (a, b)),
+            *(fmt_num(study.open_t_conv[r][m]) for r in READINGS for m in (a, b)),
             "-",
             "-",
         )

@@ -13,7 +13,7 @@ import numpy as np
 from dpafsa import __version__
 from dpafsa.experiments.reproduce.claims import ClaimResult, evaluate_claims, load_paper_results
 from dpafsa.experiments.reproduce.context import ReportContext
-from dpafsa.experiments.reproduce.formatting import _pct
+from dpafsa.experiments.reproduce.formatting import fmt_pct
 from dpafsa.experiments.reproduce.plan import (
     DEFAULT_TRIALS,
     MC_METHODS,
@@ -229,7 +229,9 @@ def reproduce(
         open_t_end_s=t_end_open,
     )
     for c in claims:
-        log(f"claim {c.id}: paper {_pct(c.paper_pct)}, ours {_pct(c.ours_pct)} -> {c.verdict}")
+        log(
+            f"claim {c.id}: paper {fmt_pct(c.paper_pct)}, ours {fmt_pct(c.ours_pct)} -> {c.verdict}"
+        )
     main = MainRuns(paper=paper, experiment=exp, singles=singles, log=log)
     reports = {type(s): s.finish(main) for s in studies}
     study_json: dict = {}

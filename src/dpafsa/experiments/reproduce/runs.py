@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from dpafsa import __version__
-from dpafsa.experiments.reproduce.formatting import _num
+from dpafsa.experiments.reproduce.formatting import fmt_num
 from dpafsa.experiments.reproduce.plan import PAPER_NAMES, Log
 
 
@@ -79,7 +79,8 @@ def axis_settle_times(traj: Any, eps_m: float) -> tuple[float | None, float | No
     return out[0], out[1]
 
 
-def _resolved(name: str, method: str, seed: int, overrides: Sequence[str]):
+def resolved_scenario(name: str, method: str, seed: int, overrides: Sequence[str]):
+    """The config and resolved YAML text of one single run (``trial`` cleared)."""
     from dpafsa.scenario import dump_scenario, load_scenario
 
     cfg = load_scenario(
@@ -134,7 +135,7 @@ def run_singles(
     todo: list[tuple[tuple[str, str], SingleRunTask]] = []
     cfgs = {}
     for name, method in specs:
-        cfg, text = _resolved(name, method, seed, overrides.get(name, ()))
+        cfg, text = resolved_scenario(name, method, seed, overrides.get(name, ()))
         cfgs[(name, method)] = (cfg, text)
         folder = out / "runs" / f"{name}-{method}"
         doc = reusable_run(folder, text)
@@ -172,8 +173,8 @@ def run_singles(
         )
         m = res["metrics"]["metrics"]
         log(
-            f"ran {name} / {method}: T_Conv {_num(m.get('t_conv_s'), 's')}, "
-            f"F_RMSE {_num(m.get('f_rmse_m'), 'm')}, D_Min {_num(m.get('d_min_m'), 'm')}, "
+            f"ran {name} / {method}: T_Conv {fmt_num(m.get('t_conv_s'), 's')}, "
+            f"F_RMSE {fmt_num(m.get('f_rmse_m'), 'm')}, D_Min {fmt_num(m.get('d_min_m'), 'm')}, "
             f"{res['metrics']['timing']['wall_time_s']:.1f} s"
         )
         results[(name, method)] = SingleRun(

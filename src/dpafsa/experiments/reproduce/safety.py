@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dpafsa.experiments.reproduce.formatting import _num
+from dpafsa.experiments.reproduce.formatting import fmt_num
 
 SCENARIO = "safety-forest"
 SAFETY_METHODS = ("dpaf-sa", "hungarian-dp", "static")
@@ -274,7 +274,7 @@ def safety_table(study: SafetyStudy):
                 str(r.violations),
                 f"{lo:.2f} / {p1:.2f} / {med:.2f}",
                 str(r.not_converged),
-                _num(r.t_conv_median_s(), digits=1),
+                fmt_num(r.t_conv_median_s(), digits=1),
                 _ratio(c.t_conv_median, c.t_conv_mean) + f" (n {c.n})" if on else "-",
                 _ratio(c.f_rmse_median, c.f_rmse_mean) if on else "-",
                 "-" if r.fallbacks is None else str(r.fallbacks),

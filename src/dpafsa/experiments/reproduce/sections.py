@@ -9,7 +9,7 @@ from dpafsa import __version__
 from dpafsa.experiments.reproduce.claims import CLAIM_RULE
 from dpafsa.experiments.reproduce.context import ReportContext
 from dpafsa.experiments.reproduce.defaults import OpenDefault, open_defaults
-from dpafsa.experiments.reproduce.formatting import _num, _p, _pct
+from dpafsa.experiments.reproduce.formatting import fmt_num, fmt_p, fmt_pct
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
     OBSTACLE_METHODS,
@@ -19,12 +19,12 @@ from dpafsa.experiments.reproduce.plan import (
     PAPER_NAMES,
     TABLE5_METRICS,
 )
-from dpafsa.experiments.reproduce.runs import SingleRun, _resolved
+from dpafsa.experiments.reproduce.runs import SingleRun, resolved_scenario
 from dpafsa.experiments.reproduce.tables import (
-    _paired_table,
-    _single_table,
-    _table5,
     claims_table,
+    paired_table,
+    single_table,
+    table5,
 )
 
 __all__ = ["build_report_data", "identical_outcomes"]
@@ -55,8 +55,8 @@ def _defaults_section(ctx: ReportContext):
     yamls = {}
     for n in names:
         method = "dpaf-sa"
-        cfg, text = _resolved(n, method, ctx.seed, ctx.overrides.get(n, ()))
-        file_cfg, _ = _resolved(n, method, ctx.seed, ())
+        cfg, text = resolved_scenario(n, method, ctx.seed, ctx.overrides.get(n, ()))
+        file_cfg, _ = resolved_scenario(n, method, ctx.seed, ())
         yamls[n] = text
         per[n] = {
             d.key: d
@@ -154,7 +154,7 @@ def identical_outcomes(ctx: ReportContext) -> list[str]:
             "In the Monte Carlo runs DPAF-SA and Hungarian-DP gave identical "
             + ", ".join(TABLE5_METRICS[p["metric"]] for p in same)
             + " in every paired trial (mean assignment switches per run: "
-            + ", ".join(f"{m} {_num(v, digits=1)}" for m, v in sw.items())
+            + ", ".join(f"{m} {fmt_num(v, digits=1)}" for m, v in sw.items())
             + "): in this scenario the choice of allocator made no measurable difference."
         )
     keys = ("t_conv_s", "f_rmse_m", "d_min_m")
@@ -175,10 +175,10 @@ def _summary_lines(ctx: ReportContext) -> tuple[str, ...]:
         if not c.headline:
             continue
         ci = "" if c.ci_pct is None else f", 95% CI [{c.ci_pct[0]:+.1f}, {c.ci_pct[1]:+.1f}] %"
-        p = "" if c.p_value is None else f", p = {_p(c.p_value)}"
+        p = "" if c.p_value is None else f", p = {fmt_p(c.p_value)}"
         out.append(
-            f"**{c.verdict.upper()}**: {c.label}: paper {_pct(c.paper_pct)}, ours "
-            f"{_pct(c.ours_pct)}{ci}{p} ({c.reason})."
+            f"**{c.verdict.upper()}**: {c.label}: paper {fmt_pct(c.paper_pct)}, ours "
+            f"{fmt_pct(c.ours_pct)}{ci}{p} ({c.reason})."
         )
     ok = [c for c in ctx.claims if c.headline and c.verdict == "reproduces"]
     n_head = sum(1 for c in ctx.claims if c.headline)
@@ -211,7 +211,7 @@ def _milp_verdict(ctx: ReportContext, scenario: str) -> str:
     if t_m is None:
         verdict = "it does not converge in this run, slower than Hungarian-DP, as the paper found"
     elif t_h is None or t_m > t_h:
-        verdict = f"T_Conv {t_m:.2f} s against Hungarian-DP's {_num(t_h, digits=2)} s: slower, "
+        verdict = f"T_Conv {t_m:.2f} s against Hungarian-DP's {fmt_num(t_h, digits=2)} s: slower, "
         verdict += "as the paper found"
     elif t_m == t_h:
         verdict = f"T_Conv {t_m:.2f} s, equal to Hungarian-DP's: not slower, unlike the paper"
@@ -241,7 +241,7 @@ def _single_run_section(
         title=title,
         anchor=anchor,
         paragraphs=(paragraph,),
-        tables=(_single_table(ctx, scenario, methods, paper_times),),
+        tables=(single_table(ctx, scenario, methods, paper_times),),
         figures=(
             FigureGrid(
                 columns=1,
@@ -269,8 +269,8 @@ def build_report_data(ctx: ReportContext):
     conv = next(c for c in paper["claims"] if c["id"] == "convergence")
     mc_tconv = next((p for p in ctx.mc_summary["paired"] if p["metric"] == "t_conv_s"), None)
     mc_tconv_txt = (
-        f"our Monte Carlo T_Conv difference is {_pct(mc_tconv.get('rel_diff_pct'))} "
-        f"(p = {_p(mc_tconv.get('t_pvalue'))})"
+        f"our Monte Carlo T_Conv difference is {fmt_pct(mc_tconv.get('rel_diff_pct'))} "
+        f"(p = {fmt_p(mc_tconv.get('t_pvalue'))})"
         if mc_tconv and mc_tconv.get("rel_diff_pct") is not None
         else "our Monte Carlo T_Conv difference is undefined"
     )
@@ -309,7 +309,7 @@ def build_report_data(ctx: ReportContext):
             + ".",
             *identical_outcomes(ctx)[:1],
         ),
-        tables=(_table5(ctx), _paired_table(ctx)),
+        tables=(table5(ctx), paired_table(ctx)),
         figures=(
             FigureGrid(
                 columns=1,

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from dpafsa.experiments.reproduce.claims import CLAIM_RULE, ClaimResult
 from dpafsa.experiments.reproduce.context import ReportContext
-from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct, _rel
+from dpafsa.experiments.reproduce.formatting import fmt_ci, fmt_num, fmt_p, fmt_pct, rel_diff
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
     PAPER_NAMES,
@@ -27,11 +27,11 @@ def claims_table(claims: Sequence[ClaimResult]):
             (
                 c.label + ("" if c.headline else " (not a headline claim)"),
                 c.quantity,
-                _pct(c.paper_pct),
-                _pct(c.ours_pct),
+                fmt_pct(c.paper_pct),
+                fmt_pct(c.ours_pct),
                 "-" if c.ci_pct is None else f"[{c.ci_pct[0]:+.1f}, {c.ci_pct[1]:+.1f}] %",
-                _p(c.p_value),
-                _p(c.wilcoxon_p),
+                fmt_p(c.p_value),
+                fmt_p(c.wilcoxon_p),
                 str(c.n),
                 c.verdict,
                 c.reason,
@@ -59,7 +59,8 @@ def claims_table(claims: Sequence[ClaimResult]):
     )
 
 
-def _table5(ctx: ReportContext):
+def table5(ctx: ReportContext):
+    """Table 5 of the paper beside ours: mean and std of each metric per method."""
     from dpafsa.viz.report import Table
 
     t5 = ctx.paper["monte_carlo"]["table5"]
@@ -75,14 +76,14 @@ def _table5(ctx: ReportContext):
                     PAPER_NAMES[m],
                     f"{p['mean']:.3f}",
                     f"{p['std']:.3f}",
-                    _ci(*p["ci95"]),
+                    fmt_ci(*p["ci95"]),
                     f"{text[m][key]:.3f}",
-                    _num(ours["mean"]),
-                    _num(ours["std"]),
-                    _ci(ours["ci95_low"], ours["ci95_high"]),
+                    fmt_num(ours["mean"]),
+                    fmt_num(ours["std"]),
+                    fmt_ci(ours["ci95_low"], ours["ci95_high"]),
                     f"{ours['n']}"
                     + (f" ({ours['n_missing']} undefined)" if ours["n_missing"] else ""),
-                    _pct(_rel(ours["mean"], p["mean"])),
+                    fmt_pct(rel_diff(ours["mean"], p["mean"])),
                 )
             )
     return Table(
@@ -120,7 +121,8 @@ PAIRED_EXTRA = {
 }
 
 
-def _paired_table(ctx: ReportContext):
+def paired_table(ctx: ReportContext):
+    """The paired comparison of the Monte Carlo (differences, CIs, p-values per metric)."""
     from dpafsa.viz.report import Table
 
     rows = []
@@ -132,12 +134,12 @@ def _paired_table(ctx: ReportContext):
                 TABLE5_METRICS.get(p["metric"], PAIRED_EXTRA.get(p["metric"])),
                 f"{p['method_a']} - {p['method_b']}",
                 str(p["n"]),
-                _num(p.get("mean_diff")),
-                _ci(p.get("ci95_low"), p.get("ci95_high")),
-                _pct(p.get("rel_diff_pct")),
-                _p(p.get("t_pvalue")),
-                _p(p.get("wilcoxon_pvalue")),
-                _num(p.get("cohen_dz"), digits=2),
+                fmt_num(p.get("mean_diff")),
+                fmt_ci(p.get("ci95_low"), p.get("ci95_high")),
+                fmt_pct(p.get("rel_diff_pct")),
+                fmt_p(p.get("t_pvalue")),
+                fmt_p(p.get("wilcoxon_pvalue")),
+                fmt_num(p.get("cohen_dz"), digits=2),
             )
         )
     return Table(
@@ -157,7 +159,8 @@ def _paired_table(ctx: ReportContext):
     )
 
 
-def _single_table(ctx: ReportContext, scenario: str, methods: Sequence[str], paper_times: dict):
+def single_table(ctx: ReportContext, scenario: str, methods: Sequence[str], paper_times: dict):
+    """One single-run experiment's metrics per method, with the paper's settle times."""
     from dpafsa.viz.report import Table
 
     rows = []
@@ -168,16 +171,16 @@ def _single_table(ctx: ReportContext, scenario: str, methods: Sequence[str], pap
             (
                 PAPER_NAMES.get(m, m),
                 r.doc["status"],
-                _num(mm.get("t_conv_s"), digits=2),
-                _num(mm.get("t_settle_s"), digits=2),
-                _num(r.axis_settle_s[0], digits=2),
-                _num(r.axis_settle_s[1], digits=2),
+                fmt_num(mm.get("t_conv_s"), digits=2),
+                fmt_num(mm.get("t_settle_s"), digits=2),
+                fmt_num(r.axis_settle_s[0], digits=2),
+                fmt_num(r.axis_settle_s[1], digits=2),
                 paper_times.get(m, "-"),
-                _num(mm.get("f_rmse_m")),
-                _num(mm.get("d_min_m")),
+                fmt_num(mm.get("f_rmse_m")),
+                fmt_num(mm.get("d_min_m")),
                 str(mm.get("switches")),
                 str(mm.get("collisions")),
-                _num(r.doc["timing"]["wall_time_s"], digits=1),
+                fmt_num(r.doc["timing"]["wall_time_s"], digits=1),
             )
         )
     return Table(

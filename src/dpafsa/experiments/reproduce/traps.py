@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dpafsa.experiments.reproduce.formatting import _ci, _num
+from dpafsa.experiments.reproduce.formatting import fmt_ci, fmt_num
 from dpafsa.experiments.reproduce.plan import TRAP_METHODS
 
 __all__ = ["trap_section", "trap_summary"]
@@ -40,11 +40,11 @@ def trap_section(traps: dict[str, tuple[Path, dict]], *, trials: int, seed: int,
                     name,
                     m,
                     f"{tc['n']} of {trials}",
-                    _num(tc["mean"]),
-                    _ci(tc["ci95_low"], tc["ci95_high"]),
-                    _num(fr["mean"]),
-                    _num(st["d_min_m"]["mean"]),
-                    _num(st["collisions"]["mean"]),
+                    fmt_num(tc["mean"]),
+                    fmt_ci(tc["ci95_low"], tc["ci95_high"]),
+                    fmt_num(fr["mean"]),
+                    fmt_num(st["d_min_m"]["mean"]),
+                    fmt_num(st["collisions"]["mean"]),
                 )
             )
     figures = tuple(

@@ -13,7 +13,7 @@ from dpafsa.experiments.reproduce.allocation.cells import (
     condition_label,
 )
 from dpafsa.experiments.reproduce.claims import ALPHA
-from dpafsa.experiments.reproduce.formatting import _pct
+from dpafsa.experiments.reproduce.formatting import fmt_pct
 
 # ----------------------------------------------------------------------------- goal
 #: The study's Goal: on paper-obstacles-noisy at 0.5 m (the file's 100 ms latency),
@@ -161,7 +161,7 @@ def claim_statements(cells: Sequence[Cell]) -> list[str]:
                 groups.setdefault(v, []).append(where)
                 rel = c.paired.get(method, {}).get(metric, {}).get("rel_diff_pct")
                 if v == "holds" and rel is not None and abs(rel) >= abs(claimed):
-                    reached.append(f"{where} ({_pct(rel)})")
+                    reached.append(f"{where} ({fmt_pct(rel)})")
             n = len(cells)
             parts = [f"{k} in {len(v)} of {n} cells" for k, v in sorted(groups.items())]
             text = (

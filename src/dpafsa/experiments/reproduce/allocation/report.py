@@ -18,7 +18,7 @@ from dpafsa.experiments.reproduce.allocation.goal import (
     GOAL_TRIALS,
     GoalCheck,
 )
-from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct
+from dpafsa.experiments.reproduce.formatting import fmt_ci, fmt_num, fmt_p, fmt_pct
 
 if TYPE_CHECKING:
     from dpafsa.experiments.reproduce.allocation.study import AllocationStudy
@@ -60,16 +60,18 @@ def _cell_table(study: AllocationStudy, scene: str):
             cells = [c.condition, f"{c.sigma_m:g}", m]
             for key in STUDY_METRICS:
                 s = c.stats[m][key]
-                txt = _num(s["mean"], digits=2)
+                txt = fmt_num(s["mean"], digits=2)
                 if s["ci95_low"] is not None:
-                    txt += " " + _ci(s["ci95_low"], s["ci95_high"], 2)
+                    txt += " " + fmt_ci(s["ci95_low"], s["ci95_high"], 2)
                 if s["n"] < c.trials:
                     txt += f" (n {s['n']})"
                 cells.append(txt)
             for key in ("f_rmse_m", "d_min_m", "switches"):
                 p = c.paired.get(m, {}).get(key)
                 cells.append(
-                    "-" if not p else f"{_pct(p.get('rel_diff_pct'))} (p {_p(p.get('t_pvalue'))})"
+                    "-"
+                    if not p
+                    else f"{fmt_pct(p.get('rel_diff_pct'))} (p {fmt_p(p.get('t_pvalue'))})"
                 )
             rows.append(tuple(cells))
     trials = sorted({c.trials for c in study.cells if c.scene == scene})
@@ -102,10 +104,10 @@ def goal_table(goal: GoalCheck, *, what: str = "Goal"):
             (
                 STUDY_METRICS[i.metric],
                 f"{i.op} {i.bound:g}",
-                _num(i.mean_new),
-                _num(i.mean_base),
-                _num(i.ratio),
-                _p(i.p_value),
+                fmt_num(i.mean_new),
+                fmt_num(i.mean_base),
+                fmt_num(i.ratio),
+                fmt_p(i.p_value),
                 {True: "met", False: "not met", None: "undefined"}[i.met],
             )
         )
@@ -152,14 +154,14 @@ def goal_sentence(goal: GoalCheck, what: str) -> str:
     items = []
     for i in goal.items:
         if i.ratio is not None:
-            nums = f"{_num(i.mean_new)} / {_num(i.mean_base)} = {_num(i.ratio)}"
+            nums = f"{fmt_num(i.mean_new)} / {fmt_num(i.mean_base)} = {fmt_num(i.ratio)}"
         elif i.n_new == 0:
             nums = "undefined (no paired trial where both have it)"
         else:
-            nums = f"{_num(i.mean_new)} / {_num(i.mean_base)} (ratio undefined)"
+            nums = f"{fmt_num(i.mean_new)} / {fmt_num(i.mean_base)} (ratio undefined)"
         items.append(
             f"{STUDY_METRICS[i.metric]} {nums}, bound {i.op} {i.bound:g}: {verdict[i.met]}"
-            + (f" (paired t p {_p(i.p_value)}, n {i.n_new})" if i.n_new else "")
+            + (f" (paired t p {fmt_p(i.p_value)}, n {i.n_new})" if i.n_new else "")
         )
     short = "" if goal.trials >= GOAL_TRIALS else f", the Goal asks for {GOAL_TRIALS}"
     return (
