@@ -79,6 +79,8 @@ KNOWN_PRIVATE_IMPORTS = {
     "sensing/kernels.py: dpafsa.allocation._annealing_kernels._unit",
     "sim/simulate.py: dpafsa.control._escape",
     "sim/simulate.py: dpafsa.control._step",
+    # allocation (events kernel) reaching into control's kernel base
+    "allocation/_event_kernels.py: dpafsa.control._kernel_base._np_sum",
     # allocation: the SA benchmark times the kernels' parts (needs them public)
     "bench/allocation.py: dpafsa.allocation._annealing_kernels._splitmix64",
     "bench/allocation.py: dpafsa.allocation._annealing_kernels._anneal_kernel",
