@@ -61,18 +61,31 @@ class RunOutcome:
         return doc
 
 
-def run_config(
-    cfg,
-    *,
-    progress: Callable[[int, int], None] | None = None,
-) -> RunOutcome:
-    """Run a validated scenario config using its ``run`` section (method, field, seed, trial)."""
+def run_problem(cfg) -> tuple[Problem, np.random.Generator]:
+    """The problem a config's ``run`` section flies, and the simulation's generator.
+
+    ``run.trial`` None: the nominal scenario and a generator from ``run.seed``;
+    otherwise Monte Carlo trial ``run.trial``'s randomised problem and its
+    simulation generator (:func:`~dpafsa.scenario.seeding.trial_rngs`). The same
+    config always gives the same problem (``dpafsa export`` rebuilds a run's
+    obstacles this way).
+    """
     run = cfg.run
     if run.trial is None:
         scen_rng, sim_rng = None, np.random.default_rng(np.random.SeedSequence(run.seed))
     else:
         scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
     problem = build_problem(cfg, method=run.method, field=run.field, rng=scen_rng)
+    return problem, sim_rng
+
+
+def run_config(
+    cfg,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunOutcome:
+    """Run a validated scenario config using its ``run`` section (method, field, seed, trial)."""
+    problem, sim_rng = run_problem(cfg)
     result = simulate(problem, rng=sim_rng, progress=progress)
     metrics = compute_metrics(
         result.trajectory,
