@@ -143,6 +143,11 @@ def run(
     summary_only: bool = typer.Option(
         False, "--summary-only", help="write scenario.yaml and metrics.json only (no trajectory)"
     ),
+    mcap: bool = typer.Option(False, "--mcap", help="also write run.mcap for Foxglove"),
+    live: bool = typer.Option(
+        False, "--live", help="then replay the run in real time on ws://127.0.0.1:PORT (Foxglove)"
+    ),
+    live_port: int = typer.Option(8765, "--live-port", min=0, max=65535, help="port of --live"),
 ) -> None:
     """Fly one scenario with one method; print metrics; write a run folder."""
     from dpafsa import api
@@ -157,10 +162,18 @@ def run(
         finally:
             bar.close()
         result.save(dest, figures=figures, force=True, trajectory=not summary_only)
+        if mcap:
+            from dpafsa.cli_logs import write_mcap
+
+            write_mcap(result, dest)
     except (api.ScenarioError, api.RunFolderError, ValueError) as exc:
         fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     print_metrics(result.metrics_document(), f"{cfg.name} - {cfg.run.method} (seed {cfg.run.seed})")
     out.print(f"run folder: {dest}")
+    if live:
+        from dpafsa.cli_logs import serve_live
+
+        serve_live(result, port=live_port)
 
 
 @scenarios_app.callback()
@@ -257,11 +270,13 @@ def bench(
 
 def _register_experiments() -> None:
     from dpafsa.cli_experiments import compare, sweep
+    from dpafsa.cli_logs import export
     from dpafsa.cli_reproduce import reproduce
 
     app.command("compare")(compare)
     app.command("sweep")(sweep)
     app.command("reproduce")(reproduce)
+    app.command("export")(export)
 
 
 _register_experiments()

@@ -363,7 +363,9 @@ class SwarmChannels:
                 rotation=_IDENTITY,
             )
         ]
-        for frame, (x, y, z) in zip(self.frames, p.tolist() if p_list is None else p_list):
+        for frame, (x, y, z) in zip(
+            self.frames, p.tolist() if p_list is None else p_list, strict=True
+        ):
             tfs.append(
                 FrameTransform(
                     timestamp=stamp,
