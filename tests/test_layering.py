@@ -27,6 +27,9 @@ EDGE_LIBS = [
     "rich",
     "pydantic",
     "clarabel",  # the centralized safety filter imports it on first use only
+    "foxglove",  # run.mcap and the live view: dpafsa.logs only
+    "mcap",
+    "websockets",
 ]
 
 
