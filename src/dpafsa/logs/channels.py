@@ -62,7 +62,14 @@ from foxglove.messages import (
     Vector3,
 )
 
-__all__ = ["TOPICS", "WORLD_FRAME", "SwarmChannels", "log_time_ns", "series_columns"]
+__all__ = [
+    "TOPICS",
+    "WORLD_FRAME",
+    "SwarmChannels",
+    "log_time_ns",
+    "series_columns",
+    "series_fields",
+]
 
 WORLD_FRAME = "world"
 LEADER_FRAME = "leader"
@@ -420,19 +427,32 @@ class SwarmChannels:
         return np.linalg.norm(u, axis=-1) >= self.a_max_mps2 * SATURATION_RATIO
 
 
-def series_columns(traj) -> dict[str, list]:
-    """The ``/swarm/series`` fields of every sample of a trajectory, JSON-ready.
+def series_fields(p, v, leader_p, slots, slot_of, alive) -> dict[str, list]:
+    """The ``/swarm/series`` fields of one sample or many (any leading axes), JSON-ready.
 
-    Returns a dict of lists of length T: ``E_m``, ``e_m`` (per-vehicle slot
-    error, ``dpafsa.metrics.formation_error``), ``speed_mps``
-    (|v|) and ``n_alive``; NaN (a lost vehicle) becomes None.
+    ``E_m`` (RMS of ``e_m`` over the vehicles that have one,
+    ``dpafsa.metrics.rms_error``), ``e_m`` (per-vehicle slot error,
+    ``dpafsa.metrics.slot_error_vectors``; None for a vehicle lost or without a
+    slot), ``speed_mps`` (|v|) and ``n_alive``. No validation: a live loop's
+    odd frame (NaN, no slot yet) gives nulls, not an exception.
     """
-    from dpafsa.metrics import formation_error
+    from dpafsa.metrics import rms_error, slot_error_vectors
 
-    e, big_e = formation_error(traj)
+    e = np.linalg.norm(slot_error_vectors(p, leader_p, slots, slot_of, alive), axis=-1)
     return {
-        "E_m": _json_list(big_e),
+        "E_m": _json_list(rms_error(e)),
         "e_m": _json_list(e),
-        "speed_mps": np.linalg.norm(traj.v, axis=2).tolist(),
-        "n_alive": np.count_nonzero(traj.alive, axis=1).tolist(),
+        "speed_mps": _json_list(np.linalg.norm(v, axis=-1)),
+        "n_alive": np.count_nonzero(alive, axis=-1).tolist(),
     }
+
+
+def series_columns(traj) -> dict[str, list]:
+    """:func:`series_fields` of every sample of a validated trajectory (lists of length T).
+
+    E_m and e_m equal ``dpafsa.metrics.formation_error(traj)`` bit for bit.
+    """
+    from dpafsa.metrics import check_trajectory
+
+    check_trajectory(traj)
+    return series_fields(traj.p, traj.v, traj.leader_p, traj.slots, traj.slot_of, traj.alive)

@@ -23,7 +23,7 @@ import foxglove
 import numpy as np
 from foxglove.websocket import Capability, ServerListener
 
-from dpafsa.logs.channels import LATCHED_TOPICS, SwarmChannels, log_time_ns, series_columns
+from dpafsa.logs.channels import LATCHED_TOPICS, SwarmChannels, log_time_ns, series_fields
 from dpafsa.types import Trajectory
 
 __all__ = ["DEFAULT_PORT", "LivePublisher", "replay"]
@@ -187,19 +187,7 @@ class LivePublisher:
         slot_of = np.asarray(slot_of, dtype=np.int64)
         leader_p = np.asarray(leader_p, dtype=np.float64)
         v = np.asarray(v, dtype=np.float64)
-        uu = np.zeros_like(p) if u is None else np.asarray(u, dtype=np.float64)
-        one = Trajectory(
-            t=np.array([t_s], dtype=np.float64),
-            p=p[None],
-            v=v[None],
-            u=uu[None],
-            leader_p=leader_p[None],
-            leader_v=np.zeros((1, 3)),
-            slot_of=slot_of[None],
-            slots=self.slots,
-            alive=alive[None],
-        )
-        series = {k: col[0] for k, col in series_columns(one).items()}
+        series = series_fields(p, v, leader_p, self.slots, slot_of, alive)
         if self._listener.resend:
             self._listener.resend = False
             self.channels.relog_latched()
@@ -210,7 +198,7 @@ class LivePublisher:
             slot_of,
             alive,
             series,
-            saturated=None if u is None else self.channels.saturated(uu),
+            saturated=None if u is None else self.channels.saturated(np.asarray(u, dtype=float)),
             escape_active=escape_active,
             safety_modified=safety_modified,
         )

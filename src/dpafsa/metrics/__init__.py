@@ -78,6 +78,8 @@ from dpafsa.metrics.formation import (
     convergence_times,
     formation_error,
     formation_error_vectors,
+    rms_error,
+    slot_error_vectors,
 )
 from dpafsa.metrics.run import SUMMARY_KEYS, Metrics, compute_metrics
 from dpafsa.metrics.safety import (
@@ -105,6 +107,8 @@ __all__ = [
     "count_obstacles",
     "formation_error",
     "formation_error_vectors",
+    "rms_error",
+    "slot_error_vectors",
     "obstacle_separation",
     "uav_separation",
 ]

@@ -80,12 +80,29 @@ def formation_error_vectors(traj: Trajectory) -> np.ndarray:
     NaN rows for lost vehicles.
     """
     check_trajectory(traj)
-    alive = np.asarray(traj.alive)
-    slot_of = np.where(alive, np.asarray(traj.slot_of), 0)
-    slots = np.asarray(traj.slots, dtype=float)
-    desired = np.asarray(traj.leader_p, dtype=float)[:, None, :] + slots[slot_of]
-    err = np.asarray(traj.p, dtype=float) - desired
-    err[~alive] = np.nan
+    return slot_error_vectors(traj.p, traj.leader_p, traj.slots, traj.slot_of, traj.alive)
+
+
+def slot_error_vectors(p, leader_p, slots, slot_of, alive) -> np.ndarray:
+    """``p_i - (leader_p + slots[slot_of_i])`` without validation, for any leading axes.
+
+    Parameters
+    ----------
+    p : (..., N, 3) positions [m];  leader_p : (..., 3) [m];  slots : (S, 3) [m];
+    slot_of : (..., N) int;  alive : (..., N) bool.
+
+    Returns
+    -------
+    (..., N, 3) float64; NaN rows for vehicles not alive or without a slot
+    (``slot_of < 0``). :func:`formation_error_vectors` is this after
+    :func:`check_trajectory`; a live view calls it once per frame.
+    """
+    slot_of = np.asarray(slot_of)
+    has = np.asarray(alive) & (slot_of >= 0)
+    slots = np.asarray(slots, dtype=float)
+    desired = np.asarray(leader_p, dtype=float)[..., None, :] + slots[np.where(has, slot_of, 0)]
+    err = np.asarray(p, dtype=float) - desired
+    err[~has] = np.nan
     return err
 
 
@@ -99,12 +116,20 @@ def formation_error(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
         NaN at samples with no alive vehicle.
     """
     e = np.linalg.norm(formation_error_vectors(traj), axis=2)
-    n_alive = np.count_nonzero(np.asarray(traj.alive), axis=1)
-    sq_sum = np.where(np.isnan(e), 0.0, e * e).sum(axis=1)
+    return e, rms_error(e)
+
+
+def rms_error(e: np.ndarray) -> np.ndarray:
+    """E = root mean square of the per-vehicle errors ``e`` (..., N) over the non-NaN ones.
+
+    NaN where no vehicle has an error (all lost).
+    """
+    ok = ~np.isnan(e)
+    n_ok = np.count_nonzero(ok, axis=-1)
+    sq_sum = np.where(ok, e * e, 0.0).sum(axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        big_e = np.sqrt(sq_sum / n_alive)
-    big_e[n_alive == 0] = np.nan
-    return e, big_e
+        big_e = np.sqrt(sq_sum / n_ok)
+    return np.where(n_ok == 0, np.nan, big_e)
 
 
 def convergence_times(
