@@ -240,3 +240,31 @@ def test_cli_run_mcap_and_export_errors(tmp_path, monkeypatch, capsys):
         lines = cap.err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and words in lines[0], cap.err
     assert not (summary / "run.mcap").exists()
+
+
+def test_a_recording_frame_by_frame_equals_the_file_of_the_run(run, tmp_path):
+    # what a HIL companion would record (LivePublisher without a server) is run.mcap
+    from dpafsa.logs.live import LivePublisher, replay
+
+    res, _, path = run
+    tr = res.trajectory
+    rec = tmp_path / "flight.mcap"
+    with LivePublisher(
+        slots=tr.slots, n_vehicles=tr.n_vehicles, obstacles=res.problem.obstacles,
+        a_max_mps2=res.problem.dynamics.a_max_mps2, port=None, mcap_path=rec, max_rate_hz=None,
+    ) as pub:  # fmt: skip
+        assert pub.port is None and not rec.exists()  # appears complete or not at all
+        replay(pub, tr, speed=1e9)
+
+    def raw(p):
+        with open(p, "rb") as fh:
+            return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages()]
+
+    assert raw(rec) == raw(path)
+
+    with pytest.raises(RuntimeError):
+        with LivePublisher(slots=tr.slots, port=None, mcap_path=rec, max_rate_hz=None) as pub:
+            pub.publish_frame(0.0, tr.p[0], tr.v[0], tr.slot_of[0], tr.leader_p[0])
+            raise RuntimeError("link lost")
+    kept = tmp_path / "flight.partial.mcap"
+    assert raw(kept)[0][0] == "/tf" and len(raw(rec)) == len(raw(path))  # old file untouched

@@ -1,7 +1,10 @@
 """A live view: the channels of ``run.mcap`` served over the Foxglove WebSocket protocol.
 
-:class:`LivePublisher` starts a foxglove-sdk WebSocket server (subprotocol
-``foxglove.websocket.v1``) on 127.0.0.1 and publishes one sample per
+(And, with ``mcap_path``, recorded to an MCAP file frame by frame, e.g. a HIL flight.)
+
+:class:`LivePublisher` starts a foxglove-sdk WebSocket server on 127.0.0.1
+(the Foxglove WebSocket protocol under the subprotocol name ``foxglove.sdk.v1``;
+foxglove-sdk 0.30 refuses the older name ``foxglove.websocket.v1``) and publishes one sample per
 :meth:`~LivePublisher.publish_frame` call on the channels of
 :class:`~dpafsa.logs.channels.SwarmChannels` (the same topics, schemas and
 messages as the MCAP writer). Open Foxglove, *Open connection*, *Foxglove
@@ -64,9 +67,17 @@ class LivePublisher:
         Drawn on ``/scene/obstacles``.
     a_max_mps2 : float or None
         Input bound, for the ``saturated`` flags (with ``u`` given).
-    port : int
+    port : int or None
         TCP port on 127.0.0.1 (default :data:`DEFAULT_PORT`, 8765; 0 picks a
-        free one, see :attr:`port`).
+        free one, see :attr:`port`); None: no server (record only).
+    mcap_path : path or None
+        Also record every published frame to this MCAP file (the same channels
+        as ``run.mcap``), e.g. what a HIL companion saw; it appears at
+        ``mcap_path`` on :meth:`close` (:class:`~dpafsa.logs.record.McapFile`);
+        leaving the ``with`` block on an exception keeps it as
+        ``<stem>.partial.mcap``.
+    metadata : dict or None
+        ``name -> dict`` MCAP metadata records for the recording.
     max_rate_hz : float or None
         Publish at most this often (wall clock); None publishes every call.
     name : str
@@ -82,12 +93,14 @@ class LivePublisher:
         n_vehicles: int | None = None,
         obstacles=None,
         a_max_mps2: float | None = None,
-        port: int = DEFAULT_PORT,
+        port: int | None = DEFAULT_PORT,
+        mcap_path=None,
+        metadata: dict | None = None,
         max_rate_hz: float | None = MAX_RATE_HZ,
         name: str = "dpafsa",
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not 0 <= int(port) <= 65535:
+        if port is not None and not 0 <= int(port) <= 65535:
             raise ValueError(f"port: must be in 0..65535, got {port}")
         if max_rate_hz is not None and not max_rate_hz > 0:
             raise ValueError(f"max_rate_hz: must be > 0 or None, got {max_rate_hz}")
@@ -99,17 +112,30 @@ class LivePublisher:
         self.context = foxglove.Context()
         self.channels: SwarmChannels | None = None
         self._listener = _Listener()
-        try:
-            self.server = foxglove.start_server(
-                name=name,
-                host=HOST,
-                port=int(port),
-                context=self.context,
-                capabilities=[Capability.Time],
-                server_listener=self._listener,
-            )
-        except RuntimeError as exc:  # e.g. the port is taken
-            raise ValueError(f"port: cannot serve on {HOST}:{port}: {exc}") from None
+        self.server = None
+        if port is not None:
+            try:
+                self.server = foxglove.start_server(
+                    name=name,
+                    host=HOST,
+                    port=int(port),
+                    context=self.context,
+                    capabilities=[Capability.Time],
+                    server_listener=self._listener,
+                )
+            except RuntimeError as exc:  # e.g. the port is taken
+                raise ValueError(f"port: cannot serve on {HOST}:{port}: {exc}") from None
+        self.recording = None
+        if mcap_path is not None:
+            from dpafsa.logs.record import McapFile
+
+            try:
+                self.recording = McapFile(mcap_path, self.context)
+            except BaseException:
+                if self.server is not None:
+                    self.server.stop()
+                raise
+            self.recording.write_metadata(metadata or {})
         self._last_wall = -np.inf
         if n_vehicles is not None:
             self._open_channels(int(n_vehicles))
@@ -117,9 +143,9 @@ class LivePublisher:
         self.n_skipped = 0
 
     @property
-    def port(self) -> int:
-        """The TCP port served (the one chosen when ``port=0``)."""
-        return int(self.server.port)
+    def port(self) -> int | None:
+        """The TCP port served (the one chosen when ``port=0``); None without a server."""
+        return None if self.server is None else int(self.server.port)
 
     @property
     def url(self) -> str:
@@ -202,21 +228,33 @@ class LivePublisher:
             escape_active=escape_active,
             safety_modified=safety_modified,
         )
-        self.server.broadcast_time(log_time_ns(t_s))
+        if self.server is not None:
+            self.server.broadcast_time(log_time_ns(t_s))
         self.n_published += 1
         return True
 
-    def close(self) -> None:
-        """Stop the server (clients are disconnected)."""
+    def close(self, *, complete: bool = True) -> None:
+        """Stop the server (clients are disconnected) and finish the recording.
+
+        ``complete=False`` keeps the recording as ``<stem>.partial.mcap``.
+        """
         if self.channels is not None:
             self.channels.close()
-        self.server.stop()
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+        if self.recording is not None:
+            rec, self.recording = self.recording, None
+            if complete:
+                rec.commit()
+            else:
+                rec.abort(keep=True)
 
     def __enter__(self) -> LivePublisher:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, typ, exc, tb) -> None:
+        self.close(complete=typ is None)
 
 
 def replay(

@@ -23,7 +23,7 @@ import foxglove
 from dpafsa.logs.channels import SwarmChannels, series_columns
 from dpafsa.types import Trajectory
 
-__all__ = ["MCAP_NAME", "RunLogError", "export_run_folder", "write_run_mcap"]
+__all__ = ["MCAP_NAME", "McapFile", "RunLogError", "export_run_folder", "write_run_mcap"]
 
 MCAP_NAME = "run.mcap"
 #: MCAP header profile (free text in the spec; Foxglove shows it).
@@ -34,6 +34,66 @@ class RunLogError(ValueError):
     """A log cannot be written or its run folder read (message is one line)."""
 
 
+class McapFile:
+    """An MCAP writer on a ``foxglove.Context`` that appears at ``path`` only when complete.
+
+    Messages go to a hidden ``.<name>.*.partial`` file in the same folder;
+    :meth:`commit` closes it and renames it to ``path`` (replacing a previous
+    file). :meth:`abort` closes it and deletes it, or with ``keep=True``
+    renames it ``<stem>.partial.mcap`` (a readable file whose name says it is
+    not a whole run, e.g. a flight log cut short).
+    """
+
+    def __init__(self, path: str | os.PathLike, context) -> None:
+        self.path = Path(path)
+        if not self.path.parent.is_dir():
+            raise RunLogError(f"--mcap: folder {self.path.parent} does not exist")
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent
+        )
+        os.close(fd)
+        self.tmp = Path(tmp)
+        try:
+            self.writer = foxglove.open_mcap(
+                tmp,
+                allow_overwrite=True,
+                context=context,
+                writer_options=foxglove.mcap.MCAPWriteOptions(profile=PROFILE),
+            )
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
+
+    def write_metadata(self, metadata: dict) -> None:
+        """``name -> dict`` as MCAP metadata records (non-string values as JSON)."""
+        for name, record in metadata.items():
+            self.writer.write_metadata(
+                name,
+                {
+                    str(key): val if isinstance(val, str) else json.dumps(val, default=str)
+                    for key, val in record.items()
+                },
+            )
+
+    def commit(self) -> Path:
+        """Finish the file and move it to ``path``."""
+        self.writer.close()
+        os.chmod(self.tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self, *, keep: bool = False) -> Path | None:
+        """Finish the file and delete it (or keep it as ``<stem>.partial.mcap``)."""
+        self.writer.close()
+        if not keep:
+            self.tmp.unlink(missing_ok=True)
+            return None
+        kept = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix}")
+        os.chmod(self.tmp, 0o644)
+        os.replace(self.tmp, kept)
+        return kept
+
+
 def write_run_mcap(
     path: str | os.PathLike,
     trajectory: Trajectory,
@@ -42,7 +102,7 @@ def write_run_mcap(
     a_max_mps2: float | None = None,
     metadata: dict | None = None,
 ) -> Path:
-    """Write one run as MCAP, atomically (temp file + rename).
+    """Write one run as MCAP, atomically (:class:`McapFile`: temp file + rename).
 
     Every recorded sample k gives one ``/tf`` and one ``/swarm/series``
     message at log time ``round(t[k] * 1e9)`` ns (simulation time); the scene,
@@ -63,30 +123,19 @@ def write_run_mcap(
     pathlib.Path
         ``path``.
     """
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise RunLogError(f"--mcap: folder {path.parent} does not exist")
     traj = trajectory
-    n = traj.p.shape[1]
     ctx = foxglove.Context()
     channels = SwarmChannels(
-        ctx, n_vehicles=n, slots=traj.slots, obstacles=obstacles, a_max_mps2=a_max_mps2
-    )
+        ctx, n_vehicles=traj.p.shape[1], slots=traj.slots, obstacles=obstacles,
+        a_max_mps2=a_max_mps2,
+    )  # fmt: skip
     cols = series_columns(traj)
     names = tuple(cols)
     rows = zip(*(cols[k] for k in names), strict=True)
     sat = channels.saturated(traj.u)
     t_list, p_list = traj.t.tolist(), traj.p.tolist()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    os.close(fd)
-    writer = None
+    out = McapFile(path, ctx)
     try:
-        writer = foxglove.open_mcap(
-            tmp,
-            allow_overwrite=True,
-            context=ctx,
-            writer_options=foxglove.mcap.MCAPWriteOptions(profile=PROFILE),
-        )
         for k, row in enumerate(rows):
             channels.log_sample(
                 t_list[k],
@@ -98,25 +147,12 @@ def write_run_mcap(
                 p_list=p_list[k],
                 saturated=None if sat is None else sat[k],
             )
-        for name, record in (metadata or {}).items():
-            writer.write_metadata(
-                name,
-                {
-                    str(key): val if isinstance(val, str) else json.dumps(val, default=str)
-                    for key, val in record.items()
-                },
-            )
-        writer.close()
-        writer = None
-        channels.close()
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
-        os.replace(tmp, path)
+        out.write_metadata(metadata or {})
     except BaseException:
-        if writer is not None:
-            writer.close()
-        Path(tmp).unlink(missing_ok=True)
+        out.abort()
         raise
-    return path
+    channels.close()
+    return out.commit()
 
 
 def run_metadata(doc: dict) -> dict:
