@@ -198,3 +198,12 @@ def test_cli_run_live_replays_and_exits(tmp_path):
     # 16 samples; a frame that a loaded machine delivers late may be skipped by the ceiling
     n = int(re.search(r"live view: (\d+) frames published", r.stdout).group(1))
     assert 1 <= n <= 16
+
+
+def test_bench_live_publish_row():
+    from dpafsa.experiments.bench_logs import LOOP_BUDGET_MS, bench_live_publish
+
+    r = bench_live_publish(n_vehicles=2, frames=150)
+    assert r["name"] == "live_publish_frame_n2" and r["unit"] == "ms"
+    assert r["yardstick_value"] == LOOP_BUDGET_MS and r["client_messages"] > 0
+    assert r["ratio"] == pytest.approx(LOOP_BUDGET_MS / r["median"])

@@ -57,7 +57,7 @@ def export(
         False, "--mcap", help="write RUN_DIR/run.mcap (Foxglove schemas; docs/looking-at-runs.md)"
     ),
 ) -> None:
-    """Write a run folder in formats other tools read (``--mcap``: Foxglove, MCAP readers)."""
+    """Write a run folder in formats other tools read (--mcap: run.mcap for Foxglove)."""
     from dpafsa.logs.record import RunLogError, export_run_folder
 
     cli = _cli()

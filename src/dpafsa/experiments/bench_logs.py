@@ -14,7 +14,7 @@ Rows in the format of :func:`dpafsa.experiments.bench.run_benchmarks` (for
   (a thread of this process reads and drops its messages), beside the 50 Hz
   loop budget of 20 ms; target well under 1 ms.
 
-Run ``python -m dpafsa.experiments.bench_logs [--repeats R]``.
+Run ``python benchmarks/bench_logs.py [--repeats R] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -111,6 +111,8 @@ def bench_live_publish(n_vehicles: int = 8, *, frames: int = 2000, seed: int = 0
     """Median / p99 of one ``publish_frame`` at ``n_vehicles`` with a subscribed client."""
     from dpafsa.logs.live import LivePublisher
 
+    if frames < 4:
+        raise ValueError(f"frames: must be >= 4, got {frames}")
     rng = np.random.default_rng(seed)
     slots = rng.normal(size=(n_vehicles, 3)) * 10
     p = rng.normal(size=(frames, n_vehicles, 3)) * 50
@@ -142,7 +144,7 @@ def bench_live_publish(n_vehicles: int = 8, *, frames: int = 2000, seed: int = 0
                 time.sleep(0.001)  # let the reader thread run, as a real loop would idle
         stop.set()
         reader.join(5)
-    ms = np.asarray(times[100:]) * 1e3  # the first frames warm caches
+    ms = np.asarray(times[min(100, frames // 4) :]) * 1e3  # the first frames warm caches
     return _row(
         f"live_publish_frame_n{n_vehicles}",
         ms,

@@ -1,0 +1,13 @@
+"""Cost of run.mcap (``dpafsa run --mcap`` beside the same run without it) and of one
+live-view ``publish_frame`` at N = 8 with a Foxglove client connected (beside the 50 Hz budget).
+
+Usage:  python benchmarks/bench_logs.py [--repeats N] [--json PATH]
+(the code lives in ``dpafsa.experiments.bench_logs``).
+"""
+
+import sys
+
+from dpafsa.experiments.bench_logs import main
+
+if __name__ == "__main__":
+    sys.exit(main())
