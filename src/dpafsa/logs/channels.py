@@ -197,6 +197,7 @@ class SwarmChannels:
         self.obstacles = obstacles
         self.a_max_mps2 = a_max_mps2
         self.frames = [f"uav{i}" for i in range(self.n)]
+        self._tf_frames = [LEADER_FRAME, *self.frames]  # the order of a /tf message
         self.tf = FrameTransformsChannel("/tf", context=context)
         self.scene_obstacles = SceneUpdateChannel("/scene/obstacles", context=context)
         self.scene_swarm = SceneUpdateChannel("/scene/swarm", context=context)
@@ -360,28 +361,17 @@ class SwarmChannels:
         """
         t_ns = log_time_ns(t_s)
         stamp = _stamp(t_ns)
-        lx, ly, lz = leader_p.tolist()
+        rows = p.tolist() if p_list is None else p_list
         tfs = [
             FrameTransform(
                 timestamp=stamp,
                 parent_frame_id=WORLD_FRAME,
-                child_frame_id=LEADER_FRAME,
-                translation=Vector3(x=lx, y=ly, z=lz),
+                child_frame_id=frame,
+                translation=Vector3(x=x, y=y, z=z),
                 rotation=_IDENTITY,
             )
+            for frame, (x, y, z) in zip(self._tf_frames, [leader_p.tolist(), *rows], strict=True)
         ]
-        for frame, (x, y, z) in zip(
-            self.frames, p.tolist() if p_list is None else p_list, strict=True
-        ):
-            tfs.append(
-                FrameTransform(
-                    timestamp=stamp,
-                    parent_frame_id=WORLD_FRAME,
-                    child_frame_id=frame,
-                    translation=Vector3(x=x, y=y, z=z),
-                    rotation=_IDENTITY,
-                )
-            )
         self.tf.log(FrameTransforms(transforms=tfs), log_time=t_ns)
         self._log("/swarm/series", {"t_s": float(t_s), **series}, t_ns)
         slot_of = np.asarray(slot_of, dtype=np.int64)
