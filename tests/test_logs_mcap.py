@@ -268,3 +268,13 @@ def test_a_recording_frame_by_frame_equals_the_file_of_the_run(run, tmp_path):
             raise RuntimeError("link lost")
     kept = tmp_path / "flight.partial.mcap"
     assert raw(kept)[0][0] == "/tf" and len(raw(rec)) == len(raw(path))  # old file untouched
+
+
+def test_export_rebuilds_a_trials_jittered_obstacles(tmp_path):
+    res = dpafsa.run("paper-obstacles", method="static", seed=3, trial=2, sim={"t_end_s": 0.2})
+    folder = res.save(tmp_path / "trial", figures=False)
+    scene = _messages(record.export_run_folder(folder), "/scene/obstacles")[0][3]
+    got = [(s.pose.position.x, s.pose.position.y) for s in scene.entities[0].spheres]
+    want = [tuple(c[:2]) for c in res.problem.obstacles.spheres_c]
+    nominal = dpafsa.run("paper-obstacles", method="static", sim={"t_end_s": 0.2})
+    assert got == want and want != [tuple(c[:2]) for c in nominal.problem.obstacles.spheres_c]
