@@ -41,9 +41,8 @@ Log times and message timestamps are simulation time, ``t_ns = round(t_s * 1e9)`
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
+import orjson
 from foxglove import Channel, Context
 from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
 from foxglove.messages import (
@@ -69,6 +68,7 @@ __all__ = [
     "log_time_ns",
     "series_columns",
     "series_fields",
+    "encode_json",
 ]
 
 WORLD_FRAME = "world"
@@ -151,12 +151,9 @@ def _pose(x: float, y: float, z: float) -> Pose:
     return Pose(position=Vector3(x=x, y=y, z=z), orientation=_IDENTITY)
 
 
-def _json_list(a: np.ndarray) -> list:
-    """A float array as a JSON-ready list, NaN as None (JSON has no NaN)."""
-    a = np.asarray(a, dtype=np.float64)
-    if np.isnan(a).any():
-        return np.where(np.isnan(a), None, a).tolist()
-    return a.tolist()
+def encode_json(doc) -> bytes:
+    """A JSON message: numpy arrays and scalars as numbers, NaN as null (orjson)."""
+    return orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 class SwarmChannels:
@@ -228,8 +225,8 @@ class SwarmChannels:
                 "/scene/swarm": self.scene_swarm,
             }[topic]
         )
-        if topic in self.json and not isinstance(msg, str):
-            msg = json.dumps(msg, allow_nan=False)
+        if topic in self.json and not isinstance(msg, bytes):
+            msg = encode_json(msg)
         ch.log(msg, log_time=t_ns)
         self._last[topic] = (msg, t_ns)
 
@@ -353,8 +350,8 @@ class SwarmChannels:
         leader_p : (3,) float64 leader position [m].
         slot_of : (N,) int64 slot of each vehicle (-1 once lost).
         alive : (N,) bool.
-        series : the ``/swarm/series`` fields other than ``t_s`` (JSON-ready:
-            ``E_m``, ``e_m``, ``speed_mps``, ``n_alive``).
+        series : the ``/swarm/series`` fields other than ``t_s`` (``E_m``,
+            ``e_m``, ``speed_mps``, ``n_alive``; numbers or numpy arrays).
         p_list : ``p.tolist()`` if the caller has it already (a speed-up).
         saturated, escape_active, safety_modified : (N,) bool or None, for
             ``/control/activity`` (logged when one of them changes).
@@ -417,28 +414,29 @@ class SwarmChannels:
         return np.linalg.norm(u, axis=-1) >= self.a_max_mps2 * SATURATION_RATIO
 
 
-def series_fields(p, v, leader_p, slots, slot_of, alive) -> dict[str, list]:
-    """The ``/swarm/series`` fields of one sample or many (any leading axes), JSON-ready.
+def series_fields(p, v, leader_p, slots, slot_of, alive) -> dict[str, np.ndarray]:
+    """The ``/swarm/series`` fields of one sample or many (any leading axes).
 
     ``E_m`` (RMS of ``e_m`` over the vehicles that have one,
     ``dpafsa.metrics.rms_error``), ``e_m`` (per-vehicle slot error,
-    ``dpafsa.metrics.slot_error_vectors``; None for a vehicle lost or without a
-    slot), ``speed_mps`` (|v|) and ``n_alive``. No validation: a live loop's
-    odd frame (NaN, no slot yet) gives nulls, not an exception.
+    ``dpafsa.metrics.slot_error_vectors``; NaN, written as null, for a vehicle
+    lost or without a slot), ``speed_mps`` (|v|) and ``n_alive``. No
+    validation: a live loop's odd frame (NaN, no slot yet) gives nulls, not an
+    exception.
     """
     from dpafsa.metrics import rms_error, slot_error_vectors
 
     e = np.linalg.norm(slot_error_vectors(p, leader_p, slots, slot_of, alive), axis=-1)
     return {
-        "E_m": _json_list(rms_error(e)),
-        "e_m": _json_list(e),
-        "speed_mps": _json_list(np.linalg.norm(v, axis=-1)),
-        "n_alive": np.count_nonzero(alive, axis=-1).tolist(),
+        "E_m": rms_error(e)[()],  # [()]: a 0-d result becomes a scalar
+        "e_m": e,
+        "speed_mps": np.linalg.norm(v, axis=-1),
+        "n_alive": np.count_nonzero(alive, axis=-1),
     }
 
 
-def series_columns(traj) -> dict[str, list]:
-    """:func:`series_fields` of every sample of a validated trajectory (lists of length T).
+def series_columns(traj) -> dict[str, np.ndarray]:
+    """:func:`series_fields` of every sample of a validated trajectory (leading axis T).
 
     E_m and e_m equal ``dpafsa.metrics.formation_error(traj)`` bit for bit.
     """

@@ -130,20 +130,18 @@ def write_run_mcap(
         a_max_mps2=a_max_mps2,
     )  # fmt: skip
     cols = series_columns(traj)
-    names = tuple(cols)
-    rows = zip(*(cols[k] for k in names), strict=True)
     sat = channels.saturated(traj.u)
     t_list, p_list = traj.t.tolist(), traj.p.tolist()
     out = McapFile(path, ctx)
     try:
-        for k, row in enumerate(rows):
+        for k in range(len(t_list)):
             channels.log_sample(
                 t_list[k],
                 traj.p[k],
                 traj.leader_p[k],
                 traj.slot_of[k],
                 traj.alive[k],
-                dict(zip(names, row, strict=True)),
+                {name: col[k] for name, col in cols.items()},
                 p_list=p_list[k],
                 saturated=None if sat is None else sat[k],
             )
