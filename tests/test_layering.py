@@ -29,6 +29,7 @@ EDGE_LIBS = [
     "clarabel",  # the centralized safety filter imports it on first use only
     "foxglove",  # run.mcap and the live view: dpafsa.logs only
     "mcap",
+    "orjson",
     "websockets",
 ]
 
