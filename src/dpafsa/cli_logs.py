@@ -41,7 +41,7 @@ def serve_live(result, *, port: int) -> None:
             port=port,
         )
     except ValueError as exc:
-        cli.fail(f"--live-port: {exc}")
+        cli.fail(f"--live-port: {str(exc).removeprefix('port: ')}")
     with pub:
         cli.out.print(
             f"live view: {pub.url} (Foxglove: Open connection > Foxglove WebSocket); "

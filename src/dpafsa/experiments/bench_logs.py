@@ -78,7 +78,7 @@ def bench_mcap(scenarios=("paper-open", "paper-obstacles"), *, repeats: int = 3)
                     with_mcap,
                     "s",
                     "<= 1.2x the run without --mcap",
-                    f"dpafsa run {scen} --no-figures without --mcap (same process count)",
+                    f"the same command without --mcap (dpafsa run {scen} --no-figures)",
                     med_plain,
                     repeats=repeats,
                     overhead=float(np.median(with_mcap)) / med_plain - 1.0,
