@@ -186,6 +186,7 @@ def test_export_of_the_folder_equals_run_mcap(run, tmp_path):
             return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages()]
 
     assert raw(out) == raw(path)
+    assert out.read_bytes() == path.read_bytes()  # the whole file: same run, same bytes
 
 
 def test_an_interrupted_write_leaves_no_run_mcap(run, tmp_path, monkeypatch):
