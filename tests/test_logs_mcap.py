@@ -279,3 +279,18 @@ def test_export_rebuilds_a_trials_jittered_obstacles(tmp_path):
     want = [tuple(c[:2]) for c in res.problem.obstacles.spheres_c]
     nominal = dpafsa.run("paper-obstacles", method="static", sim={"t_end_s": 0.2})
     assert got == want and want != [tuple(c[:2]) for c in nominal.problem.obstacles.spheres_c]
+
+
+def test_activity_arrays_give_events_at_their_changes(run, tmp_path):
+    res, _, _ = run
+    tr = res.trajectory
+    esc = np.zeros((tr.n_samples, tr.n_vehicles), bool)
+    esc[5:9, 2] = True
+    path = record.write_run_mcap(tmp_path / "a.mcap", tr, escape_active=esc)
+    acts = _messages(path, "/control/activity")
+    assert [m[1] for m in acts] == [round(tr.t[k] * 1e9) for k in (0, 5, 9)]
+    assert [m[3]["escape_active"][2] for m in acts] == [False, True, False]
+    assert all(m[3]["saturated"] is None and m[3]["safety_modified"] is None for m in acts)
+    with pytest.raises(ValueError, match=r"^safety_modified: expected shape"):
+        record.write_run_mcap(tmp_path / "b.mcap", tr, safety_modified=esc[:3])
+    assert not (tmp_path / "b.mcap").exists()

@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 import foxglove
+import numpy as np
 
 from dpafsa.logs.channels import SwarmChannels, series_columns
 from dpafsa.types import Trajectory
@@ -101,6 +102,8 @@ def write_run_mcap(
     obstacles=None,
     a_max_mps2: float | None = None,
     metadata: dict | None = None,
+    escape_active: np.ndarray | None = None,
+    safety_modified: np.ndarray | None = None,
 ) -> Path:
     """Write one run as MCAP, atomically (:class:`McapFile`: temp file + rename).
 
@@ -117,6 +120,9 @@ def write_run_mcap(
     a_max_mps2 : the vehicles' input bound, for the ``saturated`` flags.
     metadata : ``name -> dict`` written as MCAP metadata records; values are
         stored as strings (non-strings as JSON).
+    escape_active, safety_modified : (T, N) bool or None
+        Per-sample escape / safety-filter activity, for ``/control/activity``
+        (the simulation does not record them yet: None writes nulls).
 
     Returns
     -------
@@ -124,9 +130,13 @@ def write_run_mcap(
         ``path``.
     """
     traj = trajectory
+    n_t, n = traj.p.shape[:2]
+    for name, arr in (("escape_active", escape_active), ("safety_modified", safety_modified)):
+        if arr is not None and np.shape(arr) != (n_t, n):
+            raise ValueError(f"{name}: expected shape ({n_t}, {n}), got {np.shape(arr)}")
     ctx = foxglove.Context()
     channels = SwarmChannels(
-        ctx, n_vehicles=traj.p.shape[1], slots=traj.slots, obstacles=obstacles,
+        ctx, n_vehicles=n, slots=traj.slots, obstacles=obstacles,
         a_max_mps2=a_max_mps2,
     )  # fmt: skip
     cols = series_columns(traj)
@@ -144,6 +154,8 @@ def write_run_mcap(
                 {name: col[k] for name, col in cols.items()},
                 p_list=p_list[k],
                 saturated=None if sat is None else sat[k],
+                escape_active=None if escape_active is None else escape_active[k],
+                safety_modified=None if safety_modified is None else safety_modified[k],
             )
         out.write_metadata(metadata or {})
     except BaseException:
