@@ -28,6 +28,7 @@ nav:
       - Python API: python-api.md
       - Plug-ins: plugins.md
       - HIL with PX4 and ArduPilot SITL: hil.md
+      - Looking at runs (MCAP, Foxglove): looking-at-runs.md
   - Results:
       - Results and reproduction: results.md
       - Sensing, delays and consistent allocation: sensing.md
