@@ -12,8 +12,9 @@ PACKAGE = Path(dpafsa.__file__).resolve().parent
 #: dpafsa/ (and of dpafsa/experiments/) is either numerical or listed here, so a new one
 #: has to be classified before this test passes.
 PRESENTATION = {
-    "api/", "bench/", "viz/", "hil/", "data/", "cli.py", "cli_experiments.py",
-    "cli_reproduce.py", "console.py", "experiments/reproduce/", "experiments/warmup.py",
+    "api/", "bench/", "viz/", "hil/", "logs/", "data/", "cli.py", "cli_experiments.py",
+    "cli_reproduce.py", "cli_logs.py", "console.py", "experiments/reproduce/",
+    "experiments/warmup.py",
 }  # fmt: skip
 
 

@@ -201,7 +201,7 @@ def test_cli_run_live_replays_and_exits(tmp_path):
 
 
 def test_bench_live_publish_row():
-    from dpafsa.experiments.bench_logs import LOOP_BUDGET_MS, bench_live_publish
+    from dpafsa.bench.logs import LOOP_BUDGET_MS, bench_live_publish
 
     r = bench_live_publish(n_vehicles=2, frames=150)
     assert r["name"] == "live_publish_frame_n2" and r["unit"] == "ms"

@@ -11,12 +11,7 @@ from pathlib import Path
 
 import typer
 
-
-def _cli():
-    """:mod:`dpafsa.cli` (imported late: it registers this module's command)."""
-    import dpafsa.cli
-
-    return dpafsa.cli
+from dpafsa import console
 
 
 def write_mcap(result, dest: Path) -> Path:
@@ -30,7 +25,6 @@ def serve_live(result, *, port: int) -> None:
     """Replay a finished run in real time on ``ws://127.0.0.1:port`` for Foxglove."""
     from dpafsa.logs.live import LivePublisher, replay
 
-    cli = _cli()
     traj, problem = result.trajectory, result.problem
     try:
         pub = LivePublisher(
@@ -41,14 +35,14 @@ def serve_live(result, *, port: int) -> None:
             port=port,
         )
     except ValueError as exc:
-        cli.fail(f"--live-port: {str(exc).removeprefix('port: ')}")
+        console.fail(f"--live-port: {str(exc).removeprefix('port: ')}")
     with pub:
-        cli.out.print(
+        console.out.print(
             f"live view: {pub.url} (Foxglove: Open connection > Foxglove WebSocket); "
             f"replaying {float(traj.t[-1]):g} s of flight in real time, Ctrl-C stops"
         )
         sent = replay(pub, traj)
-    cli.out.print(f"live view: {sent} frames published")
+    console.out.print(f"live view: {sent} frames published")
 
 
 def export(
@@ -60,11 +54,10 @@ def export(
     """Write a run folder in formats other tools read (--mcap: run.mcap for Foxglove)."""
     from dpafsa.logs.record import RunLogError, export_run_folder
 
-    cli = _cli()
     if not mcap:
-        cli.fail("export: choose a format, e.g. --mcap")
+        console.fail("export: choose a format, e.g. --mcap")
     try:
         path = export_run_folder(run_dir)
     except RunLogError as exc:
-        cli.fail(str(exc).splitlines()[0])
-    cli.out.print(f"wrote {path}")
+        console.fail(str(exc).splitlines()[0])
+    console.out.print(f"wrote {path}")

@@ -6,7 +6,8 @@ NumPy loop: the yardstick of runs and steps), :mod:`.runs` (whole runs, control
 steps, one SA reallocation), :mod:`.end_to_end` (``compare``, ``reproduce``,
 ``hil demo`` as a user runs them), :mod:`.allocation` (SA versus Hungarian per
 call), :mod:`.scale` (allocation at N = 1,000 .. 10,000 and the swarm-10k
-flight), :mod:`.safety` (the safety filter's kernel versus Clarabel).
+flight), :mod:`.safety` (the safety filter's kernel versus Clarabel), :mod:`.logs`
+(``dpafsa run --mcap`` and the live view's publish cost).
 
 Nothing here is imported by the library; ``python benchmarks/<name>.py`` and
 ``dpafsa bench`` are the entry points.

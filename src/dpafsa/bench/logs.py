@@ -1,6 +1,6 @@
 """Cost of the logs: ``dpafsa run --mcap`` and the live view's ``publish_frame``.
 
-Rows in the format of :func:`dpafsa.experiments.bench.run_benchmarks` (for
+Rows in the format of :func:`dpafsa.bench.suite.run_benchmarks` (for
 ``dpafsa bench``), each beside a yardstick from the same run:
 
 - ``bench_mcap``: the whole ``dpafsa run SCENARIO --no-figures`` command with
@@ -30,8 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dpafsa.experiments.bench import _row
-from dpafsa.experiments.bench_allocation import host_info
+from dpafsa.bench.record import host_info, row
 
 __all__ = ["bench_live_publish", "bench_mcap", "main"]
 
@@ -73,7 +72,7 @@ def bench_mcap(scenarios=("paper-open", "paper-obstacles"), *, repeats: int = 3)
             writer_s = time.perf_counter() - t0
             med_plain = float(np.median(plain))
             rows.append(
-                _row(
+                row(
                     f"run_mcap_{scen}",
                     with_mcap,
                     "s",
@@ -145,7 +144,7 @@ def bench_live_publish(n_vehicles: int = 8, *, frames: int = 2000, seed: int = 0
         stop.set()
         reader.join(5)
     ms = np.asarray(times[min(100, frames // 4) :]) * 1e3  # the first frames warm caches
-    return _row(
+    return row(
         f"live_publish_frame_n{n_vehicles}",
         ms,
         "ms",
