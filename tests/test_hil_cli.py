@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -48,6 +47,17 @@ def test_bad_input_is_one_line_exit_2(args, message) -> None:
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], res.output
     assert "Traceback" not in res.output
+
+
+def test_px4_demo_with_too_many_vehicles_names_the_limit_and_the_way_out() -> None:
+    """64 vehicles do not fit the PX4 port layout: one line, before any process starts."""
+    args = ["demo", "large-swarm", "--set", "vehicles.initial_grid.n=64", "--profile", "px4"]
+    res = runner.invoke(app, [*args, "--quiet"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.output
+    assert "at most 40 vehicles per host" in lines[0] and "--profile ardupilot" in lines[0]
+    assert "no free block" not in res.output
 
 
 def test_mounted_under_dpafsa_hil() -> None:
@@ -181,9 +191,10 @@ def test_demo_stops_promptly_when_the_simulator_dies(tmp_path) -> None:
         extra_sim_args=("--physics-hz", "-5"),  # the simulator process exits with status 2
     )
     lines: list[str] = []
-    t0 = time.monotonic()
     res = run_demo(opts, log=lines.append)
-    assert time.monotonic() - t0 < 25.0  # not the companion's 30 s heartbeat wait
+    # stopped by the demo while waiting for heartbeats, not after its 30 s heartbeat timeout
+    assert "interrupted while waiting for vehicle heartbeats" in res.report, res.report
+    assert "timed out after" not in res.report
     assert not res.ok and not (tmp_path / "run" / "metrics.json").exists()
     assert any("the simulator exited (status 2)" in ln for ln in lines), lines
     assert "physics_hz must be in" in res.report  # the simulator's own error is shown

@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 from test_hil_helpers import SimThread, free_base, mini_problem
 
-from dpafsa.hil.companion import Companion, CompanionConfig
-from dpafsa.hil.links import FaultSpec, parse_connections
-from dpafsa.hil.mavlink import TYPE_MASK_VELOCITY
-from dpafsa.hil.vehicle_sim import SimConfig
+from dpafsa.hil.autopilot.config import SimConfig
+from dpafsa.hil.autopilot.faults import FaultSpec
+from dpafsa.hil.companion.companion import Companion
+from dpafsa.hil.companion.config import CompanionConfig
+from dpafsa.hil.companion.session import Session
+from dpafsa.hil.mavlink.modes import TYPE_MASK_VELOCITY
+from dpafsa.hil.mavlink.ports import parse_connections
 from dpafsa.types import Status
 
 pytestmark = pytest.mark.network
@@ -247,10 +250,10 @@ def test_vehicles_that_disarm_while_another_is_still_arming_are_armed_again(
     """Regression (a CI failure at --speed 5, 2 % loss): vehicle 2's ARM needed a retry,
     and before its ACK came the others had auto-disarmed (no takeoff within the
     auto-disarm time), so 'all armed' never held.  The companion now arms them again."""
-    from dpafsa.hil import vehicle_sim
+    from dpafsa.hil.autopilot import simulator as vehicle_sim
 
     monkeypatch.setattr(vehicle_sim, "AUTO_DISARM_S", 6.0)  # vehicle time; PX4's is 10 s
-    orig = Companion._send_command
+    orig = Session.send_command
     dropped = []
 
     def lossy(self, link, pend, confirmation):
@@ -259,7 +262,7 @@ def test_vehicles_that_disarm_while_another_is_still_arming_are_armed_again(
             return None
         return orig(self, link, pend, confirmation)
 
-    monkeypatch.setattr(Companion, "_send_command", lossy)
+    monkeypatch.setattr(Session, "send_command", lossy)
     _, problem = mini_problem(tmp_path, t_end=1.0)
     # the ARM retry comes 4 s of wall time = 8 s of vehicle time later: after the others
     # (armed at once) have disarmed again
@@ -297,3 +300,21 @@ def test_safety_filter_runs_in_the_companion(tmp_path) -> None:
     s = res.summary()["safety_filter"]
     assert s["mode"] == "decentralized" and s["steps"] >= 100
     assert s["modified"] + s["fallbacks"] > 0
+
+
+def test_flight_leaves_the_callers_heap_unfrozen(tmp_path) -> None:
+    """The companion freezes the heap for the mission only (gc.freeze), and undoes it."""
+    import gc
+
+    start = gc.get_freeze_count()
+    during: list[int] = []
+
+    def on_event(line: str, sim) -> None:
+        if "companion: mission - flying" in line:
+            during.append(gc.get_freeze_count())
+
+    _, problem = mini_problem(tmp_path, t_end=1.0)
+    res, _, _ = _fly(problem, on_event=on_event)
+    assert res.status == Status.OK, res.message
+    assert during and during[0] > start  # frozen while flying
+    assert gc.get_freeze_count() == start  # and not after

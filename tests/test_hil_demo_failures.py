@@ -60,7 +60,7 @@ def test_option_failures_vehicle_time_and_drop_precedence() -> None:
 
 
 def test_option_failures_match_the_simulator_fault_specs() -> None:
-    from dpafsa.hil.cli import fault_specs
+    from dpafsa.hil.autopilot.faults import fault_specs
 
     lf, dl = ("2:loss=0.1,drop_at=15", "3:drop_at=5", "0:drop_at=7", "0:loss=0.2"), ("3@20:22",)
     specs = fault_specs(4, 0, 0, 0, 0, 0, list(lf), list(dl))
@@ -153,7 +153,7 @@ def test_plan_injection_skips_a_vehicle_failed_earlier_by_option() -> None:
 
 
 def test_log_watch_finds_the_mission_start_line_as_the_log_grows(tmp_path) -> None:
-    from dpafsa.hil.cli import MISSION_START_LINE
+    from dpafsa.hil.companion.config import MISSION_START_LINE
 
     log = tmp_path / "fly.log"
     log.write_bytes(b"[t=  -0.001] companion: mission - flying\n")

@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 from test_hil_helpers import SimThread, free_base, mini_problem
 
-from dpafsa.hil.companion import Companion, CompanionConfig
-from dpafsa.hil.links import PX4_AUTOPILOT_PORT_OFFSET, parse_connections
-from dpafsa.hil.mavlink import MavCodec, mavlink
-from dpafsa.hil.vehicle_sim import SimConfig
+from dpafsa.hil.autopilot.config import SimConfig
+from dpafsa.hil.companion.companion import Companion
+from dpafsa.hil.companion.config import CompanionConfig
+from dpafsa.hil.mavlink.codec import MavCodec
+from dpafsa.hil.mavlink.dialect import mavlink
+from dpafsa.hil.mavlink.ports import PX4_AUTOPILOT_PORT_OFFSET, parse_connections
 from dpafsa.types import Status
 
 M = mavlink

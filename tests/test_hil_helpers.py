@@ -51,7 +51,7 @@ class SimThread:
     """Run a :class:`VehicleSimulator` in a background thread (a context manager)."""
 
     def __init__(self, cfg, *, seed: int = 0, log=None) -> None:
-        from dpafsa.hil.vehicle_sim import VehicleSimulator
+        from dpafsa.hil.autopilot.simulator import VehicleSimulator
 
         self.sim = VehicleSimulator(cfg, rng=np.random.default_rng(seed), log=log)
         self.stats = None
@@ -88,8 +88,8 @@ class RawClient:
         key: bytes | None = None,
         sign: bool = True,
     ) -> None:
-        from dpafsa.hil.links import UdpTransport
-        from dpafsa.hil.mavlink import MavCodec
+        from dpafsa.hil.mavlink.codec import MavCodec
+        from dpafsa.hil.mavlink.transports import UdpTransport
 
         self.tr = UdpTransport(("127.0.0.1", port))
         self.codec = MavCodec(sysid, compid, signing_key=key if sign else None)

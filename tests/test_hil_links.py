@@ -1,19 +1,12 @@
-"""Connection strings, port layouts and the fault-injecting channel (dpafsa.hil.links)."""
+"""Connection strings and port layouts (hil.mavlink.ports), link faults (hil.autopilot.faults)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from dpafsa.hil.links import (
-    FaultSpec,
-    FaultyChannel,
-    LinkSpec,
-    autopilot_links,
-    parse_at,
-    parse_connections,
-    parse_link_fault,
-)
+from dpafsa.hil.autopilot.faults import FaultSpec, FaultyChannel, parse_at, parse_link_fault
+from dpafsa.hil.mavlink.ports import LinkSpec, autopilot_links, parse_connections
 
 
 def test_px4_layout_default_and_custom_base() -> None:
@@ -141,3 +134,19 @@ def test_parse_link_fault_and_at() -> None:
     for bad in ("1", "7@3", "1@x", "1@5:4"):
         with pytest.raises(ValueError):
             parse_at(bad, 4, "--drop-link")
+
+
+@pytest.mark.parametrize("n", [41, 64])
+def test_px4_layout_holds_at_most_40_vehicles_per_host(n) -> None:
+    """Companion port 14540+40 is vehicle 0's autopilot port 14580: the layout ends at 40."""
+    assert len(parse_connections(["px4"], 40)) == 40  # the largest fleet that fits
+    for make in (
+        lambda: parse_connections(["px4"], n),
+        lambda: autopilot_links("px4", n),
+    ):
+        with pytest.raises(ValueError) as exc:
+            make()
+        msg = str(exc.value)
+        assert "\n" not in msg and "at most 40 vehicles per host" in msg
+        assert "--profile ardupilot" in msg and "connection strings" in msg
+    assert len(autopilot_links("ardupilot", n)) == n  # what the message offers instead

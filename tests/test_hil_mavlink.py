@@ -6,12 +6,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dpafsa.hil.mavlink import (
+from dpafsa.hil.mavlink.codec import MavCodec, load_signing_key
+from dpafsa.hil.mavlink.dialect import mavlink
+from dpafsa.hil.mavlink.modes import (
     TYPE_MASK_VELOCITY,
     TYPE_MASK_VELOCITY_YAW,
-    MavCodec,
-    load_signing_key,
-    mavlink,
     px4_custom_mode,
     px4_mode_parts,
     type_mask_fields,

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from test_hil_helpers import RawClient, SimThread, free_base
 
-from dpafsa.hil.dynamics import PointMassDynamics, make_dynamics
+from dpafsa.hil.autopilot.config import SimConfig
+from dpafsa.hil.autopilot.dynamics import PointMassDynamics, make_dynamics
 from dpafsa.hil.frames import DEFAULT_HOME, enu_to_geodetic
-from dpafsa.hil.mavlink import TYPE_MASK_VELOCITY, mavlink, px4_custom_mode
-from dpafsa.hil.vehicle_sim import SimConfig
+from dpafsa.hil.mavlink.dialect import mavlink
+from dpafsa.hil.mavlink.modes import TYPE_MASK_VELOCITY, px4_custom_mode
 
 M = mavlink
 SPAWN = np.array([[0.0, 0.0, 10.0], [20.0, 5.0, 10.0]])
@@ -249,26 +250,55 @@ def test_telemetry_contents_gps_imu_origin() -> None:
 
 
 @pytest.mark.network
-def test_vehicle_clock_runs_at_speed() -> None:
+def test_vehicle_clock_runs_at_speed(monkeypatch) -> None:
+    """The vehicle clock advances ``speed`` x the wall clock, and its telemetry carries it.
+
+    Event-based: the simulator reads a wall clock this test moves by hand (in steps
+    small enough never to trigger its slow-down rule), so the host's load cannot
+    change the outcome; only a clock law other than ``t = speed * wall`` can.
+    """
+    from dpafsa.hil.autopilot import simulator as simulator_module
+
+    class HandClock:
+        now = 1000.0
+
+        def monotonic(self) -> float:
+            return self.now
+
+        def time(self) -> float:
+            return time.time()
+
+        def sleep(self, s: float) -> None:
+            time.sleep(min(s, 0.001))
+
+    clock = HandClock()
+    monkeypatch.setattr(simulator_module, "time", clock)
     base = free_base("px4", 2)
     cl = RawClient(base)
+    speed, step_wall, steps = 4.0, 0.02, 50  # 0.08 s of vehicle time per step < max lag 0.1 s
     try:
-        with SimThread(_cfg("px4", base)):
+        with SimThread(_cfg("px4", base)) as st:
+            sim, h = st.sim, st.sim.h
+            deadline = time.monotonic() + 10.0
+            while sim.steps == 0 and not sim.events and time.monotonic() < deadline:
+                time.sleep(0.001)  # the run loop has read the clock once
+            time.sleep(0.05)
+            for k in range(1, steps + 1):
+                clock.now += step_wall
+                target = speed * step_wall * k
+                deadline = time.monotonic() + 10.0
+                while sim.t + h <= target - 1e-9 and time.monotonic() < deadline:
+                    time.sleep(0.0005)
+            t_end, slowdowns = sim.t, sim.slowdowns
             cl.wait_for("LOCAL_POSITION_NED")
-
-            def latest_ms() -> int:
-                while cl.poll(0.0):  # drain what queued up
-                    pass
-                return max(m.time_boot_ms for m in cl.msgs if m.get_type() == "LOCAL_POSITION_NED")
-
-            a, w0 = latest_ms(), time.monotonic()
-            time.sleep(1.0)
-            b, wall = latest_ms(), time.monotonic() - w0
+            while cl.poll(0.05):  # what the vehicles sent until now
+                pass
+            last_ms = max(m.time_boot_ms for m in cl.msgs if m.get_type() == "LOCAL_POSITION_NED")
     finally:
         cl.close()
-    ratio = (b - a) * 1e-3 / wall
-    # speed 4: clearly faster than real time, never faster than asked (slower on a busy host)
-    assert 1.5 < ratio < 4.6
+    assert slowdowns == 0
+    assert t_end == pytest.approx(speed * step_wall * steps, abs=h + 1e-9)
+    assert last_ms * 1e-3 <= t_end + 1e-9 and last_ms * 1e-3 > t_end - 0.1  # 30 Hz stream
 
 
 @pytest.mark.network

@@ -4,7 +4,7 @@ The paper's HIL set-up has a simulator host that produces vehicle state and
 simulated IMU/GPS, a companion computer that runs the controller, and
 MAVLink over UDP between them.  Here both sides are real MAVLink 2 programs:
 
-``dpafsa hil sim SCENARIO``  (:mod:`.vehicle_sim`)
+``dpafsa hil sim SCENARIO``  (:mod:`.autopilot`)
     N simulated autopilots, system ids 1..N, with the port layout and the
     offboard rules of PX4 (``--profile px4``) or ArduCopter
     (``--profile ardupilot``); point-mass or RotorPy quadrotor dynamics;
@@ -23,9 +23,11 @@ MAVLink over UDP between them.  Here both sides are real MAVLink 2 programs:
     both as separate processes on 127.0.0.1, then a run folder with link
     statistics and a SIL-versus-HIL table.
 
-Layers: :mod:`.frames` (NED/ENU, geodetic; numpy only), :mod:`.mavlink`
-(codec, framing, signing), :mod:`.links` (connection strings, sockets,
-fault injection), :mod:`.dynamics`, :mod:`.vehicle_sim`, :mod:`.companion`,
-:mod:`.report`, :mod:`.demo`, :mod:`.cli`.  Importing this package imports
-nothing heavy; pymavlink is loaded by the modules that need it.
+Packages by concept: :mod:`.mavlink` (dialect, modes, codec, batch codec,
+port layouts, transports), :mod:`.autopilot` (the simulated autopilots: dynamics,
+command handler, telemetry streamer, link faults), :mod:`.companion` (session,
+setpoint shaper, mission phases, the companion); :mod:`.frames` (NED/ENU,
+geodetic; numpy only); on top :mod:`.report`, :mod:`.demo`, :mod:`.cli`.
+Importing this package imports nothing heavy; pymavlink is loaded by the
+modules that need it.
 """

@@ -102,49 +102,9 @@ def _load(
 def _key(path: Path | None) -> bytes | None:
     if path is None:
         return None
-    from dpafsa.hil.mavlink import load_signing_key
+    from dpafsa.hil.mavlink.codec import load_signing_key
 
     return load_signing_key(path)
-
-
-def fault_specs(
-    n: int,
-    latency_ms: float,
-    jitter_ms: float,
-    loss: float,
-    duplicate: float,
-    reorder: float,
-    link_fault: list[str],
-    drop_link: list[str],
-):
-    """One :class:`FaultSpec` per vehicle link from the fault options of ``hil sim``."""
-    from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
-
-    for name, val in (("--loss", loss), ("--duplicate", duplicate), ("--reorder", reorder)):
-        if not 0.0 <= val <= 1.0:
-            raise ValueError(f"{name}: must be a probability in [0, 1], got {val}")
-    for name, val in (("--latency-ms", latency_ms), ("--jitter-ms", jitter_ms)):
-        if not 0.0 <= val <= 10_000.0:
-            raise ValueError(f"{name}: must be in [0, 10000] ms, got {val}")
-    base = FaultSpec(
-        latency_s=latency_ms * 1e-3,
-        jitter_s=jitter_ms * 1e-3,
-        loss=loss,
-        duplicate=duplicate,
-        reorder=reorder,
-    )
-    specs = [base] * n
-    for text in link_fault:
-        i, spec = parse_link_fault(text, base, n)
-        specs[i] = spec
-    for text in drop_link:
-        i, t0, t1 = parse_at(text, n, "--drop-link")
-        specs[i] = specs[i].with_updates(drop_at_s=t0, restore_at_s=t1)
-    return tuple(specs)
-
-
-#: what ``hil fly`` prints (stderr) when mission time starts; ``hil demo`` waits for it
-MISSION_START_LINE = "hil fly: mission t = 0 at vehicle time {t:.6f} s since boot"
 
 
 def parse_sim_command(text: str, n: int) -> tuple[int, float]:
@@ -252,9 +212,10 @@ def sim(
     quiet: QuietOpt = False,
 ) -> None:
     """Simulate N autopilots (system ids 1..N) speaking MAVLink on the profile's ports."""
+    from dpafsa.hil.autopilot.config import SimConfig
+    from dpafsa.hil.autopilot.faults import fault_specs, parse_at
+    from dpafsa.hil.autopilot.simulator import VehicleSimulator
     from dpafsa.hil.frames import GeoPoint
-    from dpafsa.hil.links import parse_at
-    from dpafsa.hil.vehicle_sim import SimConfig, VehicleSimulator
 
     log = _say(quiet)
     try:
@@ -335,7 +296,9 @@ def sim(
 
 # --------------------------------------------------------------------------- fly
 class _MissionStartLog:
-    """The companion's log, plus :data:`MISSION_START_LINE` on stderr (even with --quiet).
+    """The companion's log, plus the mission-start line on stderr (even with --quiet).
+
+    The line is :data:`dpafsa.hil.companion.config.MISSION_START_LINE`.
 
     The companion sets mission t = 0 (on the vehicles' aligned clock) just before it
     logs its ``mission`` event; this line carries that vehicle time, so a harness
@@ -343,6 +306,9 @@ class _MissionStartLog:
     """
 
     def __init__(self, log) -> None:
+        from dpafsa.hil.companion.config import MISSION_START_LINE
+
+        self.line = MISSION_START_LINE
         self.log = log
         self.comp = None
         self.done = False
@@ -355,7 +321,7 @@ class _MissionStartLog:
         t0 = comp.mission_start_boot_s
         if comp.events[-1].get("event") == "mission" and t0 is not None:
             self.done = True
-            typer.echo(MISSION_START_LINE.format(t=t0), err=True)
+            typer.echo(self.line.format(t=t0), err=True)
 
 
 @app.command()
@@ -414,9 +380,10 @@ def fly(
     quiet: QuietOpt = False,
 ) -> None:
     """Fly a scenario as a companion computer over MAVLink (PX4 SITL ports by default)."""
-    from dpafsa.hil.companion import Companion, CompanionConfig
+    from dpafsa.hil.companion.companion import Companion
+    from dpafsa.hil.companion.config import CompanionConfig
     from dpafsa.hil.frames import GeoPoint
-    from dpafsa.hil.links import parse_connections
+    from dpafsa.hil.mavlink.ports import parse_connections
     from dpafsa.types import Status
 
     log = _say(quiet)

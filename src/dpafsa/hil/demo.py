@@ -41,7 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from dpafsa.hil.links import PX4_AUTOPILOT_PORT_OFFSET, layout_links
+from dpafsa.hil.autopilot.faults import FaultSpec, fault_specs, parse_at, parse_link_fault
+from dpafsa.hil.companion.config import MISSION_START_LINE
+from dpafsa.hil.mavlink.ports import PX4_AUTOPILOT_PORT_OFFSET, layout_links
 
 
 @dataclass(frozen=True)
@@ -177,15 +179,13 @@ def option_failures(
     n: int, fail_vehicle: tuple[str, ...], drop_link: tuple[str, ...], link_fault: tuple[str, ...]
 ) -> list[FailureSource]:
     """The failures and link drops of the ``hil sim`` options (vehicle time), validated."""
-    from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
-
     out = []
     for text in fail_vehicle:
         i, t0, t1 = parse_at(text, n, "--fail-vehicle")
         if t1 is not None:
             raise ValueError(f"--fail-vehicle {text!r}: a failure has no end time; use I@T")
         out.append(FailureSource(f"--fail-vehicle {text}", "failure", i, t0))
-    # same precedence as the simulator (cli.fault_specs): a later --link-fault of a vehicle
+    # same precedence as the simulator (faults.fault_specs): a later --link-fault of a vehicle
     # replaces its spec, --drop-link then sets the drop window
     drops: dict[int, FailureSource] = {}
     for text in link_fault:
@@ -367,8 +367,6 @@ class _LogWatch:
     """Reads a growing log file and finds the companion's mission-start line."""
 
     def __init__(self, path: Path) -> None:
-        from dpafsa.hil.cli import MISSION_START_LINE
-
         head, _, tail = MISSION_START_LINE.partition("{t:.6f}")
         self.pattern = re.compile(
             re.escape(head).encode() + rb"([0-9.eE+-]+)" + re.escape(tail).encode()
@@ -506,8 +504,6 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
     n = problem.n_vehicles
     spawn = _spawn_mode(opts.spawn, problem.p0)
     opt_sources = option_failures(n, opts.fail_vehicle, opts.drop_link, opts.link_fault)
-    from dpafsa.hil.cli import fault_specs
-
     fault_specs(  # the simulator's own checks, before any process starts
         n,
         opts.latency_ms,

@@ -57,7 +57,7 @@ class SensingParams:
     from each neighbour.  Its own state it sees without delay.
 
     Correspondence with the HIL simulator (``dpafsa hil sim``,
-    :class:`dpafsa.hil.vehicle_sim.SimConfig`), so SIL and HIL runs with the
+    :class:`dpafsa.hil.autopilot.config.SimConfig`), so SIL and HIL runs with the
     same numbers compare like with like:
 
     =========================  ====================================================

@@ -1,7 +1,4 @@
-"""Configuration, per-vehicle state and constants of the vehicle simulator.
-
-Split from :mod:`dpafsa.hil.vehicle_sim` by responsibility (it re-exports these names).
-"""
+"""Options, per-vehicle autopilot state and protocol constants of the vehicle simulator."""
 
 from __future__ import annotations
 
@@ -10,12 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dpafsa.hil.autopilot.faults import FaultSpec, FaultyChannel
 from dpafsa.hil.frames import DEFAULT_HOME, GeoPoint
-from dpafsa.hil.links import FaultSpec, FaultyChannel, Transport
-from dpafsa.hil.mavlink import (
-    MavCodec,
-    mavlink,
-)
+from dpafsa.hil.mavlink.codec import MavCodec
+from dpafsa.hil.mavlink.dialect import mavlink
+from dpafsa.hil.mavlink.transports import Transport
 
 M = mavlink
 ACK = {
@@ -25,7 +21,7 @@ ACK = {
     "unsupported": M.MAV_RESULT_UNSUPPORTED,
     "failed": M.MAV_RESULT_FAILED,
 }
-_ACK_NAME = {v: k for k, v in ACK.items()}
+ACK_NAMES = {v: k for k, v in ACK.items()}
 
 #: default telemetry rates [Hz of vehicle time]; SET_MESSAGE_INTERVAL changes them.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -41,7 +37,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
 }
 STREAM_IDS = tuple(DEFAULT_RATES_HZ)
-_MAX_RATE_HZ = 200.0
+MAX_RATE_HZ = 200.0
 
 PX4_OFFBOARD_LOSS_S = 1.0  # COM_OF_LOSS_T
 PX4_STREAM_MIN_S = 1.0  # setpoints for more than 1 s ...
@@ -49,9 +45,9 @@ PX4_STREAM_GAP_S = 0.5  # ... at more than 2 Hz
 APM_GUIDED_TIMEOUT_S = 3.0
 AUTO_DISARM_S = 10.0  # COM_DISARM_PRFLT / DISARM_DELAY
 PX4_TAKEOFF_DEFAULT_M = 2.5  # MIS_TAKEOFF_ALT
-_HOLD_KP = 1.0  # 1/s, position-hold gain of the simulated autopilot
-_EARTH_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
-_MAX_EVENTS = 2000
+HOLD_KP = 1.0  # 1/s, position-hold gain of the simulated autopilot
+EARTH_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])
+MAX_EVENTS = 2000
 
 
 #: a UDP peer may move to a new address only after this much silence [s, vehicle time]
@@ -148,7 +144,7 @@ class SimConfig:
 
 
 @dataclass
-class _Vehicle:
+class VehicleState:
     """Autopilot state of one simulated vehicle (protocol side)."""
 
     idx: int

@@ -24,77 +24,19 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 for anything that goes through mavutil
-
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from dpafsa.hil.mavlink.dialect import mavlink
 
 __all__ = [
-    "mavlink",
     "MavCodec",
     "LinkCounters",
     "load_signing_key",
     "signing_timestamp_now",
 ]
 
-# --- identifiers and modes (checked against the MAVLink common XML, PX4 and ArduPilot docs)
-AUTOPILOT_PX4 = mavlink.MAV_AUTOPILOT_PX4  # 12
-AUTOPILOT_ARDUPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA  # 3
-AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID  # 8: not an autopilot (companion, GCS)
-MODE_FLAG_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
-MODE_FLAG_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
-
-# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (union px4_custom_mode)
-PX4_MAIN_MANUAL = 1
-PX4_MAIN_POSCTL = 3
-PX4_MAIN_AUTO = 4
-PX4_MAIN_OFFBOARD = 6
-PX4_SUB_AUTO_TAKEOFF = 2
-PX4_SUB_AUTO_LOITER = 3
-PX4_SUB_AUTO_LAND = 6
-
-# ArduCopter flight mode numbers (custom_mode)
-APM_STABILIZE = 0
-APM_GUIDED = 4
-APM_LOITER = 5
-APM_LAND = 9
-APM_BRAKE = 17
-
-#: SET_POSITION_TARGET_LOCAL_NED type_mask: velocity only (ignore position,
-#: acceleration, yaw and yaw rate) = 0b110111000111.
-TYPE_MASK_VELOCITY = 3527
-#: velocity + yaw (ignore position, acceleration and yaw rate) = 0b100111000111.
-TYPE_MASK_VELOCITY_YAW = 2503
-_TM_POS = 0b111
-_TM_VEL = 0b111000
-_TM_ACC = 0b111000000
-_TM_YAW = 1024
-
-MSG_ID_BAD_DATA = -1  # pymavlink's id for MAVLink_bad_data
-
 _V1, _V2 = 0xFE, 0xFD
 _SIGNED = 0x01
 _SIG_LEN = 13
 _EPOCH_2015_S = 1420070400.0
-
-
-def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
-    """HEARTBEAT/SET_MODE custom_mode for PX4 (``union px4_custom_mode``)."""
-    return (int(main_mode) & 0xFF) << 16 | (int(sub_mode) & 0xFF) << 24
-
-
-def px4_mode_parts(custom_mode: int) -> tuple[int, int]:
-    """(main_mode, sub_mode) of a PX4 custom_mode."""
-    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
-
-
-def type_mask_fields(type_mask: int) -> dict[str, bool]:
-    """Which parts of a SET_POSITION_TARGET_* message are *used* (bits clear)."""
-    return {
-        "position": (type_mask & _TM_POS) == 0,
-        "velocity": (type_mask & _TM_VEL) == 0,
-        "acceleration": (type_mask & _TM_ACC) == 0,
-        "yaw": (type_mask & _TM_YAW) == 0,
-    }
 
 
 def signing_timestamp_now() -> int:

@@ -32,66 +32,50 @@ from typing import Any
 
 import numpy as np
 
-from dpafsa.hil.dynamics import make_dynamics
-from dpafsa.hil.links import FaultSpec, FaultyChannel, autopilot_links, open_transport
-from dpafsa.hil.mavlink import (
-    APM_GUIDED,
+from dpafsa.hil.autopilot.commands import CommandHandler
+from dpafsa.hil.autopilot.config import (
+    APM_GUIDED_TIMEOUT_S,
+    AUTO_DISARM_S,
+    HOLD_KP,
+    MAX_EVENTS,
+    PEER_MOVE_SILENCE_S,
+    PX4_OFFBOARD_LOSS_S,
+    PX4_STREAM_GAP_S,
+    PX4_STREAM_MIN_S,
+    M,
+    SimConfig,
+    VehicleState,
+)
+from dpafsa.hil.autopilot.dynamics import make_dynamics
+from dpafsa.hil.autopilot.faults import FaultSpec, FaultyChannel
+from dpafsa.hil.autopilot.telemetry import TelemetryStreamer
+from dpafsa.hil.mavlink.codec import LinkCounters, MavCodec
+from dpafsa.hil.mavlink.modes import (
     APM_LOITER,
     APM_STABILIZE,
     AUTOPILOT_ARDUPILOT,
     AUTOPILOT_PX4,
     PX4_MAIN_AUTO,
-    PX4_MAIN_OFFBOARD,
     PX4_MAIN_POSCTL,
     PX4_SUB_AUTO_LOITER,
     PX4_SUB_AUTO_TAKEOFF,
-    LinkCounters,
-    MavCodec,
+    is_offboard,
+    mode_name,
     px4_custom_mode,
     px4_mode_parts,
 )
-from dpafsa.hil.vehicle_sim_commands import CommandHandling
-from dpafsa.hil.vehicle_sim_config import (
-    _ACK_NAME,
-    _HOLD_KP,
-    _MAX_EVENTS,
-    ACK,
-    APM_GUIDED_TIMEOUT_S,
-    AUTO_DISARM_S,
-    DEFAULT_RATES_HZ,
-    PEER_MOVE_SILENCE_S,
-    PX4_OFFBOARD_LOSS_S,
-    PX4_STREAM_GAP_S,
-    PX4_STREAM_MIN_S,
-    PX4_TAKEOFF_DEFAULT_M,
-    STREAM_IDS,
-    M,
-    SimConfig,
-    _Vehicle,
-)
-from dpafsa.hil.vehicle_sim_telemetry import TelemetryStreams
+from dpafsa.hil.mavlink.ports import autopilot_links
+from dpafsa.hil.mavlink.transports import open_transport
 
-__all__ = [
-    "ACK",
-    "APM_GUIDED_TIMEOUT_S",
-    "AUTO_DISARM_S",
-    "DEFAULT_RATES_HZ",
-    "PX4_OFFBOARD_LOSS_S",
-    "PX4_STREAM_GAP_S",
-    "PX4_STREAM_MIN_S",
-    "PX4_TAKEOFF_DEFAULT_M",
-    "STREAM_IDS",
-    "SimConfig",
-    "VehicleSimulator",
-]
+__all__ = ["VehicleSimulator"]
 
 
-class VehicleSimulator(CommandHandling, TelemetryStreams):
+class VehicleSimulator:
     """N simulated autopilots behind MAVLink links.
 
     Parameters
     ----------
-    cfg : :class:`SimConfig`.
+    cfg : :class:`~dpafsa.hil.autopilot.config.SimConfig`.
     rng : numpy Generator for sensor noise and fault injection (streams are
         spawned from it per link, so runs are reproducible).
     log : callable receiving one-line event strings (None: silent).
@@ -123,14 +107,14 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
         links = autopilot_links(
             cfg.profile, n, host=cfg.host, base_port=cfg.base_port, transport=cfg.transport
         )
-        self.vehicles: list[_Vehicle] = []
+        self.vehicles: list[VehicleState] = []
         self.t = 0.0
         try:
             for i, (spec, peer) in enumerate(links):
                 tr = open_transport(spec, peer)
                 # the local frame starts where the vehicle's estimator started: on the ground
                 origin = ground[i].copy() if cfg.local_origin == "spawn" else np.zeros(3)
-                veh = _Vehicle(
+                veh = VehicleState(
                     idx=i,
                     sysid=i + 1,
                     codec=MavCodec(i + 1, 1, signing_key=cfg.signing_key, link_id=i),
@@ -157,12 +141,7 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
         except BaseException:
             self.close()
             raise
-        self._origins = np.array([v.origin_enu for v in self.vehicles])
-        self._mids = list(STREAM_IDS)
-        self._col = {mid: j for j, mid in enumerate(self._mids)}
-        self._period = np.tile(np.array([1.0 / DEFAULT_RATES_HZ[m] for m in self._mids]), (n, 1))
-        # stagger the vehicles' streams a little, as separate autopilots would be
-        self._due = (np.arange(n)[:, None] * 0.0013) % self._period
+        self.origins = np.array([v.origin_enu for v in self.vehicles])
         self.autopilot = AUTOPILOT_PX4 if cfg.profile == "px4" else AUTOPILOT_ARDUPILOT
         self.events: list[dict[str, Any]] = []
         self.events_dropped = 0
@@ -170,13 +149,15 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
         self.slowdowns = 0
         self._wall_start = 0.0
         self._v_cmd = np.zeros((n, 3))
-        self._battery = np.ones(n)
+        self.battery = np.ones(n)
         self._stop = False
         self._fail_pending = dict(cfg.fail_at_s)
-        self._boot_unix_us = int(time.time() * 1e6)
+        self.boot_unix_us = int(time.time() * 1e6)
         self._truth_t: list[float] = []
         self._truth_p: list[np.ndarray] = []
         self._next_truth = 0.0
+        self.commands = CommandHandler(self)
+        self.telemetry = TelemetryStreamer(self)
 
     # ------------------------------------------------------------------ helpers
     def endpoints(self) -> list[str]:
@@ -198,8 +179,8 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
                 )
         return out
 
-    def _event(self, veh: _Vehicle | None, kind: str, detail: str = "") -> None:
-        if len(self.events) >= _MAX_EVENTS:
+    def event(self, veh: VehicleState | None, kind: str, detail: str = "") -> None:
+        if len(self.events) >= MAX_EVENTS:
             self.events_dropped += 1
             return
         e = {
@@ -212,62 +193,32 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
         who = "sim" if veh is None else f"vehicle {veh.idx} (sysid {veh.sysid})"
         self.log(f"[t={self.t:8.3f}] {who}: {kind}{' - ' + detail if detail else ''}")
 
-    def _px4_main_sub(self, veh: _Vehicle) -> tuple[int, int]:
-        return px4_mode_parts(veh.mode)
+    def in_offboard(self, veh: VehicleState) -> bool:
+        """Whether the vehicle is in PX4 OFFBOARD / ArduCopter GUIDED."""
+        return is_offboard(self.autopilot, veh.mode)
 
-    def _in_offboard(self, veh: _Vehicle) -> bool:
-        if self.cfg.profile == "px4":
-            return self._px4_main_sub(veh)[0] == PX4_MAIN_OFFBOARD
-        return veh.mode == APM_GUIDED
-
-    def _set_mode(self, veh: _Vehicle, mode: int, why: str = "") -> None:
+    def set_mode(self, veh: VehicleState, mode: int, why: str = "") -> None:
         if mode != veh.mode:
             veh.mode = mode
-            self._event(veh, "mode", f"{self.mode_name(mode)}{' (' + why + ')' if why else ''}")
-        if not self._in_offboard(veh):
+            self.event(veh, "mode", f"{self.mode_name(mode)}{' (' + why + ')' if why else ''}")
+        if not self.in_offboard(veh):
             veh.sp_vel_enu = veh.sp_pos_enu = None
         veh.hold_enu = self.dyn.p[veh.idx].copy()
 
     def mode_name(self, mode: int) -> str:
-        if self.cfg.profile == "px4":
-            main, sub = px4_mode_parts(mode)
-            names = {
-                (1, 0): "MANUAL",
-                (3, 0): "POSCTL",
-                (6, 0): "OFFBOARD",
-                (4, 2): "AUTO.TAKEOFF",
-                (4, 3): "AUTO.LOITER",
-                (4, 6): "AUTO.LAND",
-                (4, 0): "AUTO",
-            }
-            return names.get((main, sub), f"main {main} sub {sub}")
-        names = {0: "STABILIZE", 4: "GUIDED", 5: "LOITER", 9: "LAND", 17: "BRAKE"}
-        return names.get(mode, f"mode {mode}")
+        return mode_name(self.autopilot, mode)
 
-    def _send(self, veh: _Vehicle, msg: Any) -> None:
+    def send(self, veh: VehicleState, msg: Any) -> None:
         data = veh.codec.encode(msg)
         if veh.out_ch is not None:
             veh.out_ch.submit(self.t, data)
         elif veh.transport.send(data):
             veh.codec.counters.tx_datagrams += 1
 
-    def _statustext(self, veh: _Vehicle, severity: int, text: str) -> None:
-        self._send(veh, veh.codec.factory.statustext_encode(severity, text.encode()[:50]))
+    def statustext(self, veh: VehicleState, severity: int, text: str) -> None:
+        self.send(veh, veh.codec.factory.statustext_encode(severity, text.encode()[:50]))
 
-    def _ack(self, veh: _Vehicle, command: int, result: int, src: tuple[int, int]) -> None:
-        self._send(veh, veh.codec.factory.command_ack_encode(command, result, 0, 0, src[0], src[1]))
-        key = f"{command}:{_ACK_NAME.get(result, result)}"
-        veh.commands[key] = veh.commands.get(key, 0) + 1
-
-    def _refuse(self, veh: _Vehicle, command: int, result: int, src, text: str) -> None:
-        veh.refusals.append(
-            f"t={self.t:.2f} cmd {command}: {_ACK_NAME.get(result, result)}: {text}"
-        )
-        self._event(veh, "refused", f"command {command}: {text}")
-        self._statustext(veh, M.MAV_SEVERITY_CRITICAL, text)
-        self._ack(veh, command, result, src)
-
-    def _stream_ok(self, veh: _Vehicle) -> bool:
+    def stream_ok(self, veh: VehicleState) -> bool:
         """PX4's rule: setpoints at > 2 Hz for > 1 s before OFFBOARD."""
         return (
             self.t - veh.sp_last <= PX4_STREAM_GAP_S
@@ -287,8 +238,8 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
             if veh.idx in self._fail_pending and t >= self._fail_pending[veh.idx]:
                 del self._fail_pending[veh.idx]
                 veh.failed, veh.armed = True, False
-                self._event(veh, "FAILED", "motors stopped, vehicle in EMERGENCY")
-                self._statustext(veh, M.MAV_SEVERITY_EMERGENCY, "Motor failure: emergency")
+                self.event(veh, "FAILED", "motors stopped, vehicle in EMERGENCY")
+                self.statustext(veh, M.MAV_SEVERITY_EMERGENCY, "Motor failure: emergency")
             if veh.failed or not veh.armed:
                 self._v_cmd[i] = 0.0
                 continue
@@ -300,34 +251,34 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
             mode = veh.mode
             px4 = cfg.profile == "px4"
             main, sub = px4_mode_parts(mode) if px4 else (None, None)
-            offboard = self._in_offboard(veh)
+            offboard = self.in_offboard(veh)
             if px4 and offboard and t - veh.sp_last > PX4_OFFBOARD_LOSS_S:
                 veh.failsafes += 1
-                self._set_mode(
+                self.set_mode(
                     veh,
                     px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER),
                     "failsafe: offboard setpoints lost",
                 )
-                self._statustext(veh, M.MAV_SEVERITY_WARNING, "Failsafe: offboard lost, Hold")
+                self.statustext(veh, M.MAV_SEVERITY_WARNING, "Failsafe: offboard lost, Hold")
                 offboard = False
                 main, sub = PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER
             if veh.takeoff_z is not None and not veh.landing:
                 dz = veh.takeoff_z - p[2]
                 v[2] = float(np.clip(1.5 * dz, -cfg.climb_speed_mps, cfg.climb_speed_mps))
-                v[:2] = _HOLD_KP * (veh.hold_enu[:2] - p[:2])
+                v[:2] = HOLD_KP * (veh.hold_enu[:2] - p[:2])
                 if abs(dz) < 0.1:
                     veh.takeoff_z = None
                     veh.hold_enu = np.array([p[0], p[1], p[2] + dz])
-                    self._event(veh, "takeoff complete", f"z = {p[2]:.1f} m")
+                    self.event(veh, "takeoff complete", f"z = {p[2]:.1f} m")
                     if px4 and (main, sub) == (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF):
-                        self._set_mode(
+                        self.set_mode(
                             veh, px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER), "takeoff done"
                         )
                         veh.hold_enu = np.array([p[0], p[1], p[2] + dz])
             elif veh.landing:
                 speed = cfg.land_speed_mps if p[2] < 5.0 else max(cfg.land_speed_mps, 1.5)
                 v[2] = -speed
-                v[:2] = _HOLD_KP * (veh.hold_enu[:2] - p[:2])
+                v[:2] = HOLD_KP * (veh.hold_enu[:2] - p[:2])
             elif offboard:
                 age = t - veh.sp_last
                 if not px4 and age > APM_GUIDED_TIMEOUT_S and veh.sp_vel_enu is not None:
@@ -335,31 +286,31 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
                     veh.sp_vel_enu = None
                     veh.failsafes += 1
                     veh.hold_enu = p.copy()
-                    self._event(veh, "guided timeout", "no setpoint for 3 s, stopping")
+                    self.event(veh, "guided timeout", "no setpoint for 3 s, stopping")
                 if veh.sp_vel_enu is not None:
                     v = veh.sp_vel_enu.copy()
                 elif veh.sp_pos_enu is not None:
-                    v = _HOLD_KP * (veh.sp_pos_enu - p)
+                    v = HOLD_KP * (veh.sp_pos_enu - p)
                 else:
-                    v = _HOLD_KP * (veh.hold_enu - p)
+                    v = HOLD_KP * (veh.hold_enu - p)
                 if veh.sp_yaw_ned is not None and cfg.dynamics == "point-mass":
                     dyn.yaw_ned[i] = veh.sp_yaw_ned
             else:  # hold / loiter / brake / position mode without sticks
-                v = _HOLD_KP * (veh.hold_enu - p)
+                v = HOLD_KP * (veh.hold_enu - p)
             self._v_cmd[i] = v
             if on_ground[i]:
                 if veh.airborne and (v[2] <= 0.0 or veh.landing):
                     if veh.landed_since is None:
                         veh.landed_since = t
-                        self._event(veh, "landed")
+                        self.event(veh, "landed")
                     if t - veh.landed_since > (2.0 if px4 else 1.0):
                         veh.armed, veh.landing, veh.airborne = False, False, False
                         veh.landed_since = None
-                        self._event(veh, "disarmed", "auto-disarm after landing")
+                        self.event(veh, "disarmed", "auto-disarm after landing")
                 elif not veh.airborne and v[2] <= 0.05 and t - veh.armed_at > AUTO_DISARM_S:
                     veh.armed = False
-                    self._event(veh, "disarmed", "auto-disarm: no takeoff within 10 s")
-                    self._statustext(
+                    self.event(veh, "disarmed", "auto-disarm: no takeoff within 10 s")
+                    self.statustext(
                         veh, M.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming"
                     )
             elif dyn.p[i, 2] > 0.3:
@@ -389,7 +340,7 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
                 for data, addr in veh.in_ch.due(self.t):
                     self._ingest(veh, data, addr)
 
-    def _ingest(self, veh: _Vehicle, data: bytes, addr: object) -> None:
+    def _ingest(self, veh: VehicleState, data: bytes, addr: object) -> None:
         if veh.transport.stream:
             msgs = veh.codec.decode_stream(data)
         else:
@@ -398,12 +349,12 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
             self._learn_peer(veh, msgs, addr)
         for m in msgs:
             try:
-                self._handle(veh, m)
+                self.commands.handle(veh, m)
             except Exception as exc:  # noqa: BLE001 - a bad message never stops the vehicles
                 veh.codec.counters.bad_data += 1
-                self._event(veh, "message error", f"{m.get_type()}: {type(exc).__name__}: {exc}")
+                self.event(veh, "message error", f"{m.get_type()}: {type(exc).__name__}: {exc}")
 
-    def _learn_peer(self, veh: _Vehicle, msgs: list, addr: object) -> None:
+    def _learn_peer(self, veh: VehicleState, msgs: list, addr: object) -> None:
         """UDP partner: the first system that sends us a HEARTBEAT; it may move to a new address
         (a restarted companion) but nobody else can take its place, and it moves only once the
         old address has been silent for ``PEER_MOVE_SILENCE_S`` (a replayed heartbeat from
@@ -425,7 +376,7 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
                     if veh.peer_identity is not None:
                         if self.t - veh.peer_seen_t < PEER_MOVE_SILENCE_S:
                             return  # the current peer is alive: ignore the impostor
-                        self._event(veh, "peer moved", str(addr))
+                        self.event(veh, "peer moved", str(addr))
                     tr.set_peer(addr)
                     veh.peer_seen_t = self.t
                 veh.peer_identity = ident
@@ -495,7 +446,7 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
                 break
             now = time.monotonic()
             if max_wall_s is not None and now - wall0 > max_wall_s:
-                self._event(None, "wall-time limit reached")
+                self.event(None, "wall-time limit reached")
                 break
             target = t_base + (now - wall_base) * speed
             if target - self.t > max_lag:
@@ -509,8 +460,8 @@ class VehicleSimulator(CommandHandling, TelemetryStreams):
                 self.dyn.step(self._v_cmd, thrust, h)
                 self.t += h
                 self.steps += 1
-                self._battery -= thrust * h / 1800.0
-                self._telemetry()
+                self.battery -= thrust * h / 1800.0
+                self.telemetry.send_due()
                 self._flush()
                 if self.t >= self._next_truth:
                     self._truth_t.append(self.t)

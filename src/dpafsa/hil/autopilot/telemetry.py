@@ -1,58 +1,96 @@
-"""Telemetry side of the vehicle simulator: heartbeats, AUTOPILOT_VERSION, the streams.
+"""Telemetry side of a simulated autopilot: heartbeats, AUTOPILOT_VERSION, the streams.
 
-:class:`TelemetryStreams` is a mixin of :class:`dpafsa.hil.vehicle_sim.VehicleSimulator`.
-Split by responsibility.
+:class:`TelemetryStreamer` is owned by :class:`~dpafsa.hil.autopilot.simulator.VehicleSimulator`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dpafsa.hil.autopilot.config import (
+    DEFAULT_RATES_HZ,
+    EARTH_MAG_NED_GAUSS,
+    MAX_RATE_HZ,
+    STREAM_IDS,
+    M,
+    VehicleState,
+)
 from dpafsa.hil.frames import enu_to_geodetic, enu_to_ned
-from dpafsa.hil.mavlink import (
+from dpafsa.hil.mavlink.modes import (
     MODE_FLAG_ARMED,
     MODE_FLAG_CUSTOM,
     PX4_MAIN_AUTO,
     px4_mode_parts,
 )
-from dpafsa.hil.vehicle_sim_config import (
-    _EARTH_MAG_NED_GAUSS,
-    M,
-    _Vehicle,
-)
+
+if TYPE_CHECKING:
+    from dpafsa.hil.autopilot.simulator import VehicleSimulator
 
 
-class TelemetryStreams:
-    """Heartbeats, autopilot version, sensor and state streams at their rates (a mixin)."""
+class TelemetryStreamer:
+    """Heartbeats, autopilot version, sensor and state streams at their rates.
 
-    # ------------------------------------------------------------------ telemetry
-    def _send_autopilot_version(self, veh: _Vehicle) -> None:
+    Owned by a :class:`~dpafsa.hil.autopilot.simulator.VehicleSimulator`
+    (``sim``); it keeps the stream schedule: ``period`` and ``due`` (N, M)
+    [s, vehicle time] of each vehicle's and message's stream (``mids``).
+    """
+
+    def __init__(self, sim: VehicleSimulator) -> None:
+        self.sim = sim
+        n = sim.n
+        self.mids = list(STREAM_IDS)
+        self.col = {mid: j for j, mid in enumerate(self.mids)}
+        self.period = np.tile(np.array([1.0 / DEFAULT_RATES_HZ[m] for m in self.mids]), (n, 1))
+        # stagger the vehicles' streams a little, as separate autopilots would be
+        self.due = (np.arange(n)[:, None] * 0.0013) % self.period
+
+    def set_interval(self, i: int, mid: int, interval_us: float) -> str | None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for vehicle ``i``: None if done, else why not.
+
+        ``interval_us`` -1 stops the stream, 0 restores the default rate.
+        """
+        j = self.col[mid]
+        us = interval_us
+        if us == -1:
+            self.period[i, j] = math.inf
+        elif us == 0:
+            self.period[i, j] = 1.0 / DEFAULT_RATES_HZ[mid]
+        elif math.isfinite(us) and 1e6 / MAX_RATE_HZ <= us <= 1e8:
+            self.period[i, j] = us * 1e-6
+        else:
+            return f"interval {us} us out of range (>= {1e6 / MAX_RATE_HZ:.0f} us, 0 or -1)"
+        self.due[i, j] = self.sim.t if math.isfinite(self.period[i, j]) else math.inf
+        return None
+
+    def send_autopilot_version(self, veh: VehicleState) -> None:
+        sim = self.sim
         caps = (
             M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
             | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         )
-        if self.cfg.signing_key is not None:
+        if sim.cfg.signing_key is not None:
             caps |= M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | getattr(
                 M, "MAV_PROTOCOL_CAPABILITY_SIGNING", 0
             )
         sw = (
             (1 << 24) | (15 << 16) | (0 << 8) | 255
-            if self.cfg.profile == "px4"
+            if sim.cfg.profile == "px4"
             else (4 << 24) | (5 << 16)
         )
         msg = veh.codec.factory.autopilot_version_encode(
             caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0011, 1000 + veh.sysid
         )
-        self._send(veh, msg)
+        sim.send(veh, msg)
 
-    def _heartbeat(self, veh: _Vehicle) -> Any:
+    def heartbeat(self, veh: VehicleState) -> Any:
+        sim = self.sim
         base = MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if veh.armed else 0)
-        if self._in_offboard(veh) or (
-            self.cfg.profile == "px4" and px4_mode_parts(veh.mode)[0] == PX4_MAIN_AUTO
+        if sim.in_offboard(veh) or (
+            sim.cfg.profile == "px4" and px4_mode_parts(veh.mode)[0] == PX4_MAIN_AUTO
         ):
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
         if veh.failed:
@@ -62,37 +100,39 @@ class TelemetryStreams:
         else:
             status = M.MAV_STATE_STANDBY
         return veh.codec.factory.heartbeat_encode(
-            M.MAV_TYPE_QUADROTOR, self.autopilot, base, veh.mode, status
+            M.MAV_TYPE_QUADROTOR, sim.autopilot, base, veh.mode, status
         )
 
-    def _snapshot(self) -> dict[str, np.ndarray]:
+    def snapshot(self) -> dict[str, np.ndarray]:
         """Everything the telemetry of this instant needs, computed once for all vehicles."""
-        dyn = self.dyn
+        sim = self.sim
+        dyn = sim.dyn
         att, rates = dyn.attitude()
         return {
-            "p_loc": enu_to_ned(dyn.p - self._origins),
+            "p_loc": enu_to_ned(dyn.p - sim.origins),
             "v_ned": enu_to_ned(dyn.v),
             "att": att,
             "rates": rates,
         }
 
-    def _send_stream(
-        self, veh: _Vehicle, mid: int, snap: dict[str, np.ndarray] | None = None
+    def send_stream(
+        self, veh: VehicleState, mid: int, snap: dict[str, np.ndarray] | None = None
     ) -> None:
+        sim = self.sim
         if snap is None:
-            snap = self._snapshot()
+            snap = self.snapshot()
         i = veh.idx
         f = veh.codec.factory
-        t = self.t
+        t = sim.t
         tb = int(t * 1000) & 0xFFFFFFFF
-        dyn = self.dyn
+        dyn = sim.dyn
         p_loc = snap["p_loc"][i]
         v_ned = snap["v_ned"][i]
         att, rates = snap["att"][i], snap["rates"][i]
-        rng = self.noise_rng
-        cfg = self.cfg
+        rng = sim.noise_rng
+        cfg = sim.cfg
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            msg = self._heartbeat(veh)
+            msg = self.heartbeat(veh)
         elif mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             if cfg.lpn_sigma_m > 0:
                 p_loc = p_loc + rng.normal(0.0, cfg.lpn_sigma_m, 3)
@@ -108,7 +148,7 @@ class TelemetryStreams:
                 r.T @ (a_ned - np.array([0.0, 0.0, 9.80665])) + cfg.imu_accel_sigma_mps2 * z[:3]
             )
             gyro = rates + cfg.imu_gyro_sigma_rps * z[3:6]
-            mag = r.T @ _EARTH_MAG_NED_GAUSS + 0.005 * z[6:9]
+            mag = r.T @ EARTH_MAG_NED_GAUSS + 0.005 * z[6:9]
             alt = cfg.home.alt_m + dyn.p[i, 2]
             press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588 + 0.01 * z[9]
             msg = f.highres_imu_encode(
@@ -165,7 +205,7 @@ class TelemetryStreams:
             c = veh.codec.counters
             rx = max(1, c.rx_messages + c.rejected)
             drop = int(min(10000, 10000 * c.rejected / rx))
-            batt = self._battery[i]
+            batt = sim.battery[i]
             msg = f.sys_status_encode(
                 sensors,
                 sensors,
@@ -182,7 +222,7 @@ class TelemetryStreams:
                 0,
             )
         elif mid == M.MAVLINK_MSG_ID_SYSTEM_TIME:
-            msg = f.system_time_encode(self._boot_unix_us + int(t * 1e6), tb)
+            msg = f.system_time_encode(sim.boot_unix_us + int(t * 1e6), tb)
         elif mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             if not veh.airborne:
                 landed = M.MAV_LANDED_STATE_ON_GROUND
@@ -203,20 +243,21 @@ class TelemetryStreams:
             )
         else:  # pragma: no cover - guarded by DEFAULT_RATES_HZ
             return
-        self._send(veh, msg)
+        sim.send(veh, msg)
 
-    def _telemetry(self) -> None:
-        t = self.t
-        due = self._due
+    def send_due(self) -> None:
+        sim = self.sim
+        t = sim.t
+        due = self.due
         if not (due <= t).any():
             return
         rows, cols = np.nonzero(due <= t)
-        snap = self._snapshot()
-        mids = self._mids
+        snap = self.snapshot()
+        mids = self.mids
         for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-            self._send_stream(self.vehicles[i], mids[j], snap)
-            nxt = due[i, j] + self._period[i, j]
-            due[i, j] = nxt if nxt > t else t + self._period[i, j]
+            self.send_stream(sim.vehicles[i], mids[j], snap)
+            nxt = due[i, j] + self.period[i, j]
+            due[i, j] = nxt if nxt > t else t + self.period[i, j]
 
 
 def _rot_ned_from_frd(roll: float, pitch: float, yaw: float) -> np.ndarray:

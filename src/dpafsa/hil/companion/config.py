@@ -1,30 +1,20 @@
-"""Configuration, result and per-link state of the companion (:mod:`dpafsa.hil.companion`).
-
-The MAVLink names and constants it shares with its mixins live here too.
-"""
+"""Options, result and protocol constants of the companion (:mod:`dpafsa.hil.companion`)."""
 
 from __future__ import annotations
 
-import math
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from dpafsa.hil.frames import DEFAULT_HOME, GeoPoint
-from dpafsa.hil.links import LinkSpec, Transport
-from dpafsa.hil.mavlink import (
-    AUTOPILOT_ARDUPILOT,
-    AUTOPILOT_PX4,
-    MODE_FLAG_ARMED,
-    MavCodec,
-    mavlink,
-)
+from dpafsa.hil.mavlink.dialect import mavlink
+from dpafsa.hil.mavlink.modes import AUTOPILOT_ARDUPILOT, AUTOPILOT_PX4
+from dpafsa.hil.mavlink.ports import LinkSpec
 from dpafsa.types import Status, Trajectory
 
 M = mavlink
-_RESULT_NAMES = {
+RESULT_NAMES = {
     0: "ACCEPTED",
     1: "TEMPORARILY_REJECTED",
     2: "DENIED",
@@ -33,7 +23,7 @@ _RESULT_NAMES = {
     5: "IN_PROGRESS",
     6: "CANCELLED",
 }
-_CMD_NAMES = {
+COMMAND_NAMES = {
     M.MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
     M.MAV_CMD_COMPONENT_ARM_DISARM: "ARM_DISARM",
     M.MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
@@ -42,8 +32,12 @@ _CMD_NAMES = {
     M.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
 }
 AUTOPILOT_NAMES = {AUTOPILOT_PX4: "px4", AUTOPILOT_ARDUPILOT: "ardupilot"}
-_LOST_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_POWEROFF, M.MAV_STATE_FLIGHT_TERMINATION)
-_TICK_EPS_S = 1e-6
+LOST_STATES = (M.MAV_STATE_EMERGENCY, M.MAV_STATE_POWEROFF, M.MAV_STATE_FLIGHT_TERMINATION)
+TICK_EPS_S = 1e-6
+
+
+#: what ``hil fly`` prints (stderr) when mission time starts; ``hil demo`` waits for it
+MISSION_START_LINE = "hil fly: mission t = 0 at vehicle time {t:.6f} s since boot"
 
 
 class FlightAborted(Exception):
@@ -58,7 +52,7 @@ PEER_MOVE_SILENCE_S = 2.0
 class CompanionConfig:
     """Options of :class:`Companion`.
 
-    links : one :class:`dpafsa.hil.links.LinkSpec` per vehicle (vehicle order).
+    links : one :class:`dpafsa.hil.mavlink.ports.LinkSpec` per vehicle (vehicle order).
     rate_hz : setpoint stream and control rate, 10-50 Hz (vehicle time).
     telemetry_timeout_s : LOCAL_POSITION_NED older than this marks a vehicle
         lost [s, vehicle time].
@@ -181,62 +175,3 @@ class FlightResult:
             "links": self.link_stats,
             "events": self.events,
         }
-
-
-@dataclass
-class _Pending:
-    command: int
-    params: tuple[float, ...]
-    sent_wall: float
-    tries: int = 1
-    result: int | None = None
-    done: bool = False
-
-
-@dataclass
-class _Link:
-    """Everything the companion knows about one vehicle (from its telemetry only)."""
-
-    idx: int
-    spec: LinkSpec
-    transport: Transport
-    codec: MavCodec
-    sysid: int | None = None
-    compid: int = 1
-    autopilot: int | None = None
-    base_mode: int = 0
-    custom_mode: int = 0
-    system_status: int = 0
-    hb_count: int = 0
-    lpn_t: float | None = None  # vehicle's time_boot of the latest LOCAL_POSITION_NED [s]
-    lpn_wall: float = 0.0
-    p_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    v_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    lpn_first_t: float | None = None
-    lpn_gaps: list[float] = field(default_factory=list)
-    origin_enu: np.ndarray | None = None
-    origin_source: str = ""
-    clock_offset_s: float = 0.0
-    msg_counts: dict[str, int] = field(default_factory=dict)
-    last_seq: int | None = None
-    peer_seen_wall: float = -1e9  # monotonic time of the last valid packet from the current peer
-    seq_lost: int = 0
-    seq_dup: int = 0
-    seq_late: int = 0
-    seq_received: int = 0
-    pending: dict[int, _Pending] = field(default_factory=dict)
-    statustext: deque = field(default_factory=lambda: deque(maxlen=20))
-    lost: bool = False
-    setpoints_sent: int = 0
-    last_sp_t: float = -math.inf
-    stream_since: float = math.inf
-    mode_requests: int = 0
-    next_mode_request_t: float = -math.inf
-
-    @property
-    def armed(self) -> bool:
-        return bool(self.base_mode & MODE_FLAG_ARMED)
-
-    @property
-    def name(self) -> str:
-        return f"vehicle {self.idx} (sysid {self.sysid if self.sysid is not None else '?'})"
