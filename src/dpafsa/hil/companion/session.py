@@ -31,6 +31,12 @@ from dpafsa.hil.companion.config import (
 from dpafsa.hil.companion.link_state import PendingCommand, VehicleLink
 from dpafsa.hil.companion.shaper import guard_setpoints
 from dpafsa.hil.frames import enu_to_ned, geodetic_to_enu, ned_to_enu
+from dpafsa.hil.mavlink.batch import (
+    BatchDecoder,
+    MessageLayout,
+    decode_datagrams,
+    encode_frames,
+)
 from dpafsa.hil.mavlink.codec import MavCodec
 from dpafsa.hil.mavlink.modes import (
     AUTOPILOT_INVALID,
@@ -91,6 +97,8 @@ class Session:
         self._last_hb_wall = -math.inf
         self._last_hb_clock = -math.inf
         self.yaw_ned = np.zeros(self.n)
+        self.batch_rx = BatchDecoder()
+        self._spt = MessageLayout.of("SET_POSITION_TARGET_LOCAL_NED")
         try:
             for i, spec in enumerate(cfg.links):
                 tr = open_transport(spec)
@@ -122,22 +130,28 @@ class Session:
         return is_offboard(self.autopilot, ln.custom_mode)
 
     def state_enu(self, t_tick: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(p, v, age) at ``t_tick`` from the latest telemetry, extrapolated with v."""
-        p = np.zeros((self.n, 3))
-        v = np.zeros((self.n, 3))
-        age = np.full(self.n, np.inf)
-        for ln in self.links:
-            if ln.lpn_t is None:
-                continue
-            a = t_tick - (ln.lpn_t - ln.clock_offset_s)
-            origin = ln.origin_enu if ln.origin_enu is not None else np.zeros(3)
-            pe = ned_to_enu(ln.p_ned) + origin
-            ve = ned_to_enu(ln.v_ned)
-            if 0 < a <= self.cfg.telemetry_timeout_s:
-                pe = pe + ve * a
-                if a > 1.5 * self.dt:
-                    self.counters["stale_extrapolations"] += 1
-            p[ln.idx], v[ln.idx], age[ln.idx] = pe, ve, a
+        """(p, v, age) at ``t_tick`` from the latest telemetry, extrapolated with v.
+
+        p, v : (N, 3) ENU [m, m/s] (zero for a vehicle never heard from); age : (N,)
+        [s, vehicle time] of each vehicle's newest LOCAL_POSITION_NED (inf if none).
+        A sample at most ``telemetry_timeout_s`` old is extrapolated to ``t_tick``.
+        """
+        links = self.links
+        have = np.array([ln.lpn_t is not None for ln in links])
+        t_lpn = np.array([ln.lpn_t if ln.lpn_t is not None else np.nan for ln in links])
+        offset = np.array([ln.clock_offset_s for ln in links])
+        zero = np.zeros(3)
+        origin = np.array([ln.origin_enu if ln.origin_enu is not None else zero for ln in links])
+        p = ned_to_enu(np.array([ln.p_ned for ln in links])) + origin
+        v = ned_to_enu(np.array([ln.v_ned for ln in links]))
+        age = np.where(have, t_tick - (t_lpn - offset), np.inf)
+        ahead = have & (age > 0) & (age <= self.cfg.telemetry_timeout_s)
+        p[ahead] += v[ahead] * age[ahead, None]
+        self.counters["stale_extrapolations"] += int(
+            np.count_nonzero(ahead & (age > 1.5 * self.dt))
+        )
+        p[~have] = 0.0
+        v[~have] = 0.0
         return p, v, age
 
     def mark_lost(self, ln: VehicleLink, reason: str) -> None:
@@ -186,32 +200,67 @@ class Session:
         self.counters["clipped_setpoints"] += int(clipped.sum())
         v_ned = enu_to_ned(v)
         mask = TYPE_MASK_VELOCITY_YAW if self.cfg.yaw else TYPE_MASK_VELOCITY
-        for k, ln in enumerate(links):
-            tb = int((t_tick + ln.clock_offset_s) * 1000) & 0xFFFFFFFF
-            msg = ln.codec.factory.set_position_target_local_ned_encode(
-                tb,
-                ln.sysid,
-                ln.compid,
-                M.MAV_FRAME_LOCAL_NED,
-                mask,
-                0.0,
-                0.0,
-                0.0,
-                float(v_ned[k, 0]),
-                float(v_ned[k, 1]),
-                float(v_ned[k, 2]),
-                0.0,
-                0.0,
-                0.0,
-                float(self.yaw_ned[ln.idx]) if self.cfg.yaw else 0.0,
-                0.0,
-            )
-            self.send(ln, msg)
+        if self.cfg.signing_key is None:
+            self._send_setpoint_frames(links, v_ned, mask, t_tick)
+        else:  # signed frames: pymavlink packs and signs each
+            for k, ln in enumerate(links):
+                msg = ln.codec.factory.set_position_target_local_ned_encode(
+                    self._time_boot_ms(ln, t_tick),
+                    ln.sysid,
+                    ln.compid,
+                    M.MAV_FRAME_LOCAL_NED,
+                    mask,
+                    0.0,
+                    0.0,
+                    0.0,
+                    float(v_ned[k, 0]),
+                    float(v_ned[k, 1]),
+                    float(v_ned[k, 2]),
+                    0.0,
+                    0.0,
+                    0.0,
+                    float(self.yaw_ned[ln.idx]) if self.cfg.yaw else 0.0,
+                    0.0,
+                )
+                self.send(ln, msg)
+        for ln in links:
             if t_tick - ln.last_sp_t > 0.4:  # the stream restarts (PX4 needs > 1 s of it again)
                 ln.stream_since = t_tick
             ln.last_sp_t = t_tick
             ln.setpoints_sent += 1
         self.counters["setpoints_sent"] += len(links)
+
+    @staticmethod
+    def _time_boot_ms(ln: VehicleLink, t_tick: float) -> int:
+        return int((t_tick + ln.clock_offset_s) * 1000) & 0xFFFFFFFF
+
+    def _send_setpoint_frames(
+        self, links: list[VehicleLink], v_ned: np.ndarray, mask: int, t_tick: float
+    ) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED to every link in one numpy pass (unsigned links)."""
+        k = len(links)
+        zeros = np.zeros(k)
+        idx = [ln.idx for ln in links]
+        fields = {name: zeros for name in self._spt.fieldnames}
+        fields.update(
+            time_boot_ms=np.array([self._time_boot_ms(ln, t_tick) for ln in links], np.uint32),
+            target_system=np.array([ln.sysid or 0 for ln in links], np.uint8),
+            target_component=np.array([ln.compid for ln in links], np.uint8),
+            coordinate_frame=np.full(k, M.MAV_FRAME_LOCAL_NED),
+            type_mask=np.full(k, mask),
+            vx=v_ned[:, 0],
+            vy=v_ned[:, 1],
+            vz=v_ned[:, 2],
+            yaw=self.yaw_ned[idx] if self.cfg.yaw else zeros,
+        )
+        seq = np.array([ln.codec.next_seq() for ln in links])
+        frames = encode_frames(
+            self._spt, fields, seq=seq, sysid=self.cfg.sysid, compid=self.cfg.compid
+        )
+        for ln, data in zip(links, frames, strict=True):
+            ln.codec.count_tx(len(data))
+            if ln.transport.send(data):
+                ln.codec.counters.tx_datagrams += 1
 
     # ------------------------------------------------------------------ events, sending
 
@@ -424,21 +473,25 @@ class Session:
                 time.sleep(timeout_s)
         elif timeout_s > 0:
             time.sleep(timeout_s)
+        # one pass for the whole fleet: the hot telemetry messages are checked and
+        # unpacked together, everything else by the link's own framer (MavCodec)
+        got: list[tuple[VehicleLink, object]] = []
+        received: list[tuple[MavCodec, bytes, bool]] = []
         for ln in self.links:
             ln.transport.poll()
             for data, addr in ln.transport.recv():
-                msgs = (
-                    ln.codec.decode_stream(data)
-                    if ln.transport.stream
-                    else ln.codec.decode_datagram(data)
-                )
-                for msg in msgs:
-                    try:
-                        self._handle(ln, msg, addr)
-                    except FlightAborted:
-                        raise
-                    except Exception:  # noqa: BLE001 - a strange message never stops the flight
-                        ln.codec.counters.bad_data += 1
+                got.append((ln, addr))
+                received.append((ln.codec, data, ln.transport.stream))
+        if not received:
+            return
+        for (ln, addr), msgs in zip(got, decode_datagrams(self.batch_rx, received), strict=True):
+            for msg in msgs:
+                try:
+                    self._handle(ln, msg, addr)
+                except FlightAborted:
+                    raise
+                except Exception:  # noqa: BLE001 - a strange message never stops the flight
+                    ln.codec.counters.bad_data += 1
 
     def pump(self, timeout_s: float = 0.01) -> None:
         """One iteration of the I/O loop: receive, heartbeats, command retries, control ticks."""

@@ -189,6 +189,31 @@ class MavCodec:
         self.counters.tx_bytes += len(buf)
         return bytes(buf)
 
+    def next_seq(self) -> int:
+        """Sequence number of the next outgoing frame, advanced as :meth:`encode` does.
+
+        For frames packed elsewhere (:func:`dpafsa.hil.mavlink.batch.encode_frames`);
+        count them with :meth:`count_tx`.  Not for a signing codec (its frames
+        must go through :meth:`encode`).
+        """
+        if self._key is not None:
+            raise ValueError("a signing codec packs its own frames: use encode()")
+        seq = self._tx.seq
+        self._tx.seq = (seq + 1) % 256
+        return seq
+
+    def count_tx(self, nbytes: int) -> None:
+        """Count one frame of ``nbytes`` packed outside :meth:`encode`."""
+        self.counters.tx_messages += 1
+        self.counters.tx_bytes += nbytes
+
+    def count_rx(self, nbytes: int) -> None:
+        """Count one datagram of ``nbytes`` holding one accepted frame decoded elsewhere."""
+        c = self.counters
+        c.rx_datagrams += 1
+        c.rx_bytes += nbytes
+        c.rx_messages += 1
+
     # ------------------------------------------------------------------ decoding
     def _check_signature(self, frame: bytes, sysid: int, compid: int) -> str | None:
         """None if the signature is valid and fresh, else the rejection counter name."""
