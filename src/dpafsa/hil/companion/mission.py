@@ -329,6 +329,7 @@ class Mission:
         from dpafsa.control.controller import FormationController
 
         t0 = time.perf_counter()
+        ses.batch_rx.warm_up()
         scratch = FormationController(self.problem, rng=np.random.default_rng(0))
         p = np.array(self.problem.p0, dtype=np.float64)
         alive = np.ones(self.n, dtype=bool)

@@ -213,6 +213,14 @@ class BatchDecoder:
         for mid, lay in self.layouts.items():
             self._crc_extra_of[mid] = lay.crc_extra
 
+    def warm_up(self) -> None:
+        """Compile (or load) the kernels now: the first live cycle must not wait for numba."""
+        hb = MessageLayout.of("HEARTBEAT")
+        frames = encode_frames(
+            hb, {f: np.ones(1) for f in hb.fieldnames}, seq=np.zeros(1), sysid=1, compid=1
+        )
+        self.decode(frames)
+
     def eligible(self, data: bytes) -> bool:
         """Whether ``data`` can be one unsigned frame of a hot message (header check only)."""
         n = len(data)
