@@ -21,10 +21,10 @@ from typer.testing import CliRunner
 from dpafsa.hil.cli import app, parse_sim_command
 from dpafsa.hil.demo import (
     FailureSource,
-    _LogWatch,
-    _plan_injection,
+    MissionStartWatch,
     mirror_failures,
     option_failures,
+    plan_injection,
 )
 
 runner = CliRunner()
@@ -144,7 +144,7 @@ def test_mirror_without_simulator_statistics_assumes_requested_times() -> None:
 
 def test_plan_injection_skips_a_vehicle_failed_earlier_by_option() -> None:
     opts = [FailureSource("--fail-vehicle 1@12", "failure", 1, 12.0)]
-    plan = _plan_injection([(1, 5.0), (2, 1.5)], opts, 10.0)
+    plan = plan_injection([(1, 5.0), (2, 1.5)], opts, 10.0)
     assert [(p["vehicle"], p["t_boot_s"], p["sent"]) for p in plan] == [
         (1, 15.0, False),
         (2, 11.5, True),
@@ -157,7 +157,7 @@ def test_log_watch_finds_the_mission_start_line_as_the_log_grows(tmp_path) -> No
 
     log = tmp_path / "fly.log"
     log.write_bytes(b"[t=  -0.001] companion: mission - flying\n")
-    watch = _LogWatch(log)
+    watch = MissionStartWatch(log)
     assert watch.mission_start() is None
     line = MISSION_START_LINE.format(t=9.98) + "\n"
     with open(log, "a") as f:  # the line arrives in two pieces

@@ -335,7 +335,7 @@ def mirror_failures(
     return records, sorted(sil.items())
 
 
-def _plan_injection(
+def plan_injection(
     scen_failures: list[tuple[int, float]], opt_sources: list[FailureSource], start_boot_s: float
 ) -> list[dict[str, Any]]:
     """Which scenario failures to send to the simulator, at which vehicle time.
@@ -363,7 +363,7 @@ def _plan_injection(
     return out
 
 
-class _LogWatch:
+class MissionStartWatch:
     """Reads a growing log file and finds the companion's mission-start line."""
 
     def __init__(self, path: Path) -> None:
@@ -590,7 +590,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
             + ", ".join(f"vehicle {i} at t = {t:g} s" for i, t in scen_failures)
         )
     sim_log, fly_log = tmp / "sim.log", tmp / "fly.log"
-    watch = _LogWatch(fly_log)
+    watch = MissionStartWatch(fly_log)
     injected: list[dict[str, Any]] = []
     start_seen: float | None = None
     t0 = time.monotonic()
@@ -611,7 +611,7 @@ def run_demo(opts: DemoOptions, *, log=None) -> DemoResult:
                 if scen_failures and start_seen is None:
                     start_seen = watch.mission_start()
                     if start_seen is not None:
-                        injected = _plan_injection(scen_failures, opt_sources, start_seen)
+                        injected = plan_injection(scen_failures, opt_sources, start_seen)
                         todo = [r for r in injected if r["sent"]]
                         ok = _inject(
                             sim_p,
