@@ -238,3 +238,14 @@ def test_encoder_writes_pymavlinks_bytes(rows, sysid, compid) -> None:
             tb, ts, tc, mavlink.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, vx, vy, vz, 0, 0, 0, yaw, 0
         )
         assert frame == ref.encode(msg)
+
+
+def test_bench_fleet_codec_rows_have_the_yardstick_of_the_same_run() -> None:
+    from dpafsa.hil.bench import bench_fleet
+
+    (row,) = bench_fleet((3,), flights=False, rounds=1)
+    assert row["name"] == "hil_fleet_codec_n3" and row["unit"] == "ms per 50 Hz cycle"
+    assert row["median"] > 0 and row["yardstick_value"] > 0
+    assert row["ratio"] == row["yardstick_value"] / row["median"]
+    # per vehicle and second: 50 + 10 + 10 + 5 + 5 + 2 + 1 + 1 + 1 = 85 datagrams
+    assert row["datagrams_per_cycle"] == 3 * 85 / 50

@@ -106,13 +106,16 @@ def bench_codec(n: int, *, rounds: int = 3, seed: int = 0) -> dict[str, Any]:
     dec.decode([d for _, d in cycles[0]])  # load the compiled kernels
     batch_s: list[float] = []
     ref_s: list[float] = []
+    cpu = [0.0, 0.0]  # process time [s]: batch, yardstick (less sensitive to other load)
     for _ in range(rounds):
         for cyc in cycles:
+            c0 = time.process_time()
             t0 = time.perf_counter()
             decode_datagrams(dec, [(rx[i], d, False) for i, d in cyc])
             seq = np.array([c.next_seq() for c in tx])
             encode_frames(spt, fields, seq=seq, sysid=250, compid=191)
             t1 = time.perf_counter()
+            c1 = time.process_time()
             for i, d in cyc:
                 parsers[i].parse_buffer(d)
             for i in range(n):
@@ -121,6 +124,8 @@ def bench_codec(n: int, *, rounds: int = 3, seed: int = 0) -> dict[str, Any]:
                 )
                 m.pack(tx[i].factory)
             t2 = time.perf_counter()
+            cpu[0] += c1 - c0
+            cpu[1] += time.process_time() - c1
             batch_s.append(t1 - t0)
             ref_s.append(t2 - t1)
     b_med, b_p99 = _percentiles(batch_s)
@@ -136,6 +141,8 @@ def bench_codec(n: int, *, rounds: int = 3, seed: int = 0) -> dict[str, Any]:
         "yardstick_p99": r_p99,
         "ratio": r_med / b_med if b_med > 0 else None,
         "datagrams_per_cycle": float(np.mean([len(c) for c in cycles])),
+        "cpu_ms_per_cycle": 1e3 * cpu[0] / len(batch_s),
+        "yardstick_cpu_ms_per_cycle": 1e3 * cpu[1] / len(batch_s),
     }
 
 
