@@ -160,7 +160,7 @@ def hostile_datagrams(draw):
 def test_batch_path_equals_the_framer_on_hostile_traffic(datagrams) -> None:
     """Same messages and the same rejection counters as decoding datagram by datagram."""
     batch_codec, ref_codec = MavCodec(250, 191), MavCodec(250, 191)
-    got = decode_datagrams(DECODER, [(batch_codec, d, False) for d in datagrams])
+    got = decode_datagrams(DECODER, [(batch_codec, d, False) for d in datagrams], min_batch=1)
     want = [ref_codec.decode_datagram(d) for d in datagrams]
     for g, w in zip(got, want, strict=True):
         _assert_same_messages(g, w)
@@ -173,7 +173,7 @@ def test_a_wrong_crc_is_not_decoded_by_the_batch_path() -> None:
     frame[-1] ^= 0x55
     assert DECODER.eligible(bytes(frame)) and DECODER.decode([bytes(frame)]) == [None]
     codec = MavCodec(250, 191)
-    assert decode_datagrams(DECODER, [(codec, bytes(frame), False)]) == [[]]
+    assert decode_datagrams(DECODER, [(codec, bytes(frame), False)], min_batch=1) == [[]]
     assert codec.counters.bad_data == 1 and codec.counters.rx_messages == 0
 
 
@@ -182,11 +182,12 @@ def test_signing_links_and_streams_bypass_the_batch_path() -> None:
     tx = MavCodec(3, 1)
     frame = tx.encode(tx.factory.local_position_ned_encode(5, 1, 2, 3, 4, 5, 6))
     strict = MavCodec(250, 191, signing_key=key)  # unsigned frames are refused here
-    assert decode_datagrams(DECODER, [(strict, frame, False)]) == [[]]
+    assert decode_datagrams(DECODER, [(strict, frame, False)], min_batch=1) == [[]]
     assert strict.counters.unsigned_rejected == 1
     stream = MavCodec(250, 191)
     half = len(frame) // 2
-    out = decode_datagrams(DECODER, [(stream, frame[:half], True), (stream, frame[half:], True)])
+    items = [(stream, frame[:half], True), (stream, frame[half:], True)]
+    out = decode_datagrams(DECODER, items, min_batch=1)
     assert out[0] == [] and out[1][0].get_type() == "LOCAL_POSITION_NED"
 
 

@@ -32,6 +32,7 @@ from dpafsa.hil.companion.link_state import PendingCommand, VehicleLink
 from dpafsa.hil.companion.shaper import guard_setpoints
 from dpafsa.hil.frames import enu_to_ned, geodetic_to_enu, ned_to_enu
 from dpafsa.hil.mavlink.batch import (
+    BATCH_MIN_FRAMES,
     BatchDecoder,
     MessageLayout,
     decode_datagrams,
@@ -200,9 +201,9 @@ class Session:
         self.counters["clipped_setpoints"] += int(clipped.sum())
         v_ned = enu_to_ned(v)
         mask = TYPE_MASK_VELOCITY_YAW if self.cfg.yaw else TYPE_MASK_VELOCITY
-        if self.cfg.signing_key is None:
+        if self.cfg.signing_key is None and len(links) >= BATCH_MIN_FRAMES:
             self._send_setpoint_frames(links, v_ned, mask, t_tick)
-        else:  # signed frames: pymavlink packs and signs each
+        else:  # a few vehicles or signed frames: pymavlink packs (and signs) each
             for k, ln in enumerate(links):
                 msg = ln.codec.factory.set_position_target_local_ned_encode(
                     self._time_boot_ms(ln, t_tick),
@@ -465,12 +466,19 @@ class Session:
                 self.event(ln, "statustext", text)
 
     def receive(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` [s, wall] for datagrams, then read and handle them.
+
+        Only the sockets ``select`` reports readable are read (and every TCP link,
+        which may need to reconnect): an idle fleet costs one ``select`` per call.
+        """
         fds = [ln.transport.fileno() for ln in self.links if ln.transport.fileno() >= 0]
-        if timeout_s > 0 and fds:
+        ready: set[int] | None = None
+        if fds:
             try:
-                select.select(fds, [], [], timeout_s)
-            except (OSError, ValueError):
-                time.sleep(timeout_s)
+                ready = set(select.select(fds, [], [], max(timeout_s, 0.0))[0])
+            except (OSError, ValueError):  # e.g. more descriptors than select takes: read all
+                if timeout_s > 0:
+                    time.sleep(timeout_s)
         elif timeout_s > 0:
             time.sleep(timeout_s)
         # one pass for the whole fleet: the hot telemetry messages are checked and
@@ -479,6 +487,8 @@ class Session:
         received: list[tuple[MavCodec, bytes, bool]] = []
         for ln in self.links:
             ln.transport.poll()
+            if ready is not None and not ln.transport.stream and ln.transport.fileno() not in ready:
+                continue
             for data, addr in ln.transport.recv():
                 got.append((ln, addr))
                 received.append((ln.codec, data, ln.transport.stream))

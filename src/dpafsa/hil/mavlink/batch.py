@@ -54,6 +54,11 @@ HOT_RX_MESSAGES = (
     "SYSTEM_TIME",
 )
 
+#: below this many frames one numpy pass costs more than pymavlink frame by frame
+#: (measured: a fixed ~45-65 us per pass against ~10 us per frame), so smaller
+#: batches take the per-frame path; the two give the same bytes and messages
+BATCH_MIN_FRAMES = 8
+
 _STRUCT_TO_NUMPY = {
     "B": "u1",
     "b": "i1",
@@ -264,7 +269,10 @@ class BatchDecoder:
 
 
 def decode_datagrams(
-    decoder: BatchDecoder, received: list[tuple[MavCodec, bytes, bool]]
+    decoder: BatchDecoder,
+    received: list[tuple[MavCodec, bytes, bool]],
+    *,
+    min_batch: int = BATCH_MIN_FRAMES,
 ) -> list[list]:
     """Decode what a fleet's links received, the hot messages in one batch.
 
@@ -280,6 +288,7 @@ def decode_datagrams(
     ``decode_stream``) would return them, with the same counters: a datagram
     holding exactly one unsigned frame of a hot message with a valid CRC is
     decoded here (:class:`FastMessage`), every other one by its codec's framer.
+    min_batch : fewer candidates than this are left to the framer too (faster then).
     """
     fast: list[bytes] = []
     slot: list[int] = []
@@ -289,6 +298,8 @@ def decode_datagrams(
             fast.append(data)
         else:
             slot.append(-1)
+    if len(fast) < min_batch:
+        fast, slot = [], [-1] * len(slot)
     decoded = decoder.decode(fast)
     out: list[list] = []
     for (codec, data, stream), k in zip(received, slot, strict=True):
