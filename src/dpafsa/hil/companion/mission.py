@@ -325,9 +325,9 @@ class Mission:
 
     def warm_up(self) -> None:
         """Run a throw-away controller once: JIT compilation (numba) must not stall a live cycle."""
-        ses = self.session
         from dpafsa.control.controller import FormationController
 
+        ses = self.session
         t0 = time.perf_counter()
         ses.batch_rx.warm_up()
         scratch = FormationController(self.problem, rng=np.random.default_rng(0))
