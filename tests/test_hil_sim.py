@@ -170,12 +170,14 @@ def test_px4_profile_rules() -> None:
             _setpoint(cl, 1, (math.nan, 0.0, 0.0))
             _setpoint(cl, 1, (0.0, 0.0, 0.0), target=9)
             cl.poll(0.1)
-            # silence: PX4 fails safe to Hold (AUTO.LOITER) after 1 s
-            t0 = sim.t
+            # silence: PX4 fails safe to Hold (AUTO.LOITER) 1 s (vehicle time) after the last
+            # valid setpoint; event-based: the failsafe's own time against that setpoint's
             hb = cl.wait_for(
                 "HEARTBEAT", lambda m: m.custom_mode == px4_custom_mode(4, 3), timeout_s=3.0
             )
-            assert 1.0 <= sim.t - t0 <= 3.0
+            t0 = sim.vehicles[0].sp_last
+            fs = [e["t_s"] for e in sim.events if "failsafe" in e.get("detail", "")]
+            assert fs and 1.0 < fs[0] - t0 <= 1.0 + 2 * sim.h + 1e-6
             veh = sim.vehicles[0]
             assert veh.bad_setpoints == 1 and veh.failsafes == 1
             assert veh.codec.counters.wrong_target == 1

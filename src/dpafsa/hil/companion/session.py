@@ -411,8 +411,16 @@ class Session:
         self._track_seq(ln, hdr.seq)
         ln.msg_counts[mtype] = ln.msg_counts.get(mtype, 0) + 1
         if mtype == "LOCAL_POSITION_NED":
-            vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if not all(math.isfinite(x) and abs(x) < 1e6 for x in vals):
+            vals = x, y, z, vx, vy, vz = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            lim = 1e6  # finite and plausible (a comparison with NaN is False)
+            if not (
+                -lim < x < lim
+                and -lim < y < lim
+                and -lim < z < lim
+                and -lim < vx < lim
+                and -lim < vy < lim
+                and -lim < vz < lim
+            ):
                 c.bad_data += 1
                 return
             t = msg.time_boot_ms * 1e-3
