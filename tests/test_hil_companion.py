@@ -298,7 +298,9 @@ def test_safety_filter_runs_in_the_companion(tmp_path) -> None:
     res, _, _ = _fly(problem)
     assert res.status == Status.OK, res.message
     s = res.summary()["safety_filter"]
-    assert s["mode"] == "decentralized" and s["steps"] >= 100
+    # every control cycle went through the filter (how many cycles a loaded host manages
+    # at 5x is not the point)
+    assert s["mode"] == "decentralized" and s["steps"] >= len(res.trajectory.t) >= 30
     assert s["modified"] + s["fallbacks"] > 0
 
 
