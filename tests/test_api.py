@@ -272,7 +272,6 @@ def test_sweep_tables_and_grid_array(tmp_path):
 
 
 def test_plot_functions_take_results(tmp_path):
-    pytest.importorskip("matplotlib")
     a = dpafsa.run("paper-open", method="static", sim={"t_end_s": 3})
     b = dpafsa.run("paper-open", method="hungarian-dp", sim={"t_end_s": 3})
     paths = dpafsa.plot_run(a, tmp_path / "fig")
@@ -297,7 +296,7 @@ def test_plot_functions_take_results(tmp_path):
     ],
 )
 def test_out_under_a_file_fails_before_any_work(tmp_path, monkeypatch, args):
-    """Issue 7: `--out` whose parent is a file flew the whole run, then a traceback (exit 1)."""
+    """Regression: `--out` whose parent is a file flew the whole run, then a traceback (exit 1)."""
     from typer.testing import CliRunner
 
     import dpafsa.cli

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from dpafsa import __version__
-from dpafsa.experiments.reproduce.formatting import _num
+from dpafsa.experiments.reproduce.formatting import fmt_num
 from dpafsa.experiments.reproduce.plan import PAPER_NAMES, Log
 
 
@@ -79,7 +79,8 @@ def axis_settle_times(traj: Any, eps_m: float) -> tuple[float | None, float | No
     return out[0], out[1]
 
 
-def _resolved(name: str, method: str, seed: int, overrides: Sequence[str]):
+def resolved_scenario(name: str, method: str, seed: int, overrides: Sequence[str]):
+    """The config and resolved YAML text of one single run (``trial`` cleared)."""
     from dpafsa.scenario import dump_scenario, load_scenario
 
     cfg = load_scenario(
@@ -91,12 +92,17 @@ def _resolved(name: str, method: str, seed: int, overrides: Sequence[str]):
 
 def code_fingerprint() -> dict[str, str]:
     """The Monte Carlo engine's fingerprint of the numerical code (reuse only on a match)."""
-    from dpafsa.experiments.montecarlo import code_fingerprint as fingerprint
+    from dpafsa.experiments.trials import code_fingerprint as fingerprint
 
     return fingerprint()
 
 
-def _reusable(folder: Path, yaml_text: str) -> dict | None:
+def reusable_run(folder: Path, yaml_text: str) -> dict | None:
+    """The metrics document of ``folder`` if it can be reused for ``yaml_text``, else None.
+
+    Reusable: same resolved scenario text, dpafsa version and code fingerprint, and its
+    trajectory and figures are there.
+    """
     try:
         if (folder / "scenario.yaml").read_text(encoding="utf-8") != yaml_text:
             return None
@@ -129,10 +135,10 @@ def run_singles(
     todo: list[tuple[tuple[str, str], SingleRunTask]] = []
     cfgs = {}
     for name, method in specs:
-        cfg, text = _resolved(name, method, seed, overrides.get(name, ()))
+        cfg, text = resolved_scenario(name, method, seed, overrides.get(name, ()))
         cfgs[(name, method)] = (cfg, text)
         folder = out / "runs" / f"{name}-{method}"
-        doc = _reusable(folder, text)
+        doc = reusable_run(folder, text)
         if doc is not None:
             problem = build_problem(cfg)
             traj = load_trajectory(folder / "trajectory.npz")
@@ -167,8 +173,8 @@ def run_singles(
         )
         m = res["metrics"]["metrics"]
         log(
-            f"ran {name} / {method}: T_Conv {_num(m.get('t_conv_s'), 's')}, "
-            f"F_RMSE {_num(m.get('f_rmse_m'), 'm')}, D_Min {_num(m.get('d_min_m'), 'm')}, "
+            f"ran {name} / {method}: T_Conv {fmt_num(m.get('t_conv_s'), 's')}, "
+            f"F_RMSE {fmt_num(m.get('f_rmse_m'), 'm')}, D_Min {fmt_num(m.get('d_min_m'), 'm')}, "
             f"{res['metrics']['timing']['wall_time_s']:.1f} s"
         )
         results[(name, method)] = SingleRun(

@@ -1,4 +1,4 @@
-"""``dpafsa reproduce --safety-study``: guaranteed separation (issue 9 item 4, not in the paper).
+"""``dpafsa reproduce --safety-study``: guaranteed separation (not in the paper).
 
 The sweep preset of the README's "Guaranteed separation: the safety filter" as a
 reproduce section: the built-in scene ``safety-forest`` (a new random dense forest
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dpafsa.experiments.reproduce.formatting import _num
+from dpafsa.experiments.reproduce.formatting import fmt_num
 
 SCENARIO = "safety-forest"
 SAFETY_METHODS = ("dpaf-sa", "hungarian-dp", "static")
@@ -31,7 +31,7 @@ FILTER_KEY = "safety.filter"
 FILTERS = ("none", "decentralized")
 FILTER_ON = "decentralized"
 FILTER_OFF = "none"
-#: The issue's 1,000 random dense scenes.
+#: The study's full size: 1,000 random dense scenes per cell.
 DEFAULT_SCENES = 1000
 
 
@@ -274,7 +274,7 @@ def safety_table(study: SafetyStudy):
                 str(r.violations),
                 f"{lo:.2f} / {p1:.2f} / {med:.2f}",
                 str(r.not_converged),
-                _num(r.t_conv_median_s(), digits=1),
+                fmt_num(r.t_conv_median_s(), digits=1),
                 _ratio(c.t_conv_median, c.t_conv_mean) + f" (n {c.n})" if on else "-",
                 _ratio(c.f_rmse_median, c.f_rmse_mean) if on else "-",
                 "-" if r.fallbacks is None else str(r.fallbacks),
@@ -309,7 +309,7 @@ def safety_table(study: SafetyStudy):
 def goal_sentence(study: SafetyStudy) -> str:
     """The plain sentence whether the goal holds."""
     on = [r for r in study.rows if r.filter == FILTER_ON]
-    few = f" (the issue asks for {DEFAULT_SCENES:,})" if study.scenes < DEFAULT_SCENES else ""
+    few = f" (the full study has {DEFAULT_SCENES:,})" if study.scenes < DEFAULT_SCENES else ""
     if study.goal_met:
         return (
             f"**The goal holds**: with the filter, 0 collisions and 0 d_min violations in "
