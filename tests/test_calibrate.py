@@ -16,7 +16,8 @@ from dpafsa.experiments.calibrate import (
     run_calibration,
 )
 from dpafsa.experiments.executors import ProcessExecutor
-from dpafsa.experiments.montecarlo import ExperimentError, run_compare
+from dpafsa.experiments.montecarlo import run_compare
+from dpafsa.experiments.results_folder import ExperimentError
 from dpafsa.experiments.trials import TrialTask, deterministic_view, run_trial
 from dpafsa.scenario import ScenarioError, load_scenario
 from dpafsa.scenario.calibration import Target

@@ -21,9 +21,9 @@ from dpafsa.cli_experiments import (
     SchedulerOpt,
     SetOpt,
     WorkersOpt,
-    _cli,
-    _run_guarded,
+    run_guarded,
 )
+from dpafsa.console import err, out
 
 
 def _fmt(v) -> str:
@@ -62,8 +62,6 @@ def calibrate(
     """Fit scenario parameters to target metrics (Optuna TPE over paired Monte Carlo runs)."""
     from dpafsa.experiments.calibrate import run_calibration
 
-    err = _cli().err
-
     def on_evaluation(ev, best) -> None:
         params = ", ".join(f"{k.rsplit('.', 1)[-1]}={v:.4g}" for k, v in ev.params.items())
         err.print(
@@ -92,9 +90,9 @@ def calibrate(
             figures=figures,
         )
 
-    res, wall_s = _run_guarded(f"calibrate {scenario}", out_dir, workers, scheduler, call)
+    res, wall_s = run_guarded(f"calibrate {scenario}", out_dir, workers, scheduler, call)
     print_best(res)
-    _cli().out.print(
+    out.print(
         f"{len(res.evaluations)} evaluations ({res.ran} run now, {res.reused} reused), "
         f"{wall_s:.1f} s; results: {res.out} (best: {res.out / 'best.json'}, "
         f"scenario: {res.out / 'best_scenario.yaml'})",
@@ -105,7 +103,6 @@ def calibrate(
 def print_best(res) -> None:
     """The best configuration and its fit to every target."""
     best = res.best
-    out = _cli().out
     t = Table(
         title=f"best of {len(res.evaluations)}: eval {best.number}, distance "
         f"{best.distance:.4g} ({res.status})"

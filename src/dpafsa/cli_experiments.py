@@ -54,7 +54,7 @@ def _executor(workers: int | None, scheduler: str | None):
     return make_executor(workers=workers, scheduler=scheduler)
 
 
-def _run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str | None, call):
+def run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str | None, call):
     """Create the executor, run ``call(executor, progress)``, map errors to one line."""
     from dpafsa.experiments.executors import ExecutorError, TaskError
     from dpafsa.experiments.results_folder import ExperimentError
@@ -121,7 +121,7 @@ def compare(
             figures=figures,
         )
 
-    res, wall_s = _run_guarded(f"compare {scenario}", out_dir, workers, scheduler, call)
+    res, wall_s = run_guarded(f"compare {scenario}", out_dir, workers, scheduler, call)
     print_summary(res.summary)
     out.print(
         f"{res.ran} trials run, {res.reused} reused, {wall_s:.1f} s; results: {res.out}",
@@ -169,7 +169,7 @@ def sweep(
             figures=figures,
         )
 
-    res, wall_s = _run_guarded(f"sweep {scenario}", out_dir, workers, scheduler, call)
+    res, wall_s = run_guarded(f"sweep {scenario}", out_dir, workers, scheduler, call)
     out.print(
         f"{len(res.points)} grid points, {res.ran} trials run, {res.reused} reused, "
         f"{wall_s:.1f} s; "

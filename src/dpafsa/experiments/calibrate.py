@@ -117,25 +117,23 @@ import numpy as np
 from dpafsa import __version__
 from dpafsa.experiments.executors import Executor, SerialExecutor
 from dpafsa.experiments.montecarlo import (
-    SCHEMA,
-    ExperimentError,
     Progress,
-    _check_trials,
-    code_fingerprint,
+    check_trials,
     parse_methods,
     prepare_compare,
     resolve_scenario,
     run_experiments,
-    sha256_text,
 )
 from dpafsa.experiments.results_folder import (
-    _atomic_figure,
-    _write_csv,
+    SCHEMA,
+    ExperimentError,
+    atomic_figure,
     atomic_write_text,
     open_results_folder,
+    write_csv,
 )
 from dpafsa.experiments.run_folder import write_json
-from dpafsa.experiments.trials import NONDETERMINISTIC_METRICS
+from dpafsa.experiments.trials import NONDETERMINISTIC_METRICS, code_fingerprint, sha256_text
 from dpafsa.metrics import SUMMARY_KEYS
 from dpafsa.scenario.calibration import (
     CalibrationSpace,
@@ -371,7 +369,7 @@ def run_calibration(
 
     if isinstance(evals, bool) or not isinstance(evals, int) or evals < 1:
         raise ExperimentError(f"--evals must be an integer >= 1, got {evals!r}")
-    trials = _check_trials(trials)
+    trials = check_trials(trials)
     if isinstance(startup, bool) or not isinstance(startup, int) or startup < 1:
         raise ExperimentError(f"--startup must be an integer >= 1, got {startup!r}")
     space_source = str(space) if not isinstance(space, CalibrationSpace) else "<space>"
@@ -651,9 +649,9 @@ def _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, 
         for f in e.fits:
             row += [f.measured, f.z, f.n_missing]
         rows.append(row)
-    _write_csv(out / "evaluations.csv", header, rows)
+    write_csv(out / "evaluations.csv", header, rows)
     cols = ["quantity", "parameter", "spearman_rho", "spearman_p", "n", "ped_anova_importance"]
-    _write_csv(out / "sensitivity.csv", cols, ([r[c] for c in cols] for r in sensitivity))
+    write_csv(out / "sensitivity.csv", cols, ([r[c] for c in cols] for r in sensitivity))
     write_json(
         out / "sensitivity.json",
         {
@@ -705,7 +703,7 @@ def _landscape(out: Path, space, evaluations, best) -> None:
     params = [(p.path, p.scale) for p in space.parameters]
     values = {p: [e.params[p] for e in evaluations] for p, _ in params}
     dist = [e.distance for e in evaluations]
-    _atomic_figure(
+    atomic_figure(
         fig_dir / "landscape.png",
         lambda path: plot_fit_landscape(
             params,
