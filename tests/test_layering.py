@@ -57,9 +57,7 @@ def test_core_imports_no_edge_library():
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 #: Import cycles still to break, each with its owner; remove an entry once it is gone.
-KNOWN_CYCLES = {
-    frozenset({"dpafsa.hil.cli", "dpafsa.hil.demo"}),  # hil: MISSION_START_LINE, fault_specs
-}
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 #: Private names (or private modules) still imported across top-level packages, as
 #: "importing file: module.name"; each with its owner.  Remove entries as they are fixed.

@@ -8,7 +8,7 @@ and answers the messages each vehicle receives, with the profile's rules
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from dpafsa.hil.autopilot.config import (
     PX4_STREAM_GAP_S,
     PX4_TAKEOFF_DEFAULT_M,
     M,
+    SimulatorView,
     VehicleState,
 )
 from dpafsa.hil.frames import ned_to_enu
@@ -39,9 +40,6 @@ from dpafsa.hil.mavlink.modes import (
     type_mask_fields,
 )
 
-if TYPE_CHECKING:
-    from dpafsa.hil.autopilot.simulator import VehicleSimulator
-
 
 class CommandHandler:
     """What a simulated autopilot does with the messages it receives.
@@ -50,7 +48,7 @@ class CommandHandler:
     (``sim``), whose vehicles, clock, dynamics and telemetry it acts on.
     """
 
-    def __init__(self, sim: VehicleSimulator) -> None:
+    def __init__(self, sim: SimulatorView) -> None:
         self.sim = sim
 
     # ------------------------------------------------------------------ replies

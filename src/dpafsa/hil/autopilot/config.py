@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -179,3 +180,30 @@ class VehicleState:
     peer_identity: tuple[int, int] | None = None
     peer_seen_t: float = -1e9  # vehicle time of the last valid packet from the current peer
     peer_fixed: bool = False  # the profile's layout names the companion's address: never learn
+
+
+class SimulatorView(Protocol):
+    """What the simulator's command handler and telemetry streamer use of the simulator.
+
+    :class:`~dpafsa.hil.autopilot.simulator.VehicleSimulator` provides it; the
+    handler and the streamer depend on this interface, not on the class that owns them.
+    """
+
+    cfg: SimConfig
+    n: int
+    t: float
+    dyn: Any
+    telemetry: Any
+    vehicles: list[VehicleState]
+    origins: np.ndarray
+    battery: np.ndarray
+    autopilot: int
+    boot_unix_us: int
+    noise_rng: np.random.Generator
+
+    def event(self, veh: VehicleState | None, kind: str, detail: str = "") -> None: ...
+    def in_offboard(self, veh: VehicleState) -> bool: ...
+    def set_mode(self, veh: VehicleState, mode: int, why: str = "") -> None: ...
+    def send(self, veh: VehicleState, msg: Any) -> None: ...
+    def statustext(self, veh: VehicleState, severity: int, text: str) -> None: ...
+    def stream_ok(self, veh: VehicleState) -> bool: ...

@@ -6,7 +6,7 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from dpafsa.hil.autopilot.config import (
     MAX_RATE_HZ,
     STREAM_IDS,
     M,
+    SimulatorView,
     VehicleState,
 )
 from dpafsa.hil.frames import enu_to_geodetic, enu_to_ned
@@ -26,9 +27,6 @@ from dpafsa.hil.mavlink.modes import (
     px4_mode_parts,
 )
 
-if TYPE_CHECKING:
-    from dpafsa.hil.autopilot.simulator import VehicleSimulator
-
 
 class TelemetryStreamer:
     """Heartbeats, autopilot version, sensor and state streams at their rates.
@@ -38,7 +36,7 @@ class TelemetryStreamer:
     [s, vehicle time] of each vehicle's and message's stream (``mids``).
     """
 
-    def __init__(self, sim: VehicleSimulator) -> None:
+    def __init__(self, sim: SimulatorView) -> None:
         self.sim = sim
         n = sim.n
         self.mids = list(STREAM_IDS)
