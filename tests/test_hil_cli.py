@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -118,14 +120,70 @@ def test_demo_end_to_end_run_folder(tmp_path) -> None:
 
 
 @pytest.mark.network
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _LiveClient(threading.Thread):
+    """Connects (retrying) to a Foxglove WebSocket server, subscribes to /tf, counts messages."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.url = f"ws://127.0.0.1:{port}"
+        self.stop = threading.Event()
+        self.channels: list[str] = []
+        self.n_tf = 0
+
+    def run(self) -> None:
+        from websockets.sync.client import connect
+
+        while not self.stop.is_set():
+            try:
+                ws = connect(self.url, subprotocols=["foxglove.sdk.v1"], open_timeout=1)
+            except OSError:
+                time.sleep(0.05)
+                continue
+            with ws:
+                ws.recv(timeout=10)  # serverInfo
+                adv = json.loads(ws.recv(timeout=10))
+                self.channels = [c["topic"] for c in adv["channels"]]
+                tf = next(c["id"] for c in adv["channels"] if c["topic"] == "/tf")
+                ws.send(
+                    json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": tf}]})
+                )
+                while not self.stop.is_set():
+                    try:
+                        msg = ws.recv(timeout=0.1)
+                    except TimeoutError:
+                        continue
+                    except Exception:  # the server closed at the end of the flight
+                        return
+                    self.n_tf += isinstance(msg, bytes) and msg[0] == 0x01
+            return
+
+
 def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
-    """`hil sim --profile ardupilot` and `hil fly --connect ardupilot://...` as two processes."""
+    """`hil sim --profile ardupilot` and `hil fly --connect ardupilot://...` as two processes.
+
+    The companion also serves the flight live (`--live`: a WebSocket client on
+    loopback receives /tf frames while it flies) and records what it saw
+    (`--mcap`: run.mcap holds one /tf message per recorded cycle, at the
+    positions of trajectory.npz).
+    """
     import signal
 
+    from mcap.reader import make_reader
     from test_hil_helpers import free_base
 
     scen = mini_scenario(tmp_path, t_end=2.0)
     base = free_base("ardupilot", 4)
+    live_port = _free_tcp_port()
+    client = _LiveClient(live_port)
+    client.start()
     py = [sys.executable, "-m", "dpafsa.hil.cli"]
     sim = subprocess.Popen(
         [
@@ -160,6 +218,10 @@ def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
                 "--no-figures",
                 "--end",
                 "land",
+                "--mcap",
+                "--live",
+                "--live-port",
+                str(live_port),
                 "--quiet",
             ],
             capture_output=True,
@@ -170,7 +232,15 @@ def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
     finally:
         sim.send_signal(signal.SIGINT)
         sim_out, _ = sim.communicate(timeout=20)
+        client.stop.set()
+        client.join(5)
     assert fly.returncode == 0, fly.stdout + fly.stderr
+    assert "/tf" in client.channels and client.n_tf > 0, (client.channels, client.n_tf)
+    traj = np.load(tmp_path / "run" / "trajectory.npz")
+    with open(tmp_path / "run" / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        n_tf = sum(1 for _, ch, _ in reader.iter_messages(topics=["/tf"]))
+    assert n_tf == len(traj["t"])
     assert "hil fly: ok" in fly.stdout and "cycle time median" in fly.stdout
     assert sim.returncode == 0, sim_out
     doc = json.loads((tmp_path / "run" / "metrics.json").read_text())

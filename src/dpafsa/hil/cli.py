@@ -376,6 +376,13 @@ def fly(
     force: bool = typer.Option(
         False, help="replace an existing --out folder even if it is not a run folder"
     ),
+    mcap: bool = typer.Option(
+        False, "--mcap", help="write run.mcap (Foxglove) of what the companion saw into --out"
+    ),
+    live: bool = typer.Option(
+        False, "--live", help="serve the flight live on ws://127.0.0.1:PORT (Foxglove)"
+    ),
+    live_port: int = typer.Option(8765, "--live-port", min=0, max=65535, help="port of --live"),
     set_: SetOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
@@ -417,12 +424,23 @@ def fly(
             setpoint=setpoint,
             t_end_s=t_end,
         )
+        if mcap and out_dir is None:
+            raise ValueError("--mcap: needs --out (run.mcap is written into the run folder)")
         rng = np.random.default_rng(np.random.SeedSequence(cfg.run.seed))
         clog = _MissionStartLog(log)
-        comp = Companion(problem, ccfg, rng=rng, log=clog)
+        viewer, mcap_tmp = _flight_viewer(problem, live=live, port=live_port, mcap=mcap)
+        comp = Companion(
+            problem,
+            ccfg,
+            rng=rng,
+            log=clog,
+            observer=None if viewer is None else _publish_to(viewer),
+        )
         clog.comp = comp
     except (ValueError, OSError) as exc:
         _fail(_first_line(exc))
+    if viewer is not None and viewer.server is not None:
+        log(f"live view: {viewer.url} (Foxglove: Open connection > Foxglove WebSocket)")
     if cfg.faults.vehicle_failures:
         typer.echo(
             "hil fly: note: the scenario's faults.vehicle_failures are not applied by the "
@@ -438,7 +456,11 @@ def fly(
             err=True,
         )
     _install_stop(comp.request_stop)
-    res = comp.fly()
+    try:
+        res = comp.fly()
+    finally:
+        if viewer is not None:
+            viewer.close()
     summary = res.summary()
     if result_out is not None:
         from dpafsa.hil.report import save_flight
@@ -462,6 +484,11 @@ def fly(
             figures=figures,
             overwrite=True,
         )
+        if mcap_tmp is not None:
+            import shutil
+
+            shutil.move(str(mcap_tmp / "run.mcap"), str(out_dir / "run.mcap"))
+            shutil.rmtree(mcap_tmp, ignore_errors=True)
         log(f"run folder: {out_dir}")
     ct = summary
     typer.echo(f"hil fly: {res.status}: {res.message}")
@@ -472,6 +499,44 @@ def fly(
         )
     if res.status != Status.OK:
         raise typer.Exit(1)
+
+
+def _flight_viewer(problem, *, live: bool, port: int, mcap: bool):
+    """The flight's LivePublisher (a server with ``live``, a recording with ``mcap``) or None.
+
+    The recording goes to a temporary folder and moves into the run folder once
+    that is written (the folder is replaced as a whole).
+    """
+    if not (live or mcap):
+        return None, None
+    import tempfile
+
+    from dpafsa.logs.live import LivePublisher
+
+    mcap_tmp = Path(tempfile.mkdtemp(prefix="dpafsa-hil-mcap-")) if mcap else None
+    try:
+        viewer = LivePublisher(
+            slots=problem.all_slots,
+            n_vehicles=problem.n_vehicles,
+            obstacles=problem.obstacles,
+            a_max_mps2=float(problem.dynamics.a_max_mps2),
+            port=port if live else None,
+            mcap_path=None if mcap_tmp is None else mcap_tmp / "run.mcap",
+            metadata={"dpafsa.run": {"source": "hil fly", "scenario": problem.name or ""}},
+            max_rate_hz=None,  # the companion publishes once per control cycle
+        )
+    except ValueError as exc:
+        raise ValueError(f"--live-port: {str(exc).removeprefix('port: ')}") from None
+    return viewer, mcap_tmp
+
+
+def _publish_to(viewer):
+    """The companion's per-cycle observer: one frame of what it saw and sent."""
+
+    def observe(t, p, v, slot_of, leader_p, alive, u):
+        viewer.publish_frame(t, p, v, slot_of, leader_p, alive=alive, u=u)
+
+    return observe
 
 
 # --------------------------------------------------------------------------- demo

@@ -57,10 +57,22 @@ class Companion:
     cfg : :class:`CompanionConfig`; ``len(cfg.links)`` must equal N.
     rng : Generator for the controller (SA, escape).
     log : callable taking one-line progress strings.
+    observer : callable or None, called once per control cycle with what the
+        companion saw and sent: ``observer(t, p, v, slot_of, leader_p, alive, u)``
+        (mission time [s], ENU states, the global slots, the leader's position,
+        the alive mask, the input [m/s^2]); e.g. a
+        :class:`dpafsa.logs.live.LivePublisher`'s ``publish_frame`` for a live
+        view. It runs inside the cycle and counts in the cycle time.
     """
 
     def __init__(
-        self, problem: Any, cfg: CompanionConfig, *, rng: np.random.Generator, log=None
+        self,
+        problem: Any,
+        cfg: CompanionConfig,
+        *,
+        rng: np.random.Generator,
+        log=None,
+        observer=None,
     ) -> None:
         n = problem.n_vehicles
         if len(cfg.links) != n:
@@ -80,7 +92,9 @@ class Companion:
             ref_tau_s=cfg.ref_tau_s,
             ref_max_dev_mps=cfg.ref_max_dev_mps,
         )
-        self.mission = Mission(self.session, self.shaper, self.problem, cfg, rng=rng)
+        self.mission = Mission(
+            self.session, self.shaper, self.problem, cfg, rng=rng, observer=observer
+        )
 
     # ------------------------------------------------------------------ plumbing
     def request_stop(self) -> None:

@@ -39,6 +39,8 @@ class Mission:
     problem : :class:`dpafsa.sim.Problem` with ``dt_s`` = the control period.
     cfg : the companion's options.
     rng : Generator of the controller.
+    observer : callable or None, ``observer(t, p, v, slot_of, leader_p, alive, u)``
+        once per control cycle, inside it (see :class:`~dpafsa.hil.companion.companion.Companion`).
     """
 
     def __init__(
@@ -49,8 +51,10 @@ class Mission:
         cfg: CompanionConfig,
         *,
         rng: np.random.Generator,
+        observer=None,
     ) -> None:
         self.session = session
+        self.observer = observer
         self.shaper = shaper
         self.problem = problem
         self.cfg = cfg
@@ -397,6 +401,8 @@ class Mission:
             rec["lv"].append(np.asarray(lv, dtype=np.float64))
             rec["slot"].append(np.asarray(out.slot_of, dtype=np.int64))
             rec["alive"].append(alive)
+            if self.observer is not None:
+                self.observer(t, p, v, rec["slot"][-1], rec["lp"][-1], alive, u)
             cycle.append(time.perf_counter() - w0)
 
         ses.tick_fn = mission_tick
