@@ -13,7 +13,7 @@ PACKAGE = Path(dpafsa.__file__).resolve().parent
 #: has to be classified before this test passes.
 PRESENTATION = {
     "api/", "bench/", "viz/", "hil/", "logs/", "data/", "cli.py", "cli_experiments.py",
-    "cli_reproduce.py", "cli_logs.py", "console.py", "experiments/reproduce/",
+    "cli_reproduce.py", "cli_logs.py", "cli_calibrate.py", "console.py", "experiments/reproduce/",
     "experiments/warmup.py",
 }  # fmt: skip
 
