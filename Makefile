@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.dpafsa-installed
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c requirements.lock -e ".[test,docs,mavsdk,quadrotor]"
+	$(BIN)/python -m pip install --quiet -c requirements.lock -e ".[test,docs,mavsdk,quadrotor,envs]"
 	$(BIN)/python -m dpafsa.experiments.warmup
 	touch $(STAMP)
 
