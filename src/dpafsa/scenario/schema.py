@@ -55,6 +55,7 @@ from dpafsa.scenario.schema_control import (
     SensingConfig,
     SwitchingConfig,
 )
+from dpafsa.scenario.schema_env import EnvConfig
 from dpafsa.scenario.schema_obstacles import (
     BoxConfig,
     CylinderConfig,
@@ -455,6 +456,7 @@ class ScenarioConfig(_Model):
     randomisation: RandomisationConfig = Field(default_factory=RandomisationConfig)
     faults: FaultsConfig = Field(default_factory=FaultsConfig)
     sensing: SensingConfig = Field(default_factory=SensingConfig)
+    env: EnvConfig = Field(default_factory=EnvConfig)  # dpafsa.envs only (schema_env.py)
 
     @property
     def n_vehicles(self) -> int:
