@@ -10,6 +10,15 @@ start ``dpafsa compare`` gives trial k.  See ``docs/learning.md``.
 """
 
 from dpafsa.envs.batch import StepResult, WorldBatch
+from dpafsa.envs.centralised import FormationEnv, FormationVectorEnv
 from dpafsa.envs.layout import ObservationLayout
+from dpafsa.envs.parallel import FormationParallelEnv
 
-__all__ = ["ObservationLayout", "StepResult", "WorldBatch"]
+__all__ = [
+    "FormationEnv",
+    "FormationParallelEnv",
+    "FormationVectorEnv",
+    "ObservationLayout",
+    "StepResult",
+    "WorldBatch",
+]
