@@ -149,8 +149,8 @@ def _brute_force_obs(b: WorldBatch, w: int):
     lay, wo, problem = b.layout, b.worlds, b.problems[w]
     k = int(wo.k[w])
     p, v, alive = wo.p[w], wo.v[w], wo.alive[w]
-    slots = b.controllers[w]._slots
-    lp, lv = wo.lp[w, k], wo.lv[w, k]
+    slots = b.slots(w)
+    lp, lv = wo.missions[w].leader_p[k], wo.missions[w].leader_v[k]
     rp = b.reward_params
     d_obs, g_obs = problem.obstacles.distance_and_gradient(p)
     n = b.n_vehicles
@@ -159,7 +159,7 @@ def _brute_force_obs(b: WorldBatch, w: int):
     for i in range(n):
         if not alive[i]:
             continue
-        s = wo.slot_of[w, i]
+        s = wo.formations[w].slot_of[i]
         c = slots[s] if s >= 0 else np.zeros(3)
         e = p[i] - (lp + c) if s >= 0 else np.zeros(3)
         obs[i, lay.error], obs[i, lay.velocity], obs[i, lay.slot] = e, v[i] - lv, c

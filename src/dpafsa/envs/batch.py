@@ -6,11 +6,12 @@ A world is one Monte Carlo trial of the scenario: world ``w`` reset to trial
 run's generator, :func:`dpafsa.scenario.trial_rngs`), with the same
 allocator, field, escape, sensing, faults and safety filter.
 
-One call of :meth:`WorldBatch.step` runs the compiled stages of
-``envs/_kernels.py`` over all worlds (sense, law, act, observe: no Python loop
-per world per step); Python is entered per world only at allocation events
-(the allocators are Python plug-ins; every ``alloc_period_s``) and for escape
-draws (the run's generator).  A zero residual flies the simulator's
+One call of :meth:`WorldBatch.step` runs the compiled multi-world stages of
+``envs/_kernels.py`` (sense, law, act, observe: each loops over the worlds and
+calls the stages of :mod:`dpafsa.control.pipeline`; no Python loop per world
+per step); Python is entered per world only at allocation events (the
+allocators are Python plug-ins; every ``alloc_period_s``) and for escape draws
+(the run's generator).  A zero residual flies the simulator's
 trajectory (``tests/test_envs.py`` checks it against ``dpafsa run``).
 """
 
@@ -19,8 +20,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.typed import List
 
+from dpafsa.control import structures
 from dpafsa.control.controller import FormationController
+from dpafsa.control.structures import KernelCall, Mission, VehicleState
 from dpafsa.envs import _kernels as _k
 from dpafsa.envs.layout import ObservationLayout
 from dpafsa.formation.leader import leader_states
@@ -46,6 +50,12 @@ class StepResult:
     truncated: np.ndarray
 
 
+_SENSE = KernelCall(_k.sense_worlds)
+_LAW = KernelCall(_k.law_worlds)
+_ACT = KernelCall(_k.act_worlds)
+_OBSERVE = KernelCall(_k.observe_worlds)
+
+
 class WorldBatch:
     """W worlds of scenario ``config`` (a validated ``ScenarioConfig``).
 
@@ -58,11 +68,13 @@ class WorldBatch:
     n_worlds : W >= 1.
     method, field, seed : override ``run.method``, ``run.field``, ``run.seed``.
 
+    Every world must be :meth:`reset` (to a trial) before it is stepped.
+
     Raises
     ------
     ValueError : a scenario the compiled multi-world step cannot fly (the
-        centralized safety filter, a MILP that tracks its plan, a field without
-        compiled parameters), named in one line.
+        centralized safety filter, a plug-in field without compiled parameters),
+        named in one line.
     """
 
     def __init__(
@@ -86,7 +98,7 @@ class WorldBatch:
         )
         self.mode = _k.ACTION_RESIDUAL if env.action == "residual" else _k.ACTION_FULL
         self.terminate_on_collision = bool(env.terminate_on_collision)
-        probe = self._problem(0)[0]
+        probe, rng = self._problem(0)
         _check_supported(probe)
         self.n_worlds = w = n_worlds
         self.n_vehicles = n = probe.n_vehicles
@@ -98,36 +110,28 @@ class WorldBatch:
             float(r.formation_error), float(r.separation), float(r.effort), float(r.collision),
             float(probe.d_min_m), 2.0 * float(probe.r_o_m), float(probe.r_o_m),
         )  # fmt: skip
-        epochs = probe.epochs
-        s_max = max(int(e.slots.shape[0]) for e in epochs)
-        e_max = max(int(np.asarray(e.topology.receivers).shape[0]) for e in epochs)
-        ctrl = FormationController(probe, rng=np.random.default_rng(0))
-        par, geom, ms, mc, prm = ctrl._static_args
-        k1 = self.n_steps + 1
+        ctrl = FormationController(probe, rng=rng)
+        self.control = ctrl.control  # scalars of the scenario: the same in every world
+        p, v, alive = np.zeros((w, n, 3)), np.zeros((w, n, 3)), np.zeros((w, n), np.bool_)
+        mission = _mission(probe)
+        sens = structures.sensing(probe, rng)
+
+        def filled(item):
+            out = List()
+            for _ in range(w):
+                out.append(item)
+            return out
+
+        vehicles = List()
+        for i in range(w):
+            vehicles.append(VehicleState(p[i], v[i], alive[i]))
         self.worlds = _k.Worlds(
-            np.zeros(w, np.int64), np.zeros((w, n, 3)), np.zeros((w, n, 3)),
-            np.zeros((w, n), np.bool_), np.full((w, n), -1, np.int64), np.zeros((w, n)),
-            np.zeros((w, k1, 3)), np.zeros((w, k1, 3)),
-        )  # fmt: skip
-        self.law = _k.Law(
-            np.zeros((w, s_max, 3)), np.zeros(w, np.int64), np.zeros((w, e_max), np.int64),
-            np.zeros((w, e_max), np.int64), np.zeros(w, np.int64), np.zeros((w, s_max), np.bool_),
-            par, np.zeros((w, *geom.shape)), int(ms), int(mc), prm,
-        )  # fmt: skip
-        self.escape = _k.Escape(
-            np.zeros((w, n)), np.zeros((w, n, 3)), np.zeros((w, n), np.bool_), np.zeros((w, n)),
-            np.zeros((w, n), np.bool_), np.zeros((w, n)), np.zeros((w, n), np.int64),
-            np.zeros((w, 2), np.int64),
-        )  # fmt: skip
-        self.sensing = _stack_sensing(probe, w)
-        on, s_geom, s_ms, s_mc, s_prm, s_stats = ctrl.safety_args
-        on = probe.safety is not None
-        self.safety = _k.Safety(
-            on, np.zeros((w, *s_geom.shape)), int(s_ms), int(s_mc), s_prm,
-            np.zeros((w, s_stats.shape[0])),
+            np.zeros(w, np.int64), p, v, alive, vehicles, filled(mission),
+            filled(ctrl.formation), filled(ctrl.field), filled(ctrl.escape_memory),
+            filled(ctrl.filter), filled(sens), filled(ctrl.plan),
         )  # fmt: skip
         self.controllers: list[FormationController | None] = [None] * w
-        self.problems = [None] * w
+        self.problems: list = [None] * w
         self.trial = np.full(w, -1, np.int64)
         self.next_event = np.full(w, -np.inf)
         d = self.layout.size
@@ -138,20 +142,16 @@ class WorldBatch:
         self.reward = np.zeros((w, n))
         self.contact = np.zeros((w, n), np.bool_)
         self.finite = np.ones(w, np.bool_)
-        self.n_allocations = np.zeros(w, np.int64)
         self.alloc_times_s: list[list[float]] = [[] for _ in range(w)]
         self.alloc_status: list[dict[str, int]] = [{} for _ in range(w)]
         self._due = np.zeros(w, np.bool_)
         self._n_due = np.zeros(w, np.int64)
-        self._no_draws = np.zeros((0, 5))
-        self._zero_i = np.zeros(w, np.int64)
 
     # ------------------------------------------------------------------ worlds
     def _problem(self, trial: int):
         scen_rng, sim_rng = trial_rngs(self.seed, int(trial))
-        return build_problem(self.config, method=self.method, field=self.field, rng=scen_rng), (
-            sim_rng
-        )
+        problem = build_problem(self.config, method=self.method, field=self.field, rng=scen_rng)
+        return problem, sim_rng
 
     def reset(self, worlds: np.ndarray, trials: np.ndarray) -> StepResult:
         """Reset ``worlds`` (indices) to Monte Carlo trials ``trials``; others are untouched."""
@@ -166,54 +166,34 @@ class WorldBatch:
         return self._observe(todo)
 
     def _reset_world(self, w: int, trial: int) -> None:
+        """World w at the start of Monte Carlo trial ``trial`` (as ``simulate`` builds it)."""
         if trial < 0:
             raise ValueError(f"trial: must be an integer >= 0, got {trial}")
         problem, sim_rng = self._problem(trial)
         ctrl = FormationController(problem, rng=sim_rng)
-        n, wo, law = self.n_vehicles, self.worlds, self.law
+        wo = self.worlds
         wo.k[w] = 0
         wo.p[w] = problem.p0
         wo.v[w] = problem.v0
-        wo.fail_t[w] = problem.fail_time_s if problem.fail_time_s is not None else np.inf
-        wo.lp[w], wo.lv[w] = leader_states(problem.leader, np.arange(self.n_steps + 1) * self.dt_s)
-        wo.slot_of[w] = -1
         wo.alive[w] = True
-        ctrl.slot_of = wo.slot_of[w]  # one memory: the allocator writes the kernels' array
-        law.geom[w] = ctrl._static_args[1]
-        e, esc = ctrl.escape, self.escape
-        for name, attr in (
-            ("timer", "timer_s"), ("direction", "direction"), ("active", "active"),
-            ("active_since", "active_since_s"), ("pending", "pending"),
-            ("retry_left", "retry_left_s"), ("n_prop", "n_proposals"), ("counts", "counts"),
-        ):  # fmt: skip
-            stacked = getattr(esc, name)
-            stacked[w] = getattr(e, attr)
-            setattr(e, attr, stacked[w])
-        if self.safety.on:
-            self.safety.geom[w] = ctrl.safety_args[1]
-            self.safety.stats[w] = 0.0
-            ctrl.safety_stats = self.safety.stats[w]
-        _load_sensing(self.sensing, w, problem, sim_rng, n)
+        wo.missions[w] = _mission(problem)
+        wo.fields[w] = ctrl.field
+        wo.escapes[w] = ctrl.escape_memory
+        wo.filters[w] = ctrl.filter
+        wo.sensings[w] = structures.sensing(problem, sim_rng)  # after the controller, as simulate
         self.controllers[w] = ctrl
         self.problems[w] = problem
         self.trial[w] = trial
         self.next_event[w] = -np.inf
-        self.n_allocations[w] = 0
         self.alloc_times_s[w] = []
         self.alloc_status[w] = {}
-        self._load_epoch(w)
+        self._sync(w)
 
-    def _load_epoch(self, w: int) -> None:
-        ctrl, law = self.controllers[w], self.law
-        s = ctrl._slots.shape[0]
-        topo = ctrl.topology
-        e = np.asarray(topo.receivers).shape[0]
-        law.slots[w, :s] = ctrl._slots
-        law.n_slots[w] = s
-        law.receivers[w, :e] = topo.receivers
-        law.senders[w, :e] = topo.senders
-        law.n_edges[w] = e
-        law.pinned[w, :s] = topo.pinned
+    def _sync(self, w: int) -> None:
+        """World w's lists take its controller's current slot set and plan."""
+        ctrl = self.controllers[w]
+        self.worlds.formations[w] = ctrl.formation
+        self.worlds.plans[w] = ctrl.plan
 
     # ------------------------------------------------------------------ the step
     def step(self, action: np.ndarray, todo: np.ndarray | None = None) -> StepResult:
@@ -225,6 +205,8 @@ class WorldBatch:
         """
         w = self.n_worlds
         todo = np.ones(w, np.bool_) if todo is None else np.asarray(todo, dtype=np.bool_)
+        if np.any(self.trial[todo] < 0):
+            raise ValueError("step: reset every world before stepping it")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (w, self.n_vehicles, 3):
             raise ValueError(f"action: expected shape ({w}, {self.n_vehicles}, 3), got {a.shape}")
@@ -232,62 +214,52 @@ class WorldBatch:
         if not np.all(np.isfinite(a[todo])):
             raise ValueError("action: must be finite")
         self._law(todo)
-        _k.act_worlds(
-            todo, self.worlds, self.law, self.sensing, self.safety, self.mode, self.u_law, a,
-            self.u_cmd, self.u_applied, self.finite,
+        _ACT(
+            todo, self.worlds, self.control, self.mode, self.u_law, a, self.u_cmd,
+            self.u_applied, self.finite,
         )  # fmt: skip
         self._prepare(todo)
         return self._observe(todo)
 
     def _law(self, todo: np.ndarray) -> None:
-        """Stage 2 with its escape draws: worlds that need random numbers get them and rerun."""
-        _k.control_worlds(
-            todo, self.worlds, self.law, self.escape, self.sensing, self._no_draws,
-            self._zero_i, self._zero_i, self.u_law, self._n_due,
-        )  # fmt: skip
+        """The law stage with its escape draws: worlds that need random numbers get them
+        from their own generator (``FormationController.escape_draws``) and run again."""
+        _LAW(todo, self.worlds, self.control, self.u_law, self._n_due)
         while self._n_due.any():
             again = self._n_due > 0
-            idx = np.flatnonzero(again)
-            draws = [self.controllers[w].escape_draws(int(self._n_due[w])) for w in idx]
-            count = np.zeros(self.n_worlds, np.int64)
-            count[idx] = self._n_due[idx]
-            start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
-            _k.control_worlds(
-                again, self.worlds, self.law, self.escape, self.sensing,
-                np.ascontiguousarray(np.concatenate(draws)), start, count, self.u_law,
-                self._n_due,
-            )  # fmt: skip
+            for w in np.flatnonzero(again):
+                self.controllers[w].escape_draws(int(self._n_due[w]))
+            _LAW(again, self.worlds, self.control, self.u_law, self._n_due)
 
     def _prepare(self, todo: np.ndarray) -> None:
-        """Stage 1 at each world's new step, then the allocations due (Python, per world)."""
-        _k.sense_worlds(
-            todo, self.worlds, self.law, self.sensing, self.n_steps, self.next_event, self._due
-        )
+        """The sense stage at each world's new step, then the allocations due (per world)."""
+        _SENSE(todo, self.worlds, self.control, self.next_event, self._due)
         for w in np.flatnonzero(self._due):
             self._allocate(int(w))
 
     def _allocate(self, w: int) -> None:
+        """``simulate``'s allocation event of world w (slot-set change, allocator call)."""
         ctrl, wo = self.controllers[w], self.worlds
         k = int(wo.k[w])
         t = k * self.dt_s
-        if ctrl.apply_due_changes(t):
-            self._load_epoch(w)
-        if self.sensing.on:
-            held = self.sensing.held[w]
-            pa, va = held[:, :3].copy(), held[:, 3:].copy()
+        ctrl.apply_due_changes(t)
+        sens = wo.sensings[w]
+        if sens.on:
+            pa, va = sens.held[:, :3].copy(), sens.held[:, 3:].copy()
         else:
             pa, va = wo.p[w], wo.v[w]
-        res, elapsed = ctrl._allocate(t, pa, va, wo.fail_t[w] > t, wo.lp[w, k], wo.lv[w, k])
+        mis = wo.missions[w]
+        res, elapsed = ctrl._allocate(t, pa, va, mis.fail_t_s > t, mis.leader_p[k], mis.leader_v[k])
+        self._sync(w)
         self.next_event[w] = min(ctrl._next_alloc_s, ctrl.next_change_s())
-        self.n_allocations[w] += 1
         self.alloc_times_s[w].append(elapsed)
         key = str(res.status)
         self.alloc_status[w][key] = self.alloc_status[w].get(key, 0) + 1
 
     def _observe(self, todo: np.ndarray) -> StepResult:
         lay = self.layout
-        _k.observe_worlds(
-            todo, self.worlds, self.law, self.reward_params, lay.k_neighbours,
+        _OBSERVE(
+            todo, self.worlds, self.control, self.reward_params, lay.k_neighbours,
             lay.m_obstacle_points, self.u_applied, self.obs, self.reward, self.contact,
         )  # fmt: skip
         wo = self.worlds
@@ -300,67 +272,31 @@ class WorldBatch:
         """World w's slots in the numbering of ``Problem.all_slots`` (-1: none or dead)."""
         return self.controllers[w].global_slot_of(self.worlds.alive[w])
 
+    def slots(self, w: int) -> np.ndarray:
+        """World w's current slot set (S, 3) [m]."""
+        return self.worlds.formations[w].slots
+
+
+def _mission(problem) -> Mission:
+    steps, dt = problem.n_steps, problem.dt_s
+    lp, lv = leader_states(problem.leader, np.arange(steps + 1) * dt)
+    n = problem.n_vehicles
+    fail_t = problem.fail_time_s if problem.fail_time_s is not None else np.full(n, np.inf)
+    return Mission(
+        int(steps),
+        np.array(fail_t, dtype=np.float64, order="C"),
+        np.ascontiguousarray(lp, dtype=np.float64),
+        np.ascontiguousarray(lv, dtype=np.float64),
+    )
+
 
 def _check_supported(problem) -> None:
     safety = getattr(problem, "safety", None)
     if safety is not None and safety.mode != "decentralized":
         raise ValueError(
-            "safety.filter: dpafsa.envs flies the compiled step; allowed: none, decentralized "
+            "safety.filter: dpafsa.envs flies the compiled stages; allowed: none, decentralized "
             f"(got {safety.mode})"
         )
-    if getattr(problem.allocator, "track", "slot") == "plan":
-        raise ValueError("allocation.milp.track: dpafsa.envs needs 'slot' (got 'plan')")
     kp = getattr(problem.field, "_kernel_params", None)
     if not callable(kp) or kp() is None:
         raise ValueError("field: dpafsa.envs needs a field with compiled parameters")
-
-
-def _stack_sensing(problem, w: int) -> _k.Sensing:
-    """Sensing buffers for W worlds, shaped by ``problem``'s sensing (empty when exact)."""
-    n = problem.n_vehicles
-    sens = getattr(problem, "sensing", None)
-    if sens is None:
-        return _k.Sensing(
-            False, np.zeros(0, np.int64), np.zeros((w, 0, n, 6)), np.zeros((w, 1), np.int64),
-            np.zeros((w, n, 6)), False, np.zeros((w, 1, 0, 6)), np.full((w, 1), -1, np.int64),
-            np.zeros((w, 0, 0, 6)), np.zeros((w, 0, 0), np.int64),
-            np.tile(np.array([0, -1], np.int64), (w, 1)), 0, 0.0, np.zeros((w, n), np.uint64),
-            False,
-        )  # fmt: skip
-    from dpafsa.sensing import draw_sensing, new_state
-
-    d = draw_sensing(
-        sens, np.random.default_rng(0), n_vehicles=n, dt_s=problem.dt_s, n_steps=problem.n_steps
-    )
-    st = new_state(d)
-
-    def z(a):
-        return np.zeros((w, *np.shape(a)), dtype=np.asarray(a).dtype)
-
-    return _k.Sensing(
-        True, np.ascontiguousarray(d.meas_steps, np.int64), z(d.errors), z(st.cursor),
-        z(st.held), bool(d.exchange), z(st.ring), z(st.ring_m), z(st.last_rx), z(st.rx_step),
-        z(st.marks), int(d.latency_steps), float(d.loss_p), z(d.loss_seeds), bool(d.compensate),
-    )  # fmt: skip
-
-
-def _load_sensing(stack: _k.Sensing, w: int, problem, sim_rng, n: int) -> None:
-    """World w's sensing draws from its run generator (as ``simulate`` draws them) and fresh
-    buffers."""
-    if not stack.on:
-        return
-    from dpafsa.sensing import draw_sensing, new_state
-
-    d = draw_sensing(
-        problem.sensing, sim_rng, n_vehicles=n, dt_s=problem.dt_s, n_steps=problem.n_steps
-    )
-    st = new_state(d)
-    stack.errors[w] = d.errors
-    stack.loss_seeds[w] = d.loss_seeds
-    stack.cursor[w] = st.cursor
-    stack.held[w] = st.held
-    stack.ring[w] = st.ring
-    stack.ring_m[w] = st.ring_m
-    stack.last_rx[w] = st.last_rx
-    stack.rx_step[w] = st.rx_step
-    stack.marks[w] = st.marks
