@@ -199,7 +199,7 @@ def test_observation_and_reward_match_brute_force():
     for _ in range(15):
         res = b.step(rng.uniform(-3, 3, (2, b.n_vehicles, 3)))
     b.worlds.p[1, 1] = b.worlds.p[1, 0] + [0.05, 0.03, 0.02]  # 0.06 m < 2 r_o
-    res = b._observe(np.ones(2, np.bool_))
+    res = b.observe()
     assert not res.alive[0, 5] and res.contact[1, 0] and res.contact[1, 1]
     assert res.terminated.tolist() == [False, True]
     for w in range(2):

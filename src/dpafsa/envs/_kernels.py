@@ -71,132 +71,198 @@ class Reward(NamedTuple):
     contact_obs_m: float
 
 
-# ---------------------------------------------------------------------------- stage: sense
-@njit(cache=True)
-def sense_worlds(todo, worlds, control, next_event, due):
-    """``pipeline.advance``'s head of each world's step k: failures, sensing, allocation due.
+class Spec(NamedTuple):
+    """What a step does with the agents: ``mode`` (ACTION_RESIDUAL, ACTION_FULL), the
+    observation sizes ``n_neighbours`` and ``n_obstacle_points``, the ``reward``, and
+    whether a contact ends the episode (``terminate_on_collision``)."""
 
-    Vehicles whose failure time has passed are dead (their slot freed); the sense
-    stage takes the measurement and the neighbour exchange of step k; ``due[w]`` is
-    True when an allocation is due (``t + 1e-9 >= next_event[w]`` or a vehicle was
-    lost).  At k == n_steps (the episode's end) only the failures are marked.
+    mode: int
+    n_neighbours: int
+    n_obstacle_points: int
+    reward: Reward
+    terminate_on_collision: bool
+
+
+class Buffers(NamedTuple):
+    """Per-world outputs and flags of a step (W-leading, rewritten by every step).
+
+    u_law, u_cmd, u_applied (W, N, 3): the method's input, the input after the actions
+    and the safety filter, the input Eq. 1 applied [m/s^2]; obs (W, N, D) float32;
+    reward (W, N); contact (W, N); finite (W,): the state is finite; next_event_s (W,):
+    time of the next allocation or formation change [s]; due (W,): an allocation is
+    due now; n_due (W,): escape proposals that need random numbers; terminated (W,):
+    a contact (with ``terminate_on_collision``), a non-finite state or no vehicle
+    alive; truncated (W,): t_end reached without that.
     """
-    dt = control.dt_s
+
+    u_law: np.ndarray
+    u_cmd: np.ndarray
+    u_applied: np.ndarray
+    obs: np.ndarray
+    reward: np.ndarray
+    contact: np.ndarray
+    finite: np.ndarray
+    next_event_s: np.ndarray
+    due: np.ndarray
+    n_due: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+
+# ---------------------------------------------------------------------------- the drivers
+@njit(cache=True)
+def prepare_worlds(todo, worlds, control, spec, buf):
+    """The head of each world's step k (:func:`_sense`), then its observation when no
+    allocation is due (else ``buf.due[w]``: allocate in Python, then :func:`observe_worlds`)."""
     for w in range(todo.shape[0]):
-        due[w] = False
+        if todo[w]:
+            _sense(w, worlds, control, buf)
+            if not buf.due[w]:
+                _observe(w, worlds, control, spec, buf)
+
+
+@njit(cache=True)
+def step_worlds(todo, worlds, control, spec, action, buf):
+    """One control step of every world in ``todo``: law, actions, safety, Eq. 1, then the
+    next step's head and observation (:func:`prepare_worlds`).
+
+    A world whose escape needs random numbers stops before its actions
+    (``buf.n_due[w] > 0``): draw them into its escape memory
+    (``FormationController.escape_draws``) and call again for it.  Returns the
+    number of such worlds.
+    """
+    pending = 0
+    for w in range(todo.shape[0]):
         if not todo[w]:
             continue
-        k = worlds.k[w]
-        veh = worlds.vehicles[w]
-        mis = worlds.missions[w]
-        slot_of = worlds.formations[w].slot_of
-        t = k * dt
-        lost = False
-        any_alive = False
-        for i in range(veh.alive.shape[0]):
-            veh.alive[i] = mis.fail_t_s[i] > t
-            any_alive = any_alive or veh.alive[i]
-            if not veh.alive[i] and slot_of[i] >= 0:
-                lost = True
-        if k >= mis.n_steps:
+        buf.n_due[w] = _law(w, worlds, control, buf.u_law[w])
+        if buf.n_due[w] > 0:
+            pending += 1
             continue
-        for i in range(veh.alive.shape[0]):
-            if not veh.alive[i]:
-                slot_of[i] = -1
-        pipeline.sense(k, veh, worlds.sensings[w])
-        due[w] = any_alive and (t + 1e-9 >= next_event[w] or lost)
+        _act(w, worlds, control, spec.mode, action[w], buf)
+        _sense(w, worlds, control, buf)
+        if not buf.due[w]:
+            _observe(w, worlds, control, spec, buf)
+    return pending
+
+
+@njit(cache=True)
+def observe_worlds(todo, worlds, control, spec, buf):
+    """:func:`_observe` of every world in ``todo`` (after its allocation)."""
+    for w in range(todo.shape[0]):
+        if todo[w]:
+            _observe(w, worlds, control, spec, buf)
+
+
+# ---------------------------------------------------------------------------- stage: sense
+@njit(cache=True)
+def _sense(w, worlds, control, buf):
+    """``pipeline.advance``'s head of world w's step k: failures, sensing, allocation due.
+
+    Vehicles whose failure time has passed are dead (their slot freed); the sense
+    stage takes the measurement and the neighbour exchange of step k; ``buf.due[w]``
+    is True when an allocation is due (``t + 1e-9 >= buf.next_event_s[w]`` or a
+    vehicle was lost).  At k == n_steps (the episode's end) only the failures.
+    """
+    buf.due[w] = False
+    k = worlds.k[w]
+    veh = worlds.vehicles[w]
+    mis = worlds.missions[w]
+    slot_of = worlds.formations[w].slot_of
+    t = k * control.dt_s
+    lost = False
+    any_alive = False
+    for i in range(veh.alive.shape[0]):
+        veh.alive[i] = mis.fail_t_s[i] > t
+        any_alive = any_alive or veh.alive[i]
+        if not veh.alive[i] and slot_of[i] >= 0:
+            lost = True
+    if k >= mis.n_steps:
+        return
+    for i in range(veh.alive.shape[0]):
+        if not veh.alive[i]:
+            slot_of[i] = -1
+    pipeline.sense(k, veh, worlds.sensings[w])
+    buf.due[w] = any_alive and (t + 1e-9 >= buf.next_event_s[w] or lost)
 
 
 # ---------------------------------------------------------------------------- stage: law
 @njit(cache=True)
-def law_worlds(todo, worlds, control, u_law, n_due):
-    """The force and law stages of every world in ``todo``: the method's input ``u_law``.
-
-    ``n_due[w] > 0``: world w's escape needs that many proposals' random numbers
-    (``u_law[w]`` not written): draw them into its escape memory
-    (``FormationController.escape_draws``) and call again for it.
-    """
-    dt = control.dt_s
+def _law(w, worlds, control, u):
+    """The force and law stages of world w: the method's input ``u`` (N, 3); returns the
+    number of escape proposals that need random numbers (then ``u`` is not written)."""
     n = worlds.p.shape[1]
     rep = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
-    for w in range(todo.shape[0]):
-        n_due[w] = 0
-        if not todo[w]:
-            continue
-        k = worlds.k[w]
-        mis = worlds.missions[w]
-        sens = worlds.sensings[w]
-        seen = pipeline.sense(k, worlds.vehicles[w], sens)  # idempotent within a step
-        leader = Leader(mis.leader_p[k], mis.leader_v[k])
-        fld = worlds.fields[w]
-        pipeline.forces(seen, fld, control, rep)
-        n_due[w] = pipeline.law(
-            k * dt, seen, leader, worlds.formations[w], sens.neighbours, worlds.plans[w], rep,
-            control, fld, worlds.escapes[w], u_law[w],
-        )  # fmt: skip
+    k = worlds.k[w]
+    mis = worlds.missions[w]
+    sens = worlds.sensings[w]
+    seen = pipeline.sense(k, worlds.vehicles[w], sens)  # idempotent within a step
+    leader = Leader(mis.leader_p[k], mis.leader_v[k])
+    fld = worlds.fields[w]
+    pipeline.forces(seen, fld, control, rep)
+    return pipeline.law(
+        k * control.dt_s, seen, leader, worlds.formations[w], sens.neighbours, worlds.plans[w],
+        rep, control, fld, worlds.escapes[w], u,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- stage: act
 @njit(cache=True)
-def act_worlds(todo, worlds, control, mode, u_law, action, u_cmd, u_applied, finite):
-    """The agents' actions, the safety stage and Eq. 1 for every world in ``todo``.
+def _act(w, worlds, control, mode, action, buf):
+    """The agents' actions ``action`` (N, 3), the safety stage and Eq. 1 for world w.
 
     ``u_cmd = u_law + action`` (residual) or ``action`` (full), each row longer
     than a_max scaled onto it (rows within a_max untouched, so a zero residual
     gives the law's input bit for bit); then the safety stage on what the
     controllers see (when the world's filter is on), then the integrate stage.
     Dead vehicles keep their position; their velocity and applied input are zero.
-    Each world's ``k`` advances by one; ``finite[w]`` is False when world w's new
-    state is not finite.
+    ``k`` advances by one; ``buf.finite[w]`` is False when the new state is not finite.
     """
     n = worlds.p.shape[1]
     a_max = control.a_max_mps2
+    veh = worlds.vehicles[w]
+    alive = veh.alive
+    u = buf.u_cmd[w]
+    u_law = buf.u_law[w]
+    for i in range(n):
+        if not alive[i]:
+            u[i, 0] = 0.0
+            u[i, 1] = 0.0
+            u[i, 2] = 0.0
+            continue
+        for c in range(3):
+            if mode == ACTION_RESIDUAL:
+                u[i, c] = u_law[i, c] + action[i, c]
+            else:
+                u[i, c] = action[i, c]
+        norm = math.sqrt((u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]) + u[i, 2] * u[i, 2])
+        if norm > a_max:
+            s = a_max / norm
+            u[i, 0] = u[i, 0] * s
+            u[i, 1] = u[i, 1] * s
+            u[i, 2] = u[i, 2] * s
+    flt = worlds.filters[w]
+    if flt.on:
+        seen = pipeline.sense(worlds.k[w], veh, worlds.sensings[w])
+        pipeline.safety(seen, u, flt)
+    ua = buf.u_applied[w]
     p_next = np.empty((n, 3))
     v_next = np.empty((n, 3))
-    for w in range(todo.shape[0]):
-        finite[w] = True
-        if not todo[w]:
-            continue
-        veh = worlds.vehicles[w]
-        alive = veh.alive
-        u = u_cmd[w]
-        for i in range(n):
-            if not alive[i]:
-                u[i, 0] = 0.0
-                u[i, 1] = 0.0
-                u[i, 2] = 0.0
-                continue
+    pipeline.integrate(veh, u, control, p_next, v_next, ua)
+    ok = True
+    for i in range(n):
+        if alive[i]:
             for c in range(3):
-                if mode == ACTION_RESIDUAL:
-                    u[i, c] = u_law[w, i, c] + action[w, i, c]
-                else:
-                    u[i, c] = action[w, i, c]
-            norm = math.sqrt((u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]) + u[i, 2] * u[i, 2])
-            if norm > a_max:
-                s = a_max / norm
-                u[i, 0] = u[i, 0] * s
-                u[i, 1] = u[i, 1] * s
-                u[i, 2] = u[i, 2] * s
-        flt = worlds.filters[w]
-        if flt.on:
-            seen = pipeline.sense(worlds.k[w], veh, worlds.sensings[w])
-            pipeline.safety(seen, u, flt)
-        ua = u_applied[w]
-        pipeline.integrate(veh, u, control, p_next, v_next, ua)
-        ok = True
-        for i in range(n):
-            if alive[i]:
-                for c in range(3):
-                    veh.p[i, c] = p_next[i, c]
-                    veh.v[i, c] = v_next[i, c]
-            else:
-                for c in range(3):
-                    veh.v[i, c] = 0.0
-                    ua[i, c] = 0.0
+                veh.p[i, c] = p_next[i, c]
+                veh.v[i, c] = v_next[i, c]
+        else:
             for c in range(3):
-                ok = ok and math.isfinite(veh.p[i, c]) and math.isfinite(veh.v[i, c])
-        finite[w] = ok
-        worlds.k[w] += 1
+                veh.v[i, c] = 0.0
+                ua[i, c] = 0.0
+        for c in range(3):
+            ok = ok and math.isfinite(veh.p[i, c]) and math.isfinite(veh.v[i, c])
+    buf.finite[w] = ok
+    worlds.k[w] += 1
 
 
 # ---------------------------------------------------------------------------- stage: observe
@@ -213,8 +279,8 @@ def _take_nearest(d, count):
 
 
 @njit(cache=True)
-def observe_worlds(todo, worlds, control, rew, n_nb, n_obs_pts, u_applied, obs, reward, contact):
-    """Observation (W, N, D) float32, reward (W, N) and contact (W, N) of every agent.
+def _observe(w, worlds, control, spec, buf):
+    """Observation ``buf.obs[w]`` (N, D) float32, reward and contact of every agent of world w.
 
     Layout of one agent's row (``dpafsa.envs.layout``): formation error e_i =
     p_i - (p_leader + c_i) (3) [m]; velocity v_i - v_leader (3) [m/s]; slot c_i (3)
@@ -227,81 +293,84 @@ def observe_worlds(todo, worlds, control, rew, n_nb, n_obs_pts, u_applied, obs, 
     """
     n = worlds.p.shape[1]
     dt = control.dt_s
+    rew, n_nb, n_obs_pts = spec.reward, spec.n_neighbours, spec.n_obstacle_points
+    obs, reward, contact, u_applied = buf.obs, buf.reward, buf.contact, buf.u_applied
     d_nb = np.empty(n)
-    for w in range(todo.shape[0]):
-        if not todo[w]:
+    k = worlds.k[w]
+    mis = worlds.missions[w]
+    lp = mis.leader_p[k]
+    lv = mis.leader_v[k]
+    form = worlds.formations[w]
+    fld = worlds.fields[w]
+    n_geo = fld.geom.shape[0]
+    any_contact, any_alive = False, False
+    d_ob = np.empty(max(n_geo, 1))
+    g_ob = np.empty((max(n_geo, 1), 3))
+    p, v, alive = worlds.p[w], worlds.v[w], worlds.alive[w]
+    for i in range(n):
+        row = obs[w, i]
+        row[:] = 0.0
+        reward[w, i] = 0.0
+        contact[w, i] = False
+        if not alive[i]:
             continue
-        k = worlds.k[w]
-        mis = worlds.missions[w]
-        lp = mis.leader_p[k]
-        lv = mis.leader_v[k]
-        form = worlds.formations[w]
-        fld = worlds.fields[w]
-        n_geo = fld.geom.shape[0]
-        d_ob = np.empty(max(n_geo, 1))
-        g_ob = np.empty((max(n_geo, 1), 3))
-        p, v, alive = worlds.p[w], worlds.v[w], worlds.alive[w]
-        for i in range(n):
-            row = obs[w, i]
-            row[:] = 0.0
-            reward[w, i] = 0.0
-            contact[w, i] = False
-            if not alive[i]:
+        s = form.slot_of[i]
+        e2 = 0.0
+        for c in range(3):
+            off = form.slots[s, c] if s >= 0 else 0.0
+            e = p[i, c] - (lp[c] + off) if s >= 0 else 0.0
+            e2 += e * e
+            row[c] = e
+            row[3 + c] = v[i, c] - lv[c]
+            row[6 + c] = off
+        shortfall = 0.0
+        hit = False
+        for j in range(n):
+            d_nb[j] = np.inf
+            if j == i or not alive[j]:
                 continue
-            s = form.slot_of[i]
-            e2 = 0.0
+            dx = p[j, 0] - p[i, 0]
+            dy = p[j, 1] - p[i, 1]
+            dz = p[j, 2] - p[i, 2]
+            d = math.sqrt((dx * dx + dy * dy) + dz * dz)
+            d_nb[j] = d
+            shortfall += max(0.0, rew.d_min_m - d)
+            hit = hit or d < rew.contact_uav_m
+        base = 9
+        for q in range(n_nb):
+            j, _ = _take_nearest(d_nb, n)
+            if j < 0:
+                break
             for c in range(3):
-                off = form.slots[s, c] if s >= 0 else 0.0
-                e = p[i, c] - (lp[c] + off) if s >= 0 else 0.0
-                e2 += e * e
-                row[c] = e
-                row[3 + c] = v[i, c] - lv[c]
-                row[6 + c] = off
-            shortfall = 0.0
-            hit = False
-            for j in range(n):
-                d_nb[j] = np.inf
-                if j == i or not alive[j]:
-                    continue
-                dx = p[j, 0] - p[i, 0]
-                dy = p[j, 1] - p[i, 1]
-                dz = p[j, 2] - p[i, 2]
-                d = math.sqrt((dx * dx + dy * dy) + dz * dz)
-                d_nb[j] = d
-                shortfall += max(0.0, rew.d_min_m - d)
-                hit = hit or d < rew.contact_uav_m
-            base = 9
-            for q in range(n_nb):
-                j, _ = _take_nearest(d_nb, n)
-                if j < 0:
-                    break
-                for c in range(3):
-                    row[base + 7 * q + c] = p[j, c] - p[i, c]
-                    row[base + 7 * q + 3 + c] = v[j, c] - v[i, c]
-                row[base + 7 * q + 6] = 1.0
-            for m in range(n_geo):
-                d, gx, gy, gz = _sdf_one(
-                    p[i, 0], p[i, 1], p[i, 2], fld.geom, m, fld.n_spheres, fld.n_cylinders
-                )
-                d_ob[m] = d
-                g_ob[m, 0], g_ob[m, 1], g_ob[m, 2] = gx, gy, gz
-                shortfall += max(0.0, rew.d_min_m - d)
-                hit = hit or d < rew.contact_obs_m
-            base = 9 + 7 * n_nb
-            for q in range(n_obs_pts):
-                m, dm = _take_nearest(d_ob, n_geo)
-                if m < 0:
-                    break
-                for c in range(3):
-                    row[base + 4 * q + c] = -dm * g_ob[m, c]
-                row[base + 4 * q + 3] = 1.0
-            u2 = 0.0
-            for c in range(3):
-                u2 += u_applied[w, i, c] * u_applied[w, i, c]
-            r = -dt * (
-                rew.w_error * math.sqrt(e2) + rew.w_separation * shortfall + rew.w_effort * u2
+                row[base + 7 * q + c] = p[j, c] - p[i, c]
+                row[base + 7 * q + 3 + c] = v[j, c] - v[i, c]
+            row[base + 7 * q + 6] = 1.0
+        for m in range(n_geo):
+            d, gx, gy, gz = _sdf_one(
+                p[i, 0], p[i, 1], p[i, 2], fld.geom, m, fld.n_spheres, fld.n_cylinders
             )
-            if hit:
-                r -= rew.w_collision
-            reward[w, i] = r
-            contact[w, i] = hit
+            d_ob[m] = d
+            g_ob[m, 0], g_ob[m, 1], g_ob[m, 2] = gx, gy, gz
+            shortfall += max(0.0, rew.d_min_m - d)
+            hit = hit or d < rew.contact_obs_m
+        base = 9 + 7 * n_nb
+        for q in range(n_obs_pts):
+            m, dm = _take_nearest(d_ob, n_geo)
+            if m < 0:
+                break
+            for c in range(3):
+                row[base + 4 * q + c] = -dm * g_ob[m, c]
+            row[base + 4 * q + 3] = 1.0
+        u2 = 0.0
+        for c in range(3):
+            u2 += u_applied[w, i, c] * u_applied[w, i, c]
+        r = -dt * (rew.w_error * math.sqrt(e2) + rew.w_separation * shortfall + rew.w_effort * u2)
+        if hit:
+            r -= rew.w_collision
+        reward[w, i] = r
+        contact[w, i] = hit
+        any_contact = any_contact or hit
+        any_alive = True
+    end = (spec.terminate_on_collision and any_contact) or not buf.finite[w] or not any_alive
+    buf.terminated[w] = end
+    buf.truncated[w] = not end and k >= mis.n_steps

@@ -20,11 +20,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import typeof
 from numba.typed import List
 
 from dpafsa.control import structures
 from dpafsa.control.controller import FormationController
-from dpafsa.control.structures import KernelCall, Mission, VehicleState
+from dpafsa.control.structures import Mission, VehicleState
 from dpafsa.envs import _kernels as _k
 from dpafsa.envs.layout import ObservationLayout
 from dpafsa.formation.leader import leader_states
@@ -50,10 +51,24 @@ class StepResult:
     truncated: np.ndarray
 
 
-_SENSE = KernelCall(_k.sense_worlds)
-_LAW = KernelCall(_k.law_worlds)
-_ACT = KernelCall(_k.act_worlds)
-_OBSERVE = KernelCall(_k.observe_worlds)
+class _Bound:
+    """A compiled stage bound to one batch's argument types, typed at its first call.
+
+    A batch always passes the same buffers and structures (the typed lists change
+    items, never types), so the overload is looked up once and called directly:
+    typing the nested structures costs more than the stage itself at N = 8.
+    """
+
+    def __init__(self, dispatcher) -> None:
+        self.dispatcher = dispatcher
+        self.entry = None
+
+    def __call__(self, *args):
+        if self.entry is None:
+            sig = tuple(typeof(a) for a in args)
+            self.dispatcher.compile(sig)
+            self.entry = self.dispatcher.get_overload(sig)
+        return self.entry(*args)
 
 
 class WorldBatch:
@@ -133,19 +148,59 @@ class WorldBatch:
         self.controllers: list[FormationController | None] = [None] * w
         self.problems: list = [None] * w
         self.trial = np.full(w, -1, np.int64)
-        self.next_event = np.full(w, -np.inf)
+        self._synced: list[tuple[int, int]] = [(0, 0)] * w
         d = self.layout.size
-        self.u_law = np.zeros((w, n, 3))
-        self.u_cmd = np.zeros((w, n, 3))
-        self.u_applied = np.zeros((w, n, 3))
-        self.obs = np.zeros((w, n, d), np.float32)
-        self.reward = np.zeros((w, n))
-        self.contact = np.zeros((w, n), np.bool_)
-        self.finite = np.ones(w, np.bool_)
+        self.buffers = _k.Buffers(
+            np.zeros((w, n, 3)), np.zeros((w, n, 3)), np.zeros((w, n, 3)),
+            np.zeros((w, n, d), np.float32), np.zeros((w, n)), np.zeros((w, n), np.bool_),
+            np.ones(w, np.bool_), np.full(w, -np.inf), np.zeros(w, np.bool_),
+            np.zeros(w, np.int64), np.zeros(w, np.bool_), np.zeros(w, np.bool_),
+        )  # fmt: skip
+        self.spec = _k.Spec(
+            self.mode, self.layout.k_neighbours, self.layout.m_obstacle_points,
+            self.reward_params, self.terminate_on_collision,
+        )  # fmt: skip
         self.alloc_times_s: list[list[float]] = [[] for _ in range(w)]
         self.alloc_status: list[dict[str, int]] = [{} for _ in range(w)]
-        self._due = np.zeros(w, np.bool_)
-        self._n_due = np.zeros(w, np.int64)
+        self._all = np.ones(w, np.bool_)
+        self._prepare_stage = _Bound(_k.prepare_worlds)
+        self._step_stage = _Bound(_k.step_worlds)
+        self._observe_stage = _Bound(_k.observe_worlds)
+
+    @property
+    def obs(self) -> np.ndarray:
+        """(W, N, D) float32 observations of the last step (the buffer: copy to keep)."""
+        return self.buffers.obs
+
+    @property
+    def reward(self) -> np.ndarray:
+        """(W, N) rewards of the last step."""
+        return self.buffers.reward
+
+    @property
+    def contact(self) -> np.ndarray:
+        """(W, N) contacts at the last step."""
+        return self.buffers.contact
+
+    @property
+    def finite(self) -> np.ndarray:
+        """(W,) the state of each world is finite."""
+        return self.buffers.finite
+
+    @property
+    def u_law(self) -> np.ndarray:
+        """(W, N, 3) the method's input at the last step [m/s^2]."""
+        return self.buffers.u_law
+
+    @property
+    def u_cmd(self) -> np.ndarray:
+        """(W, N, 3) the input after the actions and the safety filter [m/s^2]."""
+        return self.buffers.u_cmd
+
+    @property
+    def u_applied(self) -> np.ndarray:
+        """(W, N, 3) the input Eq. 1 applied at the last step [m/s^2]."""
+        return self.buffers.u_applied
 
     # ------------------------------------------------------------------ worlds
     def _problem(self, trial: int):
@@ -161,9 +216,10 @@ class WorldBatch:
             self._reset_world(w, k)
         todo = np.zeros(self.n_worlds, np.bool_)
         todo[worlds] = True
-        self._prepare(todo)
         self.u_applied[todo] = 0.0
-        return self._observe(todo)
+        self._prepare_stage(todo, self.worlds, self.control, self.spec, self.buffers)
+        self._allocations()
+        return self._result(todo)
 
     def _reset_world(self, w: int, trial: int) -> None:
         """World w at the start of Monte Carlo trial ``trial`` (as ``simulate`` builds it)."""
@@ -184,16 +240,19 @@ class WorldBatch:
         self.controllers[w] = ctrl
         self.problems[w] = problem
         self.trial[w] = trial
-        self.next_event[w] = -np.inf
+        self.buffers.next_event_s[w] = -np.inf
         self.alloc_times_s[w] = []
         self.alloc_status[w] = {}
         self._sync(w)
 
     def _sync(self, w: int) -> None:
-        """World w's lists take its controller's current slot set and plan."""
+        """World w's lists take its controller's current slot set and plan (when new: a
+        typed list's item is set from Python at about 0.1 ms)."""
         ctrl = self.controllers[w]
-        self.worlds.formations[w] = ctrl.formation
-        self.worlds.plans[w] = ctrl.plan
+        if self._synced[w] != (id(ctrl.formation), id(ctrl.plan)):
+            self.worlds.formations[w] = ctrl.formation
+            self.worlds.plans[w] = ctrl.plan
+            self._synced[w] = (id(ctrl.formation), id(ctrl.plan))
 
     # ------------------------------------------------------------------ the step
     def step(self, action: np.ndarray, todo: np.ndarray | None = None) -> StepResult:
@@ -204,38 +263,35 @@ class WorldBatch:
         vehicle's input to |u| <= a_max.
         """
         w = self.n_worlds
-        todo = np.ones(w, np.bool_) if todo is None else np.asarray(todo, dtype=np.bool_)
+        todo = self._all if todo is None else np.ascontiguousarray(todo, dtype=np.bool_)
+        if todo.shape != (w,):
+            raise ValueError(f"todo: expected shape ({w},), got {todo.shape}")
         if np.any(self.trial[todo] < 0):
             raise ValueError("step: reset every world before stepping it")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (w, self.n_vehicles, 3):
             raise ValueError(f"action: expected shape ({w}, {self.n_vehicles}, 3), got {a.shape}")
-        a = np.clip(a, -self.a_max_mps2, self.a_max_mps2)
+        a = np.ascontiguousarray(np.clip(a, -self.a_max_mps2, self.a_max_mps2))
         if not np.all(np.isfinite(a[todo])):
             raise ValueError("action: must be finite")
-        self._law(todo)
-        _ACT(
-            todo, self.worlds, self.control, self.mode, self.u_law, a, self.u_cmd,
-            self.u_applied, self.finite,
-        )  # fmt: skip
-        self._prepare(todo)
-        return self._observe(todo)
-
-    def _law(self, todo: np.ndarray) -> None:
-        """The law stage with its escape draws: worlds that need random numbers get them
-        from their own generator (``FormationController.escape_draws``) and run again."""
-        _LAW(todo, self.worlds, self.control, self.u_law, self._n_due)
-        while self._n_due.any():
-            again = self._n_due > 0
+        wo, buf = self.worlds, self.buffers
+        pending = self._step_stage(todo, wo, self.control, self.spec, a, buf)
+        while pending:  # escape proposals: each world's numbers from its own generator
+            again = buf.n_due > 0
             for w in np.flatnonzero(again):
-                self.controllers[w].escape_draws(int(self._n_due[w]))
-            _LAW(again, self.worlds, self.control, self.u_law, self._n_due)
+                self.controllers[w].escape_draws(int(buf.n_due[w]))
+            pending = self._step_stage(again, wo, self.control, self.spec, a, buf)
+        self._allocations()
+        return self._result(todo)
 
-    def _prepare(self, todo: np.ndarray) -> None:
-        """The sense stage at each world's new step, then the allocations due (per world)."""
-        _SENSE(todo, self.worlds, self.control, self.next_event, self._due)
-        for w in np.flatnonzero(self._due):
+    def _allocations(self) -> None:
+        """The allocations due (Python, per world that has one), then their observations."""
+        due = self.buffers.due
+        if not due.any():
+            return
+        for w in np.flatnonzero(due):
             self._allocate(int(w))
+        self._observe_stage(due.copy(), self.worlds, self.control, self.spec, self.buffers)
 
     def _allocate(self, w: int) -> None:
         """``simulate``'s allocation event of world w (slot-set change, allocator call)."""
@@ -251,22 +307,23 @@ class WorldBatch:
         mis = wo.missions[w]
         res, elapsed = ctrl._allocate(t, pa, va, mis.fail_t_s > t, mis.leader_p[k], mis.leader_v[k])
         self._sync(w)
-        self.next_event[w] = min(ctrl._next_alloc_s, ctrl.next_change_s())
+        self.buffers.next_event_s[w] = min(ctrl._next_alloc_s, ctrl.next_change_s())
         self.alloc_times_s[w].append(elapsed)
         key = str(res.status)
         self.alloc_status[w][key] = self.alloc_status[w].get(key, 0) + 1
 
-    def _observe(self, todo: np.ndarray) -> StepResult:
-        lay = self.layout
-        _OBSERVE(
-            todo, self.worlds, self.control, self.reward_params, lay.k_neighbours,
-            lay.m_obstacle_points, self.u_applied, self.obs, self.reward, self.contact,
+    def _result(self, todo: np.ndarray) -> StepResult:
+        buf = self.buffers
+        return StepResult(
+            buf.obs, buf.reward, buf.contact, self.worlds.alive, buf.terminated & todo,
+            buf.truncated & todo,
         )  # fmt: skip
-        wo = self.worlds
-        collided = self.contact.any(axis=1) if self.terminate_on_collision else False
-        terminated = todo & (collided | ~self.finite | ~wo.alive.any(axis=1))
-        truncated = todo & ~terminated & (wo.k >= self.n_steps)
-        return StepResult(self.obs, self.reward, self.contact, wo.alive, terminated, truncated)
+
+    def observe(self, todo: np.ndarray | None = None) -> StepResult:
+        """Recompute the observations of the worlds in ``todo`` (after editing a state)."""
+        todo = self._all if todo is None else np.ascontiguousarray(todo, dtype=np.bool_)
+        self._observe_stage(todo, self.worlds, self.control, self.spec, self.buffers)
+        return self._result(todo)
 
     def slot_numbers(self, w: int) -> np.ndarray:
         """World w's slots in the numbering of ``Problem.all_slots`` (-1: none or dead)."""

@@ -128,9 +128,8 @@ class FormationVectorEnv(VectorEnv):
             self._next_trial += idx.size
             self.batch.reset(idx, trials)
         b = self.batch
-        collided = b.contact.any(axis=1) if b.terminate_on_collision else np.zeros(w, bool)
-        terminated = running & (collided | ~b.finite | ~b.worlds.alive.any(axis=1))
-        truncated = running & ~terminated & (b.worlds.k >= b.n_steps)
+        terminated = running & b.buffers.terminated
+        truncated = running & b.buffers.truncated
         reward = np.where(running, _team_reward(b.reward), 0.0)
         self._ended = terminated | truncated
         info = {"trial": b.trial.copy()}
