@@ -150,7 +150,7 @@ def _brute_force_obs(b: WorldBatch, w: int):
     k = int(wo.k[w])
     p, v, alive = wo.p[w], wo.v[w], wo.alive[w]
     slots = b.slots(w)
-    lp, lv = wo.missions[w].leader_p[k], wo.missions[w].leader_v[k]
+    lp, lv = b.missions[w].leader_p[k], b.missions[w].leader_v[k]
     rp = b.reward_params
     d_obs, g_obs = problem.obstacles.distance_and_gradient(p)
     n = b.n_vehicles
@@ -257,3 +257,59 @@ def test_unsupported_scenarios_fail_in_one_line():
         WorldBatch(load_scenario("paper-obstacles", overrides=["safety.filter=centralized"]))
     with pytest.raises(ValueError, match="n_worlds"):
         WorldBatch(load_scenario("paper-obstacles"), n_worlds=0)
+
+
+# ---------------------------------------------------------------------------- learning, policies
+LEARN = [
+    "sim.t_end_s=4",
+    "sim.dt_s=0.1",
+    "run.method=static",
+    "env.action=full",
+    "env.observation.k_neighbours=0",
+    "env.observation.m_obstacle_points=0",
+]
+
+
+def test_es_smoke_learns_to_fly_towards_the_slots():
+    """What this shows: from the zero policy (full actions: the vehicles coast) 15 ES
+    updates of a 30-parameter linear policy raise the return on held-out trials, i.e.
+    the environment gives a usable learning signal.  Not that a learnt policy beats
+    the method: the zero residual is the method, and this test does not compare with it."""
+    from dpafsa.envs.es import episode_returns, evolve_linear_policy
+
+    cfg = load_scenario("paper-open", overrides=LEARN)
+    res = evolve_linear_policy(cfg, updates=15, pairs=4, sigma=0.02, learning_rate=0.001)
+    b = WorldBatch(cfg, n_worlds=4)
+    theta = np.concatenate([res.policy.weights.ravel(), res.policy.bias])
+    held_out = np.arange(100, 104)
+    learnt = episode_returns(b, np.tile(theta, (4, 1)), held_out)
+    zero = episode_returns(b, np.zeros((4, theta.size)), held_out)
+    assert np.all(learnt > zero)
+    assert learnt.mean() > zero.mean() + 0.05 * abs(zero.mean())
+    assert res.returns[-5:].mean() > res.returns[0]
+
+
+def test_zero_policy_is_its_method_in_run_and_compare(tmp_path):
+    from dpafsa.envs import LinearPolicy, load_policy, save_linear_policy
+    from dpafsa.experiments.montecarlo import ExperimentError, parse_methods
+    from dpafsa.experiments.trials import TrialTask, deterministic_view, run_trial
+    from dpafsa.scenario import dump_scenario
+
+    d = ObservationLayout(4, 2).size
+    path = save_linear_policy(
+        tmp_path / "zero.npz", LinearPolicy(np.zeros((d, 3)), np.zeros(3), "dpaf-sa")
+    )
+    back = load_policy(path)
+    assert back.method == "dpaf-sa" and back.action == "residual" and back.k_neighbours == 4
+    np.testing.assert_array_equal(back.weights, 0.0)
+    method = f"policy:{path}"
+    assert parse_methods(f"dpaf-sa,{method}") == ["dpaf-sa", method]
+    cfg = load_scenario("paper-obstacles", overrides=["sim.t_end_s=2"])
+    text = dump_scenario(cfg)
+    recs = [deterministic_view(run_trial(TrialTask(text, m, 0, 2))) for m in ("dpaf-sa", method)]
+    assert recs[1]["method"] == method
+    for key in ("metrics", "error_curve", "initial_positions_m", "allocator_status_counts"):
+        assert recs[0][key] == recs[1][key], key
+    (tmp_path / "bad.npz").write_bytes(b"not a policy")
+    with pytest.raises(ExperimentError, match="not a dpafsa policy file"):
+        parse_methods(f"policy:{tmp_path / 'bad.npz'}")

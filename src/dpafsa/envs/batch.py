@@ -29,7 +29,7 @@ from dpafsa.control.structures import Mission, VehicleState
 from dpafsa.envs import _kernels as _k
 from dpafsa.envs.layout import ObservationLayout
 from dpafsa.formation.leader import leader_states
-from dpafsa.scenario import build_problem, trial_rngs
+from dpafsa.scenario import build_problem, run_rng, trial_rngs
 
 __all__ = ["StepResult", "WorldBatch"]
 
@@ -147,8 +147,13 @@ class WorldBatch:
         )  # fmt: skip
         self.controllers: list[FormationController | None] = [None] * w
         self.problems: list = [None] * w
-        self.trial = np.full(w, -1, np.int64)
-        self._synced: list[tuple[int, int]] = [(0, 0)] * w
+        # Python-side references of list items read in Python (a typed list's getitem
+        # from Python costs tens of microseconds)
+        self.missions: list = [mission] * w
+        self.sensings: list = [sens] * w
+        self.trial = np.full(w, -1, np.int64)  # -1: the nominal scenario (or not reset)
+        self._ready = np.zeros(w, np.bool_)
+        self._synced: list[tuple | None] = [None] * w
         d = self.layout.size
         self.buffers = _k.Buffers(
             np.zeros((w, n, 3)), np.zeros((w, n, 3)), np.zeros((w, n, 3)),
@@ -221,38 +226,59 @@ class WorldBatch:
         self._allocations()
         return self._result(todo)
 
+    def reset_nominal(self, w: int) -> StepResult:
+        """Reset world w to the nominal scenario (``dpafsa run`` without ``--trial``: no
+        randomisation, the run's generator from ``SeedSequence(seed)``)."""
+        problem = build_problem(self.config, method=self.method, field=self.field, rng=None)
+        self._load_world(w, problem, run_rng(self.seed), -1)
+        todo = np.zeros(self.n_worlds, np.bool_)
+        todo[w] = True
+        self.u_applied[todo] = 0.0
+        self._prepare_stage(todo, self.worlds, self.control, self.spec, self.buffers)
+        self._allocations()
+        return self._result(todo)
+
     def _reset_world(self, w: int, trial: int) -> None:
         """World w at the start of Monte Carlo trial ``trial`` (as ``simulate`` builds it)."""
         if trial < 0:
             raise ValueError(f"trial: must be an integer >= 0, got {trial}")
         problem, sim_rng = self._problem(trial)
+        self._load_world(w, problem, sim_rng, trial)
+
+    def _load_world(self, w: int, problem, sim_rng, trial: int) -> None:
+        if problem.n_vehicles != self.n_vehicles or problem.n_steps != self.n_steps:
+            raise ValueError("scenario: every world of a batch needs the same N and t_end")
         ctrl = FormationController(problem, rng=sim_rng)
         wo = self.worlds
         wo.k[w] = 0
         wo.p[w] = problem.p0
         wo.v[w] = problem.v0
         wo.alive[w] = True
-        wo.missions[w] = _mission(problem)
+        self.missions[w] = wo.missions[w] = _mission(problem)
         wo.fields[w] = ctrl.field
         wo.escapes[w] = ctrl.escape_memory
         wo.filters[w] = ctrl.filter
-        wo.sensings[w] = structures.sensing(problem, sim_rng)  # after the controller, as simulate
+        sens = structures.sensing(problem, sim_rng)  # after the controller, as simulate draws
+        self.sensings[w] = wo.sensings[w] = sens
         self.controllers[w] = ctrl
         self.problems[w] = problem
         self.trial[w] = trial
+        self._ready[w] = True
         self.buffers.next_event_s[w] = -np.inf
         self.alloc_times_s[w] = []
         self.alloc_status[w] = {}
+        self._synced[w] = None
         self._sync(w)
 
     def _sync(self, w: int) -> None:
         """World w's lists take its controller's current slot set and plan (when new: a
         typed list's item is set from Python at about 0.1 ms)."""
         ctrl = self.controllers[w]
-        if self._synced[w] != (id(ctrl.formation), id(ctrl.plan)):
+        last = self._synced[w]
+        if last is None or last[0] is not ctrl.formation or last[1] is not ctrl.plan:
             self.worlds.formations[w] = ctrl.formation
             self.worlds.plans[w] = ctrl.plan
-            self._synced[w] = (id(ctrl.formation), id(ctrl.plan))
+            self._synced[w] = (ctrl.formation, ctrl.plan)  # held: compared by identity
 
     # ------------------------------------------------------------------ the step
     def step(self, action: np.ndarray, todo: np.ndarray | None = None) -> StepResult:
@@ -266,7 +292,7 @@ class WorldBatch:
         todo = self._all if todo is None else np.ascontiguousarray(todo, dtype=np.bool_)
         if todo.shape != (w,):
             raise ValueError(f"todo: expected shape ({w},), got {todo.shape}")
-        if np.any(self.trial[todo] < 0):
+        if not np.all(self._ready[todo]):
             raise ValueError("step: reset every world before stepping it")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (w, self.n_vehicles, 3):
@@ -299,12 +325,12 @@ class WorldBatch:
         k = int(wo.k[w])
         t = k * self.dt_s
         ctrl.apply_due_changes(t)
-        sens = wo.sensings[w]
+        sens = self.sensings[w]
         if sens.on:
             pa, va = sens.held[:, :3].copy(), sens.held[:, 3:].copy()
         else:
             pa, va = wo.p[w], wo.v[w]
-        mis = wo.missions[w]
+        mis = self.missions[w]
         res, elapsed = ctrl._allocate(t, pa, va, mis.fail_t_s > t, mis.leader_p[k], mis.leader_v[k])
         self._sync(w)
         self.buffers.next_event_s[w] = min(ctrl._next_alloc_s, ctrl.next_change_s())

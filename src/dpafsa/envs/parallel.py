@@ -33,8 +33,8 @@ class FormationParallelEnv(ParallelEnv):
     (``full``), the vehicle's input clipped to |u| <= a_max, then the scenario's
     safety filter.  An agent whose vehicle fails is terminated; a contact
     terminates every agent (``env.terminate_on_collision``); t_end truncates
-    every agent.  ``infos[agent]`` holds ``slot`` (its slot, -1 none) and
-    ``contact``.
+    every agent.  ``infos[agent]`` holds ``contact`` (the vehicle is in contact);
+    ``batch.slot_numbers(0)`` gives the vehicles' slots.
     """
 
     metadata = {"name": "dpafsa_formation_v0", "render_modes": []}
@@ -87,31 +87,35 @@ class FormationParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         act = self._action
         act[:] = 0.0
+        index = self._index
         for a, u in actions.items():
-            act[0, self._index[a]] = u
+            act[0, index[a]] = u
         res = self.batch.step(act * self.batch.a_max_mps2)
         obs = res.obs[0].copy()
         live = self.agents
-        idx = [self._index[a] for a in live]
-        alive = res.alive[0]
+        rew = res.reward[0].tolist()
+        alive = res.alive[0].tolist()
+        contact = res.contact[0].tolist()
         term_all = bool(res.terminated[0])
         trunc_all = bool(res.truncated[0])
-        rew = res.reward[0]
-        observations = {a: obs[i] for a, i in zip(live, idx, strict=True)}
-        rewards = {a: float(rew[i]) for a, i in zip(live, idx, strict=True)}
-        terminations = {a: term_all or not alive[i] for a, i in zip(live, idx, strict=True)}
-        truncations = {a: trunc_all and not terminations[a] for a in live}
-        infos = self._infos(res, live)
-        self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+        still = []
+        for a in live:
+            i = index[a]
+            observations[a] = obs[i]
+            rewards[a] = rew[i]
+            term = term_all or not alive[i]
+            terminations[a] = term
+            truncations[a] = trunc_all and not term
+            infos[a] = {"contact": contact[i]}
+            if not (term or trunc_all):
+                still.append(a)
+        self.agents = still
         return observations, rewards, terminations, truncations, infos
 
     def _infos(self, res, agents) -> dict:
-        slots = self.batch.slot_numbers(0)
-        contact = res.contact[0]
-        return {
-            a: {"slot": int(slots[self._index[a]]), "contact": bool(contact[self._index[a]])}
-            for a in agents
-        }
+        contact = res.contact[0].tolist()
+        return {a: {"contact": contact[self._index[a]]} for a in agents}
 
     def state(self) -> np.ndarray:
         """Every vehicle's observation row stacked (N * D,) float32 (zeros for dead ones)."""

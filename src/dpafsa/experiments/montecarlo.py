@@ -143,6 +143,14 @@ def parse_methods(methods: str | Sequence[str]) -> list[str]:
     if not names:
         raise ExperimentError(f"--methods: give at least one method; allowed: {', '.join(METHODS)}")
     for m in names:
+        if m.startswith("policy:"):  # a learnt policy file (dpafsa.envs.policy)
+            from dpafsa.envs.policy import base_method
+
+            try:
+                base_method(m)
+            except ValueError as exc:
+                raise ExperimentError(f"--methods: {exc}") from None
+            continue
         if m not in METHODS:
             raise ExperimentError(
                 f"--methods: unknown method {m!r}; allowed: {', '.join(METHODS)}"
@@ -152,6 +160,12 @@ def parse_methods(methods: str | Sequence[str]) -> list[str]:
     if dup:
         raise ExperimentError(f"--methods: {', '.join(dup)} given more than once")
     return names
+
+
+def method_folder(method: str) -> str:
+    """The folder name of a method's trials: the name, with a policy file's path flattened
+    (``policy:runs/p.npz`` -> ``policy_runs_p.npz``)."""
+    return method.replace(":", "_").replace("/", "_").replace("\\", "_")
 
 
 def resolve_scenario(
@@ -179,10 +193,11 @@ def resolve_scenario(
 
 def _check_builds(cfg, methods: Sequence[str]) -> None:
     """Build trial 0 of every method once here, so a bad scenario fails before any worker starts."""
+    from dpafsa.envs.policy import base_method
     from dpafsa.scenario import prepare_run
 
     for m in methods:
-        prepare_run(cfg, method=m, trial=0)
+        prepare_run(cfg, method=base_method(m), trial=0)
 
 
 COMPARE_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed", "code")
@@ -223,7 +238,7 @@ class Experiment:
         return len(self.methods) * self.trials
 
     def trial_path(self, method: str, k: int) -> Path:
-        return self.out / "trials" / method / f"trial-{k:04d}.json"
+        return self.out / "trials" / method_folder(method) / f"trial-{k:04d}.json"
 
     def open(self) -> None:
         """Create the folder or check it for a resume; record which trials are done."""
@@ -247,7 +262,7 @@ class Experiment:
         _remove_temp_files(self.out)
         self.done = {}
         for m in self.methods:
-            folder = self.out / "trials" / m
+            folder = self.out / "trials" / method_folder(m)
             folder.mkdir(parents=True, exist_ok=True)
             _remove_temp_files(folder)
             self.done[m] = set()

@@ -72,8 +72,14 @@ def run_config(
         scen_rng, sim_rng = None, np.random.default_rng(np.random.SeedSequence(run.seed))
     else:
         scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
-    problem = build_problem(cfg, method=run.method, field=run.field, rng=scen_rng)
-    result = simulate(problem, rng=sim_rng, progress=progress)
+    if run.method.startswith("policy:"):  # a learnt policy (dpafsa.envs.policy)
+        from dpafsa.envs.policy import fly_policy, load_policy, policy_path
+
+        policy = load_policy(policy_path(run.method))
+        problem, result = fly_policy(cfg, policy, seed=run.seed, trial=run.trial)
+    else:
+        problem = build_problem(cfg, method=run.method, field=run.field, rng=scen_rng)
+        result = simulate(problem, rng=sim_rng, progress=progress)
     metrics = compute_metrics(
         result.trajectory,
         obstacles=problem.obstacles,

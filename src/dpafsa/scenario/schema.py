@@ -114,8 +114,9 @@ class RunConfig(_Model):
     @field_validator("method")
     @classmethod
     def _known_method(cls, v: str) -> str:
-        # checked at validation time, not as a Literal, so plug-in methods are allowed
-        if v not in METHODS:
+        # checked at validation time, not as a Literal, so plug-in methods are allowed;
+        # "policy:FILE" is a learnt policy (dpafsa.envs.policy; the file is read at run time)
+        if v not in METHODS and not (v.startswith("policy:") and len(v) > len("policy:")):
             names = [repr(m) for m in METHODS]
             allowed = ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
             raise FieldError("", f"got {v!r}; allowed: {allowed}{plugin_failures()}")
