@@ -61,24 +61,42 @@ class RunOutcome:
         return doc
 
 
+def run_problem(cfg) -> tuple[Problem, np.random.Generator]:
+    """The problem a config's ``run`` section flies, and the simulation's generator.
+
+    ``run.trial`` None: the nominal scenario and a generator from ``run.seed``;
+    otherwise Monte Carlo trial ``run.trial``'s randomised problem and its
+    simulation generator (:func:`~dpafsa.scenario.seeding.trial_rngs`). The same
+    config always gives the same problem (``dpafsa export`` rebuilds a run's
+    obstacles this way).
+    """
+    run = cfg.run
+    if run.trial is None:
+        scen_rng, sim_rng = None, np.random.default_rng(np.random.SeedSequence(run.seed))
+    else:
+        scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
+    method = run.method
+    if method.startswith("policy:"):  # a learnt policy flies its file's preset
+        from dpafsa.envs.policy import base_method
+
+        method = base_method(method)
+    problem = build_problem(cfg, method=method, field=run.field, rng=scen_rng)
+    return problem, sim_rng
+
+
 def run_config(
     cfg,
     *,
     progress: Callable[[int, int], None] | None = None,
 ) -> RunOutcome:
     """Run a validated scenario config using its ``run`` section (method, field, seed, trial)."""
-    run = cfg.run
-    if run.trial is None:
-        scen_rng, sim_rng = None, np.random.default_rng(np.random.SeedSequence(run.seed))
-    else:
-        scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
-    if run.method.startswith("policy:"):  # a learnt policy (dpafsa.envs.policy)
+    if cfg.run.method.startswith("policy:"):  # a learnt policy (dpafsa.envs.policy)
         from dpafsa.envs.policy import fly_policy, load_policy, policy_path
 
-        policy = load_policy(policy_path(run.method))
-        problem, result = fly_policy(cfg, policy, seed=run.seed, trial=run.trial)
+        policy = load_policy(policy_path(cfg.run.method))
+        problem, result = fly_policy(cfg, policy, seed=cfg.run.seed, trial=cfg.run.trial)
     else:
-        problem = build_problem(cfg, method=run.method, field=run.field, rng=scen_rng)
+        problem, sim_rng = run_problem(cfg)
         result = simulate(problem, rng=sim_rng, progress=progress)
     metrics = compute_metrics(
         result.trajectory,
