@@ -29,6 +29,7 @@ nav:
       - Plug-ins: plugins.md
       - HIL with PX4 and ArduPilot SITL: hil.md
       - Looking at runs (MCAP, Foxglove): looking-at-runs.md
+      - Learning (PettingZoo, Gymnasium): learning.md
   - Results:
       - Results and reproduction: results.md
       - Sensing, delays and consistent allocation: sensing.md

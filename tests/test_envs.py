@@ -313,3 +313,20 @@ def test_zero_policy_is_its_method_in_run_and_compare(tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a policy")
     with pytest.raises(ExperimentError, match="not a dpafsa policy file"):
         parse_methods(f"policy:{tmp_path / 'bad.npz'}")
+
+
+def test_learn_policy_example_runs(tmp_path):
+    # running an example only proves it does not crash; the oracles are above
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "examples" / "learn_policy.py"
+    out = tmp_path / "learn"
+    r = subprocess.run(
+        [sys.executable, str(script), "--quick", "--out", str(out)],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (out / "policy.npz").is_file() and (out / "learning_curve.png").is_file()
+    assert "held-out return" in r.stdout
