@@ -503,7 +503,15 @@ class ScenarioConfig(_Model):
 
     def _check_run_size(self) -> None:
         """Fail before any work if the run would not fit in memory (``scenario.resources``)."""
-        est = estimate_run(self, allocator=METHODS[self.run.method].allocator)
+        method = self.run.method
+        if method.startswith("policy:"):  # a learnt policy flies its file's preset
+            from dpafsa.envs.policy import base_method
+
+            try:
+                method = base_method(method)
+            except ValueError as exc:
+                raise FieldError("run.method", str(exc)) from None
+        est = estimate_run(self, allocator=METHODS[method].allocator)
         check_run_size(est, *memory_limit())
 
     def _check_sensing(self) -> None:
