@@ -37,8 +37,9 @@ class Worlds(NamedTuple):
     k (W,) int64 control step of each world; p, v (W, N, 3), alive (W, N): the
     vehicles' true state, which ``vehicles[w]`` (``VehicleState``) views;
     missions (``Mission``: steps, failure times, leader at every step),
-    formations, fields, escapes, filters, plans (the controllers' structures),
-    sensings (``Sensing``).
+    formations, allocations (``AllocationState``: a built-in allocator runs in the
+    kernel on the world's PCG64 stream), fields, escapes, filters, plans (the
+    controllers' structures), sensings (``Sensing``).
     """
 
     k: np.ndarray
@@ -48,6 +49,7 @@ class Worlds(NamedTuple):
     vehicles: object
     missions: object
     formations: object
+    allocations: object
     fields: object
     escapes: object
     filters: object
@@ -88,11 +90,11 @@ class Buffers(NamedTuple):
 
     u_law, u_cmd, u_applied (W, N, 3): the method's input, the input after the actions
     and the safety filter, the input Eq. 1 applied [m/s^2]; obs (W, N, D) float32;
-    reward (W, N); contact (W, N); finite (W,): the state is finite; next_event_s (W,):
-    time of the next allocation or formation change [s]; due (W,): an allocation is
-    due now; n_due (W,): escape proposals that need random numbers; terminated (W,):
-    a contact (with ``terminate_on_collision``), a non-finite state or no vehicle
-    alive; truncated (W,): t_end reached without that.
+    reward (W, N); contact (W, N); finite (W,): the state is finite; next_change_s (W,):
+    time of the next formation change [s]; due (W,): an allocation event is due now
+    that the kernel could not run (Python runs it); n_due (W,): escape proposals that
+    need random numbers; terminated (W,): a contact (with ``terminate_on_collision``),
+    a non-finite state or no vehicle alive; truncated (W,): t_end reached without that.
     """
 
     u_law: np.ndarray
@@ -102,7 +104,7 @@ class Buffers(NamedTuple):
     reward: np.ndarray
     contact: np.ndarray
     finite: np.ndarray
-    next_event_s: np.ndarray
+    next_change_s: np.ndarray
     due: np.ndarray
     n_due: np.ndarray
     terminated: np.ndarray
@@ -157,18 +159,21 @@ def observe_worlds(todo, worlds, control, spec, buf):
 # ---------------------------------------------------------------------------- stage: sense
 @njit(cache=True)
 def _sense(w, worlds, control, buf):
-    """``pipeline.advance``'s head of world w's step k: failures, sensing, allocation due.
+    """``pipeline.advance``'s head of world w's step k: failures, sensing, allocation.
 
     Vehicles whose failure time has passed are dead (their slot freed); the sense
-    stage takes the measurement and the neighbour exchange of step k; ``buf.due[w]``
-    is True when an allocation is due (``t + 1e-9 >= buf.next_event_s[w]`` or a
-    vehicle was lost).  At k == n_steps (the episode's end) only the failures.
+    stage takes the measurement and the neighbour exchange of step k; an
+    allocation is due at the allocation time, after a loss or at a formation
+    change; the allocate stage runs it when it can (a built-in allocator, no
+    formation change), else ``buf.due[w]`` hands it to Python.  At k == n_steps
+    (the episode's end) only the failures are marked.
     """
     buf.due[w] = False
     k = worlds.k[w]
     veh = worlds.vehicles[w]
     mis = worlds.missions[w]
-    slot_of = worlds.formations[w].slot_of
+    form = worlds.formations[w]
+    slot_of = form.slot_of
     t = k * control.dt_s
     lost = False
     any_alive = False
@@ -182,8 +187,13 @@ def _sense(w, worlds, control, buf):
     for i in range(veh.alive.shape[0]):
         if not veh.alive[i]:
             slot_of[i] = -1
-    pipeline.sense(k, veh, worlds.sensings[w])
-    buf.due[w] = any_alive and (t + 1e-9 >= buf.next_event_s[w] or lost)
+    seen = pipeline.sense(k, veh, worlds.sensings[w])
+    alloc = worlds.allocations[w]
+    change = t + 1e-9 >= buf.next_change_s[w]
+    if any_alive and (t + 1e-9 >= alloc.next_alloc_s[0] or lost or change):
+        leader = Leader(mis.leader_p[k], mis.leader_v[k])
+        if change or not alloc.on or not pipeline.allocate(t, seen, leader, form, alloc):
+            buf.due[w] = True
 
 
 # ---------------------------------------------------------------------------- stage: law

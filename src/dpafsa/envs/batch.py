@@ -9,10 +9,13 @@ allocator, field, escape, sensing, faults and safety filter.
 One call of :meth:`WorldBatch.step` runs the compiled multi-world stages of
 ``envs/_kernels.py`` (sense, law, act, observe: each loops over the worlds and
 calls the stages of :mod:`dpafsa.control.pipeline`; no Python loop per world
-per step); Python is entered per world only at allocation events (the
-allocators are Python plug-ins; every ``alloc_period_s``) and for escape draws
-(the run's generator).  A zero residual flies the simulator's
-trajectory (``tests/test_envs.py`` checks it against ``dpafsa run``).
+per step); the built-in allocators run inside it (the pipeline's allocate
+stage, on each world's PCG64 stream).  Python is entered per world only for
+allocation events the allocate stage cannot run (a plug-in allocator, a
+formation change) and for escape draws (the run's generator; each world's
+PCG64 state lives in its ``AllocationState`` between Python's uses).  A zero
+residual flies the simulator's trajectory (``tests/test_envs.py`` checks it
+against ``dpafsa run``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import numpy as np
 from numba import typeof
 from numba.typed import List
 
+from dpafsa.allocation.pcg64 import export_state, import_state
 from dpafsa.control import structures
 from dpafsa.control.controller import FormationController
 from dpafsa.control.structures import Mission, VehicleState
@@ -142,8 +146,8 @@ class WorldBatch:
             vehicles.append(VehicleState(p[i], v[i], alive[i]))
         self.worlds = _k.Worlds(
             np.zeros(w, np.int64), p, v, alive, vehicles, filled(mission),
-            filled(ctrl.formation), filled(ctrl.field), filled(ctrl.escape_memory),
-            filled(ctrl.filter), filled(sens), filled(ctrl.plan),
+            filled(ctrl.formation), filled(ctrl.allocation), filled(ctrl.field),
+            filled(ctrl.escape_memory), filled(ctrl.filter), filled(sens), filled(ctrl.plan),
         )  # fmt: skip
         self.controllers: list[FormationController | None] = [None] * w
         self.problems: list = [None] * w
@@ -158,7 +162,7 @@ class WorldBatch:
         self.buffers = _k.Buffers(
             np.zeros((w, n, 3)), np.zeros((w, n, 3)), np.zeros((w, n, 3)),
             np.zeros((w, n, d), np.float32), np.zeros((w, n)), np.zeros((w, n), np.bool_),
-            np.ones(w, np.bool_), np.full(w, -np.inf), np.zeros(w, np.bool_),
+            np.ones(w, np.bool_), np.full(w, np.inf), np.zeros(w, np.bool_),
             np.zeros(w, np.int64), np.zeros(w, np.bool_), np.zeros(w, np.bool_),
         )  # fmt: skip
         self.spec = _k.Spec(
@@ -264,21 +268,58 @@ class WorldBatch:
         self.problems[w] = problem
         self.trial[w] = trial
         self._ready[w] = True
-        self.buffers.next_event_s[w] = -np.inf
         self.alloc_times_s[w] = []
         self.alloc_status[w] = {}
         self._synced[w] = None
         self._sync(w)
+        self._to_kernel(w)
 
     def _sync(self, w: int) -> None:
-        """World w's lists take its controller's current slot set and plan (when new: a
-        typed list's item is set from Python at about 0.1 ms)."""
+        """World w's lists take its controller's current slot set, allocation state and plan
+        (when new: a typed list's item is set from Python at about 0.1 ms)."""
         ctrl = self.controllers[w]
+        now = (ctrl.formation, ctrl.allocation, ctrl.plan)
         last = self._synced[w]
-        if last is None or last[0] is not ctrl.formation or last[1] is not ctrl.plan:
+        if last is None or any(a is not b for a, b in zip(last, now, strict=True)):
             self.worlds.formations[w] = ctrl.formation
+            self.worlds.allocations[w] = ctrl.allocation
             self.worlds.plans[w] = ctrl.plan
-            self._synced[w] = (ctrl.formation, ctrl.plan)  # held: compared by identity
+            self._synced[w] = now  # held: compared by identity
+
+    def _to_kernel(self, w: int) -> None:
+        """World w's allocation memory and generator state into its ``AllocationState``
+        (the kernel allocates and draws from there until Python needs the generator)."""
+        ctrl = self.controllers[w]
+        alloc = ctrl.allocation
+        alloc.next_alloc_s[0] = ctrl._next_alloc_s
+        alloc.has_allocated[0] = ctrl._has_allocated
+        if alloc.on:
+            alloc.rng_state[:] = export_state(ctrl.rng)
+        self.buffers.next_change_s[w] = ctrl.next_change_s()
+
+    def _from_kernel(self, w: int) -> None:
+        """The kernel's allocation memory and generator state back into world w's
+        controller (before Python allocates or draws); counts the kernel's events."""
+        ctrl = self.controllers[w]
+        alloc = ctrl.allocation
+        ctrl._next_alloc_s = float(alloc.next_alloc_s[0])
+        ctrl._has_allocated = bool(alloc.has_allocated[0])
+        if alloc.on:
+            import_state(ctrl.rng, alloc.rng_state)
+        self._count_kernel_events(w)
+
+    def _count_kernel_events(self, w: int) -> None:
+        alloc = self.controllers[w].allocation
+        n = int(alloc.n_events[0])
+        if n:  # as simulate counts them: status ok, not timed
+            self.alloc_times_s[w].extend([np.nan] * n)
+            self.alloc_status[w]["ok"] = self.alloc_status[w].get("ok", 0) + n
+            alloc.n_events[0] = 0
+
+    def allocation_counts(self, w: int) -> tuple[np.ndarray, dict[str, int]]:
+        """World w's allocation wall times (NaN: run in the kernel) and status counts."""
+        self._count_kernel_events(w)
+        return np.asarray(self.alloc_times_s[w]), dict(self.alloc_status[w])
 
     # ------------------------------------------------------------------ the step
     def step(self, action: np.ndarray, todo: np.ndarray | None = None) -> StepResult:
@@ -305,7 +346,9 @@ class WorldBatch:
         while pending:  # escape proposals: each world's numbers from its own generator
             again = buf.n_due > 0
             for w in np.flatnonzero(again):
+                self._from_kernel(w)
                 self.controllers[w].escape_draws(int(buf.n_due[w]))
+                self._to_kernel(w)
             pending = self._step_stage(again, wo, self.control, self.spec, a, buf)
         self._allocations()
         return self._result(todo)
@@ -324,6 +367,7 @@ class WorldBatch:
         ctrl, wo = self.controllers[w], self.worlds
         k = int(wo.k[w])
         t = k * self.dt_s
+        self._from_kernel(w)
         ctrl.apply_due_changes(t)
         sens = self.sensings[w]
         if sens.on:
@@ -333,7 +377,7 @@ class WorldBatch:
         mis = self.missions[w]
         res, elapsed = ctrl._allocate(t, pa, va, mis.fail_t_s > t, mis.leader_p[k], mis.leader_v[k])
         self._sync(w)
-        self.buffers.next_event_s[w] = min(ctrl._next_alloc_s, ctrl.next_change_s())
+        self._to_kernel(w)
         self.alloc_times_s[w].append(elapsed)
         key = str(res.status)
         self.alloc_status[w][key] = self.alloc_status[w].get(key, 0) + 1
@@ -360,6 +404,9 @@ class WorldBatch:
         return self.worlds.formations[w].slots
 
 
+_NO_RECORDING = structures.recording(0, 1, 0)
+
+
 def _mission(problem) -> Mission:
     steps, dt = problem.n_steps, problem.dt_s
     lp, lv = leader_states(problem.leader, np.arange(steps + 1) * dt)
@@ -370,6 +417,7 @@ def _mission(problem) -> Mission:
         np.array(fail_t, dtype=np.float64, order="C"),
         np.ascontiguousarray(lp, dtype=np.float64),
         np.ascontiguousarray(lv, dtype=np.float64),
+        _NO_RECORDING,  # the environments record nothing in the kernel
     )
 
 

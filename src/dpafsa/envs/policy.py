@@ -194,6 +194,7 @@ def fly_policy(cfg, policy: LinearPolicy, *, seed: int, trial: int | None):
         t=np.asarray(rec[:j]) * batch.dt_s, p=p[:j], v=v[:j], u=u[:j], leader_p=lp[:j],
         leader_v=lv[:j], slot_of=slot[:j], slots=problem.all_slots, alive=alive[:j],
     )  # fmt: skip
+    times, status_counts = batch.allocation_counts(0)
     esc = {}
     if problem.escape is not None:
         esc = {"accepted": ctrl.escape.n_accepted, "rejected": ctrl.escape.n_rejected}
@@ -201,8 +202,8 @@ def fly_policy(cfg, policy: LinearPolicy, *, seed: int, trial: int | None):
         trajectory=traj,
         status=status,
         message=message,
-        alloc_times_s=np.asarray(batch.alloc_times_s[0]),
-        alloc_status=dict(batch.alloc_status[0]),
+        alloc_times_s=times,
+        alloc_status=status_counts,
         escape=esc,
         wall_time_s=time.perf_counter() - t_wall,
         safety=ctrl.safety_summary(),
