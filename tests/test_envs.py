@@ -50,15 +50,22 @@ def _zero_residual_positions(cfg, trial):
             "paper-obstacles",
             ["sim.t_end_s=1.5", "faults.vehicle_failures=[{vehicle: 2, t_s: 0.5}]"],
         ),
+        ("apf-trap", ["sim.t_end_s=12"]),  # escape proposals (draws between SA events)
     ],
 )
 def test_zero_residual_flies_dpafsa_run(scenario, overrides):
     cfg = load_scenario(scenario, overrides=[*overrides, "sim.record_every=1", "run.trial=3"])
     p_env, b = _zero_residual_positions(cfg, 3)
-    ref = run_config(cfg).result.trajectory
+    out = run_config(cfg)
+    ref = out.result.trajectory
     assert p_env.shape == ref.p.shape
     assert np.max(np.abs(p_env - ref.p)) <= 1e-9
     assert b.worlds.alive[0].tolist() == ref.alive[-1].tolist()
+    ctrl = b.controllers[0]
+    escape = {"accepted": ctrl.escape.n_accepted, "rejected": ctrl.escape.n_rejected}
+    assert escape == (out.result.escape or {"accepted": 0, "rejected": 0})
+    if scenario == "apf-trap":
+        assert escape["accepted"] > 0
 
 
 def test_reset_seed_is_the_compare_trial():
