@@ -76,7 +76,12 @@ def run_problem(cfg) -> tuple[Problem, np.random.Generator]:
         scen_rng, sim_rng = None, np.random.default_rng(np.random.SeedSequence(run.seed))
     else:
         scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
-    problem = build_problem(cfg, method=run.method, field=run.field, rng=scen_rng)
+    method = run.method
+    if method.startswith("policy:"):  # a learnt policy flies its file's preset
+        from dpafsa.envs.policy import base_method
+
+        method = base_method(method)
+    problem = build_problem(cfg, method=method, field=run.field, rng=scen_rng)
     return problem, sim_rng
 
 
@@ -86,8 +91,14 @@ def run_config(
     progress: Callable[[int, int], None] | None = None,
 ) -> RunOutcome:
     """Run a validated scenario config using its ``run`` section (method, field, seed, trial)."""
-    problem, sim_rng = run_problem(cfg)
-    result = simulate(problem, rng=sim_rng, progress=progress)
+    if cfg.run.method.startswith("policy:"):  # a learnt policy (dpafsa.envs.policy)
+        from dpafsa.envs.policy import fly_policy, load_policy, policy_path
+
+        policy = load_policy(policy_path(cfg.run.method))
+        problem, result = fly_policy(cfg, policy, seed=cfg.run.seed, trial=cfg.run.trial)
+    else:
+        problem, sim_rng = run_problem(cfg)
+        result = simulate(problem, rng=sim_rng, progress=progress)
     metrics = compute_metrics(
         result.trajectory,
         obstacles=problem.obstacles,

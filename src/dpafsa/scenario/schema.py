@@ -55,6 +55,7 @@ from dpafsa.scenario.schema_control import (
     FieldConfig,
     SensingConfig,
 )
+from dpafsa.scenario.schema_env import EnvConfig
 from dpafsa.scenario.schema_obstacles import (
     ObstaclesConfig,
 )
@@ -104,8 +105,9 @@ class RunConfig(_Model):
     @field_validator("method")
     @classmethod
     def _known_method(cls, v: str) -> str:
-        # checked at validation time, not as a Literal, so plug-in methods are allowed
-        if v not in METHODS:
+        # checked at validation time, not as a Literal, so plug-in methods are allowed;
+        # "policy:FILE" is a learnt policy (dpafsa.envs.policy; the file is read at run time)
+        if v not in METHODS and not (v.startswith("policy:") and len(v) > len("policy:")):
             raise FieldError("", f"got {v!r}; allowed: {_one_of(METHODS)}{plugin_failures()}")
         return v
 
@@ -453,6 +455,7 @@ class ScenarioConfig(_Model):
     randomisation: RandomisationConfig = Field(default_factory=RandomisationConfig)
     faults: FaultsConfig = Field(default_factory=FaultsConfig)
     sensing: SensingConfig = Field(default_factory=SensingConfig)
+    env: EnvConfig = Field(default_factory=EnvConfig)  # dpafsa.envs only (schema_env.py)
 
     @property
     def n_vehicles(self) -> int:
@@ -491,7 +494,15 @@ class ScenarioConfig(_Model):
 
     def _check_run_size(self) -> None:
         """Fail before any work if the run would not fit in memory (``scenario.resources``)."""
-        est = estimate_run(self, allocator=METHODS[self.run.method].allocator)
+        method = self.run.method
+        if method.startswith("policy:"):  # a learnt policy flies its file's preset
+            from dpafsa.envs.policy import base_method
+
+            try:
+                method = base_method(method)
+            except ValueError as exc:
+                raise FieldError("run.method", str(exc)) from None
+        est = estimate_run(self, allocator=METHODS[method].allocator)
         check_run_size(est, *memory_limit())
 
     def _check_sensing(self) -> None:
