@@ -1,4 +1,4 @@
-"""Compiled allocation events (allocation/_event_kernels.py) against the Python allocators.
+"""Compiled allocation events (allocation/event_kernels.py) against the Python allocators.
 
 Oracles: the NumPy Eq. 4 ``cost_matrix`` (bit for bit) and each built-in
 allocator's ``allocate`` (same slots, same cost bits, same statistics, same
@@ -14,7 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dpafsa.allocation._event_kernels import (
+from dpafsa.allocation.annealing import SimulatedAnnealingAllocator
+from dpafsa.allocation.consistent import ConsistentAllocator, PenalisedAnnealingAllocator
+from dpafsa.allocation.cost import cost_matrix, swarm_cost
+from dpafsa.allocation.event_kernels import (
     EVENT_BAD_COST,
     EVENT_BAD_PREVIOUS,
     EVENT_OK,
@@ -25,9 +28,6 @@ from dpafsa.allocation._event_kernels import (
     eq4_cost,
     previous_of,
 )
-from dpafsa.allocation.annealing import SimulatedAnnealingAllocator
-from dpafsa.allocation.consistent import ConsistentAllocator, PenalisedAnnealingAllocator
-from dpafsa.allocation.cost import cost_matrix, swarm_cost
 from dpafsa.allocation.hungarian import HungarianAllocator
 from dpafsa.allocation.pcg64 import export_state, import_state
 from dpafsa.allocation.static import StaticAllocator

@@ -76,14 +76,13 @@ KNOWN_PRIVATE_IMPORTS = {
     "control/_neighbours.py: dpafsa.fields._kernels._add_pair",
     "control/_neighbours.py: dpafsa.fields._kernels.dense_pair_forces",
     "metrics/_kernels.py: dpafsa.fields._kernels._sdf_one",
+    "envs/_kernels.py: dpafsa.fields._kernels._sdf_one",  # envs: nearest obstacle points
     "safety/barrier.py: dpafsa.fields._kernels._sdf_one",
     "safety/filter.py: dpafsa.fields._kernels.NO_GEOMETRY",
     "sensing/kernels.py: dpafsa.allocation._annealing_kernels._splitmix64",
     "sensing/kernels.py: dpafsa.allocation._annealing_kernels._unit",
-    "sim/simulate.py: dpafsa.control._escape",
-    "sim/simulate.py: dpafsa.control._step",
     # allocation (events kernel) reaching into control's kernel base
-    "allocation/_event_kernels.py: dpafsa.control._kernel_base._np_sum",
+    "allocation/event_kernels.py: dpafsa.control._kernel_base._np_sum",
     # allocation: the SA benchmark times the kernels' parts (needs them public)
     "bench/allocation.py: dpafsa.allocation._annealing_kernels._splitmix64",
     "bench/allocation.py: dpafsa.allocation._annealing_kernels._anneal_kernel",

@@ -172,13 +172,13 @@ class SimulatedAnnealingAllocator:
         object.__setattr__(self, "_thresholds", (np.uint64(thr1), np.uint64(max(thr1, thr2))))
 
     def kernel_spec(self, n_slots: int):
-        """Parameters of the compiled event (``_event_kernels.allocate_event``) for S slots."""
-        from dpafsa.allocation._event_kernels import ALLOC_SA, alloc_params
+        """Parameters of the compiled event (``event_kernels.allocate_event``) for S slots."""
+        from dpafsa.allocation.event_kernels import ALLOC_SA, alloc_params
 
         return alloc_params(ALLOC_SA, sa=self._sa_params(n_slots))
 
     def _sa_params(self, n_slots: int):
-        from dpafsa.allocation._event_kernels import sa_params
+        from dpafsa.allocation.event_kernels import sa_params
 
         return sa_params(
             t_initial=self.t_initial, cooling=self.cooling,

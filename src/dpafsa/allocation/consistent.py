@@ -166,8 +166,8 @@ class ConsistentAllocator:
         return SwitchingCost(self.price_m, self.margin_m)
 
     def kernel_spec(self, n_slots: int):
-        """Parameters of the compiled event (``_event_kernels.allocate_event``)."""
-        from dpafsa.allocation._event_kernels import ALLOC_CONSISTENT, alloc_params
+        """Parameters of the compiled event (``event_kernels.allocate_event``)."""
+        from dpafsa.allocation.event_kernels import ALLOC_CONSISTENT, alloc_params
 
         return alloc_params(ALLOC_CONSISTENT, price_m=self.price_m, margin_m=self.margin_m)
 
@@ -317,8 +317,8 @@ class PenalisedAnnealingAllocator:
         return SwitchingCost(self.price_m, self.margin_m)
 
     def kernel_spec(self, n_slots: int):
-        """Parameters of the compiled event (``_event_kernels.allocate_event``) for S slots."""
-        from dpafsa.allocation._event_kernels import ALLOC_SA_PENALISED, alloc_params
+        """Parameters of the compiled event (``event_kernels.allocate_event``) for S slots."""
+        from dpafsa.allocation.event_kernels import ALLOC_SA_PENALISED, alloc_params
 
         return alloc_params(
             ALLOC_SA_PENALISED, price_m=self.price_m, margin_m=self.margin_m,

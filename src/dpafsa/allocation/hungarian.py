@@ -25,8 +25,8 @@ class HungarianAllocator:
         return "HungarianAllocator()"
 
     def kernel_spec(self, n_slots: int):
-        """Parameters of the compiled event (``_event_kernels.allocate_event``)."""
-        from dpafsa.allocation._event_kernels import ALLOC_HUNGARIAN, alloc_params
+        """Parameters of the compiled event (``event_kernels.allocate_event``)."""
+        from dpafsa.allocation.event_kernels import ALLOC_HUNGARIAN, alloc_params
 
         return alloc_params(ALLOC_HUNGARIAN)
 

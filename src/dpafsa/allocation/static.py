@@ -23,8 +23,8 @@ class StaticAllocator:
         return "StaticAllocator()"
 
     def kernel_spec(self, n_slots: int):
-        """Parameters of the compiled event (``_event_kernels.allocate_event``)."""
-        from dpafsa.allocation._event_kernels import ALLOC_STATIC, alloc_params
+        """Parameters of the compiled event (``event_kernels.allocate_event``)."""
+        from dpafsa.allocation.event_kernels import ALLOC_STATIC, alloc_params
 
         return alloc_params(ALLOC_STATIC)
 

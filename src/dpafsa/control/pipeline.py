@@ -6,7 +6,7 @@ state; every stage takes a few structures of :mod:`dpafsa.control.structures`
 
 - :func:`sense` -- the sensing model and the neighbour exchange (``dpafsa.sensing``);
 - :func:`allocate` -- at an allocation event, Eq. 4's cost and a built-in allocator
-  (static, hungarian, sa, consistent, sa-penalised: ``allocation._event_kernels``);
+  (static, hungarian, sa, consistent, sa-penalised: ``allocation.event_kernels``);
 - :func:`forces` -- the repulsive field, Eq. 6/7 (a plug-in field's forces come from
   Python instead, ``FormationController``);
 - :func:`law` -- Eq. 8 with its saturation, the slot topology (Eq. 3, 9), MILP plan
@@ -43,7 +43,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dpafsa.allocation._event_kernels import EVENT_OK, allocate_event, eq4_cost, previous_of
+from dpafsa.allocation.event_kernels import EVENT_OK, allocate_event, eq4_cost, previous_of
 from dpafsa.allocation.milp.result import plan_state_into
 from dpafsa.control._escape import escape_update
 from dpafsa.control._kernel_base import _norm3, _saturate_rows
@@ -179,7 +179,7 @@ def allocate(t, vehicles, leader, formation, alloc):
 
     What ``AllocationMemory._allocate`` does for a built-in allocator, compiled: the
     warm start (the alive vehicles' slots, if all have one), the Eq. 4 matrix
-    (``_event_kernels.eq4_cost``, bit for bit ``swarm_cost``), the allocation event
+    (``event_kernels.eq4_cost``, bit for bit ``swarm_cost``), the allocation event
     (``allocate_event``: the same slots, cost and generator draws as the Python
     allocator, from ``alloc.rng_state``), then ``formation.slot_of`` and the time of
     the next allocation.  Returns False, changing nothing and drawing nothing, where

@@ -23,7 +23,7 @@ Structures (fields in the class docstrings):
 - :class:`PlanReference` -- a MILP plan the vehicles track;
 - :class:`FilterParams` -- the safety filter (``dpafsa.safety``) and its statistics;
 - :class:`AllocationState` -- a built-in allocator run inside the compiled loop (Eq. 4
-  cost and the allocation event of ``allocation._event_kernels``), its memory and the
+  cost and the allocation event of ``allocation.event_kernels``), its memory and the
   run's PCG64 state;
 - :class:`Mission` / :class:`Recording` / :class:`Clock` -- what the compiled loop flies,
   where it records, and where it stands.
@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 from numba import typeof
 
-from dpafsa.allocation._event_kernels import AllocParams, Eq4Geometry, alloc_params
+from dpafsa.allocation.event_kernels import AllocParams, Eq4Geometry, alloc_params
 from dpafsa.control.escape import EscapeParams, EscapeState
 from dpafsa.fields.forces import DENSE_FORCE_LIMIT
 from dpafsa.safety.barrier import N_STATS, BarrierParams

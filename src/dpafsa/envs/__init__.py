@@ -11,7 +11,7 @@ start ``dpafsa compare`` gives trial k.  See ``docs/learning.md``.
 
 from dpafsa.envs.batch import StepResult, WorldBatch
 from dpafsa.envs.layout import ObservationLayout
-from dpafsa.envs.policy import LinearPolicy, load_policy, save_linear_policy
+from dpafsa.policies import LinearPolicy, load_policy, save_linear_policy
 
 #: the classes that need the ``envs`` extra (gymnasium, pettingzoo), imported on first use
 _LAZY = {

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dpafsa.envs.policy import LinearPolicy
+from dpafsa.policies import LinearPolicy
 
 __all__ = ["ESResult", "episode_returns", "evolve_linear_policy"]
 

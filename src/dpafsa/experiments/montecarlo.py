@@ -133,8 +133,8 @@ def parse_methods(methods: str | Sequence[str]) -> list[str]:
     if not names:
         raise ExperimentError(f"--methods: give at least one method; allowed: {', '.join(METHODS)}")
     for m in names:
-        if m.startswith("policy:"):  # a learnt policy file (dpafsa.envs.policy)
-            from dpafsa.envs.policy import base_method
+        if m.startswith("policy:"):  # a learnt policy file (dpafsa.policies)
+            from dpafsa.policies import base_method
 
             try:
                 base_method(m)
@@ -183,7 +183,7 @@ def resolve_scenario(
 
 def check_builds(cfg, methods: Sequence[str]) -> None:
     """Build trial 0 of every method once here, so a bad scenario fails before any worker starts."""
-    from dpafsa.envs.policy import base_method
+    from dpafsa.policies import base_method
     from dpafsa.scenario import prepare_run
 
     for m in methods:

@@ -78,7 +78,7 @@ def run_problem(cfg) -> tuple[Problem, np.random.Generator]:
         scen_rng, sim_rng = trial_rngs(run.seed, run.trial)
     method = run.method
     if method.startswith("policy:"):  # a learnt policy flies its file's preset
-        from dpafsa.envs.policy import base_method
+        from dpafsa.policies import base_method
 
         method = base_method(method)
     problem = build_problem(cfg, method=method, field=run.field, rng=scen_rng)
@@ -91,8 +91,9 @@ def run_config(
     progress: Callable[[int, int], None] | None = None,
 ) -> RunOutcome:
     """Run a validated scenario config using its ``run`` section (method, field, seed, trial)."""
-    if cfg.run.method.startswith("policy:"):  # a learnt policy (dpafsa.envs.policy)
-        from dpafsa.envs.policy import fly_policy, load_policy, policy_path
+    if cfg.run.method.startswith("policy:"):  # a learnt policy (dpafsa.policies)
+        from dpafsa.envs.policy import fly_policy
+        from dpafsa.policies import load_policy, policy_path
 
         policy = load_policy(policy_path(cfg.run.method))
         problem, result = fly_policy(cfg, policy, seed=cfg.run.seed, trial=cfg.run.trial)

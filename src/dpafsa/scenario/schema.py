@@ -106,7 +106,7 @@ class RunConfig(_Model):
     @classmethod
     def _known_method(cls, v: str) -> str:
         # checked at validation time, not as a Literal, so plug-in methods are allowed;
-        # "policy:FILE" is a learnt policy (dpafsa.envs.policy; the file is read at run time)
+        # "policy:FILE" is a learnt policy (dpafsa.policies; the file is read at run time)
         if v not in METHODS and not (v.startswith("policy:") and len(v) > len("policy:")):
             raise FieldError("", f"got {v!r}; allowed: {_one_of(METHODS)}{plugin_failures()}")
         return v
@@ -496,7 +496,7 @@ class ScenarioConfig(_Model):
         """Fail before any work if the run would not fit in memory (``scenario.resources``)."""
         method = self.run.method
         if method.startswith("policy:"):  # a learnt policy flies its file's preset
-            from dpafsa.envs.policy import base_method
+            from dpafsa.policies import base_method
 
             try:
                 method = base_method(method)
