@@ -112,12 +112,15 @@ def test_a_broken_plugin_is_named_when_its_method_is_asked_for(tmp_path) -> None
     assert r.returncode == 0, r.stderr  # the built-in methods still work
 
 
-def test_a_registered_field_flies_from_a_scenario_file_with_the_safety_filter() -> None:
+def test_a_registered_field_flies_from_a_scenario_file_with_the_safety_filter(monkeypatch) -> None:
     """A plug-in field (no compiled parameters) named in a scenario: the same pipeline
     (here with the safety filter) as the built-in field it copies; unknown names fail."""
     from dataclasses import replace
 
-    from dpafsa.fields import CotangentField, register_field
+    from dpafsa.fields import CotangentField, potentials, register_field
+
+    # the registration lasts for this test only (other tests list the known fields)
+    monkeypatch.setattr(potentials, "_REGISTRY", dict(potentials._REGISTRY))
     from dpafsa.scenario import ScenarioError, build_problem, load_scenario
     from dpafsa.sim import simulate
 
