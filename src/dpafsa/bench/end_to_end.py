@@ -18,7 +18,7 @@ from pathlib import Path
 from dpafsa.bench.record import row
 from dpafsa.bench.runs import SCENARIO
 
-__all__ = ["bench_compare", "bench_hil_cycle", "bench_reproduce"]
+__all__ = ["bench_compare", "bench_hil_cycle", "bench_reproduce", "bench_sweep"]
 
 
 def _dpafsa_command() -> list[str]:
@@ -63,9 +63,49 @@ def bench_compare(naive_trial_s: float, *, trials: int = 30, workers: int = 2) -
         f"compare_{SCENARIO}_{trials}x3_{workers}workers",
         [wall],
         "s",
-        "<= 10 s",
+        "<= 5 s",
         f"naive loop trial time x {3 * trials} trials / {workers} workers",
         yard,
+    )
+
+
+def bench_sweep(
+    naive_trial_s: float, *, trials: int = 100, points: int = 10, workers: int = 2
+) -> dict:
+    """A sweep of one method on paper-obstacles: ``points`` x ``trials`` trials, end to end.
+
+    ``dpafsa sweep paper-obstacles --grid control.k_u3=...`` (``points`` values of the
+    field gain k_u3 around its default) with hungarian-dp, ``trials`` paired trials per
+    point, on ``workers`` worker processes: 1,000 trials by default.  Yardstick: the
+    naive loop's trial time x the number of trials / the workers.
+    """
+    values = ",".join(f"{1.0 + 0.05 * i:g}" for i in range(points))
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            *_dpafsa_command(),
+            "sweep",
+            SCENARIO,
+            "--grid",
+            f"control.k_u3={values}",
+            "--methods",
+            "hungarian-dp",
+            "--trials",
+            str(trials),
+            "--workers",
+            str(workers),
+            "--out",
+            str(Path(tmp) / "s"),
+        ]
+        wall = _timed(cmd)
+    n = points * trials
+    return row(
+        f"sweep_{SCENARIO}_{n}_trials_{workers}workers",
+        [wall],
+        "s",
+        "<= 30 s",
+        f"naive loop trial time x {n} trials / {workers} workers",
+        naive_trial_s * n / workers,
+        trials=n,
     )
 
 

@@ -70,7 +70,11 @@ def bench_full_runs(*, repeats: int = 3, naive_s: float | None = None) -> list[d
 
     if naive_s is None:
         naive_s = bench_naive(repeats=max(1, repeats // 2))["median_s"]
-    targets = {"static": "<= 0.1 s", "hungarian-dp": "<= 0.1 s", "dpaf-sa": "<= 0.4 s"}
+    targets = {
+        "static": "<= 0.03 s, >= 50x the naive loop",
+        "hungarian-dp": "<= 0.03 s, >= 50x the naive loop",
+        "dpaf-sa": "<= 0.25 s",
+    }
     rows = []
     for method, target in targets.items():
         cfg, _ = _problem(method)

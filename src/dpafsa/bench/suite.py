@@ -79,9 +79,34 @@ SECTIONS: list[Section] = [
     Section("full_runs", lambda y: runs.bench_full_runs(repeats=y.repeats, naive_s=y.naive_run_s)),
     Section("step", lambda y: [y.step]),
     Section("compare", lambda y: [end_to_end.bench_compare(y.naive_run_s)], end_to_end=True),
+    Section("sweep", lambda y: [end_to_end.bench_sweep(y.naive_run_s)], end_to_end=True),
     Section("reproduce", lambda y: [end_to_end.bench_reproduce(y.naive_run_s)], end_to_end=True),
     Section("hil_cycle", lambda y: [end_to_end.bench_hil_cycle(y.naive_step_us)], end_to_end=True),
+    Section("hil_fleet_codec", lambda y: _hil_fleet(flights=False)),
+    Section("hil_fleet", lambda y: _hil_fleet(flights=True), end_to_end=True),
+    Section("envs", lambda y: _envs()),
+    Section("live_view", lambda y: [_logs().bench_live_publish()]),
+    Section("mcap", lambda y: _logs().bench_mcap(), end_to_end=True),
 ]
+
+
+def _hil_fleet(*, flights: bool) -> list[dict]:
+    from dpafsa.hil.bench import bench_fleet
+
+    rows = bench_fleet(flights=flights)
+    return [r for r in rows if ("codec" in r["name"]) != flights]  # codec rows once
+
+
+def _envs() -> list[dict]:
+    from dpafsa.envs.bench import bench_envs
+
+    return bench_envs()
+
+
+def _logs():
+    from dpafsa.bench import logs
+
+    return logs
 
 
 def run_benchmarks(
