@@ -176,13 +176,31 @@ def bench(
         "beside scipy) and the whole swarm-10k flight (real-time factor, peak memory; "
         "~10 min in all)",
     ),
+    only: str | None = typer.Option(
+        None, "--only", help="comma-separated section names to run (default: all); see --list"
+    ),
+    list_: bool = typer.Option(False, "--list", help="list the sections and exit"),
 ) -> None:
     """Wall times of runs, steps, SA reallocation and experiments, each beside a yardstick.
 
     Yardsticks are measured in the same run on the same machine: a naive NumPy
     loop of the same law on the same scenario, and scipy's linear_sum_assignment.
     """
-    from dpafsa.bench.suite import run_benchmarks
+    from dpafsa.bench.suite import SECTIONS, run_benchmarks
+
+    if list_:
+        for sec in SECTIONS:
+            out.print(f"{sec.name}{'  (end to end)' if sec.end_to_end else ''}")
+        return
+    sections = None
+    if only is not None:
+        names = {sec.name: sec for sec in SECTIONS}
+        wanted = [w.strip() for w in only.split(",") if w.strip()]
+        bad = [w for w in wanted if w not in names]
+        if bad or not wanted:
+            asked = ", ".join(bad) or repr(only)
+            fail(f"--only: unknown section {asked}; allowed: {', '.join(names)}")
+        sections = [names[w] for w in wanted]
 
     if json_path is not None and not json_path.parent.is_dir():
         fail(f"--json: folder {json_path.parent} does not exist")
@@ -195,7 +213,9 @@ def bench(
         scale_main(["--json", str(json_path)] if json_path else [])
         out.print(swarm10k_line(bench_swarm10k()))
         return
-    results = run_benchmarks(repeats=repeats, experiments=not quick)
+    results = run_benchmarks(
+        repeats=repeats, experiments=not quick or sections is not None, sections=sections
+    )
     t = Table(title="dpafsa bench")
     for col in ("benchmark", "median", "p99 / max", "unit", "target", "yardstick", "ratio"):
         t.add_column(col)
