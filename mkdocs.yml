@@ -27,7 +27,10 @@ nav:
       - User guide: guide.md
       - Python API: python-api.md
       - Plug-ins: plugins.md
+      - Calibration: calibrate.md
       - HIL with PX4 and ArduPilot SITL: hil.md
+      - Looking at runs (MCAP, Foxglove): looking-at-runs.md
+      - Learning (PettingZoo, Gymnasium): learning.md
   - Results:
       - Results and reproduction: results.md
       - Sensing, delays and consistent allocation: sensing.md

@@ -1,4 +1,4 @@
-"""The headline benchmarks of ``dpafsa bench`` (issue 8), as a script.
+"""The headline benchmarks of ``dpafsa bench``, as a script.
 
 Usage:  python benchmarks/bench_full_run.py [--json PATH] [--repeats 3] [--quick]
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from dpafsa.experiments.bench import run_benchmarks
+from dpafsa.bench.suite import run_benchmarks
 
 
 def main() -> None:

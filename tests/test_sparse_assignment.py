@@ -108,7 +108,7 @@ def test_dense_ties_and_rectangular_equal_scipy(n, extra, levels, k, seed):
     seed=st.integers(0, 2**31 - 1),
 )
 def test_points_switching_cost_equals_scipy(n, extra, lam, grid_pts, seed):
-    """cost'_ij = c_ij + lam [j != previous_i] (issue 7's objective), ties on grid points."""
+    """cost'_ij = c_ij + lam [j != previous_i] (switching cost), ties on grid points."""
     rng = np.random.default_rng(seed)
     s = n + extra
     if grid_pts:  # integer lattice: many equal distances
@@ -339,7 +339,7 @@ def test_allocator_failed_status_still_returns_a_valid_assignment(monkeypatch):
 
 def test_bench_scale_rows_small():
     """The benchmark functions run and report exactness (timings are not asserted)."""
-    from dpafsa.experiments.bench_scale import bench_scale, sa_at_scale
+    from dpafsa.bench.scale import bench_scale, sa_at_scale
 
     (row,) = bench_scale([100], repeats=1)
     assert row["n"] == 100 and row["exact"] is True and row["certified"] is True

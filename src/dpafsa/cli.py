@@ -7,12 +7,12 @@ Every expected failure (bad scenario, option, folder) prints one line
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import typer
-from rich.console import Console
 from rich.table import Table
+
+from dpafsa.console import LazyProgress, err, fail, out
 
 app = typer.Typer(
     add_completion=False,
@@ -25,47 +25,6 @@ scenarios_app = typer.Typer(
     add_completion=False, help="List or show the built-in scenarios.", invoke_without_command=True
 )
 app.add_typer(scenarios_app, name="scenarios")
-
-out = Console()
-err = Console(stderr=True)
-
-
-def fail(message: str, code: int = 2) -> None:
-    """Print a one-line error and exit (status 2 for bad input)."""
-    err.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
-    raise typer.Exit(code)
-
-
-class _LazyProgress:
-    """A rich progress bar that appears only once a run has taken over a second."""
-
-    def __init__(self, label: str) -> None:
-        self.label = label
-        self.t0 = time.perf_counter()
-        self.bar = None
-        self.task = None
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.bar is None:
-            if time.perf_counter() - self.t0 < 1.0:
-                return
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self.bar = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                TextColumn("{task.percentage:>5.1f}%"),
-                TimeRemainingColumn(),
-                console=err,
-                transient=True,
-            )
-            self.bar.start()
-            self.task = self.bar.add_task(self.label, total=total)
-        self.bar.update(self.task, completed=done)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
 
 
 def _fmt(v, unit: str = "") -> str:
@@ -143,6 +102,11 @@ def run(
     summary_only: bool = typer.Option(
         False, "--summary-only", help="write scenario.yaml and metrics.json only (no trajectory)"
     ),
+    mcap: bool = typer.Option(False, "--mcap", help="also write run.mcap for Foxglove"),
+    live: bool = typer.Option(
+        False, "--live", help="then replay the run in real time on ws://127.0.0.1:PORT (Foxglove)"
+    ),
+    live_port: int = typer.Option(8765, "--live-port", min=0, max=65535, help="port of --live"),
 ) -> None:
     """Fly one scenario with one method; print metrics; write a run folder."""
     from dpafsa import api
@@ -151,16 +115,24 @@ def run(
     try:
         cfg = api.load_scenario(scenario, *set_, method=method, field=field, seed=seed, trial=trial)
         dest = check_run_destination(out_dir or _default_out(cfg), force=force)
-        bar = _LazyProgress(f"{cfg.name} / {cfg.run.method}")
+        bar = LazyProgress(f"{cfg.name} / {cfg.run.method}")
         try:
             result = api.run(cfg, progress=bar)
         finally:
             bar.close()
         result.save(dest, figures=figures, force=True, trajectory=not summary_only)
+        if mcap:
+            from dpafsa.cli_logs import write_mcap
+
+            write_mcap(result, dest)
     except (api.ScenarioError, api.RunFolderError, ValueError) as exc:
         fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     print_metrics(result.metrics_document(), f"{cfg.name} - {cfg.run.method} (seed {cfg.run.seed})")
     out.print(f"run folder: {dest}")
+    if live:
+        from dpafsa.cli_logs import serve_live
+
+        serve_live(result, port=live_port)
 
 
 @scenarios_app.callback()
@@ -204,34 +176,46 @@ def bench(
         "beside scipy) and the whole swarm-10k flight (real-time factor, peak memory; "
         "~10 min in all)",
     ),
+    only: str | None = typer.Option(
+        None, "--only", help="comma-separated section names to run (default: all); see --list"
+    ),
+    list_: bool = typer.Option(False, "--list", help="list the sections and exit"),
 ) -> None:
     """Wall times of runs, steps, SA reallocation and experiments, each beside a yardstick.
 
     Yardsticks are measured in the same run on the same machine: a naive NumPy
     loop of the same law on the same scenario, and scipy's linear_sum_assignment.
     """
-    from dpafsa.experiments.bench import run_benchmarks
+    from dpafsa.bench.suite import SECTIONS, run_benchmarks
+
+    if list_:
+        for sec in SECTIONS:
+            out.print(f"{sec.name}{'  (end to end)' if sec.end_to_end else ''}")
+        return
+    sections = None
+    if only is not None:
+        names = {sec.name: sec for sec in SECTIONS}
+        wanted = [w.strip() for w in only.split(",") if w.strip()]
+        bad = [w for w in wanted if w not in names]
+        if bad or not wanted:
+            asked = ", ".join(bad) or repr(only)
+            fail(f"--only: unknown section {asked}; allowed: {', '.join(names)}")
+        sections = [names[w] for w in wanted]
 
     if json_path is not None and not json_path.parent.is_dir():
         fail(f"--json: folder {json_path.parent} does not exist")
     if json_path is not None and json_path.is_dir():
         fail(f"--json: {json_path} is a folder; give a file name")
     if scale:
-        from dpafsa.experiments.bench_scale import bench_swarm10k
-        from dpafsa.experiments.bench_scale import main as scale_main
+        from dpafsa.bench.scale import bench_swarm10k, swarm10k_line
+        from dpafsa.bench.scale import main as scale_main
 
         scale_main(["--json", str(json_path)] if json_path else [])
-        r = bench_swarm10k()
-        out.print(
-            f"swarm-10k, {r['t_flight_s']:g} s of flight with two shape changes: simulation "
-            f"{r['sim_s']:.1f} s ({r['realtime_factor']:.2f}x real time; process "
-            f"{r['wall_s']:.1f} s), peak memory {r['peak_rss_mb']:.0f} MB, "
-            f"{r['per_step_ms']:.1f} ms per control step incl. {r['n_allocations']} "
-            f"reallocations (median {r['alloc_ms_median']:.0f} ms, p99 "
-            f"{r['alloc_ms_p99']:.0f} ms)"
-        )
+        out.print(swarm10k_line(bench_swarm10k()))
         return
-    results = run_benchmarks(repeats=repeats, experiments=not quick)
+    results = run_benchmarks(
+        repeats=repeats, experiments=not quick or sections is not None, sections=sections
+    )
     t = Table(title="dpafsa bench")
     for col in ("benchmark", "median", "p99 / max", "unit", "target", "yardstick", "ratio"):
         t.add_column(col)
@@ -256,12 +240,16 @@ def bench(
 
 
 def _register_experiments() -> None:
+    from dpafsa.cli_calibrate import calibrate
     from dpafsa.cli_experiments import compare, sweep
+    from dpafsa.cli_logs import export
     from dpafsa.cli_reproduce import reproduce
 
     app.command("compare")(compare)
     app.command("sweep")(sweep)
     app.command("reproduce")(reproduce)
+    app.command("calibrate")(calibrate)
+    app.command("export")(export)
 
 
 _register_experiments()

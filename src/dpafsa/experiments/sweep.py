@@ -42,20 +42,23 @@ from pathlib import Path
 from dpafsa import __version__
 from dpafsa.experiments.executors import Executor, SerialExecutor
 from dpafsa.experiments.montecarlo import (
-    SCHEMA,
     Experiment,
-    ExperimentError,
     Progress,
-    _check_builds,
-    _check_trials,
-    code_fingerprint,
+    check_builds,
+    check_trials,
     parse_methods,
     resolve_scenario,
     run_experiments,
-    sha256_text,
 )
-from dpafsa.experiments.results_folder import _cell, atomic_write_text, open_results_folder
+from dpafsa.experiments.results_folder import (
+    SCHEMA,
+    ExperimentError,
+    atomic_write_text,
+    csv_cell,
+    open_results_folder,
+)
 from dpafsa.experiments.run_folder import write_json
+from dpafsa.experiments.trials import code_fingerprint, sha256_text
 from dpafsa.metrics import SUMMARY_KEYS
 
 SWEEP_KEYS = ("scenario", "scenario_sha256", "methods", "field", "seed", "code", "grid")
@@ -154,7 +157,7 @@ def prepare_sweep(
     """
     grid = dict(grid) if isinstance(grid, dict) else parse_grid(grid)
     names = parse_methods(methods)
-    trials = _check_trials(trials)
+    trials = check_trials(trials)
     out = Path(out)
     base_cfg, base_yaml = resolve_scenario(scenario, overrides=overrides, seed=seed, field=field)
     seed = int(base_cfg.run.seed)
@@ -163,7 +166,7 @@ def prepare_sweep(
     for index, point in enumerate(points):
         over = [*overrides, *(f"{k}={v}" for k, v in point.items())]
         cfg, yaml_text = resolve_scenario(scenario, overrides=over, seed=seed, field=field)
-        _check_builds(cfg, names)
+        check_builds(cfg, names)
         experiments.append(
             Experiment(
                 out=out / "points" / point_folder(index, point),
@@ -229,7 +232,7 @@ def finish_sweep(plan: SweepPlan, *, figures: bool = True) -> list[dict]:
                         *point.values(),
                         m,
                         key,
-                        *(_cell(stats[key][c]) for c in SWEEP_STATS),
+                        *(csv_cell(stats[key][c]) for c in SWEEP_STATS),
                     ]
                 )
     atomic_write_text(plan.out / "sweep.csv", buf.getvalue())

@@ -102,49 +102,9 @@ def _load(
 def _key(path: Path | None) -> bytes | None:
     if path is None:
         return None
-    from dpafsa.hil.mavlink import load_signing_key
+    from dpafsa.hil.mavlink.codec import load_signing_key
 
     return load_signing_key(path)
-
-
-def fault_specs(
-    n: int,
-    latency_ms: float,
-    jitter_ms: float,
-    loss: float,
-    duplicate: float,
-    reorder: float,
-    link_fault: list[str],
-    drop_link: list[str],
-):
-    """One :class:`FaultSpec` per vehicle link from the fault options of ``hil sim``."""
-    from dpafsa.hil.links import FaultSpec, parse_at, parse_link_fault
-
-    for name, val in (("--loss", loss), ("--duplicate", duplicate), ("--reorder", reorder)):
-        if not 0.0 <= val <= 1.0:
-            raise ValueError(f"{name}: must be a probability in [0, 1], got {val}")
-    for name, val in (("--latency-ms", latency_ms), ("--jitter-ms", jitter_ms)):
-        if not 0.0 <= val <= 10_000.0:
-            raise ValueError(f"{name}: must be in [0, 10000] ms, got {val}")
-    base = FaultSpec(
-        latency_s=latency_ms * 1e-3,
-        jitter_s=jitter_ms * 1e-3,
-        loss=loss,
-        duplicate=duplicate,
-        reorder=reorder,
-    )
-    specs = [base] * n
-    for text in link_fault:
-        i, spec = parse_link_fault(text, base, n)
-        specs[i] = spec
-    for text in drop_link:
-        i, t0, t1 = parse_at(text, n, "--drop-link")
-        specs[i] = specs[i].with_updates(drop_at_s=t0, restore_at_s=t1)
-    return tuple(specs)
-
-
-#: what ``hil fly`` prints (stderr) when mission time starts; ``hil demo`` waits for it
-MISSION_START_LINE = "hil fly: mission t = 0 at vehicle time {t:.6f} s since boot"
 
 
 def parse_sim_command(text: str, n: int) -> tuple[int, float]:
@@ -252,9 +212,10 @@ def sim(
     quiet: QuietOpt = False,
 ) -> None:
     """Simulate N autopilots (system ids 1..N) speaking MAVLink on the profile's ports."""
+    from dpafsa.hil.autopilot.config import SimConfig
+    from dpafsa.hil.autopilot.faults import fault_specs, parse_at
+    from dpafsa.hil.autopilot.simulator import VehicleSimulator
     from dpafsa.hil.frames import GeoPoint
-    from dpafsa.hil.links import parse_at
-    from dpafsa.hil.vehicle_sim import SimConfig, VehicleSimulator
 
     log = _say(quiet)
     try:
@@ -335,7 +296,9 @@ def sim(
 
 # --------------------------------------------------------------------------- fly
 class _MissionStartLog:
-    """The companion's log, plus :data:`MISSION_START_LINE` on stderr (even with --quiet).
+    """The companion's log, plus the mission-start line on stderr (even with --quiet).
+
+    The line is :data:`dpafsa.hil.companion.config.MISSION_START_LINE`.
 
     The companion sets mission t = 0 (on the vehicles' aligned clock) just before it
     logs its ``mission`` event; this line carries that vehicle time, so a harness
@@ -343,6 +306,9 @@ class _MissionStartLog:
     """
 
     def __init__(self, log) -> None:
+        from dpafsa.hil.companion.config import MISSION_START_LINE
+
+        self.line = MISSION_START_LINE
         self.log = log
         self.comp = None
         self.done = False
@@ -355,7 +321,7 @@ class _MissionStartLog:
         t0 = comp.mission_start_boot_s
         if comp.events[-1].get("event") == "mission" and t0 is not None:
             self.done = True
-            typer.echo(MISSION_START_LINE.format(t=t0), err=True)
+            typer.echo(self.line.format(t=t0), err=True)
 
 
 @app.command()
@@ -410,13 +376,21 @@ def fly(
     force: bool = typer.Option(
         False, help="replace an existing --out folder even if it is not a run folder"
     ),
+    mcap: bool = typer.Option(
+        False, "--mcap", help="write run.mcap (Foxglove) of what the companion saw into --out"
+    ),
+    live: bool = typer.Option(
+        False, "--live", help="serve the flight live on ws://127.0.0.1:PORT (Foxglove)"
+    ),
+    live_port: int = typer.Option(8765, "--live-port", min=0, max=65535, help="port of --live"),
     set_: SetOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Fly a scenario as a companion computer over MAVLink (PX4 SITL ports by default)."""
-    from dpafsa.hil.companion import Companion, CompanionConfig
+    from dpafsa.hil.companion.companion import Companion
+    from dpafsa.hil.companion.config import CompanionConfig
     from dpafsa.hil.frames import GeoPoint
-    from dpafsa.hil.links import parse_connections
+    from dpafsa.hil.mavlink.ports import parse_connections
     from dpafsa.types import Status
 
     log = _say(quiet)
@@ -450,12 +424,23 @@ def fly(
             setpoint=setpoint,
             t_end_s=t_end,
         )
+        if mcap and out_dir is None:
+            raise ValueError("--mcap: needs --out (run.mcap is written into the run folder)")
         rng = np.random.default_rng(np.random.SeedSequence(cfg.run.seed))
         clog = _MissionStartLog(log)
-        comp = Companion(problem, ccfg, rng=rng, log=clog)
+        viewer, mcap_tmp = _flight_viewer(problem, live=live, port=live_port, mcap=mcap)
+        comp = Companion(
+            problem,
+            ccfg,
+            rng=rng,
+            log=clog,
+            observer=None if viewer is None else _publish_to(viewer),
+        )
         clog.comp = comp
     except (ValueError, OSError) as exc:
         _fail(_first_line(exc))
+    if viewer is not None and viewer.server is not None:
+        log(f"live view: {viewer.url} (Foxglove: Open connection > Foxglove WebSocket)")
     if cfg.faults.vehicle_failures:
         typer.echo(
             "hil fly: note: the scenario's faults.vehicle_failures are not applied by the "
@@ -471,7 +456,11 @@ def fly(
             err=True,
         )
     _install_stop(comp.request_stop)
-    res = comp.fly()
+    try:
+        res = comp.fly()
+    finally:
+        if viewer is not None:
+            viewer.close()
     summary = res.summary()
     if result_out is not None:
         from dpafsa.hil.report import save_flight
@@ -495,6 +484,11 @@ def fly(
             figures=figures,
             overwrite=True,
         )
+        if mcap_tmp is not None:
+            import shutil
+
+            shutil.move(str(mcap_tmp / "run.mcap"), str(out_dir / "run.mcap"))
+            shutil.rmtree(mcap_tmp, ignore_errors=True)
         log(f"run folder: {out_dir}")
     ct = summary
     typer.echo(f"hil fly: {res.status}: {res.message}")
@@ -505,6 +499,44 @@ def fly(
         )
     if res.status != Status.OK:
         raise typer.Exit(1)
+
+
+def _flight_viewer(problem, *, live: bool, port: int, mcap: bool):
+    """The flight's LivePublisher (a server with ``live``, a recording with ``mcap``) or None.
+
+    The recording goes to a temporary folder and moves into the run folder once
+    that is written (the folder is replaced as a whole).
+    """
+    if not (live or mcap):
+        return None, None
+    import tempfile
+
+    from dpafsa.logs.live import LivePublisher
+
+    mcap_tmp = Path(tempfile.mkdtemp(prefix="dpafsa-hil-mcap-")) if mcap else None
+    try:
+        viewer = LivePublisher(
+            slots=problem.all_slots,
+            n_vehicles=problem.n_vehicles,
+            obstacles=problem.obstacles,
+            a_max_mps2=float(problem.dynamics.a_max_mps2),
+            port=port if live else None,
+            mcap_path=None if mcap_tmp is None else mcap_tmp / "run.mcap",
+            metadata={"dpafsa.run": {"source": "hil fly", "scenario": problem.name or ""}},
+            max_rate_hz=None,  # the companion publishes once per control cycle
+        )
+    except ValueError as exc:
+        raise ValueError(f"--live-port: {str(exc).removeprefix('port: ')}") from None
+    return viewer, mcap_tmp
+
+
+def _publish_to(viewer):
+    """The companion's per-cycle observer: one frame of what it saw and sent."""
+
+    def observe(t, p, v, slot_of, leader_p, alive, u):
+        viewer.publish_frame(t, p, v, slot_of, leader_p, alive=alive, u=u)
+
+    return observe
 
 
 # --------------------------------------------------------------------------- demo

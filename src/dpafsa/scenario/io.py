@@ -30,8 +30,11 @@ __all__ = [
     "dump_scenario",
     "list_scenarios",
     "load_scenario",
+    "check_override_key",
     "parse_yaml",
+    "read_text_file",
     "scenario_text",
+    "translate_validation_error",
     "validate_scenario",
 ]
 
@@ -101,9 +104,11 @@ def _is_model(tp: Any) -> bool:
     return isinstance(tp, type) and issubclass(tp, BaseModel)
 
 
-def _model_at(loc: Iterable[str | int]) -> type[BaseModel] | None:
+def _model_at(
+    loc: Iterable[str | int], root: type[BaseModel] = ScenarioConfig
+) -> type[BaseModel] | None:
     """The schema model that holds the last element of ``loc`` (for 'allowed' lists)."""
-    tp: Any = ScenarioConfig
+    tp: Any = root
     for part in loc:
         tp = _unwrap(tp)
         if isinstance(part, int):
@@ -118,8 +123,8 @@ def _model_at(loc: Iterable[str | int]) -> type[BaseModel] | None:
     return tp if _is_model(tp) else None
 
 
-def _allowed_keys(loc: tuple) -> str:
-    model = _model_at(loc[:-1])
+def _allowed_keys(loc: tuple, root: type[BaseModel] = ScenarioConfig) -> str:
+    model = _model_at(loc[:-1], root)
     return ", ".join(model.model_fields) if model is not None else "?"
 
 
@@ -141,8 +146,10 @@ _TYPES = {
 }
 
 
-def _translate(exc: ValidationError, source: str) -> ScenarioError:
-    """The first pydantic error as a one-line ScenarioError."""
+def translate_validation_error(
+    exc: ValidationError, source: str, *, root: type[BaseModel] = ScenarioConfig
+) -> ScenarioError:
+    """The first pydantic error of a ``root`` model as a one-line ScenarioError."""
     err = exc.errors(include_url=False)[0]
     loc = tuple(err.get("loc", ()))
     path = format_loc(loc)
@@ -153,7 +160,7 @@ def _translate(exc: ValidationError, source: str) -> ScenarioError:
         fe: FieldError = ctx["error"]
         return ScenarioError(source, join_path(format_loc(loc) if loc else "", fe.path), fe.message)
     if kind == "extra_forbidden":
-        msg = f"unknown key; allowed: {_allowed_keys(loc)}"
+        msg = f"unknown key; allowed: {_allowed_keys(loc, root)}"
     elif kind == "missing":
         msg = "required field is missing"
     elif kind == "literal_error":
@@ -166,7 +173,7 @@ def _translate(exc: ValidationError, source: str) -> ScenarioError:
     elif kind in _TYPES:
         msg = f"expected {_TYPES[kind]}, got {got}"
     elif kind in ("too_short", "too_long"):
-        lo, hi = _length_bounds(loc)
+        lo, hi = _length_bounds(loc, root)
         want = f"{lo}" if lo == hi else f"{lo}..{hi if hi is not None else ''}"
         msg = f"has {ctx.get('actual_length')} items; allowed: {want} items"
     elif kind == "string_pattern_mismatch":
@@ -178,9 +185,11 @@ def _translate(exc: ValidationError, source: str) -> ScenarioError:
     return ScenarioError(source, path, msg)
 
 
-def _length_bounds(loc: tuple) -> tuple[int | None, int | None]:
+def _length_bounds(
+    loc: tuple, root: type[BaseModel] = ScenarioConfig
+) -> tuple[int | None, int | None]:
     """min/max length of the list at ``loc`` from the schema metadata (best effort)."""
-    tp: Any = ScenarioConfig
+    tp: Any = root
     meta: list = []
     for part in loc:
         meta = []
@@ -267,6 +276,11 @@ def _check_key(parts: list[str | int], source: str) -> None:
         done.append(part)
 
 
+def check_override_key(key: str, *, source: str = "<overrides>") -> None:
+    """Raise :class:`ScenarioError` unless ``key`` is a ``--set`` path of the schema."""
+    _check_key(_parse_key(key.strip(), source, key), source)
+
+
 def apply_overrides(
     data: Mapping[str, Any], overrides: Iterable[str], *, source: str = "<overrides>"
 ) -> dict[str, Any]:
@@ -327,7 +341,7 @@ def validate_scenario(
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
-        raise _translate(exc, source) from None
+        raise translate_validation_error(exc, source) from None
 
 
 def builtin_names() -> list[str]:
@@ -353,6 +367,20 @@ def _is_path(name_or_path: str | os.PathLike) -> bool:
     return s.endswith((".yaml", ".yml")) or os.sep in s or "/" in s or os.path.isfile(s)
 
 
+def read_text_file(path: Path, source: str) -> str:
+    """The UTF-8 text of a YAML file; a missing or unreadable file is a one-line ScenarioError."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(source, "(file)", "no such file") from None
+    except OSError as exc:
+        raise ScenarioError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            source, "(file)", f"not UTF-8 text (byte {exc.start}); allowed: a YAML file"
+        ) from None
+
+
 def load_scenario(
     name_or_path: str | os.PathLike, *, overrides: Iterable[str] = ()
 ) -> ScenarioConfig:
@@ -374,16 +402,7 @@ def load_scenario(
     if _is_path(name_or_path):
         path = Path(name_or_path)
         source = str(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ScenarioError(source, "(file)", "no such file") from None
-        except OSError as exc:
-            raise ScenarioError(source, "(file)", f"cannot read: {exc.strerror or exc}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(
-                source, "(file)", f"not UTF-8 text (byte {exc.start}); allowed: a YAML file"
-            ) from None
+        text = read_text_file(path, source)
         default_name = re.sub(r"[^A-Za-z0-9._-]", "-", path.stem) or "scenario"
     else:
         source = str(name_or_path)

@@ -50,50 +50,29 @@ from dpafsa.scenario.resources import (
 )
 from dpafsa.scenario.schema_control import (
     AllocationConfig,
-    ClassicParams,
     ControlConfig,
-    CotangentParams,
     EscapeConfig,
     FieldConfig,
-    MILPConfig,
-    SAConfig,
     SensingConfig,
-    SwitchingConfig,
 )
+from dpafsa.scenario.schema_env import EnvConfig
 from dpafsa.scenario.schema_obstacles import (
-    BoxConfig,
-    CylinderConfig,
     ObstaclesConfig,
-    SphereConfig,
 )
 from dpafsa.scenario.start_checks import check_obstacle_clearance, check_start_positions
 
 __all__ = [
-    "AllocationConfig",
-    "BoxConfig",
-    "ClassicParams",
-    "ControlConfig",
-    "CotangentParams",
-    "CylinderConfig",
-    "EscapeConfig",
     "FailureConfig",
     "FaultsConfig",
-    "FieldConfig",
     "FormationConfig",
     "GridStartConfig",
     "LeaderConfig",
-    "MILPConfig",
     "MetricsConfig",
-    "ObstaclesConfig",
     "RandomisationConfig",
     "RunConfig",
-    "SAConfig",
     "SafetyConfig",
     "ScenarioConfig",
-    "SensingConfig",
     "SimConfig",
-    "SphereConfig",
-    "SwitchingConfig",
     "TopologyConfig",
     "VehiclesConfig",
 ]
@@ -126,8 +105,9 @@ class RunConfig(_Model):
     @field_validator("method")
     @classmethod
     def _known_method(cls, v: str) -> str:
-        # checked at validation time, not as a Literal, so plug-in methods are allowed
-        if v not in METHODS:
+        # checked at validation time, not as a Literal, so plug-in methods are allowed;
+        # "policy:FILE" is a learnt policy (dpafsa.policies; the file is read at run time)
+        if v not in METHODS and not (v.startswith("policy:") and len(v) > len("policy:")):
             raise FieldError("", f"got {v!r}; allowed: {_one_of(METHODS)}{plugin_failures()}")
         return v
 
@@ -475,6 +455,7 @@ class ScenarioConfig(_Model):
     randomisation: RandomisationConfig = Field(default_factory=RandomisationConfig)
     faults: FaultsConfig = Field(default_factory=FaultsConfig)
     sensing: SensingConfig = Field(default_factory=SensingConfig)
+    env: EnvConfig = Field(default_factory=EnvConfig)  # dpafsa.envs only (schema_env.py)
 
     @property
     def n_vehicles(self) -> int:
@@ -513,7 +494,15 @@ class ScenarioConfig(_Model):
 
     def _check_run_size(self) -> None:
         """Fail before any work if the run would not fit in memory (``scenario.resources``)."""
-        est = estimate_run(self, allocator=METHODS[self.run.method].allocator)
+        method = self.run.method
+        if method.startswith("policy:"):  # a learnt policy flies its file's preset
+            from dpafsa.policies import base_method
+
+            try:
+                method = base_method(method)
+            except ValueError as exc:
+                raise FieldError("run.method", str(exc)) from None
+        est = estimate_run(self, allocator=METHODS[method].allocator)
         check_run_size(est, *memory_limit())
 
     def _check_sensing(self) -> None:

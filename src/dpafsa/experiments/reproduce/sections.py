@@ -6,11 +6,10 @@ import time
 from collections.abc import Sequence
 
 from dpafsa import __version__
-from dpafsa.experiments.reproduce.allocation import allocation_section
 from dpafsa.experiments.reproduce.claims import CLAIM_RULE
-from dpafsa.experiments.reproduce.context import _Context
+from dpafsa.experiments.reproduce.context import ReportContext
 from dpafsa.experiments.reproduce.defaults import OpenDefault, open_defaults
-from dpafsa.experiments.reproduce.formatting import _ci, _num, _p, _pct
+from dpafsa.experiments.reproduce.formatting import fmt_num, fmt_p, fmt_pct
 from dpafsa.experiments.reproduce.plan import (
     MC_METHODS,
     OBSTACLE_METHODS,
@@ -19,18 +18,16 @@ from dpafsa.experiments.reproduce.plan import (
     OPEN_SCENARIO,
     PAPER_NAMES,
     TABLE5_METRICS,
-    TRAP_METHODS,
 )
-from dpafsa.experiments.reproduce.runs import SingleRun, _resolved
-from dpafsa.experiments.reproduce.safety import safety_section
+from dpafsa.experiments.reproduce.runs import SingleRun, resolved_scenario
 from dpafsa.experiments.reproduce.tables import (
-    _paired_table,
-    _single_table,
-    _table5,
     claims_table,
+    paired_table,
+    single_table,
+    table5,
 )
 
-__all__ = ["_Context", "build_report_data", "claims_table", "identical_outcomes"]
+__all__ = ["build_report_data", "identical_outcomes"]
 
 
 def _fig_grid(run: SingleRun, title: str):
@@ -48,7 +45,7 @@ def _fig_grid(run: SingleRun, title: str):
     )
 
 
-def _defaults_section(ctx: _Context):
+def _defaults_section(ctx: ReportContext):
     from dpafsa.scenario import scenario_text
     from dpafsa.viz.report import Details, Section, Table, dumps_compact
 
@@ -58,8 +55,8 @@ def _defaults_section(ctx: _Context):
     yamls = {}
     for n in names:
         method = "dpaf-sa"
-        cfg, text = _resolved(n, method, ctx.seed, ctx.overrides.get(n, ()))
-        file_cfg, _ = _resolved(n, method, ctx.seed, ())
+        cfg, text = resolved_scenario(n, method, ctx.seed, ctx.overrides.get(n, ()))
+        file_cfg, _ = resolved_scenario(n, method, ctx.seed, ())
         yamls[n] = text
         per[n] = {
             d.key: d
@@ -135,7 +132,7 @@ def _defaults_section(ctx: _Context):
     )
 
 
-def identical_outcomes(ctx: _Context) -> list[str]:
+def identical_outcomes(ctx: ReportContext) -> list[str]:
     """Plain statements where DPAF-SA and Hungarian-DP gave exactly the same numbers."""
     out = []
     same = [
@@ -157,7 +154,7 @@ def identical_outcomes(ctx: _Context) -> list[str]:
             "In the Monte Carlo runs DPAF-SA and Hungarian-DP gave identical "
             + ", ".join(TABLE5_METRICS[p["metric"]] for p in same)
             + " in every paired trial (mean assignment switches per run: "
-            + ", ".join(f"{m} {_num(v, digits=1)}" for m, v in sw.items())
+            + ", ".join(f"{m} {fmt_num(v, digits=1)}" for m, v in sw.items())
             + "): in this scenario the choice of allocator made no measurable difference."
         )
     keys = ("t_conv_s", "f_rmse_m", "d_min_m")
@@ -172,16 +169,16 @@ def identical_outcomes(ctx: _Context) -> list[str]:
     return out
 
 
-def _summary_lines(ctx: _Context) -> tuple[str, ...]:
+def _summary_lines(ctx: ReportContext) -> tuple[str, ...]:
     out = []
     for c in ctx.claims:
         if not c.headline:
             continue
         ci = "" if c.ci_pct is None else f", 95% CI [{c.ci_pct[0]:+.1f}, {c.ci_pct[1]:+.1f}] %"
-        p = "" if c.p_value is None else f", p = {_p(c.p_value)}"
+        p = "" if c.p_value is None else f", p = {fmt_p(c.p_value)}"
         out.append(
-            f"**{c.verdict.upper()}**: {c.label}: paper {_pct(c.paper_pct)}, ours "
-            f"{_pct(c.ours_pct)}{ci}{p} ({c.reason})."
+            f"**{c.verdict.upper()}**: {c.label}: paper {fmt_pct(c.paper_pct)}, ours "
+            f"{fmt_pct(c.ours_pct)}{ci}{p} ({c.reason})."
         )
     ok = [c for c in ctx.claims if c.headline and c.verdict == "reproduces"]
     n_head = sum(1 for c in ctx.claims if c.headline)
@@ -195,7 +192,7 @@ def _summary_lines(ctx: _Context) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _milp_verdict(ctx: _Context, scenario: str) -> str:
+def _milp_verdict(ctx: ReportContext, scenario: str) -> str:
     """One sentence: does the MILP (flying its plan) converge slower than Hungarian-DP, as the
     paper found (Fig. 6: MILP not converged by 35 s)?"""
     milp, hd = ctx.singles.get((scenario, "milp")), ctx.singles.get((scenario, "hungarian-dp"))
@@ -214,7 +211,7 @@ def _milp_verdict(ctx: _Context, scenario: str) -> str:
     if t_m is None:
         verdict = "it does not converge in this run, slower than Hungarian-DP, as the paper found"
     elif t_h is None or t_m > t_h:
-        verdict = f"T_Conv {t_m:.2f} s against Hungarian-DP's {_num(t_h, digits=2)} s: slower, "
+        verdict = f"T_Conv {t_m:.2f} s against Hungarian-DP's {fmt_num(t_h, digits=2)} s: slower, "
         verdict += "as the paper found"
     elif t_m == t_h:
         verdict = f"T_Conv {t_m:.2f} s, equal to Hungarian-DP's: not slower, unlike the paper"
@@ -226,7 +223,7 @@ def _milp_verdict(ctx: _Context, scenario: str) -> str:
 
 
 def _single_run_section(
-    ctx: _Context,
+    ctx: ReportContext,
     *,
     title: str,
     anchor: str,
@@ -244,7 +241,7 @@ def _single_run_section(
         title=title,
         anchor=anchor,
         paragraphs=(paragraph,),
-        tables=(_single_table(ctx, scenario, methods, paper_times),),
+        tables=(single_table(ctx, scenario, methods, paper_times),),
         figures=(
             FigureGrid(
                 columns=1,
@@ -264,69 +261,7 @@ def _single_run_section(
     )
 
 
-def _trap_section(ctx: _Context):
-    """Beyond the paper: the trap scenarios, where only DPAF-SA's escape gets the UAVs out."""
-    from dpafsa.viz.report import FigureGrid, FigureRef, Section, Table
-
-    rows = []
-    for name, (_, summary) in ctx.traps.items():
-        for m in TRAP_METHODS:
-            st = summary["per_method"][m]["stats"]
-            tc, fr = st["t_conv_s"], st["f_rmse_m"]
-            rows.append(
-                (
-                    name,
-                    m,
-                    f"{tc['n']} of {ctx.trials}",
-                    _num(tc["mean"]),
-                    _ci(tc["ci95_low"], tc["ci95_high"]),
-                    _num(fr["mean"]),
-                    _num(st["d_min_m"]["mean"]),
-                    _num(st["collisions"]["mean"]),
-                )
-            )
-    figures = tuple(
-        FigureGrid(
-            columns=1,
-            figures=(FigureRef(folder / "figures" / "boxplots.png", f"{name}: per-trial metrics"),),
-        )
-        for name, (folder, _) in ctx.traps.items()
-    )
-    return Section(
-        title="Where the escape matters (not in the paper)",
-        anchor="traps",
-        paragraphs=(
-            "In both paper scenarios DPAF-SA and Hungarian-DP fly the same trajectories (see "
-            "the claims). The difference DPAF-SA's local-minimum escape makes shows in "
-            "potential-field traps: `apf-trap`, a 40 m x 40 m wall across the line to the "
-            "slots, and `apf-cup`, the same wall with two side walls (a concave cup). Both are "
-            "our scenarios, not the paper's; "
-            f"{ctx.trials} paired trials per method, root seed {ctx.seed}, folders "
-            + ", ".join(f"`{f.relative_to(ctx.out).as_posix()}/`" for f, _ in ctx.traps.values())
-            + ".",
-        ),
-        tables=(
-            Table(
-                title="Trap scenarios",
-                columns=(
-                    "scenario",
-                    "method",
-                    "converged",
-                    "T_Conv mean (s)",
-                    "T_Conv 95% CI",
-                    "F_RMSE mean (m)",
-                    "D_Min mean (m)",
-                    "collisions (mean)",
-                ),
-                rows=tuple(rows),
-                note="T_Conv and F_RMSE over the trials that converge within t_end.",
-            ),
-        ),
-        figures=figures,
-    )
-
-
-def build_report_data(ctx: _Context):
+def build_report_data(ctx: ReportContext):
     """Assemble the :class:`dpafsa.viz.report.ReportData` of a finished reproduce."""
     from dpafsa.viz.report import FigureGrid, FigureRef, ReportData, Section
 
@@ -334,8 +269,8 @@ def build_report_data(ctx: _Context):
     conv = next(c for c in paper["claims"] if c["id"] == "convergence")
     mc_tconv = next((p for p in ctx.mc_summary["paired"] if p["metric"] == "t_conv_s"), None)
     mc_tconv_txt = (
-        f"our Monte Carlo T_Conv difference is {_pct(mc_tconv.get('rel_diff_pct'))} "
-        f"(p = {_p(mc_tconv.get('t_pvalue'))})"
+        f"our Monte Carlo T_Conv difference is {fmt_pct(mc_tconv.get('rel_diff_pct'))} "
+        f"(p = {fmt_p(mc_tconv.get('t_pvalue'))})"
         if mc_tconv and mc_tconv.get("rel_diff_pct") is not None
         else "our Monte Carlo T_Conv difference is undefined"
     )
@@ -374,7 +309,7 @@ def build_report_data(ctx: _Context):
             + ".",
             *identical_outcomes(ctx)[:1],
         ),
-        tables=(_table5(ctx), _paired_table(ctx)),
+        tables=(table5(ctx), paired_table(ctx)),
         figures=(
             FigureGrid(
                 columns=1,
@@ -436,8 +371,7 @@ def build_report_data(ctx: _Context):
         paragraphs=(
             f"`dpafsa reproduce --trials {ctx.trials} --seed {ctx.seed}"
             + (" --quick" if ctx.quick else "")
-            + (" --allocation-study" if ctx.allocation is not None else "")
-            + (f" --safety-study --safety-scenes {ctx.safety.scenes}" if ctx.safety else "")
+            + ctx.study_options
             + "` (dpafsa "
             + __version__
             + "). "
@@ -464,9 +398,7 @@ def build_report_data(ctx: _Context):
             mc_sec,
             open_sec,
             obs_sec,
-            *((_trap_section(ctx),) if ctx.traps else ()),
-            *((allocation_section(ctx.allocation, ctx.out),) if ctx.allocation is not None else ()),
-            *((safety_section(ctx.safety, ctx.out),) if ctx.safety is not None else ()),
+            *ctx.study_sections,
             _defaults_section(ctx),
             run_sec,
         ),
