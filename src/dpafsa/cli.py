@@ -216,27 +216,34 @@ def bench(
     results = run_benchmarks(
         repeats=repeats, experiments=not quick or sections is not None, sections=sections
     )
+    if json_path:  # first: the numbers are kept even if printing fails
+        from dpafsa.experiments.run_folder import write_json
+
+        write_json(json_path, results)
+
+    def num(x, fmt: str) -> str:
+        return "-" if x is None else format(x, fmt)
+
     t = Table(title="dpafsa bench")
     for col in ("benchmark", "median", "p99 / max", "unit", "target", "yardstick", "ratio"):
         t.add_column(col)
     for r in results:
+        ratio = r.get("ratio")
         t.add_row(
             r["name"],
-            f"{r['median']:.4g}",
-            f"{r['p99']:.4g}",
+            num(r.get("median"), ".4g"),
+            num(r.get("p99"), ".4g"),
             r["unit"],
             r.get("target", ""),
-            f"{r['yardstick_value']:.4g}",
-            f"{r['ratio']:.3g}x",
+            num(r.get("yardstick_value"), ".4g"),
+            "-" if ratio is None else f"{ratio:.3g}x",
         )
+        if r.get("message"):
+            out.print(f"  {r['name']}: {r['message']}")
     out.print(t)
     for y in dict.fromkeys(f"{r['name']}: {r['yardstick']}" for r in results):
         out.print(f"  yardstick of {y}")
     out.print("ratio = yardstick / ours (times faster), except SA: ours / scipy (times slower)")
-    if json_path:
-        from dpafsa.experiments.run_folder import write_json
-
-        write_json(json_path, results)
 
 
 def _register_experiments() -> None:
