@@ -58,3 +58,27 @@ def test_sweep_heatmap(tmp_path):
     assert (out / "heatmap_t_conv.png").stat().st_size > 1000
     assert len(list((out / "points").iterdir())) == 4
     assert "mean T_Conv [s]" in text
+
+
+def test_plot_mcap_reads_the_file_alone(tmp_path):
+    """examples/plot_mcap.py: /tf positions read back from run.mcap equal trajectory.npz."""
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        import plot_mcap
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    import numpy as np
+
+    run = subprocess.run(
+        [sys.executable, "-m", "dpafsa.cli", "run", "paper-open", "--set", "sim.t_end_s=4",
+         "--no-figures", "--mcap", "--out", str(tmp_path / "r")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    got = plot_mcap.read_mcap(tmp_path / "r" / "run.mcap")
+    traj = np.load(tmp_path / "r" / "trajectory.npz")
+    assert np.allclose(got["t"], traj["t"], rtol=0, atol=1e-9)  # log times are whole ns
+    assert np.array_equal(got["paths"]["uav0"], traj["p"][:, 0])
+    assert np.array_equal(got["paths"]["leader"], traj["leader_p"])
+    plot_mcap.main([str(tmp_path / "r" / "run.mcap"), "--out", str(tmp_path / "f.png")])
+    assert (tmp_path / "f.png").stat().st_size > 1000
