@@ -21,7 +21,7 @@ Two kernels implement the same chain:
   kind, is a row of a precomputed table giving the source position of every
   position (:func:`_move_table`).  Evaluating a move is a fixed-length loop
   over the N vehicle positions, so the random choice of the move kind and of
-  its segment costs no mispredicted branches (README, "What one SA
+  its segment costs no mispredicted branches (docs/performance.md, "What one SA
   reallocation costs").
 * ``_anneal_kernel`` (any S, used for S > 16): incremental energy changes over
   the touched segment only, O(segment) per move instead of O(N).

@@ -2,7 +2,7 @@
 
 The paper (abstract, conclusion) fuses "the probabilistic jump mechanism of SA"
 into the APF control input but gives no formula (MODEL.md sec. 9).  This module
-states one precisely; the README section "Local-minimum escape" repeats it.
+states one precisely; docs/model-in-code.md, "Local-minimum escape", repeats it.
 
 For every vehicle i with formation error x_i = p_i - p_0 - c_i:
 

@@ -11,7 +11,7 @@ the same shape (a NumPy scalar for scalar input).
 Both fields clamp ``rho`` from below so that potentials and forces stay finite
 and maximal at and inside contact (the paper's fields diverge there); the
 clamps are documented on each class.  Equation numbers refer to
-``shared/paper/MODEL.md``.
+``docs/MODEL.md``.
 """
 
 from __future__ import annotations

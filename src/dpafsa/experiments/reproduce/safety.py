@@ -1,6 +1,6 @@
 """``dpafsa reproduce --safety-study``: guaranteed separation (not in the paper).
 
-The sweep preset of the README's "Guaranteed separation: the safety filter" as a
+The sweep preset of docs/safety.md ("Guaranteed separation: the safety filter") as a
 reproduce section: the built-in scene ``safety-forest`` (a new random dense forest
 per trial, the same forest for every method and filter setting of a trial) swept
 over ``safety.filter`` = none, decentralized for the methods :data:`SAFETY_METHODS`,

@@ -106,7 +106,7 @@ control:
   k_u1: 0.5
   k_u2: 1.4
   k_u3: 3.0
-  saturate_consensus: true       # not in the paper; our choice: as paper-obstacles, see README "Saturated position terms"
+  saturate_consensus: true       # not in the paper; our choice: as paper-obstacles, see docs/model-in-code.md, "Saturated position terms"
 
 obstacles:                       # not in the paper; our choice: two walls with a 16 m gap (geometry above), because the 60 m square cannot pass it and a 70 m column on y = 0 can, 8 m from each wall
   spheres: []

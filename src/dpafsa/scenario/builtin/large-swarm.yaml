@@ -59,7 +59,7 @@ control:
   k_u1: 0.5
   k_u2: 1.4
   k_u3: 3.0
-  saturate_consensus: true       # not in the paper; see README "Saturated position terms"
+  saturate_consensus: true       # not in the paper; see docs/model-in-code.md, "Saturated position terms"
 
 obstacles:                      # none: a pure scale test
   spheres: []

@@ -83,7 +83,7 @@ control:
   k_u1: 0.5
   k_u2: 1.4
   k_u3: 3.0
-  saturate_consensus: true       # not in the paper; see README "Saturated position terms"
+  saturate_consensus: true       # not in the paper; see docs/model-in-code.md, "Saturated position terms"
 
 obstacles:                       # not in the paper; our layout (table above)
   spheres:
@@ -124,4 +124,4 @@ sensing:                         # not in the paper; sources per line
   measurement_rate_hz: 30.0      # PX4's onboard-link LOCAL_POSITION_NED rate, also the HIL simulator's default (hil/vehicle_sim.py DEFAULT_RATES_HZ)
   neighbour_latency_s: 0.1       # our choice: one telemetry/mesh radio hop (EKF2_GPS_DELAY, the receiver's own lag, is 0.11 s); the allocation study's 100 ms cell
   neighbour_loss: 0.02           # our choice: a healthy radio link (a few percent of MAVLink packets lost)
-  neighbour_compensation: none   # our choice: received states used as they are (each lags |v_0| x 0.1 s); extrapolate predicts them by their age (docs/MODEL.md sec. 15; README: with it 29-30 of 30 trials converge, as at 0 ms)
+  neighbour_compensation: none   # our choice: received states used as they are (each lags |v_0| x 0.1 s); extrapolate predicts them by their age (docs/MODEL.md sec. 15; docs/sensing.md: with it 29-30 of 30 trials converge, as at 0 ms)

@@ -7,7 +7,7 @@
 # allocator (method sparse-dp) without a dense matrix: the first call after a
 # change is seeded by an eps-scaling auction (~3 s; was ~8 minutes without
 # it), the calls during the reshuffle take ~0.2 s, steady reallocations
-# ~15-30 ms (README "Allocation at scale").  Fields and topology use
+# ~15-30 ms (docs/scale.md).  Fields and topology use
 # the compiled step's cell list, so their cost grows with the number of close
 # pairs, not N^2.  The trajectory is recorded at 1 Hz (record_every 50) so the
 # run folder stays small.
@@ -16,7 +16,7 @@ name: swarm-10k
 description: Scale run - 10,000 UAVs, grid -> rings -> grid (shape changes at 40 s and 100 s), all-pinned topology, no obstacles, 140 s (not in the paper).
 
 run:
-  method: sparse-dp            # our choice: the exact scalable allocator; the paper's SA cannot sort 10,000 vehicles (README: SA at scale)
+  method: sparse-dp            # our choice: the exact scalable allocator; the paper's SA cannot sort 10,000 vehicles (docs/scale.md, "SA at scale")
   field: null
   seed: 0
   trial: null
@@ -24,7 +24,7 @@ run:
 vehicles:
   initial_grid:                 # generated starts (instead of initial_positions_m)
     n: 10000
-    spacing_m: 8.0              # our choice: the slot grid's spacing, 10 m below it (a show's launch pad): the first 10,000-vehicle assignment is then a quick one (from a 6 m grid it would be a cold reshuffle, ~7 s with the auction seed: README "Allocation at scale")
+    spacing_m: 8.0              # our choice: the slot grid's spacing, 10 m below it (a show's launch pad): the first 10,000-vehicle assignment is then a quick one (from a 6 m grid it would be a cold reshuffle, ~7 s with the auction seed: docs/scale.md)
     origin_m: [-396, -396, 30]   # our choice: the 100 x 100 start grid under the slot grid (make_slots grid, centred on the leader at t = 0)
   radius_m: 0.06                # paper, Table 2
   v_max_mps: 8.0                 # not in the paper; our default: a small multirotor cruise limit, ~2x the leader speed to catch up
@@ -65,7 +65,7 @@ control:
   k_u1: 0.5
   k_u2: 1.4
   k_u3: 3.0
-  saturate_consensus: true       # not in the paper; see README "Saturated position terms"
+  saturate_consensus: true       # not in the paper; see docs/model-in-code.md, "Saturated position terms"
 
 obstacles:                      # none: a pure scale test
   spheres: []

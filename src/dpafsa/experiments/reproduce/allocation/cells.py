@@ -8,7 +8,7 @@ received states have age 0; bit-identical runs, ``tests/test_sensing.py``).  Wit
 scenes' 2 % loss it acts only where a packet was lost (the state kept instead is older
 and gets extrapolated), so every trial differs a little but the 0 ms cells are not run
 again with it: our choice, to spend the trials on the condition the
-compensation is for (README, allocation study, gives the measured size of the change).
+compensation is for (docs/sensing.md, the allocation study, gives the measured size of the change).
 """
 
 from __future__ import annotations
