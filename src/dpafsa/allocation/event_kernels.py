@@ -227,13 +227,34 @@ def previous_of(slot_of, idx, has_allocated):
 
 
 @njit(cache=True)
-def _assignment_cost(cost, slot_of):
-    """``registry.assignment_cost``: ``cost[arange(N), slot_of].sum()``, NumPy's pairwise order."""
+def assignment_cost(cost, slot_of):
+    """``registry.assignment_cost``: ``cost[arange(N), slot_of].sum()``, NumPy's pairwise order.
+
+    ``cost`` (N, S) float64; ``slot_of`` (N,) int64 in [0, S) (not checked).
+    """
     n = slot_of.shape[0]
     buf = np.empty(n)
     for i in range(n):
         buf[i] = cost[i, slot_of[i]]
     return _np_sum(buf, 0, n)
+
+
+@njit(cache=True)
+def optimal_cost(cost):
+    """``(ok, J*)``: the optimum of the linear assignment on ``cost``, as SciPy reports it.
+
+    ``J* = float(cost[linear_sum_assignment(cost)].sum())`` bit for bit (the
+    same pairs, :func:`~dpafsa.allocation._lsap.lsap`, summed in NumPy's
+    pairwise order); ``ok`` False (``J*`` 0.0) where SciPy raises ValueError
+    (a NaN or ``-inf`` entry, or no finite complete assignment).  ``cost``
+    (nr, nc) float64, any shape.
+    """
+    status, rows, cols = lsap(cost)
+    k = rows.shape[0]
+    buf = np.empty(k)
+    for a in range(k):
+        buf[a] = cost[rows[a], cols[a]]
+    return status == LSAP_OK, _np_sum(buf, 0, k)
 
 
 @njit(cache=True)
@@ -339,8 +360,8 @@ def _switching_matrix(cost, previous, price_m):
 @njit(cache=True)
 def _decide(cost, candidate, previous, price_m, margin_m, st):
     """``SwitchingCost.decide``: keep ``previous`` unless ``candidate`` beats it by > margin."""
-    keep = _assignment_cost(cost, previous)
-    base = _assignment_cost(cost, candidate)
+    keep = assignment_cost(cost, previous)
+    base = assignment_cost(cost, candidate)
     n_sw = 0
     for i in range(previous.shape[0]):
         n_sw += candidate[i] != previous[i]
@@ -384,31 +405,31 @@ def allocate_event(cost, previous, rng_state, params):
     prev = previous.slot_of
     if kind == ALLOC_STATIC:
         slot_of = prev.copy() if previous.given else np.arange(n)
-        return EventResult(EVENT_OK, slot_of, _assignment_cost(cost, slot_of), 0, st)
+        return EventResult(EVENT_OK, slot_of, assignment_cost(cost, slot_of), 0, st)
     if kind == ALLOC_HUNGARIAN or (kind == ALLOC_CONSISTENT and not previous.given):
         slot_of = _solve(cost)
-        return EventResult(EVENT_OK, slot_of, _assignment_cost(cost, slot_of), 1, st)
+        return EventResult(EVENT_OK, slot_of, assignment_cost(cost, slot_of), 1, st)
     if kind == ALLOC_CONSISTENT:
         if np.isinf(params.price_m):
             candidate = prev
         else:
             candidate = _solve(_switching_matrix(cost, prev, params.price_m))
         slot_of, st = _decide(cost, candidate, prev, params.price_m, params.margin_m, st)
-        return EventResult(EVENT_OK, slot_of, _assignment_cost(cost, slot_of), 1, st)
+        return EventResult(EVENT_OK, slot_of, assignment_cost(cost, slot_of), 1, st)
     if kind == ALLOC_SA:
         slot_of, e_best, n_evals, st = _anneal(cost, previous, rng_state, params.sa)
         return EventResult(EVENT_OK, slot_of, e_best, n_evals, st)
     # ALLOC_SA_PENALISED
     if not previous.given:
         slot_of, _, n_evals, st = _anneal(cost, previous, rng_state, params.sa)
-        return EventResult(EVENT_OK, slot_of, _assignment_cost(cost, slot_of), n_evals, st)
+        return EventResult(EVENT_OK, slot_of, assignment_cost(cost, slot_of), n_evals, st)
     if np.isinf(params.price_m):
         # nothing can beat previous; one draw all the same (the Python allocator's seed)
         seed = np.uint64(integers_int64(rng_state, 0, 2**63 - 1))
         st = _stats(True, seed, -1, -1, np.nan)
         slot_of, st = _decide(cost, prev, prev, params.price_m, params.margin_m, st)
-        return EventResult(EVENT_OK, slot_of, _assignment_cost(cost, slot_of), 0, st)
+        return EventResult(EVENT_OK, slot_of, assignment_cost(cost, slot_of), 0, st)
     aug = _switching_matrix(cost, prev, params.price_m)
     candidate, _, n_evals, st = _anneal(aug, previous, rng_state, params.sa)
     slot_of, st = _decide(cost, candidate, prev, params.price_m, params.margin_m, st)
-    return EventResult(EVENT_OK, slot_of, _assignment_cost(cost, slot_of), n_evals, st)
+    return EventResult(EVENT_OK, slot_of, assignment_cost(cost, slot_of), n_evals, st)

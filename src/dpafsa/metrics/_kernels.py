@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
+from dpafsa.allocation.event_kernels import Eq4Geometry, assignment_cost, eq4_cost, optimal_cost
 from dpafsa.fields._kernels import _sdf_one
 
 
@@ -61,3 +62,62 @@ def obstacle_separation(p, alive, geom, ms, mc, contact_m, min_m, contacts):
                     hits += 1
         min_m[k] = best
         contacts[k] = hits
+
+
+REGRET_OK, REGRET_TOO_MANY, REGRET_BAD_CENTRE, REGRET_BAD_P, REGRET_BAD_COST = range(5)
+"""Status of :func:`regret_samples`: done; more than ``max_vehicles`` alive at an
+evaluated sample (the regret is None); where the Python loop raises
+ValueError: ``centre`` neither centroid nor leader, or a position not finite
+(``swarm_cost``), or a cost SciPy's ``linear_sum_assignment`` rejects."""
+
+
+@njit(cache=True)
+def regret_samples(
+    p, alive, slot_of, leader_p, slots, ks, epoch, set_first, set_count, centre_kind, planar,
+    max_vehicles, out,
+):  # fmt: skip
+    """Regret of the assignment in force at the samples ``ks`` into ``out``: ``(status, n)``.
+
+    The loop of :func:`dpafsa.metrics.consistency.allocation_regret` with its
+    numbers: Eq. 4 by ``eq4_cost`` (``swarm_cost`` bit for bit), the optimum by
+    ``optimal_cost`` (SciPy's pairs), both sums in NumPy's order.  ``p`` (T, N, 3)
+    float64; ``alive`` (T, N) bool; ``slot_of`` (T, N) int64; ``leader_p``
+    (T, 3); ``slots`` (S, 3) all slot sets; ``ks`` (K,) sample indices;
+    ``epoch`` (T,) set in force; ``set_first``, ``set_count`` (E,) each set's
+    slots; ``centre_kind`` 0 centroid, 1 leader, else invalid; ``out`` (K,).
+    Stops at the first sample with a status other than ``REGRET_OK``.
+    """
+    n_out = 0
+    for a in range(ks.shape[0]):
+        k = ks[a]
+        idx = np.flatnonzero(alive[k])
+        if idx.shape[0] == 0:
+            continue
+        if idx.shape[0] > max_vehicles:
+            return REGRET_TOO_MANY, n_out
+        e = epoch[k]
+        first, count = set_first[e], set_count[e]
+        local = np.empty(idx.shape[0], dtype=np.int64)
+        inside = True
+        for b in range(idx.shape[0]):
+            local[b] = slot_of[k, idx[b]] - first
+            if local[b] < 0 or local[b] >= count:
+                inside = False
+        if not inside:
+            continue  # the sample of a change of slot set, before the new allocation
+        if centre_kind != 0 and centre_kind != 1:
+            return REGRET_BAD_CENTRE, n_out
+        geometry = Eq4Geometry(
+            np.ascontiguousarray(slots[first : first + count]), centre_kind == 1, planar
+        )
+        ok, cost, _ = eq4_cost(p[k], idx, geometry, leader_p[k])
+        if not ok:
+            return REGRET_BAD_P, n_out
+        chosen = assignment_cost(cost, local)
+        solved, best = optimal_cost(cost)
+        if not solved:
+            return REGRET_BAD_COST, n_out
+        d = chosen - best
+        out[n_out] = d if d > 0.0 else 0.0  # max(0.0, d)
+        n_out += 1
+    return REGRET_OK, n_out

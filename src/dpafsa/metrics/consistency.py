@@ -37,7 +37,9 @@ number the slots of all sets together) pass ``slot_sets``: a change of slot
 set is not a switch, chatter and "first slot" restart in each set, and the
 regret's optimum is over the set in force.
 
-Core module: numpy and scipy only.
+Core module: numpy; the regret's loop is one compiled kernel
+(:func:`dpafsa.metrics._kernels.regret_samples`: the Eq. 4 cost and the exact
+assignment of :mod:`dpafsa.allocation.event_kernels`, SciPy's optimum bit for bit).
 """
 
 from __future__ import annotations
@@ -46,9 +48,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from dpafsa.allocation.cost import swarm_cost
+from dpafsa.metrics import _kernels
 from dpafsa.types import Trajectory
 
 __all__ = [
@@ -185,37 +186,33 @@ def allocation_regret(
     if max_samples < 1:
         raise ValueError(f"max_samples must be >= 1, got {max_samples}")
     ks = np.unique(np.linspace(0, n_t - 1, min(n_t, int(max_samples))).round().astype(np.int64))
-    p = np.asarray(traj.p, dtype=float)
-    alive = np.asarray(traj.alive, dtype=bool)
-    slot_of = np.asarray(traj.slot_of)
-    slots = np.asarray(traj.slots, dtype=float)
-    leader_p = np.asarray(traj.leader_p, dtype=float)
+    slots = np.ascontiguousarray(traj.slots, dtype=np.float64)
     sets = list(slot_sets) if slot_sets else [(0.0, 0, slots.shape[0])]
-    epoch = sample_epochs(t, slot_sets)
-    # C-contiguous copies for the compiled Eq. 4 cost (the same numbers as cost_matrix)
-    set_slots = [np.ascontiguousarray(slots[f : f + c]) for _, f, c in sets]
-    p = np.ascontiguousarray(p)
-    out = []
-    for k in ks.tolist():
-        idx = np.flatnonzero(alive[k])
-        if idx.size == 0:
-            continue
-        if idx.size > max_vehicles:
-            return None
-        _, first, count = sets[int(epoch[k])]
-        local = slot_of[k, idx] - first
-        if np.any((local < 0) | (local >= count)):
-            continue  # the sample of a change of slot set, before the new allocation
-        cost, _ = swarm_cost(
-            p[k], idx, set_slots[int(epoch[k])], centre=centre, leader_p=leader_p[k],
-            planar=planar,
-        )  # fmt: skip
-        rows = np.arange(idx.size)
-        chosen = float(cost[rows, local].sum())
-        r, c = linear_sum_assignment(cost)
-        best = float(cost[r, c].sum())
-        out.append(max(0.0, chosen - best))
-    return np.asarray(out, dtype=float)
+    out = np.empty(ks.shape[0])
+    status, n_out = _kernels.regret_samples(
+        np.ascontiguousarray(traj.p, dtype=np.float64),
+        np.ascontiguousarray(traj.alive, dtype=np.bool_),
+        np.ascontiguousarray(traj.slot_of, dtype=np.int64),
+        np.ascontiguousarray(traj.leader_p, dtype=np.float64),
+        slots,
+        ks,
+        sample_epochs(t, slot_sets),
+        np.array([int(f) for _, f, _ in sets], dtype=np.int64),
+        np.array([int(c) for _, _, c in sets], dtype=np.int64),
+        {"centroid": 0, "leader": 1}.get(centre, -1),
+        bool(planar),
+        int(max_vehicles),
+        out,
+    )
+    if status == _kernels.REGRET_TOO_MANY:
+        return None
+    if status == _kernels.REGRET_BAD_CENTRE:
+        raise ValueError(f"centre: expected 'centroid' or 'leader', got {centre!r}")
+    if status == _kernels.REGRET_BAD_P:
+        raise ValueError("p: contains NaN or infinite entries")
+    if status == _kernels.REGRET_BAD_COST:
+        raise ValueError("cost matrix is infeasible or contains invalid numeric entries")
+    return out[:n_out].copy()
 
 
 def consistency_metrics(
