@@ -1,11 +1,16 @@
-"""Compiled separation kernels behind :mod:`dpafsa.metrics.safety` (private).
+"""Compiled kernels behind :mod:`dpafsa.metrics` (private).
 
-Per sample, the smallest UAV-UAV centre distance and the smallest UAV-obstacle
-surface distance over alive vehicles, and the number of contacts, without the
-(T, N, N) or (T*N, M) work arrays of the NumPy paths.  Distances are computed
-with the same operations as those paths (``np.linalg.norm`` sums x, y, z in
-order; the obstacle SDFs are ``fields._kernels._sdf_one``), and minima and
-counts do not depend on the order, so both give the same numbers bit for bit.
+Separation (:mod:`~dpafsa.metrics.safety`): per sample, the smallest UAV-UAV
+centre distance and the smallest UAV-obstacle surface distance over alive
+vehicles, and the number of contacts, without the (T, N, N) or (T*N, M) work
+arrays of the NumPy paths.  Distances are computed with the same operations
+as those paths (``np.linalg.norm`` sums x, y, z in order; the obstacle SDFs
+are ``fields._kernels._sdf_one``), and minima and counts do not depend on the
+order, so both give the same numbers bit for bit.
+
+The per-vehicle formation error (:mod:`~dpafsa.metrics.formation`) and the
+allocation regret's loop (:mod:`~dpafsa.metrics.consistency`), with the
+numbers of the NumPy / SciPy code they replace.
 """
 
 from __future__ import annotations
@@ -121,3 +126,25 @@ def regret_samples(
         out[n_out] = d if d > 0.0 else 0.0  # max(0.0, d)
         n_out += 1
     return REGRET_OK, n_out
+
+
+@njit(cache=True)
+def slot_errors(p, leader_p, slots, slot_of, alive, e):
+    """Fill ``e`` (T, N) with ``|p_i - (leader_p + slots[slot_of_i])|``, NaN without a slot.
+
+    ``np.linalg.norm(slot_error_vectors(...), axis=2)`` bit for bit (the desired
+    position first, then the difference, then ``(x^2 + y^2) + z^2`` as NumPy
+    reduces three components) without its (T, N, 3) work arrays.  ``p``
+    (T, N, 3), ``leader_p`` (T, 3), ``slots`` (S, 3) float64; ``slot_of``
+    (T, N) int64; ``alive`` (T, N) bool.
+    """
+    for k in range(p.shape[0]):
+        for i in range(p.shape[1]):
+            s = slot_of[k, i]
+            if not alive[k, i] or s < 0:
+                e[k, i] = np.nan
+                continue
+            dx = p[k, i, 0] - (leader_p[k, 0] + slots[s, 0])
+            dy = p[k, i, 1] - (leader_p[k, 1] + slots[s, 1])
+            dz = p[k, i, 2] - (leader_p[k, 2] + slots[s, 2])
+            e[k, i] = math.sqrt((dx * dx + dy * dy) + dz * dz)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dpafsa.metrics import _kernels
 from dpafsa.types import Trajectory
 
 
@@ -115,7 +116,17 @@ def formation_error(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     E : (T,) float64 [m], root mean square of ``e`` over the alive vehicles;
         NaN at samples with no alive vehicle.
     """
-    e = np.linalg.norm(formation_error_vectors(traj), axis=2)
+    n_t, n = check_trajectory(traj)
+    e = np.empty((n_t, n))
+    # np.linalg.norm(formation_error_vectors(traj), axis=2), compiled, bit for bit
+    _kernels.slot_errors(
+        np.ascontiguousarray(traj.p, dtype=np.float64),
+        np.ascontiguousarray(traj.leader_p, dtype=np.float64),
+        np.ascontiguousarray(traj.slots, dtype=np.float64),
+        np.ascontiguousarray(traj.slot_of, dtype=np.int64),
+        np.ascontiguousarray(traj.alive, dtype=np.bool_),
+        e,
+    )
     return e, rms_error(e)
 
 

@@ -1,8 +1,10 @@
-"""The compiled allocation regret against the Python loop it replaced, bit for bit.
+"""The compiled metric kernels against the NumPy / Python code they replaced, bit for bit.
 
-Oracle: ``_regret_reference`` below is the former Python implementation of
+Oracles: ``_regret_reference`` below is the former Python implementation of
 :func:`dpafsa.metrics.allocation_regret` (``swarm_cost`` + SciPy's
-``linear_sum_assignment`` + NumPy sums per sample), kept verbatim.
+``linear_sum_assignment`` + NumPy sums per sample), kept verbatim; the
+formation error's former NumPy form is ``np.linalg.norm`` of
+:func:`dpafsa.metrics.formation_error_vectors`.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ from scipy.optimize import linear_sum_assignment
 from test_metrics import make_traj
 
 from dpafsa.allocation.cost import swarm_cost
-from dpafsa.metrics import allocation_regret
+from dpafsa.metrics import allocation_regret, formation_error, formation_error_vectors
 from dpafsa.metrics.consistency import sample_epochs
+from dpafsa.metrics.formation import rms_error
 
 
 def _regret_reference(
@@ -91,7 +94,7 @@ def _trajectories(draw):
     for k in range(n_t):
         _, first, count = sets[epoch[k]]
         slot_of[k] = first + rng.permutation(count)[:n]
-    if n_sets == 2 and draw(st.booleans()):
+    if n_sets == 2 and change < n_t and draw(st.booleans()):
         slot_of[change] = rng.permutation(counts[0])[:n]  # the old set at the change: skipped
     alive = rng.random((n_t, n)) > draw(st.sampled_from([0.0, 0.2, 0.6]))
     traj = make_traj(p, t=t, leader_p=leader, slots=slots, slot_of=slot_of, alive=alive)
@@ -141,3 +144,13 @@ def test_regret_raises_where_the_python_loop_raises():
         allocation_regret(traj, centre="middle")
     empty = make_traj(np.zeros((2, 2, 3)), slots=np.eye(3)[:2], alive=np.zeros((2, 2), bool))
     assert allocation_regret(empty, centre="middle").size == 0  # nothing evaluated, as before
+
+
+@settings(deadline=None, max_examples=40)
+@given(case=_trajectories())
+def test_formation_error_equals_the_numpy_norm_bit_for_bit(case):
+    traj, _ = case
+    want = np.linalg.norm(formation_error_vectors(traj), axis=2)
+    e, big_e = formation_error(traj)
+    _same(e, want)
+    _same(big_e, rms_error(want))
