@@ -154,3 +154,49 @@ def test_formation_error_equals_the_numpy_norm_bit_for_bit(case):
     e, big_e = formation_error(traj)
     _same(e, want)
     _same(big_e, rms_error(want))
+
+
+class _Generic:
+    """An ObstacleSet seen only through ``distance`` and ``len``: the NumPy path of safety."""
+
+    def __init__(self, obstacles):
+        self._o = obstacles
+
+    def distance(self, q):
+        return self._o.distance(q)
+
+    def __len__(self):
+        return len(self._o)
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_t=st.integers(1, 80),
+    n=st.integers(1, 6),
+    step=st.sampled_from([0.01, 0.3, 3.0]),
+    loss=st.sampled_from([0.0, 0.3]),
+)
+def test_obstacle_separation_bounds_keep_the_exact_minimum(seed, n_t, n, step, loss):
+    from dpafsa.fields import ObstacleSet
+    from dpafsa.metrics import obstacle_separation
+
+    rng = np.random.default_rng(seed)
+    obstacles = ObstacleSet.from_lists(
+        spheres=[(tuple(rng.uniform(-5, 5, 3)), float(rng.uniform(0.5, 2)))],
+        cylinders=[((*rng.uniform(-5, 5, 2),), float(rng.uniform(0.5, 2)), -1.0, 2.0)],
+        boxes=[((-1.0, 2.0, -1.0), (1.0, 3.0, 1.0)), ((3.0, -4.0, 0.0), (4.0, -2.0, 5.0))],
+    )
+    # random walks through and around the obstacles; jumps now and then
+    walk = rng.normal(0, step, (n_t, n, 3))
+    walk[rng.random((n_t, n)) < 0.05] *= 20
+    p = rng.uniform(-6, 6, (1, n, 3)) + np.cumsum(walk, axis=0)
+    # vehicle 0 flies straight at the sphere's centre: its bound is tight (d drops by the step)
+    centre = np.asarray(obstacles.spheres_c[0])
+    start = centre + rng.normal(0, 1, 3) * 3 + 6
+    p[:, 0] = start + np.linspace(0, 1, n_t)[:, None] * (centre - start)
+    alive = rng.random((n_t, n)) >= loss
+    got = obstacle_separation(p, alive, obstacles, contact_m=0.5)
+    want = obstacle_separation(p, alive, _Generic(obstacles), contact_m=0.5)
+    _same(got.min_m, want.min_m)
+    np.testing.assert_array_equal(got.contacts, want.contacts)

@@ -49,20 +49,68 @@ def pair_separation(p, alive, contact_m, min_m, contacts):
         contacts[k] = hits
 
 
+#: Relative margin on the Lipschitz bound of :func:`obstacle_separation` (rounding of the
+#: SDFs and of the accumulated step lengths is ~1e-13 of the coordinates; 1e-8 is ample).
+_BOUND_TOL = 1e-8
+
+
 @njit(cache=True)
 def obstacle_separation(p, alive, geom, ms, mc, contact_m, min_m, contacts):
-    """Per-sample minimum signed obstacle distance over alive UAVs, and contacts."""
+    """Per-sample minimum signed obstacle distance over alive UAVs, and contacts.
+
+    Exactly the minimum and the count over every (alive UAV, obstacle) pair,
+    but a pair is evaluated only when it can matter: an SDF is 1-Lipschitz
+    (spheres, boxes, capped cylinders), so ``d`` of a pair is at least its last
+    evaluated value minus the path the UAV flew since (``slack``, less a
+    margin); a pair whose bound is above both the sample's minimum so far and
+    ``contact_m`` is neither the minimum nor a contact.  The previous sample's
+    nearest pair is evaluated first for a tight minimum.  NaN (positions or
+    geometry) defeats every bound, so such pairs are always evaluated.
+    """
     n_t, n = p.shape[0], p.shape[1]
+    n_obs = geom.shape[0]
+    g_scale = 1.0
+    for m in range(n_obs):
+        for c in range(geom.shape[1]):
+            if abs(geom[m, c]) > g_scale:
+                g_scale = abs(geom[m, c])
+    slack = np.full((n, n_obs), -np.inf)
+    bi, bm = -1, -1
     for k in range(n_t):
+        if k > 0:
+            for i in range(n):
+                dx = p[k, i, 0] - p[k - 1, i, 0]
+                dy = p[k, i, 1] - p[k - 1, i, 1]
+                dz = p[k, i, 2] - p[k - 1, i, 2]
+                step = math.sqrt((dx * dx + dy * dy) + dz * dz)
+                for m in range(n_obs):
+                    slack[i, m] -= step
         best = np.inf
         hits = 0
+        seed_i, seed_m = -1, -1
+        if bi >= 0 and alive[k, bi]:
+            seed_i, seed_m = bi, bm
+            d = _sdf_one(p[k, bi, 0], p[k, bi, 1], p[k, bi, 2], geom, bm, ms, mc)[0]
+            slack[bi, bm] = d
+            best = d
+            if d < contact_m:
+                hits += 1
         for i in range(n):
             if not alive[k, i]:
                 continue
-            for m in range(geom.shape[0]):
-                d = _sdf_one(p[k, i, 0], p[k, i, 1], p[k, i, 2], geom, m, ms, mc)[0]
+            px, py, pz = p[k, i, 0], p[k, i, 1], p[k, i, 2]
+            tol = _BOUND_TOL * (1.0 + abs(px) + abs(py) + abs(pz) + g_scale)
+            for m in range(n_obs):
+                if i == seed_i and m == seed_m:
+                    continue
+                lb = slack[i, m] - tol * (1.0 + abs(slack[i, m]))
+                if lb > best and lb > contact_m:
+                    continue  # d >= lb: neither the minimum nor a contact
+                d = _sdf_one(px, py, pz, geom, m, ms, mc)[0]
+                slack[i, m] = d
                 if d < best or d != d:
                     best = d
+                    bi, bm = i, m
                 if d < contact_m:
                     hits += 1
         min_m[k] = best
