@@ -31,7 +31,28 @@ def warm_up() -> float:
     ]
     for scenario, overrides in runs:
         run_config(load_scenario(scenario, overrides=overrides))
+    _warm_envs()
     return time.perf_counter() - t0
+
+
+def _warm_envs() -> None:
+    """The learning environments' multi-world step (its own kernels), if the extra is installed."""
+    import importlib.util
+
+    if importlib.util.find_spec("gymnasium") is None:
+        return
+    import numpy as np
+
+    from dpafsa.envs import WorldBatch
+    from dpafsa.scenario import load_scenario
+
+    for method in ("dpaf-sa", "static"):
+        cfg = load_scenario(
+            "paper-obstacles", overrides=[f"run.method={method}", "sim.t_end_s=0.2"]
+        )
+        batch = WorldBatch(cfg, n_worlds=2)
+        batch.reset(np.arange(2), np.arange(2))
+        batch.step(np.zeros((2, batch.n_vehicles, 3)))
 
 
 if __name__ == "__main__":
