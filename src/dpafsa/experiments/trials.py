@@ -51,11 +51,26 @@ class TrialTask:
 def trial_config(scenario_yaml: str, *, method: str, seed: int, trial: int):
     """The :class:`ScenarioConfig` of one trial: ``scenario_yaml`` with run.method/seed/trial."""
     from dpafsa.scenario import validate_scenario
-    from dpafsa.scenario.io import parse_yaml
 
-    data = parse_yaml(scenario_yaml, source="scenario.yaml")
+    data = _scenario_data(scenario_yaml)
     overrides = [f"run.method={method}", f"run.seed={int(seed)}", f"run.trial={int(trial)}"]
     return validate_scenario(data, source="scenario.yaml", overrides=overrides)
+
+
+@functools.lru_cache(maxsize=8)
+def _scenario_data(scenario_yaml: str) -> Any:
+    """The parsed (not validated) mapping of a resolved scenario text, parsed once per process.
+
+    Every trial of an experiment runs from the same text, and parsing it with
+    the pure-Python YAML loader cost more than half of a millisecond-scale
+    trial.  The cached mapping is shared: it is never mutated
+    (:func:`~dpafsa.scenario.validate_scenario` validates a deep copy).  A
+    sweep's workers alternate between a few points' texts, so a few entries
+    suffice; the size bounds the memory a long-lived Dask worker keeps.
+    """
+    from dpafsa.scenario.io import parse_yaml
+
+    return parse_yaml(scenario_yaml, source="scenario.yaml")
 
 
 def run_trial(task: TrialTask) -> dict[str, Any]:
