@@ -76,7 +76,7 @@ from typing import Any
 import numpy as np
 
 from dpafsa import __version__
-from dpafsa.experiments.executors import Executor, SerialExecutor, TaskError
+from dpafsa.experiments.executors import Executor, ProcessExecutor, SerialExecutor, TaskError
 from dpafsa.experiments.results_folder import (
     SCHEMA,
     ExperimentError,
@@ -304,6 +304,17 @@ class Experiment:
 
     def finalize(self, *, figures: bool = True) -> dict:
         """Write trials.csv, summary.csv, paired.csv, summary.json, figures; return the summary."""
+        summary, jobs = self.finalize_data()
+        if figures:
+            draw_figures(jobs)
+        return summary
+
+    def finalize_data(self) -> tuple[dict, list[FigureJob]]:
+        """Write trials.csv, summary.csv, paired.csv, summary.json; the summary and figure jobs.
+
+        The figures are left to the caller (:func:`draw_figures`), so a sweep can
+        draw all its points' figures in its worker processes at once.
+        """
         missing = [(m, k) for m, k in self.missing()]
         if missing:
             raise ExperimentError(
@@ -396,28 +407,66 @@ class Experiment:
             ),
         )
         write_json(self.out / "summary.json", summary)
-        if figures:
-            self._figures(values, curves, eps_m)
-        return summary
-
-    def _figures(self, values: dict, curves: dict, eps_m: float | None) -> None:
-        try:
-            from dpafsa.viz.figures import plot_boxplots, plot_error_overlay
-        except ImportError:  # viz is optional for headless workers; the data files are complete
-            return
         fig_dir = self.out / "figures"
-        fig_dir.mkdir(exist_ok=True)
-        remove_temp_files(fig_dir)
         title = f"{self.scenario}: {self.trials} trials, seed {self.seed}"
-        atomic_figure(fig_dir / "boxplots.png", lambda p: plot_boxplots(values, p, title=title))
-        overlay = {
-            m: (np.asarray(c["t_s"]), np.asarray(c["mean_E_m"], dtype=float))
-            for m, c in curves.items()
-        }
-        atomic_figure(
-            fig_dir / "error_overlay.png",
-            lambda p: plot_error_overlay(overlay, p, eps_m=eps_m, title=f"{title}: mean E(t)"),
-        )
+        jobs = [
+            FigureJob(fig_dir / "boxplots.png", "boxplots", values, title, eps_m),
+            FigureJob(fig_dir / "error_overlay.png", "error_overlay", curves, title, eps_m),
+        ]
+        return summary, jobs
+
+
+@dataclass(frozen=True)
+class FigureJob:
+    """One figure of a compare folder (picklable, so a local worker process can draw it).
+
+    kind : ``"boxplots"`` (``data`` = the per-method metric values) or
+    ``"error_overlay"`` (``data`` = the mean E(t) curves of the summary).
+    """
+
+    path: Path
+    kind: str
+    data: dict
+    title: str
+    eps_m: float | None
+
+
+def draw_figure(job: FigureJob) -> None:
+    """Draw one figure atomically (skipped when the optional viz dependencies are missing)."""
+    try:
+        from dpafsa.viz.figures import plot_boxplots, plot_error_overlay
+    except ImportError:  # viz is optional for headless workers; the data files are complete
+        return
+    if job.kind == "boxplots":
+        atomic_figure(job.path, lambda p: plot_boxplots(job.data, p, title=job.title))
+        return
+    overlay = {
+        m: (np.asarray(c["t_s"]), np.asarray(c["mean_E_m"], dtype=float))
+        for m, c in job.data.items()
+    }
+    atomic_figure(
+        job.path,
+        lambda p: plot_error_overlay(overlay, p, eps_m=job.eps_m, title=f"{job.title}: mean E(t)"),
+    )
+
+
+def draw_figures(jobs: Sequence[FigureJob], executor: Executor | None = None) -> None:
+    """Draw ``jobs``: in ``executor``'s processes when they are local, else in this one.
+
+    Local worker processes share this machine's files, so a sweep's point
+    figures (a few tenths of a second each) are drawn in parallel; a Dask
+    cluster's workers do not, so with any executor other than
+    :class:`ProcessExecutor` the figures are drawn here, one after another.
+    """
+    for folder in sorted({job.path.parent for job in jobs}):
+        folder.mkdir(parents=True, exist_ok=True)
+        remove_temp_files(folder)
+    if isinstance(executor, ProcessExecutor) and len(jobs) > 1:
+        for _ in executor.map_unordered(draw_figure, enumerate(jobs)):
+            pass
+        return
+    for job in jobs:
+        draw_figure(job)
 
 
 class _CurveMean:
@@ -569,7 +618,9 @@ def run_compare(
     )
     reused = exp.n_done
     ran = run_experiments([exp], executor or SerialExecutor(), progress=progress)
-    summary = exp.finalize(figures=figures)
+    summary, jobs = exp.finalize_data()
+    if figures:
+        draw_figures(jobs, executor)
     return CompareResult(exp.out, summary, ran, reused)
 
 

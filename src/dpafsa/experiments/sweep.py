@@ -46,6 +46,7 @@ from dpafsa.experiments.montecarlo import (
     Progress,
     check_builds,
     check_trials,
+    draw_figures,
     parse_methods,
     resolve_scenario,
     run_experiments,
@@ -212,15 +213,23 @@ def prepare_sweep(
     return SweepPlan(out, grid, points, names, experiments)
 
 
-def finish_sweep(plan: SweepPlan, *, figures: bool = True) -> list[dict]:
-    """Finalize every point (its compare files) and write ``sweep.csv``; the point summaries."""
+def finish_sweep(
+    plan: SweepPlan, *, figures: bool = True, executor: Executor | None = None
+) -> list[dict]:
+    """Finalize every point (its compare files) and write ``sweep.csv``; the point summaries.
+
+    The points' figures are drawn last, all at once, in ``executor``'s worker
+    processes when they are local (:func:`~dpafsa.experiments.montecarlo.draw_figures`).
+    """
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["point", "folder", *plan.grid, "method", "metric", *SWEEP_STATS])
     summaries = []
+    jobs = []
     for i, (e, point) in enumerate(zip(plan.experiments, plan.points, strict=True)):
-        summary = e.finalize(figures=figures)
+        summary, point_jobs = e.finalize_data()
         summaries.append(summary)
+        jobs += point_jobs
         folder = e.out.relative_to(plan.out).as_posix()
         for m in plan.methods:
             stats = summary["per_method"][m]["stats"]
@@ -236,6 +245,8 @@ def finish_sweep(plan: SweepPlan, *, figures: bool = True) -> list[dict]:
                     ]
                 )
     atomic_write_text(plan.out / "sweep.csv", buf.getvalue())
+    if figures:
+        draw_figures(jobs, executor)
     return summaries
 
 
@@ -275,5 +286,5 @@ def run_sweep(
     )
     reused = plan.n_done
     ran = run_experiments(plan.experiments, executor or SerialExecutor(), progress=progress)
-    finish_sweep(plan, figures=figures)
+    finish_sweep(plan, figures=figures, executor=executor)
     return SweepResult(plan.out, [e.out for e in plan.experiments], ran, reused)
