@@ -30,7 +30,7 @@ from dpafsa.experiments.executors import (
     TaskError,
     make_executor,
 )
-from dpafsa.experiments.montecarlo import run_compare
+from dpafsa.experiments.montecarlo import FigureJob, draw_figures, run_compare
 from dpafsa.experiments.results_folder import ExperimentError
 from dpafsa.experiments.sweep import parse_grid, run_sweep
 from dpafsa.experiments.trials import NONDETERMINISTIC_METRICS, deterministic_view
@@ -212,6 +212,32 @@ def test_two_worker_processes_bit_identical_to_one(reference, tmp_path, pool):
         for key in SUMMARY_KEYS:
             if key not in NONDETERMINISTIC_METRICS:
                 assert a["per_method"][m]["stats"][key] == b["per_method"][m]["stats"][key]
+
+
+def test_figures_drawn_by_worker_processes_equal_those_drawn_here(tmp_path, pool):
+    pytest.importorskip("matplotlib")
+    values = {"a": {k: [0.1 * i for i in range(5)] for k in SUMMARY_KEYS}}
+    curves = {"a": {"t_s": [0.0, 0.5, 1.0], "mean_E_m": [1.0, 0.5, None], "n": 5}}
+
+    def jobs(folder):
+        return [
+            FigureJob(folder / "figures" / "boxplots.png", "boxplots", values, "t", 0.2),
+            FigureJob(folder / "figures" / "error_overlay.png", "error_overlay", curves, "t", 0.2),
+        ]
+
+    stale = tmp_path / "pool" / "figures" / ".boxplots.partial.png"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"left by a killed run")
+    draw_figures(jobs(tmp_path / "pool"), pool)
+    draw_figures(jobs(tmp_path / "here"), None)
+    for name in ("boxplots.png", "error_overlay.png"):
+        here = (tmp_path / "here" / "figures" / name).read_bytes()
+        assert here[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (tmp_path / "pool" / "figures" / name).read_bytes() == here
+    assert sorted(p.name for p in (tmp_path / "pool" / "figures").iterdir()) == [
+        "boxplots.png",
+        "error_overlay.png",
+    ]
 
 
 def test_make_executor_options():
