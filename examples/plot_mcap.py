@@ -71,10 +71,13 @@ def main(argv: list[str] | None = None) -> None:
     bx.set_ylabel("E(t) [m]")
     bx.set_title("/swarm/series: E_m")
     bx.grid(alpha=0.3)
-    fig.suptitle(f"{args.mcap.parent.name}/{args.mcap.name} ({len(run['t'])} /tf messages)", fontsize=9)
+    fig.suptitle(
+        f"{args.mcap.parent.name}/{args.mcap.name} ({len(run['t'])} /tf messages)", fontsize=9
+    )
     fig.tight_layout()
     out = args.out or args.mcap.with_suffix(".png")
     fig.savefig(out, dpi=110)
+    plt.close(fig)
     print(f"wrote {out}")
 
 
