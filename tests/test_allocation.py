@@ -25,16 +25,16 @@ from dpafsa.allocation import (
     cost_matrix,
     make_allocator,
 )
-from dpafsa.allocation._annealing_kernels import (
+from dpafsa.allocation.annealing import SimulatedAnnealingAllocator, _initial_permutation
+from dpafsa.allocation.annealing_kernels import (
     _LNU_HI,
     _LNU_LO,
-    _anneal_kernel,
-    _anneal_small,
     _metropolis,
-    _move_table,
-    _splitmix64,
+    anneal_kernel,
+    anneal_small,
+    move_table,
 )
-from dpafsa.allocation.annealing import SimulatedAnnealingAllocator, _initial_permutation
+from dpafsa.numerics.splitmix import splitmix64
 
 # Allocators that need an AllocationContext are tested in their own files.
 NEEDS_CONTEXT = {"milp"}
@@ -393,7 +393,7 @@ def test_sa_brute_force_hit_rate_n8():
         res = sa.allocate(cost, None, rng=rng)
         assert res.cost >= best - 1e-9
         hits += _close(res.cost, best)
-        seg = _anneal_kernel(
+        seg = anneal_kernel(
             cost,
             np.arange(8),
             8,
@@ -483,7 +483,7 @@ def test_splitmix64_matches_reference_and_known_value():
         s_ref = s_jit = seed
         for _ in range(5):
             s_ref, z_ref = _splitmix64_ref(s_ref)
-            s_jit, z_jit = _splitmix64(np.uint64(s_jit))
+            s_jit, z_jit = splitmix64(np.uint64(s_jit))
             assert int(s_jit) == s_ref and int(z_jit) == z_ref
 
 
@@ -583,7 +583,7 @@ def test_sa_kernel_matches_plain_reference(n, s, probs):
         cost = _random_problem(rng, n, s)
         perm = _initial_permutation(_random_previous(rng, n, s), n, s)
         seed = int(rng.integers(0, 2**63 - 1))
-        got = _anneal_kernel(cost, perm.copy(), *args, np.uint64(seed))
+        got = anneal_kernel(cost, perm.copy(), *args, np.uint64(seed))
         ref = _anneal_reference(cost, perm, *args, seed)
         np.testing.assert_array_equal(got[0], ref[0])
         assert got[1] == pytest.approx(ref[1], rel=1e-12)
@@ -597,18 +597,18 @@ def test_sa_kernel_source_stays_in_bounds(n, s, monkeypatch):
     The compiled kernel skips bounds checks, so a stray read would return
     garbage silently; the interpreted source must also give the compiled result.
     """
-    from dpafsa.allocation import _annealing_kernels as annealing
+    from dpafsa.allocation import annealing_kernels as annealing
 
     rng = np.random.default_rng(10 * n + s)
     cost = _random_problem(rng, n, s)
     perm = _initial_permutation(_random_previous(rng, n, s), n, s)
     args = (n, 50.0, 0.8, 20, 1e-2, 0.2, 0.6, np.uint64(rng.integers(0, 2**63 - 1)))
     # Compile (or load) the kernel before its helpers are swapped for plain Python.
-    compiled = _anneal_kernel(cost, perm.copy(), *args)
-    for helper in ("_splitmix64", "_unit", "_energy", "_metropolis"):
+    compiled = anneal_kernel(cost, perm.copy(), *args)
+    for helper in ("splitmix64", "unit_float", "energy", "_metropolis"):
         monkeypatch.setattr(annealing, helper, getattr(annealing, helper).py_func)
     with np.errstate(over="ignore"):  # uint64 wrap-around is the PRNG's arithmetic
-        interpreted = _anneal_kernel.py_func(cost, perm.copy(), *args)
+        interpreted = anneal_kernel.py_func(cost, perm.copy(), *args)
     np.testing.assert_array_equal(interpreted[0], compiled[0])
     assert interpreted[2:] == compiled[2:]
 
@@ -662,7 +662,7 @@ def test_sa_small_kernel_matches_plain_reference(n, s, probs):
 def test_move_table_rows_are_the_three_moves():
     """Every table row, decoded, is the list swap / reversal / insertion of its (a, b)."""
     for n, s in [(1, 2), (3, 5), (8, 8), (6, 16)]:
-        table = _move_table(n, s).reshape(3, n, s - 1, 16)
+        table = move_table(n, s).reshape(3, n, s - 1, 16)
         assert not table.flags.writeable
         assert np.all(table[..., s:] == 0)
         for a in range(n):
@@ -711,17 +711,17 @@ def test_metropolis_bracket_gives_the_plain_exp_decision():
 @pytest.mark.parametrize(("n", "s"), [(1, 2), (2, 9), (5, 9), (4, 4), (16, 16)])
 def test_sa_small_kernel_source_stays_in_bounds(n, s, monkeypatch):
     """The small kernel's Python source on numpy arrays (any stray index raises) = compiled."""
-    from dpafsa.allocation import _annealing_kernels as annealing
+    from dpafsa.allocation import annealing_kernels as annealing
 
     rng = np.random.default_rng(100 * n + s)
     cost = _random_problem(rng, n, s)
     previous = _random_previous(rng, n, s)
     sa = SimulatedAnnealingAllocator(t_initial=50.0, cooling=0.7, inner_iterations=10, t_min=1e-2)
     args = (cost, previous, True, 50.0, 0.7, 10, 1e-2, *sa._thresholds, np.uint64(77))
-    compiled = _anneal_small(*args, _move_table(n, s))
+    compiled = anneal_small(*args, move_table(n, s))
     for helper in (
-        "_splitmix64",
-        "_unit",
+        "splitmix64",
+        "unit_float",
         "_metropolis",
         "_packed_energy",
         "_moved_energy",
@@ -729,9 +729,9 @@ def test_sa_small_kernel_source_stays_in_bounds(n, s, monkeypatch):
         "_draw_move",
     ):
         monkeypatch.setattr(annealing, helper, getattr(annealing, helper).py_func)
-    table = np.asarray(_move_table(n, s))
+    table = np.asarray(move_table(n, s))
     with np.errstate(over="ignore"):  # uint64 wrap-around is the PRNG's arithmetic
-        interpreted = _anneal_small.py_func(*args, table)
+        interpreted = anneal_small.py_func(*args, table)
     assert interpreted[0] and compiled[0]
     np.testing.assert_array_equal(interpreted[1], compiled[1])
     assert interpreted[2:] == compiled[2:]

@@ -17,7 +17,7 @@ from dpafsa.fields import (
     ClassicField,
     CotangentField,
     ObstacleSet,
-    _kernels,
+    kernels,
     repulsive_force,
 )
 from dpafsa.fields import forces as forces_module
@@ -197,7 +197,7 @@ def test_obstacles_pickle_and_translate_keep_kernel_geometry():
 
 def rho_samples(field, pair: str) -> np.ndarray:
     cut, contact = field.cutoff(pair), field.contact(pair)
-    edge = field._kernel_params()[PAIRS.index(pair), _kernels.PAR_RHO_MIN]
+    edge = field._kernel_params()[PAIRS.index(pair), kernels.PAR_RHO_MIN]
     special = [
         -100.0, -1.0, 0.0, contact, np.nextafter(edge, 0.0), edge, np.nextafter(edge, 1.0),
         np.nextafter(cut, 0.0), cut, np.nextafter(cut, np.inf), 2 * cut, 1e9, np.inf, np.nan,
@@ -212,7 +212,7 @@ def test_field_kernel_matches_potential_and_dpotential(name, pair):
     par = field._kernel_params()
     row = PAIRS.index(pair)
     rho = rho_samples(field, pair)
-    got = np.array([_kernels.field_value(float(r), par, row) for r in rho])
+    got = np.array([kernels.field_value(float(r), par, row) for r in rho])
     np.testing.assert_allclose(got[:, 0], field.potential(rho, pair=pair), rtol=1e-12, atol=0)
     np.testing.assert_allclose(got[:, 1], field.dpotential(rho, pair=pair), rtol=1e-12, atol=0)
     beyond = ~(rho < field.cutoff(pair))
@@ -221,20 +221,20 @@ def test_field_kernel_matches_potential_and_dpotential(name, pair):
 
 def test_kernel_params_layout():
     c = CLASSIC._kernel_params()
-    assert c.shape == (2, _kernels.N_PAR) and not c.flags.writeable
-    np.testing.assert_array_equal(c[:, _kernels.PAR_KIND], _kernels.KIND_CLASSIC)
-    np.testing.assert_array_equal(c[:, _kernels.PAR_CUTOFF], [5.0, 8.0])
-    np.testing.assert_array_equal(c[:, _kernels.PAR_RHO_MIN], ClassicField.RHO_MIN_M)
+    assert c.shape == (2, kernels.N_PAR) and not c.flags.writeable
+    np.testing.assert_array_equal(c[:, kernels.PAR_KIND], kernels.KIND_CLASSIC)
+    np.testing.assert_array_equal(c[:, kernels.PAR_CUTOFF], [5.0, 8.0])
+    np.testing.assert_array_equal(c[:, kernels.PAR_RHO_MIN], ClassicField.RHO_MIN_M)
     t = COT._kernel_params()
-    np.testing.assert_array_equal(t[:, _kernels.PAR_KIND], _kernels.KIND_COTANGENT)
+    np.testing.assert_array_equal(t[:, kernels.PAR_KIND], kernels.KIND_COTANGENT)
     for row, pair in enumerate(PAIRS):
         c_, w, outer = COT.band(pair)
-        assert t[row, _kernels.PAR_CONTACT] == c_ and t[row, _kernels.PAR_WIDTH] == w
-        assert t[row, _kernels.PAR_CUTOFF] == outer == COT.cutoff(pair)
-        assert t[row, _kernels.PAR_RHO_MIN] == c_ + COT.CONTACT_CLAMP_FRACTION * w
-    assert t[0, _kernels.PAR_K] == COT.k
+        assert t[row, kernels.PAR_CONTACT] == c_ and t[row, kernels.PAR_WIDTH] == w
+        assert t[row, kernels.PAR_CUTOFF] == outer == COT.cutoff(pair)
+        assert t[row, kernels.PAR_RHO_MIN] == c_ + COT.CONTACT_CLAMP_FRACTION * w
+    assert t[0, kernels.PAR_K] == COT.k
     # Derived copies recompute, pickles keep them.
-    assert dataclasses.replace(COT, k=3.0)._kernel_params()[1, _kernels.PAR_K] == 3.0
+    assert dataclasses.replace(COT, k=3.0)._kernel_params()[1, kernels.PAR_K] == 3.0
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(COT))._kernel_params(), t)
 
 

@@ -57,7 +57,12 @@ def test_presentation_edits_keep_the_fingerprint_and_numerical_edits_change_it(t
                 "experiments/reproduce/driver.py", "hil/demo.py"):  # fmt: skip
         _append(root / rel)
     assert source_sha256(root) == before
-    for rel in ("allocation/annealing.py", "control/controller.py", "experiments/runner.py"):
+    for rel in (
+        "allocation/annealing.py",
+        "control/controller.py",
+        "experiments/runner.py",
+        "numerics/geometry.py",
+    ):
         _append(root / rel)
         after = source_sha256(root)
         assert after != before

@@ -17,6 +17,7 @@ CORE = [
     "dpafsa.methods",
     "dpafsa.safety",
     "dpafsa.sensing",
+    "dpafsa.numerics",
 ]
 EDGE_LIBS = [
     "matplotlib",
@@ -62,33 +63,8 @@ KNOWN_CYCLES: set[frozenset[str]] = set()
 
 #: Private names (or private modules) still imported across top-level packages, as
 #: "importing file: module.name"; each with its owner.  Remove entries as they are fixed.
-KNOWN_PRIVATE_IMPORTS = {
-    # pipeline (control/, fields/, metrics kernels, safety/, sensing/, sim/)
-    "control/_escape.py: dpafsa.fields._kernels.PAR_CONTACT",
-    "control/_escape.py: dpafsa.fields._kernels.ROW_OBSTACLE",
-    "control/_escape.py: dpafsa.fields._kernels.ROW_UAV",
-    "control/_escape.py: dpafsa.fields._kernels._sdf_one",
-    "control/_escape.py: dpafsa.fields._kernels._sum_sq",
-    "control/_escape.py: dpafsa.fields._kernels.field_value",
-    "control/_neighbours.py: dpafsa.fields._kernels.PAR_CUTOFF",
-    "control/_neighbours.py: dpafsa.fields._kernels.ROW_UAV",
-    "control/_neighbours.py: dpafsa.fields._kernels._add_obstacles",
-    "control/_neighbours.py: dpafsa.fields._kernels._add_pair",
-    "control/_neighbours.py: dpafsa.fields._kernels.dense_pair_forces",
-    "metrics/_kernels.py: dpafsa.fields._kernels._sdf_one",
-    "envs/_kernels.py: dpafsa.fields._kernels._sdf_one",  # envs: nearest obstacle points
-    "safety/barrier.py: dpafsa.fields._kernels._sdf_one",
-    "safety/filter.py: dpafsa.fields._kernels.NO_GEOMETRY",
-    "sensing/kernels.py: dpafsa.allocation._annealing_kernels._splitmix64",
-    "sensing/kernels.py: dpafsa.allocation._annealing_kernels._unit",
-    # allocation (events kernel) reaching into control's kernel base
-    "allocation/event_kernels.py: dpafsa.control._kernel_base._np_sum",
-    # allocation: the SA benchmark times the kernels' parts (needs them public)
-    "bench/allocation.py: dpafsa.allocation._annealing_kernels._splitmix64",
-    "bench/allocation.py: dpafsa.allocation._annealing_kernels._anneal_kernel",
-    "bench/allocation.py: dpafsa.allocation._annealing_kernels._anneal_small",
-    "bench/allocation.py: dpafsa.allocation._annealing_kernels._move_table",
-}
+#: Empty: shared numeric kernels live in dpafsa.numerics, under public names.
+KNOWN_PRIVATE_IMPORTS: set[str] = set()
 
 
 def _module_name(path: Path) -> str:
@@ -207,3 +183,16 @@ def test_no_private_name_is_imported_across_top_level_packages():
     assert not new, "private names imported across packages:\n" + "\n".join(new)
     gone = sorted(KNOWN_PRIVATE_IMPORTS - found)
     assert not gone, "fixed, remove from KNOWN_PRIVATE_IMPORTS:\n" + "\n".join(gone)
+
+
+def test_numerics_imports_no_other_dpafsa_package():
+    # the shared primitives sit below every package that uses them
+    found = sorted(
+        f"{name}: {base}"
+        for name, path in MODULES.items()
+        if _top(name) == "numerics"
+        for base, _, _ in _imports(name, path)
+        if base.startswith("dpafsa.") and _top(base) != "numerics"
+    )
+    assert len([m for m in MODULES if _top(m) == "numerics"]) >= 5
+    assert not found, f"dpafsa.numerics imports: {found}"

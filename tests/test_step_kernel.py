@@ -23,10 +23,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference_law import fly_reference
 
-from dpafsa.control import _kernel_base, _neighbours, pipeline, structures
+from dpafsa.control import _neighbours, pipeline, structures
 from dpafsa.control.controller import FormationController
 from dpafsa.fields import CotangentField, ObstacleSet, repulsive_force
-from dpafsa.fields._kernels import dense_pair_forces
+from dpafsa.fields.kernels import dense_pair_forces
+from dpafsa.numerics.summation import pairwise_sum
 from dpafsa.scenario import build_problem, load_scenario, trial_rngs
 from dpafsa.sim import simulate
 
@@ -227,11 +228,11 @@ def test_cell_list_forces_equal_all_pairs(n, spread, seed, dead):
         assert repulsive_force(p, COT, ObstacleSet.empty(), alive=alive).n_pairs == n_cell
 
 
-def test_np_sum_is_numpys_pairwise_sum():
+def test_pairwise_sum_is_numpys_sum():
     rng = np.random.default_rng(3)
     for n in (1, 5, 7, 8, 9, 16, 31, 128, 129, 257, 1000, 5003):
         a = rng.standard_normal(n) * rng.uniform(1, 1e4, n)
-        assert _kernel_base._np_sum(a, 0, n) == a.sum()
+        assert pairwise_sum(a, 0, n) == a.sum()
 
 
 @pytest.mark.parametrize("mode", ["decentralized", "centralized"])

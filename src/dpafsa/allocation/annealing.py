@@ -16,14 +16,14 @@ the machine.
 
 Two kernels implement the same chain:
 
-* ``_anneal_small`` (S <= 16, the paper's swarm): the permutation is packed
+* ``anneal_small`` (S <= 16, the paper's swarm): the permutation is packed
   into one 64-bit integer (4 bits per position) and every move, whatever its
   kind, is a row of a precomputed table giving the source position of every
-  position (:func:`_move_table`).  Evaluating a move is a fixed-length loop
+  position (:func:`move_table`).  Evaluating a move is a fixed-length loop
   over the N vehicle positions, so the random choice of the move kind and of
   its segment costs no mispredicted branches (docs/performance.md, "What one SA
   reallocation costs").
-* ``_anneal_kernel`` (any S, used for S > 16): incremental energy changes over
+* ``anneal_kernel`` (any S, used for S > 16): incremental energy changes over
   the touched segment only, O(segment) per move instead of O(N).
 
 Both accept with ``u < exp(-dE / T)``; ``exp`` is only called when dE / T falls
@@ -42,13 +42,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dpafsa.allocation._annealing_kernels import (
-    _NO_PREVIOUS,
-    _SMALL_MAX_SLOTS,
-    _anneal_kernel,
-    _anneal_small,
-    _energy,
-    _move_table,
+from dpafsa.allocation.annealing_kernels import (
+    NO_PREVIOUS,
+    SMALL_MAX_SLOTS,
+    anneal_kernel,
+    anneal_small,
+    energy,
+    move_table,
 )
 from dpafsa.allocation.registry import check_cost, register_allocator
 from dpafsa.types import AllocationContext, Assignment
@@ -241,10 +241,10 @@ class SimulatedAnnealingAllocator:
         n, s = cost.shape
         # One raw 64-bit draw: the kernel's SplitMix64 state.
         seed = int(rng.bit_generator.random_raw())
-        if 1 <= n <= s <= _SMALL_MAX_SLOTS and s >= 2:
-            ok, best, e_best, accepted, outer, t_last = _anneal_small(
+        if 1 <= n <= s <= SMALL_MAX_SLOTS and s >= 2:
+            ok, best, e_best, accepted, outer, t_last = anneal_small(
                 cost,
-                _NO_PREVIOUS if previous is None else previous,
+                NO_PREVIOUS if previous is None else previous,
                 previous is not None,
                 self.t_initial,
                 self.cooling,
@@ -253,7 +253,7 @@ class SimulatedAnnealingAllocator:
                 self._thresholds[0],
                 self._thresholds[1],
                 np.uint64(seed),
-                _move_table(n, s),
+                move_table(n, s),
             )
             if not ok:
                 check_cost(cost, previous)  # raises the message for what is wrong
@@ -263,12 +263,12 @@ class SimulatedAnnealingAllocator:
             perm = _initial_permutation(previous, n, s)
             if n == 0 or s == 1:
                 best, e_best, accepted, outer, t_last = perm[:n].copy(), 0.0, 0, 0, self.t_initial
-                e_best = _energy(cost, perm, n)
+                e_best = energy(cost, perm, n)
             else:
                 p_swap, _, p_insertion = self.move_probabilities
                 # Cumulative threshold taken as 1 - p_insertion, so p_insertion = 0 never
                 # inserts.
-                best, e_best, accepted, outer, t_last = _anneal_kernel(
+                best, e_best, accepted, outer, t_last = anneal_kernel(
                     cost,
                     perm,
                     n,

@@ -16,7 +16,7 @@ distinct slots, more vehicles than slots) the event returns a status other
 than ``EVENT_OK`` and draws nothing.
 
 Nothing here is a second implementation of an allocator's law: the SA chain
-is the kernels of :mod:`dpafsa.allocation._annealing_kernels`, the exact
+is the kernels of :mod:`dpafsa.allocation.annealing_kernels`, the exact
 solver is :func:`dpafsa.allocation._lsap.lsap` (SciPy's algorithm, tested tie
 for tie), the Eq. 4 matrix is :func:`dpafsa.allocation.cost._cost_kernel`; what
 this module adds is the glue the Python allocators do in NumPy (warm start,
@@ -30,17 +30,17 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from dpafsa.allocation._annealing_kernels import (
-    _SMALL_MAX_SLOTS,
-    _anneal_kernel,
-    _anneal_small,
-    _energy,
-    _move_table,
-)
 from dpafsa.allocation._lsap import LSAP_OK, lsap
+from dpafsa.allocation.annealing_kernels import (
+    SMALL_MAX_SLOTS,
+    anneal_kernel,
+    anneal_small,
+    energy,
+    move_table,
+)
 from dpafsa.allocation.cost import _cost_kernel
 from dpafsa.allocation.pcg64 import integers_int64, random_raw
-from dpafsa.control._kernel_base import _np_sum
+from dpafsa.numerics.summation import pairwise_sum
 
 ALLOC_STATIC, ALLOC_HUNGARIAN, ALLOC_SA, ALLOC_CONSISTENT, ALLOC_SA_PENALISED = range(5)
 """``AllocParams.kind``: which built-in allocator the event runs."""
@@ -75,7 +75,7 @@ class Previous(NamedTuple):
 
 
 class SAParams(NamedTuple):
-    """The SA schedule (Eq. 5, Table 2) as the kernels of ``_annealing_kernels`` take it.
+    """The SA schedule (Eq. 5, Table 2) as the kernels of ``annealing_kernels`` take it.
 
     t_initial, cooling, t_min : float; inner_iterations : int; thr1, thr2 :
     uint64 move-kind thresholds of the small kernel (S <= 16); c_swap,
@@ -151,8 +151,8 @@ def sa_params(
 ) -> SAParams:
     """:class:`SAParams` of an SA allocator for ``n_slots`` slots (move tables built here)."""
     p_swap, _, p_insertion = move_probabilities
-    if 2 <= n_slots <= _SMALL_MAX_SLOTS:
-        parts = [_move_table(n, n_slots) for n in range(1, n_slots + 1)]
+    if 2 <= n_slots <= SMALL_MAX_SLOTS:
+        parts = [move_table(n, n_slots) for n in range(1, n_slots + 1)]
         start = np.zeros(n_slots + 2, dtype=np.int64)
         start[2:] = np.cumsum([len(t) for t in parts])
         tables = np.concatenate(parts)
@@ -236,7 +236,7 @@ def assignment_cost(cost, slot_of):
     buf = np.empty(n)
     for i in range(n):
         buf[i] = cost[i, slot_of[i]]
-    return _np_sum(buf, 0, n)
+    return pairwise_sum(buf, 0, n)
 
 
 @njit(cache=True)
@@ -254,7 +254,7 @@ def optimal_cost(cost):
     buf = np.empty(k)
     for a in range(k):
         buf[a] = cost[rows[a], cols[a]]
-    return status == LSAP_OK, _np_sum(buf, 0, k)
+    return status == LSAP_OK, pairwise_sum(buf, 0, k)
 
 
 @njit(cache=True)
@@ -315,9 +315,9 @@ def _anneal(cost, previous, rng_state, sa):
     """
     n, s = cost.shape
     seed = random_raw(rng_state)
-    if 1 <= n <= s <= _SMALL_MAX_SLOTS and s >= 2:
+    if 1 <= n <= s <= SMALL_MAX_SLOTS and s >= 2:
         table = sa.tables[sa.table_start[n] : sa.table_start[n + 1]]
-        _, best, e_best, accepted, outer, t_last = _anneal_small(
+        _, best, e_best, accepted, outer, t_last = anneal_small(
             cost, previous.slot_of, previous.given, sa.t_initial, sa.cooling,
             sa.inner_iterations, sa.t_min, sa.thr1, sa.thr2, seed, table,
         )  # fmt: skip
@@ -339,9 +339,9 @@ def _anneal(cost, previous, rng_state, sa):
                 perm[j] = j
         if n == 0 or s == 1:
             best, accepted, outer, t_last = perm[:n].copy(), 0, 0, sa.t_initial
-            e_best = _energy(cost, perm, n)
+            e_best = energy(cost, perm, n)
         else:
-            best, e_best, accepted, outer, t_last = _anneal_kernel(
+            best, e_best, accepted, outer, t_last = anneal_kernel(
                 cost, perm, n, sa.t_initial, sa.cooling, sa.inner_iterations, sa.t_min,
                 sa.c_swap, sa.c_reversal, seed,
             )  # fmt: skip

@@ -22,9 +22,9 @@ from numba import njit
 from scipy.optimize import linear_sum_assignment
 
 from dpafsa.allocation import cost_matrix, make_allocator
-from dpafsa.allocation._annealing_kernels import _splitmix64
 from dpafsa.bench.record import host_info
 from dpafsa.formation.slots import make_slots
+from dpafsa.numerics.splitmix import splitmix64
 
 __all__ = ["bench_allocation", "bench_sa", "main", "sa_time_breakdown"]
 
@@ -188,7 +188,7 @@ def _draw_loop(count, seed):
     state = np.uint64(seed)
     acc = np.uint64(0)
     for _ in range(count):
-        state, z = _splitmix64(state)
+        state, z = splitmix64(state)
         acc ^= z
     return acc
 
@@ -236,20 +236,20 @@ def sa_time_breakdown(count: int = 200, *, seed: int = 0, noise_m: float = 15.0)
     (the branch on the kind is then predictable).  ``scipy_ms`` is the yardstick
     (``linear_sum_assignment`` on the same matrices).
     """
-    from dpafsa.allocation._annealing_kernels import _anneal_kernel, _anneal_small, _move_table
+    from dpafsa.allocation.annealing_kernels import anneal_kernel, anneal_small, move_table
 
     n = 8
     costs = _problems(n, count, seed, noise_m)
     sa = make_allocator("sa")
     rng = np.random.default_rng([seed, n])
     start = np.arange(n, dtype=np.int64)
-    table = _move_table(n, n)
+    table = move_table(n, n)
     thr1, thr2 = sa._thresholds
     moves = 256 * sa.inner_iterations
 
     def small(t_initial, t_min, thr1=thr1, thr2=thr2):
         # 500 -> 1e-3 and every (t_initial, t_min) with the same ratio give 256 stages.
-        return lambda c: _anneal_small(
+        return lambda c: anneal_small(
             c,
             start,
             True,
@@ -264,7 +264,7 @@ def sa_time_breakdown(count: int = 200, *, seed: int = 0, noise_m: float = 15.0)
         )
 
     def segment(c_swap, c_reversal):
-        return lambda c: _anneal_kernel(
+        return lambda c: anneal_kernel(
             c,
             start.copy(),
             n,

@@ -13,15 +13,10 @@ import math
 import numpy as np
 from numba import njit
 
-from dpafsa.control._kernel_base import _norm3, _np_sum, _orthogonal_unit
-from dpafsa.fields._kernels import (
-    PAR_CONTACT,
-    ROW_OBSTACLE,
-    ROW_UAV,
-    _sdf_one,
-    _sum_sq,
-    field_value,
-)
+from dpafsa.control._kernel_base import _norm3, _orthogonal_unit
+from dpafsa.fields.kernels import PAR_CONTACT, ROW_OBSTACLE, ROW_UAV, field_value
+from dpafsa.numerics.geometry import sdf_one, sum_sq
+from dpafsa.numerics.summation import pairwise_sum
 
 ESC_ACCEPTED, ESC_REJECTED = 0, 1
 """Indices of ``EscapeMemory.counts`` (``escape.EscapeState.counts``)."""
@@ -40,23 +35,23 @@ def _repulsive_potential(i, y, p, alive, field):
     for j in range(n):
         if j == i or not alive[j]:
             continue
-        dist = math.sqrt(_sum_sq(y[0] - p[j, 0], y[1] - p[j, 1], y[2] - p[j, 2]))
+        dist = math.sqrt(sum_sq(y[0] - p[j, 0], y[1] - p[j, 1], y[2] - p[j, 2]))
         buf[m] = field_value(dist, par, ROW_UAV)[0]
         m += 1
         if dist <= c_uav:
             contact = True
-    u_rep = _np_sum(buf, 0, m) if m else 0.0
+    u_rep = pairwise_sum(buf, 0, m) if m else 0.0
     if contact:
         u_rep = np.inf
     if geom.shape[0]:
         c_obs = par[ROW_OBSTACLE, PAR_CONTACT]
         contact = False
         for o in range(geom.shape[0]):
-            d = _sdf_one(y[0], y[1], y[2], geom, o, ms, mc)[0]
+            d = sdf_one(y[0], y[1], y[2], geom, o, ms, mc)[0]
             buf[o] = field_value(d, par, ROW_OBSTACLE)[0]
             if d <= c_obs:
                 contact = True
-        u_rep = u_rep + _np_sum(buf, 0, geom.shape[0])
+        u_rep = u_rep + pairwise_sum(buf, 0, geom.shape[0])
         if contact:
             u_rep = np.inf
     return u_rep
@@ -89,7 +84,7 @@ def _line_clear(a, b, geom, ms, mc, clearance):
         y = a[1] + s * (b[1] - a[1])
         z = a[2] + s * (b[2] - a[2])
         for o in range(geom.shape[0]):
-            d = _sdf_one(x, y, z, geom, o, ms, mc)[0]
+            d = sdf_one(x, y, z, geom, o, ms, mc)[0]
             if d < best or d != d:
                 best = d
     return best > clearance
@@ -128,7 +123,7 @@ def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta
     speed = np.empty(n)
     busy = False
     for i in range(n):
-        speed[i] = math.sqrt(_sum_sq(v[i, 0], v[i, 1], v[i, 2]))
+        speed[i] = math.sqrt(sum_sq(v[i, 0], v[i, 1], v[i, 2]))
         if active[i] or pending[i] or timer[i] != 0.0 or not speed[i] >= s_speed:
             busy = True
     delta[:] = 0.0

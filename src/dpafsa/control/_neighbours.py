@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dpafsa.fields._kernels import PAR_CUTOFF, ROW_UAV, _add_obstacles, _add_pair, dense_pair_forces
+from dpafsa.fields.kernels import PAR_CUTOFF, ROW_UAV, add_obstacles, add_pair, dense_pair_forces
 
 
 @njit(cache=True)
@@ -99,7 +99,7 @@ def cell_forces(p, alive, par, force, potential):
     """
     pairs = cell_pairs(p, alive, par[ROW_UAV, PAR_CUTOFF])
     for k in range(pairs.shape[0]):
-        _add_pair(p, pairs[k, 0], pairs[k, 1], par, force, potential)
+        add_pair(p, pairs[k, 0], pairs[k, 1], par, force, potential)
     return pairs.shape[0]
 
 
@@ -116,5 +116,5 @@ def repulsion(p, alive, par, geom, ms, mc, dense_limit, force, potential, obstac
         n_pairs = dense_pair_forces(p, alive, par, force, potential)
     else:
         n_pairs = cell_forces(p, alive, par, force, potential)
-    n_obs = _add_obstacles(p, alive, geom, ms, mc, par, force, potential, obstacle_force)
+    n_obs = add_obstacles(p, alive, geom, ms, mc, par, force, potential, obstacle_force)
     return n_pairs, n_obs

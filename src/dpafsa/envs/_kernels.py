@@ -26,7 +26,7 @@ from numba import njit
 
 from dpafsa.control import pipeline
 from dpafsa.control.structures import Forces, Leader
-from dpafsa.fields._kernels import _sdf_one
+from dpafsa.numerics.geometry import sdf_one
 
 ACTION_RESIDUAL, ACTION_FULL = 0, 1
 
@@ -356,7 +356,7 @@ def _observe(w, worlds, control, spec, buf):
                 row[base + 7 * q + 3 + c] = v[j, c] - v[i, c]
             row[base + 7 * q + 6] = 1.0
         for m in range(n_geo):
-            d, gx, gy, gz = _sdf_one(
+            d, gx, gy, gz = sdf_one(
                 p[i, 0], p[i, 1], p[i, 2], fld.geom, m, fld.n_spheres, fld.n_cylinders
             )
             d_ob[m] = d

@@ -131,7 +131,7 @@ def deterministic_view(record: dict) -> dict:
 #: folder ends in ``/``): the numerical core, the scenario builder and the Monte Carlo engine.
 #: Everything else (CLI, API, figures, reports, benchmarks, HIL, the reproduce studies'
 #: presentation) is left out, so editing it keeps saved results resumable.  A new package
-#: that changes numbers must be added here (tests/test_experiments.py checks that every
+#: that changes numbers must be added here (tests/test_fingerprint.py checks that every
 #: package is either here or named as presentation there).
 NUMERICAL_SOURCES = (
     "__init__.py",
@@ -145,6 +145,7 @@ NUMERICAL_SOURCES = (
     "control/",
     "safety/",
     "sensing/",
+    "numerics/",
     "sim/",
     "envs/",
     "metrics/",

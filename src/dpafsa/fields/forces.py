@@ -12,7 +12,7 @@ gradient is ``dU/drho * (p_i - p_j)/|p_i - p_j|``; for an obstacle it is
 the paper scales by ``k_u3``.
 
 For :class:`ClassicField` and :class:`CotangentField` the sums run in compiled
-kernels (``dpafsa.fields._kernels``); swarms of up to ``DENSE_FORCE_LIMIT``
+kernels (:mod:`dpafsa.fields.kernels`); swarms of up to ``DENSE_FORCE_LIMIT``
 alive vehicles test all pairs there instead of building a KD-tree.  Other
 :class:`RepulsiveField` implementations use the NumPy path.
 """
@@ -24,9 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dpafsa.fields import _kernels
+from dpafsa.fields import kernels
 from dpafsa.fields.obstacles import ObstacleSet, _as_points
 from dpafsa.fields.potentials import RepulsiveField
+from dpafsa.numerics.geometry import NO_GEOMETRY
 
 DENSE_PAIR_LIMIT = 1 << 16
 """:func:`point_potential` evaluates K x M UAV distances densely up to this many, else KD-trees."""
@@ -125,13 +126,13 @@ def repulsive_force(
     params = kernel_params() if callable(kernel_params) else None
     if params is None:
         return _repulsive_force_numpy(p, field, obstacles, alive=mask)
-    p = _kernels.as_kernel_array(p)
-    mask = _kernels.as_kernel_array(mask)
-    if not _kernels.all_alive_finite(p, mask):
+    p = kernels.as_kernel_array(p)
+    mask = kernels.as_kernel_array(mask)
+    if not kernels.all_alive_finite(p, mask):
         bad = np.flatnonzero(mask & ~np.all(np.isfinite(p), axis=1))
         raise ValueError(f"p: non-finite position for alive vehicle(s) {bad.tolist()}")
     if obstacles is None:
-        geom, ms, mc = _kernels.NO_GEOMETRY, 0, 0
+        geom, ms, mc = NO_GEOMETRY, 0, 0
     else:
         geom, ms, mc = obstacles._geometry, obstacles._n_spheres, obstacles._n_cylinders
     force = np.zeros((n, 3))
@@ -139,13 +140,13 @@ def repulsive_force(
     obstacle_force = np.zeros((n, 3))
     idx = np.flatnonzero(mask) if n > DENSE_FORCE_LIMIT else None
     if idx is None or idx.size <= DENSE_FORCE_LIMIT:
-        n_pairs, n_obs = _kernels.dense_forces(
+        n_pairs, n_obs = kernels.dense_forces(
             p, mask, geom, ms, mc, params, force, potential, obstacle_force
         )
     else:
         pairs = cKDTree(p[idx]).query_pairs(field.cutoff("uav"), output_type="ndarray")
         n_pairs = int(pairs.shape[0])
-        n_obs = _kernels.listed_forces(
+        n_obs = kernels.listed_forces(
             p,
             mask,
             idx,

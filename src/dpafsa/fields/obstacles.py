@@ -7,7 +7,7 @@ spheres, then cylinders, then boxes (see :meth:`ObstacleSet.kinds`).  Units:
 metres, local ENU frame (z up).
 
 Queries run as one compiled loop over points x obstacles
-(``dpafsa.fields._kernels.sdf``); ``ObstacleSet._distance_and_gradient_numpy``
+(:func:`dpafsa.numerics.geometry.sdf`); ``ObstacleSet._distance_and_gradient_numpy``
 is the vectorised NumPy reference with the same formulas and tie-breaks.
 
 Tie-breaks (points where the SDF gradient is not unique), deterministic:
@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dpafsa.fields import _kernels
+from dpafsa.fields.kernels import as_kernel_array
+from dpafsa.numerics import geometry
 
 _KINDS = ("sphere", "cylinder", "box")
 
@@ -134,7 +135,7 @@ class ObstacleSet:
         object.__setattr__(
             self,
             "_geometry",
-            _kernels.pack_geometry(
+            geometry.pack_geometry(
                 self.spheres_c,
                 self.spheres_r,
                 self.cyl_c,
@@ -334,12 +335,12 @@ class ObstacleSet:
         return self._evaluate(_as_points(p), want_grad=True)
 
     def _evaluate(self, p: np.ndarray, *, want_grad: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        # One compiled loop over points x obstacles (dpafsa.fields._kernels.sdf).
-        p = _kernels.as_kernel_array(p)
+        # One compiled loop over points x obstacles (dpafsa.numerics.geometry.sdf).
+        p = as_kernel_array(p)
         n, m = p.shape[0], self._geometry.shape[0]
         d = np.empty((n, m))
-        g = np.empty((n, m, 3)) if want_grad else _kernels.NO_GRADIENT
-        _kernels.sdf(p, self._geometry, self._n_spheres, self._n_cylinders, d, g, want_grad)
+        g = np.empty((n, m, 3)) if want_grad else geometry.NO_GRADIENT
+        geometry.sdf(p, self._geometry, self._n_spheres, self._n_cylinders, d, g, want_grad)
         return d, (g if want_grad else None)
 
     def _distance_and_gradient_numpy(

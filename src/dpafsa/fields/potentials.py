@@ -24,7 +24,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from dpafsa.fields import _kernels
+from dpafsa.fields import kernels
 
 PAIRS: tuple[str, ...] = ("uav", "obstacle")
 """Pair types a field distinguishes."""
@@ -68,7 +68,7 @@ def _params_table(field: object, base: type, rows: list[tuple[float, ...]]) -> n
     cls = type(field)
     if cls.potential is not base.potential or cls.dpotential is not base.dpotential:
         return None
-    table = np.array(rows, dtype=np.float64).reshape(len(PAIRS), _kernels.N_PAR)
+    table = np.array(rows, dtype=np.float64).reshape(len(PAIRS), kernels.N_PAR)
     table.setflags(write=False)
     return table
 
@@ -134,13 +134,13 @@ class ClassicField:
             value = _greater(attr, getattr(self, attr), self.RHO_MIN_M, f"{self.RHO_MIN_M} m")
             object.__setattr__(self, attr, value)
         rows = [
-            (_kernels.KIND_CLASSIC, self.k_r, 0.0, cut, cut, self.RHO_MIN_M)
+            (kernels.KIND_CLASSIC, self.k_r, 0.0, cut, cut, self.RHO_MIN_M)
             for cut in map(self.cutoff, PAIRS)
         ]
         object.__setattr__(self, "_params", _params_table(self, ClassicField, rows))
 
     def _kernel_params(self) -> np.ndarray | None:
-        """Parameters of Eq. 6 for the compiled force kernels (``dpafsa.fields._kernels``).
+        """Parameters of Eq. 6 for the compiled force kernels (:mod:`dpafsa.fields.kernels`).
 
         Returns
         -------
@@ -248,13 +248,13 @@ class CotangentField:
             value = _greater(attr, getattr(self, attr), r_o, f"r_o_m = {r_o} m")
             object.__setattr__(self, attr, value)
         rows = [
-            (_kernels.KIND_COTANGENT, self.k, c, w, outer, c + self.CONTACT_CLAMP_FRACTION * w)
+            (kernels.KIND_COTANGENT, self.k, c, w, outer, c + self.CONTACT_CLAMP_FRACTION * w)
             for c, w, outer in map(self.band, PAIRS)
         ]
         object.__setattr__(self, "_params", _params_table(self, CotangentField, rows))
 
     def _kernel_params(self) -> np.ndarray | None:
-        """Parameters of Eq. 7 for the compiled force kernels (``dpafsa.fields._kernels``).
+        """Parameters of Eq. 7 for the compiled force kernels (:mod:`dpafsa.fields.kernels`).
 
         Returns
         -------

@@ -5,7 +5,7 @@ centre distance and the smallest UAV-obstacle surface distance over alive
 vehicles, and the number of contacts, without the (T, N, N) or (T*N, M) work
 arrays of the NumPy paths.  Distances are computed with the same operations
 as those paths (``np.linalg.norm`` sums x, y, z in order; the obstacle SDFs
-are ``fields._kernels._sdf_one``), and minima and counts do not depend on the
+are :func:`dpafsa.numerics.geometry.sdf_one`), and minima and counts do not depend on the
 order, so both give the same numbers bit for bit.
 
 The per-vehicle formation error (:mod:`~dpafsa.metrics.formation`) and the
@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from dpafsa.allocation.event_kernels import Eq4Geometry, assignment_cost, eq4_cost, optimal_cost
-from dpafsa.fields._kernels import _sdf_one
+from dpafsa.numerics.geometry import sdf_one
 
 
 @njit(cache=True)
@@ -90,7 +90,7 @@ def obstacle_separation(p, alive, geom, ms, mc, contact_m, min_m, contacts):
         seed_i, seed_m = -1, -1
         if bi >= 0 and alive[k, bi]:
             seed_i, seed_m = bi, bm
-            d = _sdf_one(p[k, bi, 0], p[k, bi, 1], p[k, bi, 2], geom, bm, ms, mc)[0]
+            d = sdf_one(p[k, bi, 0], p[k, bi, 1], p[k, bi, 2], geom, bm, ms, mc)[0]
             slack[bi, bm] = d
             best = d
             if d < contact_m:
@@ -106,7 +106,7 @@ def obstacle_separation(p, alive, geom, ms, mc, contact_m, min_m, contacts):
                 lb = slack[i, m] - tol * (1.0 + abs(slack[i, m]))
                 if lb > best and lb > contact_m:
                     continue  # d >= lb: neither the minimum nor a contact
-                d = _sdf_one(px, py, pz, geom, m, ms, mc)[0]
+                d = sdf_one(px, py, pz, geom, m, ms, mc)[0]
                 slack[i, m] = d
                 if d < best or d != d:
                     best = d

@@ -36,7 +36,7 @@ vehicle j enforces n . u_j <= b_ij / 2, which add up to the pair constraint.
 A lost neighbour (stopped, u_j = 0) leaves i the whole budget: -n . u_i <= b_ij.
 
 Obstacle m, signed surface distance d_m(p) with unit gradient g (from
-:func:`dpafsa.fields._kernels._sdf_one`), A = a_b, e = d_m - D_s:
+:func:`dpafsa.numerics.geometry.sdf_one`), A = a_b, e = d_m - D_s:
 
     h = f(e) + g . v,     constraint  -g . u <= gamma h + f'(e) (g . v).
 
@@ -72,7 +72,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from dpafsa.fields._kernels import _sdf_one
+from dpafsa.numerics.geometry import sdf_one
 from dpafsa.safety._qp import QP_OK, project_polyhedron_ball
 
 
@@ -185,7 +185,7 @@ def obstacle_barrier(p, v, i, geom, m, ms, mc, prm):
     Returns ``(gx, gy, gz, e, h, b)`` as :func:`pair_barrier` (normal = SDF gradient);
     e = inf when the surface is farther than the obstacle range.
     """
-    d, gx, gy, gz = _sdf_one(p[i, 0], p[i, 1], p[i, 2], geom, m, ms, mc)
+    d, gx, gy, gz = sdf_one(p[i, 0], p[i, 1], p[i, 2], geom, m, ms, mc)
     if d > prm.range_obs_m:
         return 0.0, 0.0, 0.0, math.inf, math.inf, math.inf
     s = gx * v[i, 0] + gy * v[i, 1] + gz * v[i, 2]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from dpafsa.fields._kernels import NO_GEOMETRY
+from dpafsa.numerics.geometry import NO_GEOMETRY
 from dpafsa.safety import barrier as _b
 
 __all__ = [

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 # SplitMix64 (the SA kernel's generator) as a counter-based hash: output = mix(input + gamma)
-from dpafsa.allocation._annealing_kernels import _splitmix64, _unit
+from dpafsa.numerics.splitmix import splitmix64, unit_float
 
 __all__ = ["exchange_states", "is_lost", "measure_state"]
 
@@ -35,12 +35,12 @@ _SH32 = np.uint64(32)
 @njit(cache=True)
 def _packet_key(sender, m):
     """Hash of (sender, broadcast index), shared by every receiver of that broadcast."""
-    return _splitmix64((np.uint64(sender) << _SH32) | np.uint64(m))[1]
+    return splitmix64((np.uint64(sender) << _SH32) | np.uint64(m))[1]
 
 
 @njit(cache=True)
 def _lost(seed, packet_key, loss_p):
-    return _unit(_splitmix64(seed + packet_key)[1]) < loss_p
+    return unit_float(splitmix64(seed + packet_key)[1]) < loss_p
 
 
 @njit(cache=True)

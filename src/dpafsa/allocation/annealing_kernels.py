@@ -1,9 +1,12 @@
 """Compiled kernels of the SA allocator (:mod:`dpafsa.allocation.annealing`).
 
-The SplitMix64 generator, the Metropolis bracket on ``-ln(u)``, the packed
-small kernel (S <= 16) with its move table, and the general kernel; see the
-annealing module's docstring for the method.  Split from it by responsibility
-(kernels here, the allocator and its checks there).
+The Metropolis bracket on ``-ln(u)``, the packed small kernel (S <= 16) with
+its move table, and the general kernel, drawing from SplitMix64
+(:mod:`dpafsa.numerics.splitmix`); see the annealing module's docstring for the
+method.  Split from it by responsibility (kernels here, the allocator and its
+checks there).  Public for the allocator, the compiled allocation event
+(:mod:`dpafsa.allocation.event_kernels`) and the SA benchmark
+(:mod:`dpafsa.bench.allocation`, which times the kernels' parts).
 """
 
 from __future__ import annotations
@@ -14,19 +17,14 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-_NO_PREVIOUS = np.zeros(0, dtype=np.int64)
+from dpafsa.numerics.splitmix import splitmix64, unit_float
 
-# SplitMix64 (Steele, Lea, Flood 2014; the seeding generator of xoshiro).
-_GAMMA = np.uint64(0x9E3779B97F4A7C15)
-_MUL1 = np.uint64(0xBF58476D1CE4E5B9)
-_MUL2 = np.uint64(0x94D049BB133111EB)
+NO_PREVIOUS = np.zeros(0, dtype=np.int64)
+"""``previous`` of :func:`anneal_small` on a first call (no warm start)."""
+
+# Bit masks and shifts of the draws (SplitMix64 outputs, dpafsa.numerics.splitmix).
 _LO32 = np.uint64(0xFFFFFFFF)
-_SH11 = np.uint64(11)
-_SH27 = np.uint64(27)
-_SH30 = np.uint64(30)
-_SH31 = np.uint64(31)
 _SH32 = np.uint64(32)
-_INV_2_53 = 1.0 / 9007199254740992.0
 _M4 = np.uint64(15)
 _SH4 = np.uint64(4)
 _ONE = np.uint64(1)
@@ -45,28 +43,12 @@ _LNU_EDGES = np.arange(2**_LNU_BITS + 1) / 2.0**_LNU_BITS
 with np.errstate(divide="ignore"):
     _LNU_LO = -np.log(_LNU_EDGES[1:]) * (1.0 - 1e-9)
     _LNU_HI = -np.log(_LNU_EDGES[:-1]) * (1.0 + 1e-9)  # [0] = inf: u < 2**-10 never rejects here
-# The packed small kernel holds S positions of 4 bits in one uint64.
-_SMALL_MAX_SLOTS = 16
+SMALL_MAX_SLOTS = 16
+"""Most slots of :func:`anneal_small`: it packs S positions of 4 bits in one uint64."""
 
 
 @njit(cache=True)
-def _splitmix64(state):
-    """Advance the SplitMix64 state; return ``(new_state, 64-bit output)``."""
-    state = state + _GAMMA
-    z = state
-    z = (z ^ (z >> _SH30)) * _MUL1
-    z = (z ^ (z >> _SH27)) * _MUL2
-    return state, z ^ (z >> _SH31)
-
-
-@njit(cache=True)
-def _unit(z):
-    """Top 53 bits of ``z`` as a float in [0, 1)."""
-    return np.float64(z >> _SH11) * _INV_2_53
-
-
-@njit(cache=True)
-def _energy(cost, perm, n):
+def energy(cost, perm, n):
     """Exact energy ``sum_{k<n} cost[k, perm[k]]``, summed in index order."""
     e = 0.0
     for k in range(n):
@@ -75,7 +57,7 @@ def _energy(cost, perm, n):
 
 
 @njit(cache=True)
-def _anneal_kernel(
+def anneal_kernel(
     cost, perm, n, t_initial, cooling, inner_iterations, t_min, c_swap, c_reversal, seed
 ):
     """Anneal ``perm`` in place; return the best vehicle slots seen and run statistics.
@@ -102,7 +84,7 @@ def _anneal_kernel(
     n_u = np.uint64(n)
     s_minus_1 = np.uint64(s - 1)
     state = np.uint64(seed)
-    e_cur = _energy(cost, perm, n)
+    e_cur = energy(cost, perm, n)
     e_best = e_cur
     best = perm[:n].copy()
     accepted = 0
@@ -112,11 +94,11 @@ def _anneal_kernel(
     while t >= t_min:
         inv_t = 1.0 / t
         for _ in range(inner_iterations):
-            state, z = _splitmix64(state)
-            u_move = _unit(z)
+            state, z = splitmix64(state)
+            u_move = unit_float(z)
             # One 64-bit draw gives two 32-bit indices (multiply-shift, exact in uint64):
             # a uniform in [0, N) is always a vehicle position, b uniform in [0, S) minus a.
-            state, z = _splitmix64(state)
+            state, z = splitmix64(state)
             a = np.int64(((z >> _SH32) * n_u) >> _SH32)
             b = np.int64(((z & _LO32) * s_minus_1) >> _SH32)
             if b >= a:
@@ -164,7 +146,7 @@ def _anneal_kernel(
             if de < 0.0:
                 accept = True
             else:
-                state, z = _splitmix64(state)
+                state, z = splitmix64(state)
                 accept = _metropolis(de, inv_t, z)
             if not accept:
                 continue
@@ -193,7 +175,7 @@ def _anneal_kernel(
             if e_cur < e_best:
                 # Candidate best: recompute exactly (also removes drift of the running
                 # sum) and replace only if strictly better, so ties keep the warm start.
-                e_cur = _energy(cost, perm, n)
+                e_cur = energy(cost, perm, n)
                 if e_cur < e_best:
                     e_best = e_cur
                     best[:] = perm[:n]
@@ -220,7 +202,7 @@ def _metropolis(de, inv_t, z):
         return True
     if x >= _LNU_HI[j]:
         return False
-    return _unit(z) < np.exp(-x)
+    return unit_float(z) < np.exp(-x)
 
 
 @njit(cache=True)
@@ -274,18 +256,18 @@ def _draw_move(state, thr1, thr2, pairs):
 
     The first output gives the kind (low 32 bits against the thresholds) and the
     pair (high 32 bits, multiply-shift onto the ``pairs`` = N (S - 1) pairs); the
-    second is the Metropolis uniform's source (top 53 bits, see :func:`_unit`).
+    second is the Metropolis uniform's source (top 53 bits, see :func:`unit_float`).
     """
-    state, z = _splitmix64(state)
+    state, z = splitmix64(state)
     r = z & _LO32
     kind = np.uint64(r >= thr1) + np.uint64(r >= thr2)
     row = (kind * pairs + (((z >> _SH32) * pairs) >> _SH32)) << _SH4
-    state, z_u = _splitmix64(state)
+    state, z_u = splitmix64(state)
     return state, row, z_u
 
 
 @njit(cache=True)
-def _anneal_small(
+def anneal_small(
     cost,
     previous,
     has_previous,
@@ -312,7 +294,7 @@ def _anneal_small(
     seed : uint64
         SplitMix64 seed.
     table : (3 * N * (S - 1) * 16,) uint8
-        :func:`_move_table` for (N, S): shift (4 * source position) of every
+        :func:`move_table` for (N, S): shift (4 * source position) of every
         position, per move.
 
     Returns
@@ -406,7 +388,7 @@ def _anneal_small(
 
 
 @lru_cache(maxsize=32)
-def _move_table(n: int, s: int) -> np.ndarray:
+def move_table(n: int, s: int) -> np.ndarray:
     """Every move of the small kernel as the shift ``4 * source`` of each position.
 
     Row ``(kind * N + a) * (S - 1) + b'`` (kind 0 swap, 1 reversal, 2 insertion;
