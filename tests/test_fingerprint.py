@@ -54,7 +54,8 @@ def test_presentation_edits_keep_the_fingerprint_and_numerical_edits_change_it(t
     before = source_sha256(root)
     assert before == code_fingerprint()["source_sha256"]  # the installed sources, same bytes
     for rel in ("bench/safety.py", "bench/scale.py", "viz/report.py", "cli.py",
-                "experiments/reproduce/driver.py", "hil/demo.py"):  # fmt: skip
+                "experiments/reproduce/driver.py", "hil/demo.py",
+                "hil/failure_mirror.py"):  # fmt: skip
         _append(root / rel)
     assert source_sha256(root) == before
     for rel in (

@@ -19,9 +19,9 @@ from test_hil_helpers import free_base, mini_scenario
 from typer.testing import CliRunner
 
 from dpafsa.hil.cli import app, parse_sim_command
-from dpafsa.hil.demo import (
+from dpafsa.hil.demo import MissionStartWatch
+from dpafsa.hil.failure_mirror import (
     FailureSource,
-    MissionStartWatch,
     mirror_failures,
     option_failures,
     plan_injection,

@@ -42,7 +42,7 @@ def mini_problem(tmp_path: Path, *, t_end: float = 5.0, method: str = "dpaf-sa")
 
 
 def free_base(profile: str = "px4", n: int = 4, transport: str = "udp") -> int:
-    from dpafsa.hil.demo import free_base_port
+    from dpafsa.hil.mavlink.ports import free_base_port
 
     return free_base_port(profile, n, transport=transport)
 

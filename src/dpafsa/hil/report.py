@@ -1,4 +1,4 @@
-"""HIL results on disk: flight files, run folders and the SIL-versus-HIL table."""
+"""HIL results: flight files, run folders, the SIL-versus-HIL table and ``hil demo``'s summary."""
 
 from __future__ import annotations
 
@@ -221,7 +221,7 @@ def write_hil_run_folder(
     ``sil_vs_hil.md`` plus a ``sil_vs_hil`` table inside ``metrics.json``.
     ``sil_lost`` (vehicles dead at the end of the SIL run) adds an ``n_lost`` row;
     ``failures`` (``hil demo``'s record of injected failures and the ones the SIL
-    reference used, see :func:`dpafsa.hil.demo.mirror_failures`) goes into
+    reference used, see :func:`dpafsa.hil.failure_mirror.mirror_failures`) goes into
     ``hil.json``, ``metrics.json`` and ``sil_vs_hil.md``.
     """
     from dpafsa.experiments.run_folder import json_default, write_run_folder
@@ -302,3 +302,46 @@ def write_hil_run_folder(
         },
     )
     return out, doc
+
+
+def demo_summary_lines(
+    name: str, flight: dict, doc: dict, sim_stats: dict | None, failures: dict, out: Path
+) -> list[str]:
+    """What ``hil demo`` prints at the end: status, timing, loss, failures, the table.
+
+    ``flight`` is the flight summary (``flight.json`` plus ``demo``), ``doc`` the
+    run folder's ``metrics.json`` document, ``failures`` the demo's failure record
+    (as in ``hil.json``; see :mod:`dpafsa.hil.failure_mirror`), ``out`` the run folder.
+    """
+    lines = [f"hil demo: {flight.get('status')}: {flight.get('message')}"]
+    if flight.get("mission_start_boot_s") is not None:
+        lines.append(
+            f"  mission t = 0 at vehicle time {flight['mission_start_boot_s']:.2f} s since boot "
+            "(the clock of --drop-link / --fail-vehicle)"
+        )
+    tm = doc["timing"]
+    if tm.get("cycle_ms_median") is not None:
+        lines.append(
+            f"  companion cycle time: median {tm['cycle_ms_median']:.2f} ms, "
+            f"p99 {tm['cycle_ms_p99']:.2f} ms "
+            f"({tm['n_cycles']} cycles)"
+        )
+    if sim_stats:
+        lines.append(
+            f"  simulator: {sim_stats['sim_time_s']:.1f} s vehicle time at "
+            f"{sim_stats['speed_achieved']:.2f}x (requested {sim_stats['speed_requested']:g}x)"
+        )
+    loss = [
+        ln.get("loss_fraction")
+        for ln in flight.get("links", [])
+        if ln.get("loss_fraction") is not None
+    ]
+    if loss:
+        lines.append(
+            f"  telemetry loss seen by the companion: mean {100 * float(np.mean(loss)):.1f} %"
+        )
+    lines += [f"  {ln}" for ln in failure_lines(failures, mission_start=False)]
+    if doc.get("sil_vs_hil"):
+        lines.append(table_markdown(doc["sil_vs_hil"], f"{name}: SIL vs HIL").rstrip())
+    lines.append(f"run folder: {out}")
+    return lines

@@ -16,10 +16,15 @@ These are the PX4 multi-vehicle SITL offboard ports (``mavlink start -u
 follow MAVSDK's URLs: ``udpin://HOST:PORT`` (listen), ``udpout://HOST:PORT``
 (send to), ``tcp://HOST:PORT`` (connect), and ``tcpin://HOST:PORT`` (listen).
 The legacy ``udp://[HOST]:PORT`` means listen, as in MAVSDK < 2 and pymavlink.
+
+:func:`free_base_port` finds a base port whose whole layout (both sides) is
+free on 127.0.0.1, for ``hil demo`` and the tests.
 """
 
 from __future__ import annotations
 
+import random
+import socket
 from dataclasses import dataclass
 
 PROFILES = ("px4", "ardupilot")
@@ -141,6 +146,11 @@ def parse_connections(urls: list[str] | tuple[str, ...] | str, n: int) -> list[L
     return specs
 
 
+def _layout_name(profile: str, transport: str) -> str:
+    """The port layout of a profile and transport (px4 has UDP only)."""
+    return "px4" if profile == "px4" else ("ardupilot" if transport == "udp" else "ardupilot-tcp")
+
+
 def autopilot_links(
     profile: str,
     n: int,
@@ -160,7 +170,7 @@ def autopilot_links(
         raise ValueError(f"unknown transport {transport!r}; known: udp, tcp")
     if profile == "px4" and transport == "tcp":
         raise ValueError("the px4 profile has no TCP port layout; use --transport udp")
-    layout = "px4" if profile == "px4" else ("ardupilot" if transport == "udp" else "ardupilot-tcp")
+    layout = _layout_name(profile, transport)
     comp = layout_links(layout, n, host=host, base_port=base_port)
     out: list[tuple[LinkSpec, tuple[str, int] | None]] = []
     for spec in comp:
@@ -173,3 +183,39 @@ def autopilot_links(
         else:
             out.append((LinkSpec("tcpin", host, spec.port), None))
     return out
+
+
+# ---------------------------------------------------------------------------- free ports
+
+
+def _ports_free(ports: list[int], kind: str, host: str = "127.0.0.1") -> bool:
+    socks = []
+    try:
+        for p in ports:
+            s = socket.socket(
+                socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM
+            )
+            socks.append(s)
+            s.bind((host, p))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def free_base_port(
+    profile: str, n: int, *, transport: str = "udp", rng: random.Random | None = None
+) -> int:
+    """A companion base port whose whole layout is free on 127.0.0.1 (probed, then released)."""
+    layout = _layout_name(profile, transport)
+    r = rng or random.Random()
+    for _ in range(200):
+        base = r.randrange(20000, 60000 - 10 * n - PX4_AUTOPILOT_PORT_OFFSET)
+        ports = [s.port for s in layout_links(layout, n, base_port=base)]
+        if layout == "px4":
+            ports += [p + PX4_AUTOPILOT_PORT_OFFSET for p in ports]
+        if _ports_free(ports, "tcp" if layout == "ardupilot-tcp" else "udp"):
+            return base
+    raise ValueError("no free block of loopback ports found for the demo")
