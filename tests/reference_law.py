@@ -6,8 +6,11 @@ reference of the differential tests (``tests/test_step_kernel.py``).  On top
 of the original law it covers what the compiled pipeline does around it, in
 NumPy: the neighbour states of the consensus terms (``dpafsa.sensing.Sensor``
 gives them), MILP plan tracking (``allocation.milp.plan_reference``, the
-tracking error accumulated once per step) and the safety filter (the public
-``SafetyFilter.filter``, whose own oracles are in ``tests/test_safety.py``).
+tracking error accumulated once per step), the safety filter (the public
+``SafetyFilter.filter``, whose own oracles are in ``tests/test_safety.py``) and the
+reading options of docs/MODEL.md sec. 18: the reference moved towards the dynamic
+virtual centre (:func:`tracked_reference`, ``Problem.virtual_centre_weight``) and the
+pinning gain k_u0 (``ConsensusGains.k_pin``).
 :func:`fly_reference` flies a problem with it step by step.
 """
 
@@ -23,9 +26,29 @@ from dpafsa.fields import point_potential, repulsive_force
 from dpafsa.types import Status
 
 
-def position_terms_seen(p, offsets, slot_of, leader_p, topology, k_u1, neighbours):
+def tracked_reference(p, v, alive, leader_p, leader_v, w):
+    """The reference Eq. 8 tracks (``pipeline.tracked_reference``), in NumPy: (r, v_r).
+
+    r = p_0 + w (mean p - p_0), v_r = v_0 + w (mean v - v_0) in x and y over the
+    alive vehicles; z the leader's.  w = 0 or nobody alive: the leader itself.
+    """
+    leader_p = np.asarray(leader_p, dtype=np.float64)
+    leader_v = np.asarray(leader_v, dtype=np.float64)
+    alive = np.asarray(alive, dtype=bool)
+    if w == 0 or not alive.any():
+        return leader_p, leader_v
+    cbar = np.mean(p[alive], axis=0)
+    vbar = np.mean(v[alive], axis=0)
+    r, v_r = leader_p.copy(), leader_v.copy()
+    r[:2] = leader_p[:2] + w * (cbar[:2] - leader_p[:2])
+    v_r[:2] = leader_v[:2] + w * (vbar[:2] - leader_v[:2])
+    return r, v_r
+
+
+def position_terms_seen(p, offsets, slot_of, leader_p, topology, k_u1, neighbours, k_u0):
     """``consensus.position_terms`` with sender j's position as receiver i last received
-    it, ``neighbours[i, j, :3]`` (N, N, >= 3), instead of ``p[j]``."""
+    it, ``neighbours[i, j, :3]`` (N, N, >= 3), instead of ``p[j]``; k_u0 the pinning
+    term's gain."""
     n = p.shape[0]
     alive = slot_of >= 0
     x = p - offsets - leader_p
@@ -41,7 +64,7 @@ def position_terms_seen(p, offsets, slot_of, leader_p, topology, k_u1, neighbour
     pinned = np.zeros(n, dtype=bool)
     pinned[alive] = topology.pinned[slot_of[alive]]
     pinned |= alive & ~has_sender
-    u_pos = -k_u1 * acc - k_u1 * pinned[:, None] * x
+    u_pos = -k_u1 * acc - k_u0 * pinned[:, None] * x
     u_pos[~alive] = 0.0
     return u_pos
 
@@ -55,6 +78,7 @@ class ReferenceController(AllocationMemory):
         self.escape = EscapeState(problem.escape, n) if problem.escape is not None else None
         self.plan_now = None  # the MILP plan of the latest allocation (track = "plan")
         self.safety_counts = {"modified": 0, "fallbacks": 0, "inside_margin": 0}
+        self.reference_now = None  # (r, v_r) the law tracked at the latest step
 
     def _allocate(self, t_s, p, v, alive, leader_p, leader_v):
         res, elapsed = super()._allocate(t_s, p, v, alive, leader_p, leader_v)
@@ -98,6 +122,12 @@ class ReferenceController(AllocationMemory):
             res, elapsed = self._allocate(t_s, p, v, alive, leader_p, leader_v)
             reallocated = True
         rep = repulsive_force(p, prob.field, prob.obstacles, alive=alive)
+        # from here on the law reads the tracked reference as p_0, v_0 (the allocation
+        # above kept the leader: allocation.centre decides its reference)
+        leader_p, leader_v = tracked_reference(
+            p, v, alive, leader_p, leader_v, prob.virtual_centre_weight
+        )
+        self.reference_now = (leader_p, leader_v)
         offsets = np.zeros_like(p)
         offsets[alive] = self._slots[self.slot_of[alive]]
         v_ref = np.broadcast_to(leader_v, p.shape).copy()
@@ -107,13 +137,14 @@ class ReferenceController(AllocationMemory):
                                           leader_v=leader_v, offsets=self._slots)  # fmt: skip
             planned = (self.slot_of >= 0) & alive
             offsets[planned] = p_ref[planned] - leader_p
-        k1 = prob.gains.k_u1
+        k1, k0 = prob.gains.k_u1, prob.gains.k_pin
 
         def pull_of(off):
             if neighbours is None:
-                return position_terms(p, off, self.slot_of, leader_p, self.topology, k1)
+                return position_terms(p, off, self.slot_of, leader_p, self.topology, k1,
+                                      k_u0=k0)  # fmt: skip
             return position_terms_seen(p, off, self.slot_of, leader_p, self.topology, k1,
-                                       neighbours)  # fmt: skip
+                                       neighbours, k0)  # fmt: skip
 
         pull = pull_of(offsets)
         escaping = np.zeros(len(p), dtype=bool)
@@ -167,9 +198,12 @@ class ReferenceController(AllocationMemory):
 def fly_reference(problem, *, rng: np.random.Generator) -> dict:
     """Fly ``problem`` with :class:`ReferenceController` step by step (NumPy throughout).
 
-    Returns a dict: ``p``, ``v``, ``u`` (R, N, 3), ``slot_of``, ``alive`` (R, N) at the
-    recorded steps (``problem.record_every``, and the last), ``status``, ``escape``
-    (accepted, rejected), ``alloc_status``, ``safety`` (counts), ``plan_stats`` (3,).
+    Returns a dict: ``p``, ``v``, ``u`` (R, N, 3), ``slot_of``, ``alive`` (R, N),
+    ``leader_p``, ``leader_v`` (R, 3) (the leader, or with ``metrics_reference`` tracked
+    the reference the law tracked; at the last sample :func:`tracked_reference` of the
+    last state seen) at the recorded steps (``problem.record_every``, and the last),
+    ``status``, ``escape`` (accepted, rejected), ``alloc_status``, ``safety`` (counts),
+    ``plan_stats`` (3,).
     """
     from dpafsa.sensing import Sensor
 
@@ -182,7 +216,9 @@ def fly_reference(problem, *, rng: np.random.Generator) -> dict:
         sensor = Sensor(problem.sensing, rng, n_vehicles=n, dt_s=dt, n_steps=steps)
     p = np.array(problem.p0, dtype=np.float64)
     v = np.array(problem.v0, dtype=np.float64)
-    rec = {k: [] for k in ("p", "v", "u", "slot_of", "alive")}
+    rec = {k: [] for k in ("p", "v", "u", "slot_of", "alive", "leader_p", "leader_v")}
+    tracked = problem.metrics_reference == "tracked"
+    seen_p, seen_v = p, v
     alloc_status: dict[str, int] = {}
     status = Status.OK
     for k in range(steps + 1):
@@ -190,9 +226,11 @@ def fly_reference(problem, *, rng: np.random.Generator) -> dict:
         alive = fail_t > t
         if k < steps:
             if sensor is None:
+                seen_p, seen_v = p, v
                 out = ctrl.step(t, p, v, alive)
             else:
                 seen = sensor.step(k, p, v)
+                seen_p, seen_v = seen.p, seen.v
                 out = ctrl.step(t, seen.p, seen.v, alive, neighbours=seen.neighbours)
             if out.reallocated:
                 key = str(out.assignment.status)
@@ -202,6 +240,15 @@ def fly_reference(problem, *, rng: np.random.Generator) -> dict:
             slot_now, u_now = ctrl.global_slot_of(alive), np.zeros((n, 3))
         recorded = k % every == 0 or k == steps
         if recorded:
+            lp, lv = problem.leader.state(t)
+            if tracked and k < steps:
+                lp, lv = ctrl.reference_now
+            elif tracked:
+                sp = p if sensor is None else seen_p
+                sv = v if sensor is None else seen_v
+                lp, lv = tracked_reference(sp, sv, alive, lp, lv, problem.virtual_centre_weight)
+            rec["leader_p"].append(np.array(lp, dtype=np.float64))
+            rec["leader_v"].append(np.array(lv, dtype=np.float64))
             rec["p"].append(p.copy())
             rec["v"].append(v.copy())
             rec["slot_of"].append(np.asarray(slot_now).copy())

@@ -107,6 +107,18 @@ def test_paper_obstacles_shares_the_paper_open_choices():
     assert a["sim"]["dt_s"] == b["sim"]["dt_s"] and b["sim"]["t_end_s"] == 120.0
 
 
+def test_paper_obstacles_short_is_paper_obstacles_cut_to_its_first_cluster():
+    full = load_scenario("paper-obstacles").model_dump()
+    short = load_scenario("paper-obstacles-short").model_dump()
+    for key in set(full) - {"name", "description", "obstacles", "sim"}:
+        assert full[key] == short[key], key
+    assert short["sim"] == {**full["sim"], "t_end_s": 60.0}
+    for kind in ("spheres", "cylinders", "boxes"):  # the first of each: cluster 1
+        assert short["obstacles"][kind] == full["obstacles"][kind][:1], kind
+    rest = {k: v for k, v in full["obstacles"].items() if k not in ("spheres", "cylinders", "boxes")}
+    assert rest == {k: short["obstacles"][k] for k in rest}
+
+
 # the table in paper-obstacles.yaml: obstacle column path -> {paper slot number: time [s]}
 # obstacle -> {slot it blocks (paper numbering): time of closest approach [s]}, as in the YAML table
 OBSTACLE_TABLE = {
@@ -117,10 +129,15 @@ OBSTACLE_TABLE = {
     "obstacles.cylinders[1]": {1: 65, 7: 75},
     "obstacles.boxes[1]": {3: 70, 5: 80},
 }
+# paper-obstacles-short.yaml's table: the first cluster (t = 20-40 s) only
+SHORT_TABLE = {k: v for k, v in OBSTACLE_TABLE.items() if k.endswith("[0]")}
 
 
-def test_paper_obstacles_geometry_matches_its_table():
-    cfg = load_scenario("paper-obstacles")
+@pytest.mark.parametrize(
+    ("name", "table"), [("paper-obstacles", OBSTACLE_TABLE), ("paper-obstacles-short", SHORT_TABLE)]
+)
+def test_paper_obstacles_geometry_matches_its_table(name, table):
+    cfg = load_scenario(name)
     prob = build_problem(cfg)
     t = np.arange(0.0, cfg.sim.t_end_s + 1e-9, 0.05)
     lead = np.stack([prob.leader.state(x)[0] for x in t])
@@ -133,13 +150,14 @@ def test_paper_obstacles_geometry_matches_its_table():
                 blocked.setdefault(path, {})[j + 1] = float(t[np.argmin(d[:, col])])
             else:  # any other slot keeps well clear of its surface
                 assert d[:, col].min() > 8.0, (cfg.obstacles.column_path(col), j + 1)
-    assert set(blocked) == set(OBSTACLE_TABLE)
-    for path, slots in OBSTACLE_TABLE.items():
+    assert set(blocked) == set(table)
+    for path, slots in table.items():
         assert set(blocked[path]) == set(slots), path
         for slot, t_hit in slots.items():
             assert abs(blocked[path][slot] - t_hit) <= 1.0, (path, slot, blocked[path][slot])
-    times = [x for s in OBSTACLE_TABLE.values() for x in s.values()]
+    times = [x for s in table.values() for x in s.values()]
     assert all(20 <= x <= 40 or 60 <= x <= 80 for x in times)
+    assert max(times) < cfg.sim.t_end_s
     kinds = set(prob.obstacles.kinds())
     assert kinds == {"sphere", "cylinder", "box"}
 

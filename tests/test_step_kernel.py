@@ -319,7 +319,7 @@ def test_position_terms_extrapolate_received_states_to_the_true_positions():
     def terms(v_, use_view, comp):
         out = np.empty((n, 3))
         view = structures.NeighbourView(use_view, v_, rx_step, comp)
-        pipeline.position_terms(p, offsets, form, leader_p, view, k1, dt, inv, out)
+        pipeline.position_terms(p, offsets, form, leader_p, view, k1, k1, dt, inv, out)
         return out
 
     truth = terms(np.zeros((0, 0, 6)), False, False)

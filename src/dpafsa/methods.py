@@ -42,6 +42,13 @@ class MethodSpec:
     ``allocation.centre`` is ``method`` (its default): ``"centroid"`` (Eq. 4) or
     ``"leader"``.  Defaults to ``"centroid"``, what every preset used before it
     existed, so a plug-in's ``MethodSpec`` without it behaves as before.
+
+    virtual_centre: the method's Eq. 8 tracks the dynamic virtual centre when the
+    scenario sets ``control.virtual_centre_weight`` > 0 with ``control.virtual_centre_for:
+    dpaf-sa`` (the default; ``all`` gives it to every method).  True for DPAF-SA (the
+    paper: "our method dynamically adjusts the virtual leader's position", docs/MODEL.md
+    sec. 18) and our dpaf-sa-penalised; defaults to False, so a plug-in's preset
+    without it flies the leader unless the scenario says ``all``.
     """
 
     name: str
@@ -50,6 +57,7 @@ class MethodSpec:
     escape: bool
     description: str
     centre: str = "centroid"
+    virtual_centre: bool = False
 
 
 METHODS: dict[str, MethodSpec] = {
@@ -67,6 +75,7 @@ METHODS: dict[str, MethodSpec] = {
             True,
             "SA allocation + improved field + escape",
             centre="centroid",
+            virtual_centre=True,
         ),
         MethodSpec(
             "hungarian-dp",
@@ -118,6 +127,7 @@ METHODS: dict[str, MethodSpec] = {
             True,
             "SA on Eq. 4 + switching price/margin + improved field + escape",
             centre="centroid",
+            virtual_centre=True,
         ),
     )
 }
@@ -149,6 +159,10 @@ def register_method(spec: MethodSpec) -> MethodSpec:
     if spec.centre not in CENTRES:
         raise ValueError(
             f"method {spec.name!r}: centre {spec.centre!r}; allowed: {', '.join(CENTRES)}"
+        )
+    if not isinstance(spec.virtual_centre, bool):
+        raise ValueError(
+            f"method {spec.name!r}: virtual_centre {spec.virtual_centre!r}; allowed: True, False"
         )
     if spec.name in METHODS and METHODS[spec.name] != spec:
         raise ValueError(f"method name {spec.name!r} is already taken")

@@ -76,7 +76,10 @@ class Trajectory:
     """Recorded history of one simulation.
 
     t : (T,) sample times [s];  p, v, u : (T, N, 3) positions [m], velocities
-    [m/s], saturated control inputs [m/s^2];  leader_p, leader_v : (T, 3);
+    [m/s], saturated control inputs [m/s^2];  leader_p, leader_v : (T, 3) the
+    virtual leader's state, or with ``metrics.reference: tracked`` the reference
+    Eq. 8 tracked (``control.pipeline.tracked_reference``; the metrics measure
+    against whichever is recorded);
     slot_of : (T, N) int64 slot of each vehicle (-1 for a lost vehicle);
     slots : (S, 3) slot offsets relative to the leader [m];
     alive : (T, N) bool, vehicle still flying.

@@ -28,7 +28,9 @@ class RunTrajectory(Trajectory):
     The same named arrays as [`Trajectory`][dpafsa.api.Trajectory] and a run
     folder's ``trajectory.npz``: ``t`` (T,) [s]; ``p``, ``v``, ``u`` (T, N, 3)
     positions [m], velocities [m/s] and applied inputs [m/s^2] in a local ENU
-    frame; ``leader_p``, ``leader_v`` (T, 3); ``slot_of`` (T, N) int64 slot of
+    frame; ``leader_p``, ``leader_v`` (T, 3) the virtual leader (or, with the
+    scenario's ``metrics.reference: tracked``, the reference Eq. 8 tracked, which the
+    metrics then measure against); ``slot_of`` (T, N) int64 slot of
     each vehicle (-1 once lost); ``slots`` (S, 3) slot offsets from the leader
     [m]; ``alive`` (T, N) bool. A ``RunTrajectory`` is a ``Trajectory``, so it
     goes wherever one does (metrics, figures).
@@ -208,7 +210,8 @@ class RunResult:
         Returns
         -------
         dict
-            ``scenario, method, field, allocation_centre, seed, trial, version, status,
+            ``scenario, method, field, allocation_centre, virtual_centre_weight,
+            metrics_reference, seed, trial, version, status,
             sim_status, sim_message, metrics, allocator_status_counts, escape,
             timing``; JSON-ready. Deterministic for a seed except ``timing``
             and ``metrics.alloc_ms_median`` / ``alloc_ms_p99`` (wall clock).

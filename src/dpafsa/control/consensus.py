@@ -15,6 +15,11 @@ class ConsensusGains:
     """Gains of Eq. 8: k_u1 (position consensus and leader pinning), k_u2
     (velocity damping towards the leader velocity), k_u3 (repulsive force).
 
+    k_u0 : the gain of the leader (pinning) term a_i0 (p_i - p_0 - c_i) alone, or
+        None (the default) for k_u1, Eq. 8 as printed (MODEL.md sec. 8).  Not in
+        the paper; a reading option (MODEL.md sec. 18).  :attr:`k_pin` is the gain
+        the pinning term uses.
+
     saturate_consensus : if True (our default, not in the paper) the position
         terms of Eq. 8 (the two k_u1 terms) are saturated to a_max *before* the
         damping and repulsive terms are added, then the sum is saturated again.
@@ -30,6 +35,7 @@ class ConsensusGains:
     k_u2: float
     k_u3: float
     saturate_consensus: bool = True
+    k_u0: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("k_u1", "k_u2", "k_u3"):
@@ -38,6 +44,14 @@ class ConsensusGains:
                 raise ValueError(f"control.{name}: must be a finite number >= 0, got {val!r}")
         if self.k_u1 == 0 or self.k_u2 == 0:
             raise ValueError("control: k_u1 and k_u2 must be > 0 for the formation to converge")
+        k0 = self.k_u0
+        if k0 is not None and (isinstance(k0, bool) or not (np.isfinite(k0) and k0 > 0)):
+            raise ValueError(f"control.k_u0: must be a finite number > 0 or null, got {k0!r}")
+
+    @property
+    def k_pin(self) -> float:
+        """The gain of Eq. 8's leader (pinning) term: k_u0, or k_u1 when k_u0 is None."""
+        return self.k_u1 if self.k_u0 is None else self.k_u0
 
 
 def vehicle_of_slot(slot_of: np.ndarray, n_slots: int) -> np.ndarray:
@@ -64,8 +78,14 @@ def consensus_input(
 ) -> np.ndarray:
     """Eq. 8, then saturation |u_i| <= a_max (see ``ConsensusGains.saturate_consensus``).
 
-    u_i = - k_u1 sum_j a_ij [(p_i - c_i) - (p_j - c_j)] - k_u1 a_i0 (p_i - p_0 - c_i)
+    u_i = - k_u1 sum_j a_ij [(p_i - c_i) - (p_j - c_j)] - k_u0 a_i0 (p_i - p_0 - c_i)
           - k_u2 (v_i - v_0) + k_u3 F_i
+
+    with k_u0 = ``gains.k_pin`` (k_u1 unless ``gains.k_u0`` is set).  ``leader_p``,
+    ``leader_v`` are the reference the law tracks: the virtual leader's state, or
+    the reference moved towards the dynamic virtual centre
+    (``control.virtual_centre_weight``, ``pipeline.tracked_reference``), which the
+    caller computes.
 
     Parameters
     ----------
@@ -88,7 +108,9 @@ def consensus_input(
     every vehicle knows (Sec. 4.1); otherwise its error could never decay.
     """
     if position is None:
-        position = position_terms(p, offsets, slot_of, leader_p, topology, gains.k_u1)
+        position = position_terms(
+            p, offsets, slot_of, leader_p, topology, gains.k_u1, k_u0=gains.k_pin
+        )
     u_pos = position
     if gains.saturate_consensus:
         u_pos = saturate_norm(u_pos, a_max_mps2)
@@ -104,9 +126,12 @@ def position_terms(
     leader_p: np.ndarray,
     topology: SlotTopology,
     k_u1: float,
+    *,
+    k_u0: float | None = None,
 ) -> np.ndarray:
-    """The two k_u1 (position) terms of Eq. 8, unsaturated, (N, 3) [m/s^2]:
-    -k_u1 sum_j a_ij [(p_i - c_i) - (p_j - c_j)] - k_u1 a_i0 (p_i - p_0 - c_i)."""
+    """The two position terms of Eq. 8, unsaturated, (N, 3) [m/s^2]:
+    -k_u1 sum_j a_ij [(p_i - c_i) - (p_j - c_j)] - k_u0 a_i0 (p_i - p_0 - c_i),
+    k_u0 = k_u1 when None (Eq. 8 as printed)."""
     n = p.shape[0]
     alive = slot_of >= 0
     x = p - offsets - leader_p  # leader-relative formation error of each vehicle
@@ -121,6 +146,7 @@ def position_terms(
     pinned = np.zeros(n, dtype=bool)
     pinned[alive] = topology.pinned[slot_of[alive]]
     pinned |= alive & ~has_sender
-    u_pos = -k_u1 * acc - k_u1 * pinned[:, None] * x
+    k_pin = k_u1 if k_u0 is None else k_u0
+    u_pos = -k_u1 * acc - k_pin * pinned[:, None] * x
     u_pos[~alive] = 0.0
     return u_pos

@@ -38,6 +38,7 @@ __all__ = ["ControlOutput", "FormationController"]
 _FORCES = KernelCall(pipeline.forces)
 _LAW = KernelCall(pipeline.law)
 _SAFETY = KernelCall(pipeline.safety)
+_TRACKED = KernelCall(pipeline.tracked_reference)
 
 
 class FormationController(AllocationMemory):
@@ -133,6 +134,25 @@ class FormationController(AllocationMemory):
         st[STAT_MAX_CHANGE] = max(st[STAT_MAX_CHANGE], res.max_change_mps2)
         st[STAT_INSIDE] += res.n_inside
         return res.u
+
+    def recorded_leader(self, leader_p, leader_v, p, v, alive) -> tuple[np.ndarray, np.ndarray]:
+        """The leader state a trajectory records at this step: ``(leader_p, leader_v)``
+        (``metrics.reference: leader``, ``Problem.metrics_reference``), or with ``tracked``
+        the reference Eq. 8 tracks for the state the controller sees, ``p``, ``v`` (N, 3),
+        ``alive`` (N,) (:func:`~dpafsa.control.pipeline.tracked_reference`), (3,) each."""
+        if self.problem.metrics_reference != "tracked":
+            return leader_p, leader_v
+        leader = Leader(
+            np.array(leader_p, dtype=np.float64, order="C"),
+            np.array(leader_v, dtype=np.float64, order="C"),
+        )
+        seen = VehicleState(
+            np.ascontiguousarray(p, dtype=np.float64),
+            np.ascontiguousarray(v, dtype=np.float64),
+            np.ascontiguousarray(alive, dtype=np.bool_),
+        )
+        ref = _TRACKED(seen, leader, self.control)
+        return ref.p, ref.v
 
     def safety_summary(self) -> dict:
         """Per-run statistics of the safety filter ({} when it is off)."""

@@ -10,7 +10,9 @@ state; every stage takes a few structures of :mod:`dpafsa.control.structures`
 - :func:`forces` -- the repulsive field, Eq. 6/7 (a plug-in field's forces come from
   Python instead, ``FormationController``);
 - :func:`law` -- Eq. 8 with its saturation, the slot topology (Eq. 3, 9), MILP plan
-  tracking and the local-minimum escape;
+  tracking and the local-minimum escape, around the reference of
+  :func:`tracked_reference` (the virtual leader, or moved towards the dynamic
+  virtual centre);
 - :func:`safety` -- the decentralized safety filter (``dpafsa.safety``; not in the paper);
 - :func:`integrate` -- Eq. 1, the double integrator with |u| <= a_max, |v| <= v_max;
 - :func:`record` -- one sample of the trajectory;
@@ -61,11 +63,55 @@ non-finite state, escape proposals need random numbers, ``clock.stop_k`` reached
 
 
 @njit(cache=True)
-def position_terms(p, offsets, formation, leader_p, view, k1, dt, inv, out):
-    """The two k_u1 terms of Eq. 8 (``consensus.position_terms``) into ``out`` (N, 3).
+def tracked_reference(vehicles, leader, control):
+    """The reference Eq. 8 tracks at this step, a :class:`Leader` (MODEL.md sec. 18; not in
+    the paper: a reading option, ``control.virtual_centre_weight``).
 
-    Consensus over the slot topology's edges (Eq. 3, 9) plus the pinned slots'
-    leader term.  ``inv`` (S,) int64 scratch receives the vehicle of each slot
+    With w = ``control.virtual_centre_weight``, cbar and vbar the mean position and
+    velocity of the alive ``vehicles`` (the sensing stage's output: what the
+    controller sees):
+
+        r   = p_0 + w (cbar - p_0),   v_r = v_0 + w (vbar - v_0)   in x and y,
+        r_z = p_0,z,                  v_r,z = v_0,z
+
+    (Eq. 4's centre is (x_c, y_c); the altitude stays the leader's).  w = 0 (the
+    default), or no vehicle alive, returns ``leader`` itself: today's arithmetic, bit
+    for bit.  :func:`law` tracks it; :func:`advance` records it as the leader when
+    ``Recording.tracked`` (``metrics.reference: tracked``).
+    """
+    w = control.virtual_centre_weight
+    if w == 0.0:
+        return leader
+    p, v, alive = vehicles.p, vehicles.v, vehicles.alive
+    m = 0
+    sx, sy, svx, svy = 0.0, 0.0, 0.0, 0.0
+    for i in range(p.shape[0]):
+        if alive[i]:
+            sx += p[i, 0]
+            sy += p[i, 1]
+            svx += v[i, 0]
+            svy += v[i, 1]
+            m += 1
+    if m == 0:
+        return leader
+    lp, lv = leader.p, leader.v
+    r = lp.copy()
+    vr = lv.copy()
+    r[0] = lp[0] + w * (sx / m - lp[0])
+    r[1] = lp[1] + w * (sy / m - lp[1])
+    vr[0] = lv[0] + w * (svx / m - lv[0])
+    vr[1] = lv[1] + w * (svy / m - lv[1])
+    return Leader(r, vr)
+
+
+@njit(cache=True)
+def position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, out):
+    """The two position terms of Eq. 8 (``consensus.position_terms``) into ``out`` (N, 3).
+
+    Consensus over the slot topology's edges (Eq. 3, 9), gain k1 = k_u1, plus the
+    pinned slots' leader term, gain k0 (``ConsensusGains.k_pin``: k_u0, or k_u1 as in
+    Eq. 8).  ``leader_p`` is the reference tracked (:func:`tracked_reference`).
+    ``inv`` (S,) int64 scratch receives the vehicle of each slot
     (-1 empty).  With ``view.on`` the sender's position on edge (receiver i,
     sender j) is ``view.states[i, j, :3]``, the state i last received from j
     (``dpafsa.sensing``: latency and loss), instead of ``p[j]``; with
@@ -114,7 +160,7 @@ def position_terms(p, offsets, formation, leader_p, view, k1, dt, inv, out):
             continue
         pin = 1.0 if (pinned_slot[slot_of[i]] or not has_sender[i]) else 0.0
         for c in range(3):
-            out[i, c] = (-k1) * acc[i, c] - (k1 * pin) * x[i, c]
+            out[i, c] = (-k1) * acc[i, c] - (k0 * pin) * x[i, c]
 
 
 @njit(cache=True)
@@ -168,6 +214,15 @@ def sense(k, vehicles, sensing):
             k, m, sensing.held, sensing.ring, sensing.ring_m, view.states, view.rx_step,
             sensing.marks, sensing.latency_steps, sensing.loss_p, sensing.loss_seeds,
         )  # fmt: skip
+    return held_state(vehicles, sensing)
+
+
+@njit(cache=True)
+def held_state(vehicles, sensing):
+    """What the controller last saw, without a new measurement: the held measurement
+    (copies) with ``vehicles.alive``, or ``vehicles`` itself when sensing is off."""
+    if not sensing.on:
+        return vehicles
     held = sensing.held
     return VehicleState(held[:, :3].copy(), held[:, 3:].copy(), vehicles.alive)
 
@@ -219,8 +274,10 @@ def forces(vehicles, field, control, out):
 def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape, u):
     """Law stage: the Eq. 8 input of every vehicle at time t into ``u`` (N, 3) [m/s^2].
 
+    Everything below reads the reference of :func:`tracked_reference` (the leader
+    ``leader`` unless ``control.virtual_centre_weight`` > 0) as p_0, v_0.
     Consensus terms through the slot topology (:func:`position_terms`), damping
-    towards the leader's velocity, k_u3 times the force stage's output ``rep``,
+    towards the reference's velocity, k_u3 times the force stage's output ``rep``,
     saturation at a_max (:func:`consensus`); with ``plan.on`` the planned vehicles
     track a MILP plan (offset ``p_ref - p_0`` and damping towards ``v_ref``,
     ``plan_state_into``; ``plan.stats`` accumulates the tracking error, once per
@@ -233,6 +290,7 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
     of n proposals (``escape.query`` -> ``escape.rep_u``, ``escape.n_ready[2]``).
     """
     p, v, alive, slot_of = vehicles.p, vehicles.v, vehicles.alive, formation.slot_of
+    leader = tracked_reference(vehicles, leader, control)
     slots, leader_p = formation.slots, leader.p
     n = p.shape[0]
     offsets = np.zeros((n, 3))
@@ -254,8 +312,8 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
                     offsets[i, c] = p_ref[i, c] - leader_p[c]
     inv = np.empty(slots.shape[0], dtype=np.int64)
     pull = np.empty((n, 3))
-    k1, dt = control.k1, control.dt_s
-    position_terms(p, offsets, formation, leader_p, view, k1, dt, inv, pull)
+    k1, k0, dt = control.k1, control.k0, control.dt_s
+    position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, pull)
     if control.escape_on:
         goal = np.empty((n, 3))
         for i in range(n):
@@ -270,7 +328,7 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
             for i in range(n):
                 for c in range(3):
                     offsets[i, c] = offsets[i, c] + delta[i, c]
-            position_terms(p, offsets, formation, leader_p, view, k1, dt, inv, pull)
+            position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, pull)
     if plan.on:  # after the escape's re-entry: once per step
         st = plan.stats
         for i in range(n):
@@ -355,8 +413,10 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
     clock.next_change_s``) and ``clock.skip_alloc`` is False, the allocation stage
     runs it (``alloc.on``, no formation change) or the loop returns ``EV_ALLOC`` at k
     before touching the state; then the force, law and safety stages give the
-    input, sample ``j`` is recorded when ``recording.steps[j] == k``, and Eq. 1
-    integrates.  ``EV_DONE`` after the last sample (k == n_steps), ``EV_NONFINITE``
+    input, sample ``j`` is recorded when ``recording.steps[j] == k`` (its leader
+    state: the virtual leader's, or with ``recording.tracked`` the
+    :func:`tracked_reference` of what the controller saw at k, at the last sample of
+    what it last saw, :func:`held_state`), and Eq. 1 integrates.  ``EV_DONE`` after the last sample (k == n_steps), ``EV_NONFINITE``
     when the new state is not finite (k is that step), ``EV_DRAWS`` when escape
     proposals are due at step k: fill ``escape.draws`` and call again at k with
     ``skip_alloc`` True; ``EV_PAUSE`` at k == ``clock.stop_k`` (nothing done at k
@@ -414,12 +474,16 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
             for i in range(n):
                 slot_now[i] = slot_of[i] + slot_base if slot_of[i] >= 0 else -1
         else:
+            seen = held_state(state, sensing)
             for i in range(n):
                 slot_now[i] = slot_of[i] + slot_base if (alive[i] and slot_of[i] >= 0) else -1
             u[:] = 0.0
         recorded = j < n_rec and recording.steps[j] == k
         if recorded:
-            record(j, state, leader, slot_now, recording)
+            if recording.tracked:
+                record(j, state, tracked_reference(seen, leader, control), slot_now, recording)
+            else:
+                record(j, state, leader, slot_now, recording)
             j += 1
         if k == steps:
             return k, j, EV_DONE, 0

@@ -51,7 +51,10 @@ if TYPE_CHECKING:
 class ControlParams(NamedTuple):
     """Eq. 8 gains, Eq. 1 limits and the escape's settings (``control/escape.py``).
 
-    dt_s [s]; k1, k2, k3 : k_u1, k_u2, k_u3; a_max_mps2, v_max_mps; saturate : saturate
+    dt_s [s]; k1, k2, k3 : k_u1, k_u2, k_u3; k0 : the gain of the leader (pinning)
+    term (``ConsensusGains.k_pin``: k_u0, or k_u1); virtual_centre_weight : w of the
+    reference Eq. 8 tracks (:func:`~dpafsa.control.pipeline.tracked_reference`; 0: the
+    leader); a_max_mps2, v_max_mps; saturate : saturate
     the consensus pull at a_max; dense_limit : up to this many alive vehicles all UAV
     pairs are tested, above it a cell list (``fields.forces.DENSE_FORCE_LIMIT``);
     escape_on : the local-minimum escape runs; the rest are ``EscapeParams`` fields
@@ -62,6 +65,8 @@ class ControlParams(NamedTuple):
     k1: float
     k2: float
     k3: float
+    k0: float
+    virtual_centre_weight: float
     a_max_mps2: float
     v_max_mps: float
     saturate: bool
@@ -230,7 +235,9 @@ class FilterParams(NamedTuple):
 class Recording(NamedTuple):
     """Samples of a trajectory: steps (R,) int64 the control step of each sample; p, v, u
     (R, N, 3); leader_p, leader_v (R, 3); slot_of (R, N) int64 (global numbering);
-    alive (R, N) bool."""
+    alive (R, N) bool; tracked : leader_p, leader_v hold the reference Eq. 8 tracked
+    (:func:`~dpafsa.control.pipeline.tracked_reference`, ``metrics.reference: tracked``)
+    instead of the virtual leader's state."""
 
     steps: np.ndarray
     p: np.ndarray
@@ -240,6 +247,7 @@ class Recording(NamedTuple):
     leader_v: np.ndarray
     slot_of: np.ndarray
     alive: np.ndarray
+    tracked: bool
 
 
 class Mission(NamedTuple):
@@ -305,6 +313,8 @@ def control_params(problem: Problem) -> ControlParams:
         k1=float(g.k_u1),
         k2=float(g.k_u2),
         k3=float(g.k_u3),
+        k0=float(g.k_pin),
+        virtual_centre_weight=float(problem.virtual_centre_weight),
         a_max_mps2=float(dyn.a_max_mps2),
         v_max_mps=float(dyn.v_max_mps),
         saturate=bool(g.saturate_consensus),
@@ -451,8 +461,9 @@ def filter_params(problem: Problem) -> FilterParams:
     return FilterParams(flt.mode == "decentralized", prm, _c(geom), int(ms), int(mc), stats)
 
 
-def recording(n_steps: int, record_every: int, n: int) -> Recording:
-    """Preallocated samples at every ``record_every``-th step and the last one."""
+def recording(n_steps: int, record_every: int, n: int, *, tracked: bool = False) -> Recording:
+    """Preallocated samples at every ``record_every``-th step and the last one (``tracked``:
+    record the reference Eq. 8 tracks as the leader, :class:`Recording`)."""
     every = max(1, int(record_every))
     rec = np.arange(0, n_steps + 1, every, dtype=np.int64)
     if rec[-1] != n_steps:
@@ -462,6 +473,7 @@ def recording(n_steps: int, record_every: int, n: int) -> Recording:
         steps=_c(rec, np.int64), p=np.empty((r, n, 3)), v=np.empty((r, n, 3)),
         u=np.zeros((r, n, 3)), leader_p=np.empty((r, 3)), leader_v=np.empty((r, 3)),
         slot_of=np.empty((r, n), dtype=np.int64), alive=np.empty((r, n), dtype=np.bool_),
+        tracked=bool(tracked),
     )  # fmt: skip
 
 

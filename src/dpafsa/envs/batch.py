@@ -369,11 +369,7 @@ class WorldBatch:
         t = k * self.dt_s
         self._from_kernel(w)
         ctrl.apply_due_changes(t)
-        sens = self.sensings[w]
-        if sens.on:
-            pa, va = sens.held[:, :3].copy(), sens.held[:, 3:].copy()
-        else:
-            pa, va = wo.p[w], wo.v[w]
+        pa, va = self.seen_state(w)
         mis = self.missions[w]
         res, elapsed = ctrl._allocate(t, pa, va, mis.fail_t_s > t, mis.leader_p[k], mis.leader_v[k])
         self._sync(w)
@@ -381,6 +377,14 @@ class WorldBatch:
         self.alloc_times_s[w].append(elapsed)
         key = str(res.status)
         self.alloc_status[w][key] = self.alloc_status[w].get(key, 0) + 1
+
+    def seen_state(self, w: int) -> tuple[np.ndarray, np.ndarray]:
+        """What world w's controllers see at its current step: positions and velocities
+        (N, 3), the held measurement (copies) with sensing, else the true state."""
+        sens = self.sensings[w]
+        if sens.on:
+            return sens.held[:, :3].copy(), sens.held[:, 3:].copy()
+        return self.worlds.p[w], self.worlds.v[w]
 
     def _result(self, todo: np.ndarray) -> StepResult:
         buf = self.buffers

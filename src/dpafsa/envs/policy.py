@@ -56,7 +56,9 @@ def fly_policy(cfg, policy: LinearPolicy, *, seed: int, trial: int | None):
         recorded = j < n_rec and rec[j] == k
         if recorded:
             p[j], v[j] = wo.p[0], wo.v[0]
-            lp[j], lv[j] = mission.leader_p[k], mission.leader_v[k]
+            lp[j], lv[j] = ctrl.recorded_leader(  # metrics.reference: the leader or tracked
+                mission.leader_p[k], mission.leader_v[k], *batch.seen_state(0), wo.alive[0]
+            )
             slot[j], alive[j] = batch.slot_numbers(0), wo.alive[0]
             j += 1
         if k == steps:

@@ -40,6 +40,10 @@ class RunOutcome:
             "field": self.problem.meta.get("field"),
             # the reference the allocation used (allocation.centre, or the preset's reading)
             "allocation_centre": self.problem.centre,
+            # the weight of the dynamic virtual centre in this method's Eq. 8 and what the
+            # metrics measured against (control.virtual_centre_*, metrics.reference)
+            "virtual_centre_weight": self.problem.virtual_centre_weight,
+            "metrics_reference": self.problem.metrics_reference,
             "seed": cfg.run.seed,
             "trial": cfg.run.trial,
             "version": __version__,

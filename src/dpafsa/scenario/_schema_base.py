@@ -63,10 +63,11 @@ def _mirror_fields(dc: type, *, skip: tuple[str, ...] = ()) -> dict:
     return out
 
 
-def _run_core(model: BaseModel, dc: type, section: str) -> None:
-    """Construct ``dc`` from the model's values; its ValueError/TypeError becomes a FieldError."""
+def _run_core(model: BaseModel, dc: type, section: str, *, exclude: tuple[str, ...] = ()) -> None:
+    """Construct ``dc`` from the model's values (but ``exclude``); its ValueError/TypeError
+    becomes a FieldError."""
     try:
-        dc(**model.model_dump())
+        dc(**model.model_dump(exclude=set(exclude)))
     except (ValueError, TypeError) as exc:
         msg = str(exc)
         m = re.match(rf"^(?:{section}\.)?([a-z_0-9]+)(?: and [^:]*)?: (.*)$", msg)

@@ -376,6 +376,8 @@ def build_problem(
         fail_time_s=fail,
         name=cfg.name,
         sensing=None if sensing.exact else sensing,
+        virtual_centre_weight=cfg.control.virtual_centre_weight_for(spec.virtual_centre),
+        metrics_reference=cfg.metrics.reference,
         meta={
             "scenario": cfg.name,
             "method": spec.name,

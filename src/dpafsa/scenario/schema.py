@@ -402,7 +402,19 @@ class SafetyConfig(_Model):
 
 
 class MetricsConfig(_Model):
+    """What the formation metrics measure against (E(t), F_RMSE, T_Conv; MODEL.md sec. 11)."""
+
     eps_m: PosFloat = Field(1.0, description="convergence threshold epsilon [m]; not in the paper")
+    reference: Literal["leader", "tracked"] = Field(
+        "leader",
+        description="reference of the formation error e_i = p_i - (p_ref + c_i): leader = the "
+        "virtual leader p_0, v_0; tracked = the reference the method's Eq. 8 tracks (r, v_r "
+        "of control.virtual_centre_weight; the leader when that weight is 0): the "
+        "trajectory's recorded leader_p / leader_v are then r, v_r, so metrics, plots and "
+        "exports see it (the allocation regret of a leader-centred allocation too); the "
+        "allocation keeps allocation.centre. Not in the paper; reading option "
+        "(docs/MODEL.md sec. 18); our default: leader",
+    )
 
 
 class RandomisationConfig(_Model):

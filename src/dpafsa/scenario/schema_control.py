@@ -180,32 +180,77 @@ class FieldConfig(_Model):
 
 
 # ----------------------------------------------------------------------------- control
+#: methods whose Eq. 8 tracks the dynamic virtual centre (``control.virtual_centre_for``)
+VIRTUAL_CENTRE_FOR = ("dpaf-sa", "all")
+
+#: the scenario keys of the control section that are not ConsensusGains fields
+_REFERENCE_KEYS = ("virtual_centre_weight", "virtual_centre_for")
+
+
 class _ControlBase(_Model):
     """Gains of Eq. 8.  Not in the paper: placeholders, to be tuned (kept only here).
 
     k_u1 : position consensus and leader pinning; k_u2 : velocity damping;
-    k_u3 : repulsive force.  Further options mirror the defaulted fields of
+    k_u3 : repulsive force; k_u0 : the pinning term's own gain (null: k_u1).
+    Further options mirror the defaulted fields of
     :class:`dpafsa.control.consensus.ConsensusGains` (e.g. ``saturate_consensus``).
+    ``virtual_centre_weight`` / ``virtual_centre_for``: the reference Eq. 8 tracks
+    (:func:`dpafsa.control.pipeline.tracked_reference`; the build gives each method
+    its weight, ``Problem.virtual_centre_weight``).
     """
 
     k_u1: PosFloat = Field(0.5, description="position consensus / pinning gain; not in the paper")
     k_u2: PosFloat = Field(1.4, description="velocity damping gain; not in the paper")
     k_u3: NonNegFloat = Field(3.0, description="repulsive-force gain; not in the paper")
+    k_u0: PosFloat | None = Field(
+        None,
+        description="gain of the leader (pinning) term a_i0 (p_i - p_0 - c_i) of Eq. 8 alone; "
+        "null = k_u1, Eq. 8 as printed (docs/MODEL.md sec. 8). Not in the paper; reading "
+        "option (docs/MODEL.md sec. 18); our default: null",
+    )
+    virtual_centre_weight: Float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="w in [0, 1]: Eq. 8 tracks r = p_0 + w (cbar - p_0) and v_r = v_0 + "
+        "w (vbar - v_0) in x and y (z stays the leader's; Eq. 4's centre is (x_c, y_c)) "
+        "instead of the leader's p_0, v_0, with cbar, vbar the mean position and velocity of "
+        "the alive vehicles as the controller sees them; used by the pinned term, the slot "
+        "offsets, the damping, the escape's goal and MILP plan offsets; the allocation keeps "
+        "allocation.centre. Not in the paper; reading option (docs/MODEL.md sec. 18); our "
+        "default: 0 (the leader, as before)",
+    )
+    virtual_centre_for: Literal[VIRTUAL_CENTRE_FOR] = Field(  # type: ignore[valid-type]
+        "dpaf-sa",
+        description="which methods' Eq. 8 uses virtual_centre_weight: dpaf-sa = the presets "
+        "that carry the dynamic virtual centre (MethodSpec.virtual_centre: dpaf-sa, "
+        "dpaf-sa-penalised; plug-ins not unless they set it), the others fly the leader; all "
+        "= every method. Not in the paper; reading option (docs/MODEL.md sec. 18); our "
+        "default: dpaf-sa (Sec. 4.2 gives the adjusted virtual leader to DPAF-SA)",
+    )
 
     @model_validator(mode="after")
     def _check(self):
-        _run_core(self, ConsensusGains, "control")
+        _run_core(self, ConsensusGains, "control", exclude=_REFERENCE_KEYS)
         return self
 
     def gains(self) -> ConsensusGains:
-        return ConsensusGains(**self.model_dump())
+        """The Eq. 8 gains (:class:`ConsensusGains`; the virtual-centre keys are not gains)."""
+        return ConsensusGains(**self.model_dump(exclude=set(_REFERENCE_KEYS)))
+
+    def virtual_centre_weight_for(self, uses_virtual_centre: bool) -> float:
+        """The weight a method's law uses: ``virtual_centre_weight`` when the method carries
+        the dynamic virtual centre (``MethodSpec.virtual_centre``) or
+        ``virtual_centre_for`` is ``all``, else 0."""
+        on = self.virtual_centre_for == "all" or bool(uses_virtual_centre)
+        return float(self.virtual_centre_weight) if on else 0.0
 
 
 ControlConfig = create_model(
     "ControlConfig",
     __base__=_ControlBase,
     __module__=__name__,
-    **_mirror_fields(ConsensusGains, skip=("k_u1", "k_u2", "k_u3")),
+    **_mirror_fields(ConsensusGains, skip=("k_u1", "k_u2", "k_u3", "k_u0")),
 )
 
 

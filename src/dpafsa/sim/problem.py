@@ -54,6 +54,13 @@ class Problem:
         increasing; ``formation.schedule``); empty for a fixed formation.
     sensing : what the controller sees (:class:`dpafsa.sensing.SensingParams`);
         None = the exact, current state (the paper's model).
+    virtual_centre_weight : w in [0, 1], the weight of the dynamic virtual centre in
+        the reference Eq. 8 tracks (``control.pipeline.tracked_reference``); the build
+        sets ``control.virtual_centre_weight`` for the methods it applies to
+        (``control.virtual_centre_for``), else 0 = the leader (MODEL.md sec. 18).
+    metrics_reference : ``"leader"`` (the trajectory records the virtual leader) or
+        ``"tracked"`` (it records the reference Eq. 8 tracked, so the metrics measure
+        against it; ``metrics.reference``).
     """
 
     p0: np.ndarray
@@ -82,6 +89,17 @@ class Problem:
     meta: dict = field(default_factory=dict)
     schedule: tuple[SlotEpoch, ...] = ()
     sensing: SensingParams | None = None
+    virtual_centre_weight: float = 0.0
+    metrics_reference: str = "leader"
+
+    def __post_init__(self) -> None:
+        w = self.virtual_centre_weight
+        if isinstance(w, bool) or not (0.0 <= w <= 1.0):
+            raise ValueError(f"virtual_centre_weight: must be in [0, 1], got {w!r}")
+        if self.metrics_reference not in ("leader", "tracked"):
+            raise ValueError(
+                f"metrics_reference: {self.metrics_reference!r}; allowed: 'leader', 'tracked'"
+            )
 
     @property
     def epochs(self) -> tuple[SlotEpoch, ...]:

@@ -67,7 +67,8 @@ def simulate(
     """
     t_wall = time.perf_counter()
     n, dt = problem.n_vehicles, problem.dt_s
-    out = structures.recording(problem.n_steps, problem.record_every, n)
+    tracked = problem.metrics_reference == "tracked"
+    out = structures.recording(problem.n_steps, problem.record_every, n, tracked=tracked)
     fail_t = problem.fail_time_s if problem.fail_time_s is not None else np.full(n, np.inf)
     fail_t = np.array(fail_t, dtype=np.float64, order="C")
     ctrl = FormationController(problem, rng=rng)
@@ -209,6 +210,7 @@ def _fly_stepwise(problem, ctrl, rng, p, v, fail_t, out, allocs, progress):
         from dpafsa.sensing import Sensor
 
         sensor = Sensor(problem.sensing, rng, n_vehicles=n, dt_s=dt, n_steps=steps)
+    seen_p, seen_v = p, v  # what the controller sees (the last measurement at t_end)
     for k in range(steps + 1):
         t = k * dt
         alive = fail_t > t
@@ -217,6 +219,7 @@ def _fly_stepwise(problem, ctrl, rng, p, v, fail_t, out, allocs, progress):
                 res = ctrl.step(t, p, v, alive)
             else:
                 seen = sensor.step(k, p, v)
+                seen_p, seen_v = seen.p, seen.v
                 kw = {} if seen.neighbours is None else {"neighbours": seen.neighbours}
                 res = ctrl.step(t, seen.p, seen.v, alive, **kw)
             if res.reallocated:
@@ -226,7 +229,7 @@ def _fly_stepwise(problem, ctrl, rng, p, v, fail_t, out, allocs, progress):
             slot_now, u_now = ctrl.global_slot_of(alive), np.zeros((n, 3))
         recorded = j < n_rec and rec[j] == k
         if recorded:
-            lp, lv = problem.leader.state(t)
+            lp, lv = ctrl.recorded_leader(*problem.leader.state(t), seen_p, seen_v, alive)
             out.p[j], out.v[j] = p, v
             out.leader_p[j], out.leader_v[j] = lp, lv
             out.slot_of[j], out.alive[j] = slot_now, alive

@@ -340,6 +340,7 @@ class Mission:
         period = max(self.problem.alloc_period_s, self.dt)
         for k in range(3):  # first allocation, warm-started ones
             scratch.step(k * period, p, np.zeros_like(p), alive)
+        scratch.recorded_leader(*self.problem.leader.state(0.0), p, np.zeros_like(p), alive)
         if self.n > 1:  # and a reallocation after a loss
             alive[-1] = False
             scratch.step(3 * period, p, np.zeros_like(p), alive)
@@ -392,7 +393,8 @@ class Mission:
             last_tick["t"] = t_tick
             v_sp = self.shaper.velocity_setpoints(v, u, held, alive)
             ses.send_velocities(ses.alive_links(), v_sp, t_tick)
-            lp, lv = prob.leader.state(t)
+            # the leader (or, metrics.reference: tracked, the reference Eq. 8 tracked)
+            lp, lv = ctrl.recorded_leader(*prob.leader.state(t), p, v, alive)
             rec["t"].append(t)
             rec["p"].append(p)
             rec["v"].append(v)
