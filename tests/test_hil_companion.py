@@ -304,6 +304,26 @@ def test_safety_filter_runs_in_the_companion(tmp_path) -> None:
     assert s["modified"] + s["fallbacks"] > 0
 
 
+def test_companion_records_the_tracked_reference(tmp_path) -> None:
+    """control.virtual_centre_weight / metrics.reference reach the companion: its trajectory's
+    leader is r(t) = p_0 + w (cbar - p_0) in x-y of the states it flew with (docs/MODEL.md
+    sec. 18), not the leader."""
+    from dataclasses import replace
+
+    _, problem = mini_problem(tmp_path, t_end=2.0)
+    w = 0.5
+    problem = replace(problem, virtual_centre_weight=w, metrics_reference="tracked")
+    res, _, _ = _fly(problem)
+    assert res.status == Status.OK, res.message
+    tr = res.trajectory
+    lead = np.stack([problem.leader.state(t)[0] for t in tr.t])
+    cbar = np.stack([tr.p[k][tr.alive[k]].mean(axis=0) for k in range(len(tr.t))])
+    want = lead.copy()
+    want[:, :2] = lead[:, :2] + w * (cbar[:, :2] - lead[:, :2])
+    np.testing.assert_allclose(tr.leader_p, want, rtol=1e-12, atol=1e-9)
+    assert np.abs(tr.leader_p - lead).max() > 0.5
+
+
 def test_flight_leaves_the_callers_heap_unfrozen(tmp_path) -> None:
     """The companion freezes the heap for the mission only (gc.freeze), and undoes it."""
     import gc

@@ -115,7 +115,8 @@ def test_paper_obstacles_short_is_paper_obstacles_cut_to_its_first_cluster():
     assert short["sim"] == {**full["sim"], "t_end_s": 60.0}
     for kind in ("spheres", "cylinders", "boxes"):  # the first of each: cluster 1
         assert short["obstacles"][kind] == full["obstacles"][kind][:1], kind
-    rest = {k: v for k, v in full["obstacles"].items() if k not in ("spheres", "cylinders", "boxes")}
+    kinds = ("spheres", "cylinders", "boxes")
+    rest = {k: v for k, v in full["obstacles"].items() if k not in kinds}
     assert rest == {k: short["obstacles"][k] for k in rest}
 
 

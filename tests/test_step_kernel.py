@@ -68,6 +68,68 @@ CASES = {
     ),
     # the vehicles track the MILP plan (offsets and damping from the plan)
     "paper-open-milp-plan": ("paper-open", ["run.method=milp", "sim.t_end_s=3"]),
+    # reading options (docs/MODEL.md sec. 18): the reference moved towards the dynamic
+    # virtual centre, recorded as the leader (metrics.reference: tracked) or not
+    "paper-obstacles-sa-centre-0.3-tracked": (
+        "paper-obstacles",
+        [
+            "run.method=dpaf-sa",
+            "sim.t_end_s=25",
+            "control.virtual_centre_weight=0.3",
+            "metrics.reference=tracked",
+            "sim.record_every=3",
+        ],
+    ),  # fmt: skip
+    "paper-open-hd-centre-1-all": (
+        "paper-open",
+        [
+            "run.method=hungarian-dp",
+            "sim.t_end_s=8",
+            "control.virtual_centre_weight=1.0",
+            "control.virtual_centre_for=all",
+        ],
+    ),  # fmt: skip
+    "paper-obstacles-hd-k_u0-trial3": (
+        "paper-obstacles",
+        ["run.method=hungarian-dp", "run.trial=3", "sim.t_end_s=20", "control.k_u0=1.2"],
+    ),
+    "paper-obstacles-noisy-centre-k_u0-tracked": (
+        "paper-obstacles-noisy",
+        [
+            "run.method=dpaf-sa",
+            "sim.t_end_s=6",
+            "control.virtual_centre_weight=0.3",
+            "control.k_u0=0.8",
+            "metrics.reference=tracked",
+            "sensing.neighbour_compensation=extrapolate",
+        ],
+    ),  # fmt: skip
+    "paper-open-failures-centre-tracked": (
+        "paper-open",
+        [
+            "run.method=hungarian-dp",
+            "sim.t_end_s=8",
+            "control.virtual_centre_weight=0.5",
+            "control.virtual_centre_for=all",
+            "metrics.reference=tracked",
+            "faults.vehicle_failures=[{vehicle: 2, t_s: 3.0}, {vehicle: 5, t_s: 6.01}]",
+            "sim.record_every=7",
+        ],
+    ),  # fmt: skip
+    "paper-open-milp-centre-tracked": (
+        "paper-open",
+        [
+            "run.method=milp",
+            "sim.t_end_s=2",
+            "control.virtual_centre_weight=0.5",
+            "control.virtual_centre_for=all",
+            "metrics.reference=tracked",
+        ],
+    ),  # fmt: skip
+    "apf-trap-centre-0.3": (
+        "apf-trap",
+        ["run.method=dpaf-sa", "sim.t_end_s=30", "control.virtual_centre_weight=0.3"],
+    ),
 }
 
 
@@ -94,7 +156,7 @@ def _assert_same(a, b):
     ta = a.trajectory
     np.testing.assert_array_equal(ta.slot_of, b["slot_of"])
     np.testing.assert_array_equal(ta.alive, b["alive"])
-    for name in ("p", "v", "u"):
+    for name in ("p", "v", "u", "leader_p", "leader_v"):
         np.testing.assert_allclose(getattr(ta, name), b[name], rtol=1e-12, atol=1e-9)
     assert a.escape == b["escape"]
     assert a.alloc_status == b["alloc_status"]
@@ -125,8 +187,14 @@ def test_compiled_pipeline_equals_reference(name):
     _assert_same(a, b)
     if name.startswith("apf-trap"):
         assert a.escape["accepted"] >= 1  # the case really exercises the escape
-    if name.endswith("failures"):
+    if "failures" in name:
         assert not a.trajectory.alive[-1, [2, 5]].any()
+    lead = np.stack([prob.leader.state(t)[0] for t in a.trajectory.t])
+    moved = np.abs(a.trajectory.leader_p - lead).max()
+    if prob.metrics_reference == "tracked" and prob.virtual_centre_weight > 0:
+        assert moved > 1.0  # the tracked reference is recorded, and it is not the leader
+    else:
+        assert moved <= 1e-9  # the leader is recorded
     if name.endswith("safety"):
         assert a.safety["modified"] > 0  # the filter acts
     if name.endswith("milp-plan"):

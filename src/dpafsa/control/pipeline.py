@@ -416,11 +416,12 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
     input, sample ``j`` is recorded when ``recording.steps[j] == k`` (its leader
     state: the virtual leader's, or with ``recording.tracked`` the
     :func:`tracked_reference` of what the controller saw at k, at the last sample of
-    what it last saw, :func:`held_state`), and Eq. 1 integrates.  ``EV_DONE`` after the last sample (k == n_steps), ``EV_NONFINITE``
-    when the new state is not finite (k is that step), ``EV_DRAWS`` when escape
-    proposals are due at step k: fill ``escape.draws`` and call again at k with
-    ``skip_alloc`` True; ``EV_PAUSE`` at k == ``clock.stop_k`` (nothing done at k
-    yet).  ``vehicles`` is updated in place (``alive`` from the failure times).
+    what it last saw, :func:`held_state`), and Eq. 1 integrates.  ``EV_DONE`` after
+    the last sample (k == n_steps), ``EV_NONFINITE`` when the new state is not finite
+    (k is that step), ``EV_DRAWS`` when escape proposals are due at step k: fill
+    ``escape.draws`` and call again at k with ``skip_alloc`` True; ``EV_PAUSE`` at
+    k == ``clock.stop_k`` (nothing done at k yet).  ``vehicles`` is updated in place
+    (``alive`` from the failure times).
     """
     k, j, skip_alloc, next_change_s = clock.k, clock.j, clock.skip_alloc, clock.next_change_s
     p, v = vehicles.p, vehicles.v

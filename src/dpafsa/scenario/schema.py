@@ -412,7 +412,7 @@ class MetricsConfig(_Model):
         "of control.virtual_centre_weight; the leader when that weight is 0): the "
         "trajectory's recorded leader_p / leader_v are then r, v_r, so metrics, plots and "
         "exports see it (the allocation regret of a leader-centred allocation too); the "
-        "allocation keeps allocation.centre. Not in the paper; reading option "
+        "allocation keeps allocation.centre; not in the paper; reading option "
         "(docs/MODEL.md sec. 18); our default: leader",
     )
 

@@ -205,7 +205,7 @@ class _ControlBase(_Model):
     k_u0: PosFloat | None = Field(
         None,
         description="gain of the leader (pinning) term a_i0 (p_i - p_0 - c_i) of Eq. 8 alone; "
-        "null = k_u1, Eq. 8 as printed (docs/MODEL.md sec. 8). Not in the paper; reading "
+        "null = k_u1, Eq. 8 as printed (docs/MODEL.md sec. 8); not in the paper; reading "
         "option (docs/MODEL.md sec. 18); our default: null",
     )
     virtual_centre_weight: Float = Field(
@@ -217,7 +217,7 @@ class _ControlBase(_Model):
         "instead of the leader's p_0, v_0, with cbar, vbar the mean position and velocity of "
         "the alive vehicles as the controller sees them; used by the pinned term, the slot "
         "offsets, the damping, the escape's goal and MILP plan offsets; the allocation keeps "
-        "allocation.centre. Not in the paper; reading option (docs/MODEL.md sec. 18); our "
+        "allocation.centre; not in the paper; reading option (docs/MODEL.md sec. 18); our "
         "default: 0 (the leader, as before)",
     )
     virtual_centre_for: Literal[VIRTUAL_CENTRE_FOR] = Field(  # type: ignore[valid-type]
@@ -225,7 +225,7 @@ class _ControlBase(_Model):
         description="which methods' Eq. 8 uses virtual_centre_weight: dpaf-sa = the presets "
         "that carry the dynamic virtual centre (MethodSpec.virtual_centre: dpaf-sa, "
         "dpaf-sa-penalised; plug-ins not unless they set it), the others fly the leader; all "
-        "= every method. Not in the paper; reading option (docs/MODEL.md sec. 18); our "
+        "= every method; not in the paper; reading option (docs/MODEL.md sec. 18); our "
         "default: dpaf-sa (Sec. 4.2 gives the adjusted virtual leader to DPAF-SA)",
     )
 

@@ -15,9 +15,10 @@
 # Measured on our reconstruction (defaults otherwise): the cluster disturbs the
 # formation until ~50 s (slot 6 passes cylinders[0] at 40 s) and the nominal
 # dpaf-sa run reaches E <= eps = 1 m only at 65.4 s, after this file's t_end
-# (so its T_Conv here is undefined); trials 0 and 1 converge at 59.6 s and
-# 55.1 s, trial 2 not by 60 s (hungarian-dp: 59.7 s, 55.1 s, not).  So even
-# this course does not give Table 5's ~40 s with our gains and obstacles.
+# (so its T_Conv here is undefined); of Monte Carlo trials 0-9, 6 converge by
+# 60 s (T_Conv 48.7-59.6 s), the other 4 at 61-74 s (seen with t_end 120 s);
+# hungarian-dp alike (to 0.1 s).  So even this course does not give Table 5's
+# ~40 s with our gains and obstacles.
 #
 # Geometry: as paper-obstacles (the leader flies p_0(t) = (3t, 3t, 40) m; slot
 # j is at p_0(t) + c_j; each obstacle sits 4 m beside the point a slot reaches
