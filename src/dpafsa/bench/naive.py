@@ -33,10 +33,17 @@ def naive_run(problem, *, allocation: str = "hungarian", t_end_s: float | None =
 
     allocation : ``"hungarian"`` (scipy on Eq. 4 every ``alloc_period_s``) or
         ``"static"`` (UAV i -> slot i).  Vehicle failures and the escape are not
-        modelled (compare with scenarios and methods that have neither).
+        modelled (compare with scenarios and methods that have neither), nor the
+        dynamic virtual centre in the law (``control.virtual_centre_weight`` must
+        be 0; ``control.k_u0`` is).
     """
     t0 = time.perf_counter()
     prob = problem
+    if prob.virtual_centre_weight != 0:
+        raise ValueError(
+            "control.virtual_centre_weight: the naive loop flies the leader; allowed: 0, got "
+            f"{prob.virtual_centre_weight}"
+        )
     n, dt = prob.n_vehicles, prob.dt_s
     steps = prob.n_steps if t_end_s is None else int(round(t_end_s / dt))
     field, obs, topo, g = prob.field, prob.obstacles, prob.topology, prob.gains
@@ -89,7 +96,7 @@ def naive_run(problem, *, allocation: str = "hungarian", t_end_s: float | None =
         has_sender = np.zeros(n, dtype=bool)
         has_sender[vr[ok]] = True
         pinned = topo.pinned[slot_of] | ~has_sender
-        pos = -g.k_u1 * acc - g.k_u1 * pinned[:, None] * x
+        pos = -g.k_u1 * acc - g.k_pin * pinned[:, None] * x
         if g.saturate_consensus:
             pos = _sat(pos, a_max)
         u = _sat(pos - g.k_u2 * (v - lv) + g.k_u3 * force, a_max)
