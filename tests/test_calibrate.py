@@ -321,3 +321,55 @@ def test_invalid_combination_stops_with_one_line_and_is_not_retried(tmp_path, fi
     for e in res.evaluations:
         assert e.params["sim.t_end_s"] > e.params["sim.dt_s"]
     assert len(res.evaluations) == 4
+
+
+# ----------------------------------------------------------------------------- several scenarios
+def test_targets_on_two_scenarios_run_one_paired_compare_each(tmp_path):
+    """A target with ``scenario:`` is measured on that scenario, with the same overrides.
+
+    Oracle: each scenario's statistic equals a standalone ``run_compare`` of that
+    scenario at the evaluation's parameters (same seed, same trials); the distance
+    combines both; the folders, base files and best scenarios exist per scenario.
+    """
+    other = load_scenario("paper-obstacles")
+    assert other.name != SCENARIO
+    space = _write(tmp_path, "space.yaml", SPACE)
+    targets = _write(
+        tmp_path,
+        "targets.yaml",
+        "targets:\n"
+        "  - {metric: t_conv_s, method: dpaf-sa, value: 30.0, tolerance: 1.0}\n"
+        "  - {metric: d_min_m, method: static, value: 3.0, tolerance: 0.5, "
+        "scenario: paper-obstacles}\n",
+    )
+    res = run_calibration(
+        SCENARIO, space=space, targets=targets, out=tmp_path / "cal", evals=2, trials=1,
+        startup=1, seed=0, overrides=["sim.t_end_s=20"], figures=False,
+    )  # fmt: skip
+    assert [f.target.label for f in res.best.fits] == [
+        "dpaf-sa:t_conv_s:mean",
+        "paper-obstacles/static:d_min_m:mean",
+    ]
+    ev = res.evaluations[1]
+    k = ev.params["control.k_u1"]
+    for name, method, metric, fit in (
+        (SCENARIO, "dpaf-sa", "t_conv_s", ev.fits[0]),
+        ("paper-obstacles", "static", "d_min_m", ev.fits[1]),
+    ):
+        assert (ev.folder / name / "trials.csv").exists()
+        ref = run_compare(
+            name, out=tmp_path / f"ref-{name}", methods=method, trials=1, seed=0,
+            overrides=["sim.t_end_s=20", f"control.k_u1={k!r}"], figures=False,
+        )  # fmt: skip
+        stat = ref.summary["per_method"][method]["stats"][metric]["mean"]
+        expected = 20.0 if stat is None and metric == "t_conv_s" else stat  # censored at t_end
+        assert fit.measured == expected
+    manifest = json.loads((tmp_path / "cal" / "manifest.json").read_text())
+    assert [s["scenario"] for s in manifest["scenarios"]] == ["paper-obstacles"]
+    assert manifest["scenarios"][0]["methods"] == ["static"]
+    for f in ("scenario.yaml", "scenario.paper-obstacles.yaml", "best_scenario.yaml",
+              "best_scenario.paper-obstacles.yaml"):  # fmt: skip
+        assert (tmp_path / "cal" / f).exists(), f
+    best = load_scenario(tmp_path / "cal" / "best_scenario.paper-obstacles.yaml")
+    assert best.control.k_u1 == res.best.params["control.k_u1"]
+    assert best.name == "paper-obstacles"

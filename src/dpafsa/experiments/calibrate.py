@@ -168,6 +168,7 @@ CALIBRATE_KEYS = (
     "scenario",
     "scenario_sha256",
     "methods",
+    "scenarios",
     "field",
     "trials",
     "seed",
@@ -313,6 +314,72 @@ def _check_space_in_scenario(
                 ) from None
 
 
+@dataclass(frozen=True)
+class ScenarioGroup:
+    """One scenario an evaluation runs: its targets' methods, resolved file and folders.
+
+    The first group is the scenario ``calibrate`` is given (its compare folder is
+    ``evals/NNNN`` itself when it is the only one); a target with ``scenario:`` adds a
+    group whose compare folder is ``evals/NNNN/<name>``.
+    """
+
+    key: str | None
+    spec: str | os.PathLike
+    name: str
+    yaml: str
+    seed: int
+    field: str | None
+    methods: list[str]
+    subfolder: str
+    base_file: str
+
+
+def _scenario_groups(scenario, tlist, overrides, seed, field) -> list[ScenarioGroup]:
+    """The scenarios of the targets, the given one first; their names must differ."""
+    keys: list[str | None] = [None]
+    for t in tlist:
+        key = _group_key(t, scenario)
+        if key not in keys:
+            keys.append(key)
+    groups: list[ScenarioGroup] = []
+    names: dict[str, int] = {}
+    for i, key in enumerate(keys):
+        spec = scenario if key is None else key
+        cfg, text = resolve_scenario(spec, overrides=overrides, seed=seed, field=field)
+        if i == 0:
+            seed = int(cfg.run.seed)
+        methods = [t.method for t in tlist if _group_key(t, scenario) == key]
+        if not methods:  # the given scenario without targets of its own: run what others run
+            methods = [t.method for t in tlist]
+        methods = parse_methods(list(dict.fromkeys(methods)))
+        if cfg.name in names:
+            raise ExperimentError(
+                f"targets: scenario {spec!s} has the name {cfg.name!r} of another target "
+                "scenario; allowed: scenarios with different names"
+            )
+        names[cfg.name] = i
+        multi = len(keys) > 1
+        groups.append(
+            ScenarioGroup(
+                key, spec, cfg.name, text, seed, cfg.run.field, methods,
+                subfolder=cfg.name if multi else "",
+                base_file="scenario.yaml" if i == 0 else f"scenario.{cfg.name}.yaml",
+            )
+        )  # fmt: skip
+    return groups
+
+
+def _group_key(target: Target, scenario) -> str | None:
+    """The scenario group of a target: None for the scenario calibrate is given."""
+    return None if target.scenario in (None, str(scenario)) else target.scenario
+
+
+def _layout(groups: list[ScenarioGroup], tlist) -> tuple[str, ...]:
+    """The compare subfolder (relative to ``evals/NNNN``) of each target."""
+    by_key = {g.key: g for g in groups}
+    return tuple(by_key[_group_key(t, groups[0].spec)].subfolder for t in tlist)
+
+
 def _open_study(out: Path):
     import optuna
     from optuna.storages import JournalStorage
@@ -377,32 +444,39 @@ def run_calibration(
         space = load_space(space)
     if not isinstance(targets, CalibrationTargets):
         targets = load_targets(targets, metrics=TARGET_METRICS, methods=list(METHODS))
-    methods = parse_methods(list(dict.fromkeys(t.method for t in targets.targets)))
-    base_cfg, base_yaml = resolve_scenario(scenario, overrides=overrides, seed=seed, field=field)
-    seed = int(base_cfg.run.seed)
-    _check_space_in_scenario(scenario, space, space_source, overrides, seed, field)
+    tlist = targets.targets
+    groups = _scenario_groups(scenario, tlist, overrides, seed, field)
+    main = groups[0]
+    seed = main.seed
+    for g in groups:
+        _check_space_in_scenario(g.spec, space, space_source, overrides, seed, field)
 
     out = Path(out)
     manifest = {
         "schema": SCHEMA,
         "kind": "calibrate",
-        "scenario": base_cfg.name,
-        "scenario_sha256": sha256_text(base_yaml),
-        "methods": methods,
-        "field": base_cfg.run.field,
+        "scenario": main.name,
+        "scenario_sha256": sha256_text(main.yaml),
+        "methods": main.methods,
+        "scenarios": [
+            {"scenario": g.name, "scenario_sha256": sha256_text(g.yaml), "methods": g.methods}
+            for g in groups[1:]
+        ],
+        "field": main.field,
         "trials": trials,
         "seed": seed,
         "version": __version__,
         "code": code_fingerprint(),
         "space": space.model_dump(mode="json", by_alias=True)["parameters"],
-        "targets": targets.model_dump(mode="json")["targets"],
+        "targets": targets.model_dump(mode="json", exclude_none=True)["targets"],
         "sampler": _sampler_description(startup),
     }
     old = open_results_folder(out, manifest, compare_keys=CALIBRATE_KEYS)
     out.mkdir(parents=True, exist_ok=True)
-    spath = out / "scenario.yaml"
-    if old is None or not spath.exists():
-        atomic_write_text(spath, base_yaml)
+    for g in groups:
+        spath = out / g.base_file
+        if old is None or not spath.exists():
+            atomic_write_text(spath, g.yaml)
     if old != manifest:
         write_json(out / "manifest.json", manifest)
 
@@ -410,41 +484,46 @@ def run_calibration(
 
     study = _open_study(out)
     ex = executor or SerialExecutor()
-    per_eval = len(methods) * trials
+    per_eval = sum(len(g.methods) for g in groups) * trials
     total = evals * per_eval
-    tlist = targets.targets
+    layout = _layout(groups, tlist)
 
     def evaluate(number: int, params: dict) -> Evaluation:
         folder = out / "evals" / f"{number:04d}"
-        try:
-            exp = prepare_compare(
-                scenario,
-                out=folder,
-                methods=methods,
-                trials=trials,
-                seed=seed,
-                field=field,
-                overrides=[*overrides, *_overrides(space, params)],
-                extra={"calibration": {"eval": number, "params": params}},
-            )
-        except ScenarioError as exc:
-            # valid at each end of every range, invalid in combination: marked FAIL so that
-            # a rerun goes on with the next configuration instead of retrying this one
-            study.tell(number, state=optuna.trial.TrialState.FAIL)
-            raise ExperimentError(
-                f"evaluation {number}: {', '.join(_overrides(space, params))} is not a valid "
-                f"scenario ({exc}); narrow the ranges in the space file, or run again to "
-                "go on with the next configuration"
-            ) from None
+        exps = []
+        for g in groups:
+            try:
+                exps.append(
+                    prepare_compare(
+                        g.spec,
+                        out=folder / g.subfolder if g.subfolder else folder,
+                        methods=g.methods,
+                        trials=trials,
+                        seed=seed,
+                        field=field,
+                        overrides=[*overrides, *_overrides(space, params)],
+                        extra={"calibration": {"eval": number, "params": params}},
+                    )
+                )
+            except ScenarioError as exc:
+                # valid at each end of every range, invalid in combination: marked FAIL so
+                # that a rerun goes on with the next configuration instead of retrying it
+                study.tell(number, state=optuna.trial.TrialState.FAIL)
+                raise ExperimentError(
+                    f"evaluation {number}: {', '.join(_overrides(space, params))} is not a "
+                    f"valid scenario ({exc}); narrow the ranges in the space file, or run "
+                    "again to go on with the next configuration"
+                ) from None
         base = n_finished() * per_eval
 
         def inner(done: int, _total: int) -> None:
             if progress is not None:
                 progress(min(base + done, total), total)
 
-        run_experiments([exp], ex, progress=inner)
-        exp.finalize(figures=False)
-        return _evaluation(number, params, folder, tlist)
+        run_experiments(exps, ex, progress=inner)
+        for exp in exps:
+            exp.finalize(figures=False)
+        return _evaluation(number, params, folder, tlist, layout)
 
     def finished() -> dict[int, object]:
         return {
@@ -459,7 +538,7 @@ def run_calibration(
     if progress is not None:
         progress(min(reused * per_eval, total), total)
     state: dict = {"ran": 0, "best": None}
-    for ev in _read_evaluations(out, tlist, finished(), evals):
+    for ev in _read_evaluations(out, tlist, layout, finished(), evals):
         state["best"] = _better(state["best"], ev)
 
     def record(number: int, params: dict) -> None:
@@ -482,10 +561,10 @@ def run_calibration(
         trial = study.ask(dists)
         record(trial.number, dict(trial.params))
 
-    evaluations = _read_evaluations(out, tlist, finished(), evals)
+    evaluations = _read_evaluations(out, tlist, layout, finished(), evals)
     best = min(evaluations, key=lambda e: (e.distance, e.number))
     sensitivity = _sensitivity(evaluations, space, tlist)
-    _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, figures)
+    _write_outputs(out, manifest, groups, space, tlist, evaluations, best, sensitivity, figures)
     return CalibrationResult(out, best.status, best, evaluations, sensitivity, state["ran"], reused)
 
 
@@ -509,34 +588,38 @@ def _fit(target: Target, rows: list[dict], t_end_s: float) -> TargetFit:
     return TargetFit(target, measured, n_missing, len(values), censored)
 
 
-def _evaluation(number: int, params: dict, folder: Path, tlist) -> Evaluation:
-    """An evaluation derived from its finished compare folder (trials.csv, scenario.yaml)."""
+def _evaluation(number: int, params: dict, folder: Path, tlist, layout) -> Evaluation:
+    """An evaluation derived from its finished compare folders (trials.csv, scenario.yaml)."""
     import csv
 
     from dpafsa.scenario import load_scenario
 
-    path = folder / "trials.csv"
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        t_end_s = float(load_scenario(folder / "scenario.yaml").sim.t_end_s)
-    except (OSError, ScenarioError) as exc:
-        raise ExperimentError(
-            f"{folder}: {path.name} or scenario.yaml is unreadable ({exc}); delete that folder "
-            "and the study.journal beside it to recompute"
-        ) from None
-    fits = tuple(_fit(t, rows, t_end_s) for t in tlist)
+    read: dict[str, tuple[list[dict], float]] = {}
+    for sub in dict.fromkeys(layout):
+        where = folder / sub if sub else folder
+        path = where / "trials.csv"
+        try:
+            with open(path, encoding="utf-8", newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            t_end_s = float(load_scenario(where / "scenario.yaml").sim.t_end_s)
+        except (OSError, ScenarioError) as exc:
+            raise ExperimentError(
+                f"{where}: {path.name} or scenario.yaml is unreadable ({exc}); delete that "
+                "folder and the study.journal beside it to recompute"
+            ) from None
+        read[sub] = (rows, t_end_s)
+    fits = tuple(_fit(t, *read[sub]) for t, sub in zip(tlist, layout, strict=True))
     return Evaluation(number, dict(params), fits, distance(fits), folder)
 
 
-def _read_evaluations(out, tlist, done: dict, evals: int) -> list[Evaluation]:
+def _read_evaluations(out, tlist, layout, done: dict, evals: int) -> list[Evaluation]:
     """The first ``evals`` finished evaluations (by number), re-derived from their folders.
 
     Numbers are Optuna's trial numbers; a failed configuration keeps its number,
     so they may have gaps.
     """
     return [
-        _evaluation(n, dict(done[n].params), out / "evals" / f"{n:04d}", tlist)
+        _evaluation(n, dict(done[n].params), out / "evals" / f"{n:04d}", tlist, layout)
         for n in sorted(done)[:evals]
     ]
 
@@ -638,7 +721,9 @@ def _target_doc(f: TargetFit) -> dict:
     }
 
 
-def _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, figures) -> None:
+def _write_outputs(
+    out, manifest, groups, space, tlist, evaluations, best, sensitivity, figures
+) -> None:
     paths = [p.path for p in space.parameters]
     header = ["eval", "status", "distance", *paths]
     for t in tlist:
@@ -667,10 +752,11 @@ def _write_outputs(out, manifest, space, tlist, evaluations, best, sensitivity, 
         },
     )
     best_overrides = _overrides(space, best.params)
-    _, best_yaml = resolve_scenario(
-        out / "scenario.yaml", overrides=best_overrides, seed=manifest["seed"]
-    )
-    atomic_write_text(out / "best_scenario.yaml", best_yaml)
+    for g in groups:
+        _, best_yaml = resolve_scenario(
+            out / g.base_file, overrides=best_overrides, seed=manifest["seed"]
+        )
+        atomic_write_text(out / f"best_{g.base_file}", best_yaml)
     write_json(
         out / "best.json",
         {

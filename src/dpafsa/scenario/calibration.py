@@ -27,6 +27,9 @@ Targets::
         tolerance: 1.0          # > 0, in the metric's unit: one tolerance = distance 1
         weight: 1.0             # >= 0 (default 1)
         statistic: mean         # mean | median | min | max | std over the trials (default mean)
+        scenario: paper-open    # optional: measured on this scenario (built-in name or YAML path)
+                                # instead of the one calibrate is given; every evaluation then
+                                # runs one paired comparison per scenario, with the same overrides
 
 What a value does to the scenario (range, type) is checked by the caller
 against the scenario itself (:mod:`dpafsa.experiments.calibrate`).
@@ -58,6 +61,7 @@ __all__ = [
     "Target",
     "load_space",
     "load_targets",
+    "scenario_label",
 ]
 
 #: Statistics of a metric over the Monte Carlo trials that a target may name
@@ -138,11 +142,25 @@ class Target(_Closed):
     tolerance: float = Field(gt=0)
     weight: float = Field(1.0, ge=0)
     statistic: Literal["mean", "median", "min", "max", "std"] = "mean"
+    scenario: str | None = Field(
+        None,
+        min_length=1,
+        description="built-in name or YAML path of the scenario this target is measured on "
+        "(default: the scenario calibrate is given)",
+    )
 
     @property
     def label(self) -> str:
-        """``dpaf-sa:t_conv_s:mean``: the column name of this target's metric."""
-        return f"{self.method}:{self.metric}:{self.statistic}"
+        """``dpaf-sa:t_conv_s:mean`` (or ``paper-open/dpaf-sa:t_conv_s:mean`` for a target
+        on another scenario): the column name of this target's metric."""
+        own = f"{self.method}:{self.metric}:{self.statistic}"
+        return own if self.scenario is None else f"{scenario_label(self.scenario)}/{own}"
+
+
+def scenario_label(scenario: str) -> str:
+    """A target scenario's short name: the file stem of a YAML path, else the built-in name."""
+    path = Path(scenario)
+    return path.stem if path.suffix.lower() in (".yaml", ".yml") else scenario
 
 
 class CalibrationTargets(_Closed):
