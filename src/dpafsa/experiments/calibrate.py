@@ -155,6 +155,7 @@ __all__ = [
     "TargetFit",
     "distance",
     "run_calibration",
+    "search_overrides",
 ]
 
 #: z of a trial whose metric is undefined (e.g. never converged): ten tolerances off.
@@ -264,7 +265,8 @@ def _value_text(p: Parameter, value: float | int) -> str:
     return str(int(value)) if p.int_ else repr(float(value))
 
 
-def _overrides(space: CalibrationSpace, params: dict) -> list[str]:
+def search_overrides(space: CalibrationSpace, params: dict) -> list[str]:
+    """The ``--set`` overrides of one configuration of ``space`` (values round-trip exactly)."""
     return [f"{p.path}={_value_text(p, params[p.path])}" for p in space.parameters]
 
 
@@ -501,7 +503,7 @@ def run_calibration(
                         trials=trials,
                         seed=seed,
                         field=field,
-                        overrides=[*overrides, *_overrides(space, params)],
+                        overrides=[*overrides, *search_overrides(space, params)],
                         extra={"calibration": {"eval": number, "params": params}},
                     )
                 )
@@ -510,7 +512,7 @@ def run_calibration(
                 # that a rerun goes on with the next configuration instead of retrying it
                 study.tell(number, state=optuna.trial.TrialState.FAIL)
                 raise ExperimentError(
-                    f"evaluation {number}: {', '.join(_overrides(space, params))} is not a "
+                    f"evaluation {number}: {', '.join(search_overrides(space, params))} is not a "
                     f"valid scenario ({exc}); narrow the ranges in the space file, or run "
                     "again to go on with the next configuration"
                 ) from None
@@ -751,7 +753,7 @@ def _write_outputs(
             "rows": sensitivity,
         },
     )
-    best_overrides = _overrides(space, best.params)
+    best_overrides = search_overrides(space, best.params)
     for g in groups:
         _, best_yaml = resolve_scenario(
             out / g.base_file, overrides=best_overrides, seed=manifest["seed"]

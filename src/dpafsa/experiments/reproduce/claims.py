@@ -57,7 +57,8 @@ def _same_sign(a: float, b: float) -> bool:
     return (a > 0 and b > 0) or (a < 0 and b < 0)
 
 
-def _mc_claim(claim: dict, paired: dict | None) -> ClaimResult:
+def mc_claim(claim: dict, paired: dict | None) -> ClaimResult:
+    """A Monte Carlo claim checked on a paired comparison (``stats.paired_comparison``)."""
     base = {
         "id": claim["id"],
         "label": claim["label"],
@@ -178,7 +179,7 @@ def evaluate_claims(
     out = []
     for claim in paper["claims"]:
         if claim["experiment"] == "monte_carlo":
-            out.append(_mc_claim(claim, mc_paired.get(claim["metric"])))
+            out.append(mc_claim(claim, mc_paired.get(claim["metric"])))
         elif claim["experiment"] == "obstacle_free":
             out.append(_convergence_claim(claim, open_t_conv, open_t_end_s))
         else:  # pragma: no cover - the data file is ours
