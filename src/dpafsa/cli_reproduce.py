@@ -69,6 +69,39 @@ def reproduce(
             "(default 1000; --quick: --trials)",
         ),
     ] = None,
+    readings_study: Annotated[
+        bool,
+        typer.Option(
+            "--readings-study",
+            help="also run 'Which reading reproduces the paper': per reading of the paper's "
+            "open choices, calibrate to DPAF-SA's and to Hungarian-DP's published numbers "
+            "and check the claims (long: readings x 2 fits x --readings-evals x "
+            "--readings-trials x 2 scenarios)",
+        ),
+    ] = False,
+    readings: Annotated[
+        str | None,
+        typer.Option(
+            "--readings",
+            help="comma-separated readings of the study (default all; see docs/MODEL.md "
+            "sec. 18)",
+        ),
+    ] = None,
+    readings_evals: Annotated[
+        int | None,
+        typer.Option(
+            "--readings-evals",
+            help="configurations per fit of the readings study (default 500; --quick: 2)",
+        ),
+    ] = None,
+    readings_trials: Annotated[
+        int | None,
+        typer.Option(
+            "--readings-trials",
+            help="paired trials per configuration of the readings study (default 30; "
+            "--quick: --trials)",
+        ),
+    ] = None,
 ) -> None:
     """Run the paper's experiments (Fig. 6, 7, 8, Table 5); write report.html and report.md."""
     from dpafsa.experiments.executors import ExecutorError, TaskError
@@ -99,6 +132,10 @@ def reproduce(
             allocation_trials=allocation_trials,
             safety_study=safety_study,
             safety_scenes=safety_scenes,
+            readings_study=readings_study,
+            readings=readings,
+            readings_evals=readings_evals,
+            readings_trials=readings_trials,
         )
     except KeyboardInterrupt:
         console.fail(

@@ -58,3 +58,48 @@ def plot_fit_landscape(
         legend = "dashed: distance 1 (within tolerance), star: best"
         fig.suptitle(f"{title}\n{legend}" if title else legend)
     return path
+
+
+def plot_readings_landscape(
+    readings: Sequence[tuple[str, Sequence[float], Sequence[bool]]],
+    path: str | Path,
+    *,
+    title: str = "",
+) -> Path:
+    """One panel per reading: the distance of every evaluation of its fit, in search order.
+
+    Parameters
+    ----------
+    readings : ``(name, distances, all_claims_reproduce)`` per reading, one entry per
+        evaluation (in the order they were evaluated).
+    Filled markers: all three claims reproduce at that configuration; the line is the
+    best distance so far; dashed: distance 1 (every target within its tolerance).
+    """
+    path = Path(path)
+    n = max(1, len(readings))
+    ncol = min(n, 4)
+    nrow = -(-n // ncol)
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(3.8 * ncol, 3.1 * nrow), squeeze=False, sharey=True
+    )
+    with _saving(fig, path):
+        for k, (ax, (name, dist, ok)) in enumerate(zip(axes.flat, readings, strict=False)):
+            d = np.asarray(dist, dtype=float)
+            good = np.asarray(ok, dtype=bool)
+            x = np.arange(d.size)
+            ax.scatter(x[~good], d[~good], s=14, facecolors="none", edgecolors="tab:blue")
+            ax.scatter(x[good], d[good], s=18, color="tab:red", label="all claims reproduce")
+            if d.size:
+                ax.plot(x, np.minimum.accumulate(d), color="black", lw=1.0)
+            ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+            if d.size and np.all(d > 0):
+                ax.set_yscale("log")
+            ax.set_title(name, fontsize=9)
+            ax.set_xlabel("evaluation")
+            if k % ncol == 0:
+                ax.set_ylabel("distance to the paper's numbers")
+        for ax in list(axes.flat)[n:]:
+            ax.set_visible(False)
+        legend = "line: best so far; red: all three claims reproduce; dashed: within tolerance"
+        fig.suptitle(f"{title}\n{legend}" if title else legend, fontsize=9)
+    return path

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,6 +79,10 @@ def reproduce(
     allocation_trials: int | Mapping[str, int] | None = None,
     safety_study: bool = False,
     safety_scenes: int | None = None,
+    readings_study: bool = False,
+    readings: str | Sequence[str] | None = None,
+    readings_evals: int | None = None,
+    readings_trials: int | None = None,
 ) -> ReproduceResult:
     """Run the paper's experiments and write ``report.html`` / ``report.md`` into ``out_dir``.
 
@@ -100,6 +104,12 @@ def reproduce(
         scenes, :mod:`dpafsa.experiments.reproduce.safety`) into ``safety/``.
     safety_scenes : its random dense scenes per method and filter (default 1,000; with
         ``quick`` ``trials``); only with ``safety_study``.
+    readings_study : also run "Which reading reproduces the paper" (a calibration per
+        reading, :mod:`dpafsa.experiments.readings`) into ``readings/``.
+    readings : the readings to run (names of ``readings.READINGS``; default all);
+        readings_evals, readings_trials : configurations per fit and paired trials per
+        configuration (default 500 and 30, the goal's; with ``quick`` 2 and ``trials``);
+        all three only with ``readings_study``.
 
     Raises
     ------
@@ -128,6 +138,10 @@ def reproduce(
         allocation_trials=allocation_trials,
         safety_study=safety_study,
         safety_scenes=safety_scenes,
+        readings_study=readings_study,
+        readings=readings,
+        readings_evals=readings_evals,
+        readings_trials=readings_trials,
     )
     studies = [s for s in (make(options) for make in STUDIES) if s.asked]  # checks their options
     if out.exists() and not out.is_dir():
@@ -194,6 +208,11 @@ def reproduce(
         timings["Monte Carlo (Fig. 8, Table 5" + "".join(f"; {x}" for x in labels) + ")"] = (
             time.perf_counter() - t0
         )
+        for study in studies:
+            if study.sequential:
+                t0 = time.perf_counter()
+                study.run_sequential(executor, log)
+                timings[study.timing_label or type(study).__name__] = time.perf_counter() - t0
         executor_desc = executor.description
     finally:
         executor.close()

@@ -16,7 +16,7 @@ and one entry in :data:`STUDIES`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +43,10 @@ class ReproduceOptions:
     allocation_trials: int | Mapping[str, int] | None = None
     safety_study: bool = False
     safety_scenes: int | None = None
+    readings_study: bool = False
+    readings: str | Sequence[str] | None = None
+    readings_evals: int | None = None
+    readings_trials: int | None = None
 
 
 @dataclass(frozen=True)
@@ -81,8 +85,11 @@ class Study:
 
     #: reproduce.json keys written (as None) when the study is not asked for
     json_keys: tuple[str, ...] = ()
-    #: its part of the Monte Carlo step's name in the wall-time table, if any
+    #: its part of the Monte Carlo step's name in the wall-time table, if any (or, for a
+    #: ``sequential`` study, its own line there)
     timing_label: str | None = None
+    #: runs :meth:`run_sequential` after the Monte Carlo (a search, not a pool of runs)
+    sequential: bool = False
 
     def __init__(self, options: ReproduceOptions) -> None:
         self.options = options
@@ -108,6 +115,9 @@ class Study:
     def plan_line(self) -> str | None:
         """A progress line saying what its experiments are, before they run."""
         return None
+
+    def run_sequential(self, executor: Any, log: Log) -> None:
+        """Its sequential work (``sequential`` studies), after the Monte Carlo, same executor."""
 
     def finish(self, main: MainRuns) -> StudyReport:
         """Its report section and its part of reproduce.json, from the finished experiments."""
@@ -331,5 +341,78 @@ class GuaranteedSeparation(Study):
         return StudyReport(saf.safety_section(study, out), {"safety_study": study.to_dict()})
 
 
+class WhichReading(Study):
+    """``--readings-study``: "Which reading reproduces the paper" (:mod:`.readings`)."""
+
+    json_keys = ("readings_study",)
+    timing_label = "readings study (calibrations)"
+    sequential = True
+
+    def __init__(self, options: ReproduceOptions) -> None:
+        from dpafsa.experiments.readings import check_readings
+        from dpafsa.experiments.reproduce import readings as rd
+
+        super().__init__(options)
+        o = options
+        flag = "--readings-study"
+        self.evals = _count(
+            flag, "--readings-evals", o.readings_study, o.readings_evals,
+            default=rd.QUICK_EVALS if o.quick else rd.DEFAULT_EVALS, check=rd.check_evals,
+        )  # fmt: skip
+        self.trials = _count(
+            flag, "--readings-trials", o.readings_study, o.readings_trials,
+            default=max(2, o.trials) if o.quick else rd.DEFAULT_TRIALS, check=rd.check_trials,
+        )  # fmt: skip
+        self.names = _count(
+            flag, "--readings", o.readings_study, o.readings, default=None,
+            check=check_readings,
+        )  # fmt: skip
+
+    @property
+    def asked(self) -> bool:
+        return self.options.readings_study
+
+    @property
+    def command_options(self) -> str:
+        from dpafsa.experiments.readings import READINGS
+
+        names = "" if self.names == tuple(READINGS) else f" --readings {','.join(self.names)}"
+        return (
+            f" --readings-study --readings-evals {self.evals} --readings-trials {self.trials}"
+            + names
+        )
+
+    def run_sequential(self, executor: Any, log: Log) -> None:
+        from dpafsa.experiments.reproduce import readings as rd
+
+        o = self.options
+        with reopened(o.out / rd.FOLDER, "the readings study"):
+            self.outcomes, self.wall = rd.run_readings(
+                o.out, self.names, evals=self.evals, trials=self.trials, seed=o.seed,
+                quick=o.quick, executor=executor, log=log,
+            )  # fmt: skip
+
+    def finish(self, main: MainRuns) -> StudyReport:
+        from dpafsa.experiments.reproduce import readings as rd
+
+        section = rd.readings_section(
+            self.outcomes, self.wall, self.options.out, evals=self.evals, trials=self.trials,
+            paper=main.paper,
+        )  # fmt: skip
+        return StudyReport(
+            section,
+            {
+                "readings_study": {
+                    "evals": self.evals,
+                    "trials": self.trials,
+                    "wall_s": self.wall,
+                    "readings": [o.to_dict() for o in self.outcomes],
+                }
+            },
+        )
+
+
 #: The studies of ``dpafsa reproduce``, in the order of their report sections.
-STUDIES: list[type[Study]] = [CentreReadings, Traps, AllocationMatters, GuaranteedSeparation]
+STUDIES: list[type[Study]] = [
+    CentreReadings, Traps, AllocationMatters, GuaranteedSeparation, WhichReading,
+]  # fmt: skip

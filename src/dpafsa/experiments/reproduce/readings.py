@@ -1,0 +1,279 @@
+"""``--readings-study``: the report section "Which reading reproduces the paper".
+
+Runs :func:`dpafsa.experiments.readings.run_reading` for every asked reading into
+``readings/<name>/`` (resumable: each fit is a ``dpafsa calibrate`` folder) and
+writes one table (reading x fit distance, DPAF-SA and Hungarian-DP at the fit,
+switches per run, the claims' verdicts), the reverse fit, the fitted parameters,
+a figure of the fit landscape and a plain sentence per reading.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from dpafsa.experiments.readings import (
+    MILP_TRIALS,
+    OPEN,
+    READINGS,
+    SPACE,
+    TOLERANCE,
+    ReadingOutcome,
+    run_reading,
+)
+from dpafsa.experiments.reproduce.formatting import fmt_num
+from dpafsa.experiments.reproduce.plan import Log
+
+FOLDER = "readings"
+#: The goal's budget per reading (the issue: >= 500 configurations of >= 30 paired trials).
+DEFAULT_EVALS = 500
+DEFAULT_TRIALS = 30
+QUICK_EVALS = 2
+_CLAIM_SHORT = {"f_rmse": "F_RMSE", "d_min": "D_Min", "convergence": "conv."}
+_VERDICT_SHORT = {"reproduces": "yes", "does not reproduce": "no", "inconclusive": "?"}
+
+
+def check_evals(n: int) -> int:
+    """``--readings-evals``: an integer >= 2 (TPE needs finished evaluations to model)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+        raise ValueError(f"--readings-evals must be an integer >= 2, got {n!r}")
+    return n
+
+
+def check_trials(n: int) -> int:
+    """``--readings-trials``: an integer >= 2 (a paired test needs two trials)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+        raise ValueError(f"--readings-trials must be an integer >= 2, got {n!r}")
+    return n
+
+
+def run_readings(
+    out: Path,
+    names: tuple[str, ...],
+    *,
+    evals: int,
+    trials: int,
+    seed: int,
+    quick: bool,
+    executor: Any,
+    log: Log,
+) -> tuple[list[ReadingOutcome], dict[str, float]]:
+    """Every reading in ``names`` (resumed where done); their outcomes and wall times [s]."""
+    outcomes, wall = [], {}
+    extra = ("sim.t_end_s=4",) if quick else ()
+    for name in names:
+        t0 = time.perf_counter()
+        log(f"readings study: {name} ({evals} evaluations x {trials} paired trials, both ways)")
+        outcomes.append(
+            run_reading(
+                READINGS[name], out / FOLDER / name, evals=evals, trials=trials, seed=seed,
+                startup=1 if quick else 10, milp_trials=1 if quick else MILP_TRIALS,
+                executor=executor, overrides=extra, log=log,
+            )
+        )  # fmt: skip
+        wall[name] = time.perf_counter() - t0
+    return outcomes, wall
+
+
+def _stat(summary: dict, method: str, metric: str) -> float | None:
+    st = summary.get("per_method", {}).get(method)
+    if st is None:
+        return None
+    return st["stats"].get(metric, {}).get("mean")
+
+
+def _four(o: ReadingOutcome, at: dict[str, dict], method: str) -> str:
+    """open T_Conv / F_RMSE / D_Min / T_Conv of ``method`` at a fitted configuration."""
+    obst = at[o.reading.obstacles]
+    vals = (
+        _stat(at[OPEN], method, "t_conv_s"),
+        _stat(obst, method, "f_rmse_m"),
+        _stat(obst, method, "d_min_m"),
+        _stat(obst, method, "t_conv_s"),
+    )
+    return " / ".join(fmt_num(v, digits=d) for v, d in zip(vals, (1, 2, 2, 1), strict=True))
+
+
+def _claims(claims) -> str:
+    return ", ".join(
+        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}"
+        for c in claims
+    )
+
+
+def _sentence(o: ReadingOutcome) -> str:
+    fit = o.fit.best
+    obst = o.at_fit[o.reading.obstacles]
+    within = o.fit.status == "within_tolerance"
+    n_all = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+    ok = [c for c in o.claims if c.verdict == "reproduces"]
+    sw = _stat(obst, "dpaf-sa", "switches"), _stat(obst, "hungarian-dp", "switches")
+    text = (
+        f"**{o.reading.name}** ({o.reading.title}): the closest of {len(o.fit.evaluations)} "
+        f"configurations is {fit.distance:.2f} tolerances from DPAF-SA's published numbers ("
+        + ("every target within 10 %" if within else "not every target within 10 %")
+        + f"); there {len(ok)} of {len(o.claims)} headline claims reproduce"
+        + (f" ({', '.join(c.id for c in ok)})" if ok else "")
+        + f", with {fmt_num(sw[0], digits=2)} switches per DPAF-SA run and "
+        f"{fmt_num(sw[1], digits=2)} per Hungarian-DP run on the Monte Carlo course. "
+    )
+    if n_all:
+        b = o.best_all_reproduce
+        text += (
+            f"All three claims reproduce at {n_all} of the evaluated configurations; the "
+            f"closest of those is {b.distance:.2f} tolerances from the paper's numbers."
+        )
+    else:
+        text += "At no evaluated configuration do all three claims reproduce together."
+    return text
+
+
+def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out: Path,
+                     *, evals: int, trials: int, paper: dict):  # fmt: skip
+    """The report section "Which reading reproduces the paper"."""
+    from dpafsa.viz.calibration import plot_readings_landscape
+    from dpafsa.viz.report import FigureGrid, FigureRef, Section, Table
+
+    table5 = paper["monte_carlo"]["table5"]
+    open_t = paper["obstacle_free"]["t_conv_s"]
+
+    def paper_four(m: str) -> str:
+        return " / ".join(
+            (
+                f"{open_t[m]:g}",
+                f"{table5[m]['f_rmse_m']['mean']:g}",
+                f"{table5[m]['d_min_m']['mean']:g}",
+                f"{table5[m]['t_conv_s']['mean']:g}",
+            )
+        )
+
+    rows, classes = [], []
+    for o in outcomes:
+        obst = o.at_fit[o.reading.obstacles]
+        n_all = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+        rows.append(
+            (
+                o.reading.name,
+                f"{o.fit.best.distance:.2f}",
+                _four(o, o.at_fit, "dpaf-sa"),
+                _four(o, o.at_fit, "hungarian-dp"),
+                fmt_num(_stat(o.at_fit[OPEN], "static", "t_conv_s"), digits=1),
+                fmt_num(_stat(o.at_fit[OPEN], "milp", "t_conv_s"), digits=1),
+                f"{fmt_num(_stat(obst, 'dpaf-sa', 'switches'), digits=2)} / "
+                f"{fmt_num(_stat(obst, 'hungarian-dp', 'switches'), digits=2)}",
+                _claims(o.claims),
+                f"{n_all} of {len(o.eval_claims)}",
+            )
+        )
+        classes.append(
+            "ok" if all(c.verdict == "reproduces" for c in o.claims) and o.fit.status
+            == "within_tolerance" else "bad"
+        )  # fmt: skip
+    main = Table(
+        title="Fitted to DPAF-SA's published numbers: each reading at its best configuration",
+        columns=(
+            "reading", "fit distance", "DPAF-SA at fit", "Hungarian-DP at fit",
+            "static T_Conv open", "MILP T_Conv open", "switches/run DPAF-SA / HD",
+            "claims at fit", "configs with all claims",
+        ),  # fmt: skip
+        rows=tuple(rows),
+        row_classes=tuple(classes),
+        note="Four numbers: obstacle-free T_Conv (s, mean over the paper-open trials) / "
+        "Table 5 F_RMSE (m) / D_Min (m) / T_Conv (s) on the reading's Monte Carlo course. "
+        f"Paper: DPAF-SA {paper_four('dpaf-sa')}, Hungarian-DP {paper_four('hungarian-dp')}; "
+        f"MILP not converged by 35 s. Fit distance: weighted RMS of (ours - paper) / "
+        f"({TOLERANCE:.0%} of the paper's value) over DPAF-SA's four numbers (<= 1: all "
+        "within 10 %, see docs/calibrate.md). Claims: F_RMSE -46.1 %, D_Min +39.6 %, "
+        "convergence +24.5 %; yes = same sign and paired t-test p < 0.05 (the rule of the "
+        "Claims section). MILP: few trials (a run takes 10-40 s). '-': undefined (never "
+        "converged).",
+    )
+    rev_rows = []
+    for o in outcomes:
+        rev_rows.append(
+            (
+                o.reading.name,
+                f"{o.reverse.best.distance:.2f}",
+                _four(o, o.at_reverse, "hungarian-dp"),
+                _four(o, o.at_reverse, "dpaf-sa"),
+                _claims(o.claims_reverse),
+            )
+        )
+    reverse = Table(
+        title="The other way round: fitted to Hungarian-DP's published numbers",
+        columns=("reading", "fit distance", "Hungarian-DP at fit", "DPAF-SA at fit",
+                 "claims at fit"),  # fmt: skip
+        rows=tuple(rev_rows),
+        note="Same four numbers and rule; DPAF-SA was not run during this search, only at "
+        "its best configuration.",
+    )
+    names = [p.path for p in SPACE]
+    extra = sorted({p.path for o in outcomes for p in o.reading.extra})
+    params = Table(
+        title="The fitted configurations (DPAF-SA fit)",
+        columns=("reading", *(n.split(".")[-1] for n in names + extra)),
+        rows=tuple(
+            (
+                o.reading.name,
+                *(
+                    f"{o.fit.best.params[n]:.3g}" if n in o.fit.best.params else "-"
+                    for n in names + extra
+                ),
+            )
+            for o in outcomes
+        ),
+        note="Searched: " + ", ".join(
+            f"`{p.path}` {p.low:g}..{p.high:g} ({p.scale})" for p in SPACE
+        ) + "; a reading's own values beside them (docs/MODEL.md sec. 18). "
+        "These are fits to the paper's numbers, not defaults: the scenario files are unchanged.",
+    )  # fmt: skip
+    fig_path = out / FOLDER / "landscape.png"
+    plot_readings_landscape(
+        [
+            (
+                o.reading.name,
+                [e.distance for e in o.fit.evaluations],
+                [
+                    bool(v) and all(x == "reproduces" for x in v)
+                    for v in (o.eval_claims.get(e.number, []) for e in o.fit.evaluations)
+                ],
+            )
+            for o in outcomes
+        ],
+        fig_path,
+        title="Fit to DPAF-SA's published numbers, per reading",
+    )
+    goal_met = evals >= DEFAULT_EVALS and trials >= DEFAULT_TRIALS
+    minutes = sum(wall.values()) / 60.0
+    return Section(
+        title="Which reading reproduces the paper",
+        anchor="readings",
+        paragraphs=(
+            "**These configurations were fitted to the paper's numbers.** For each reading "
+            "of the paper's open choices (docs/MODEL.md sec. 18), `dpafsa calibrate` searched "
+            "the continuous values the paper does not give (table of fitted configurations) "
+            "so that DPAF-SA's means come as close as possible to its published ones: the "
+            "obstacle-free T_Conv of 17 s (Fig. 6 text) and Table 5's F_RMSE 0.812 m, "
+            "D_Min 3.139 m and T_Conv 39.785 s, each with a tolerance of 10 %. Hungarian-DP "
+            "ran in every evaluation on the same trials (it does not steer the fit), so the "
+            "claims were checked at every configuration. Then the same the other way round.",
+            f"Budget: {evals} configurations x {trials} paired trials per method and "
+            f"scenario, per reading and direction; {minutes:.0f} min of wall time here. "
+            + (
+                "This is the goal's budget (>= 500 x >= 30)."
+                if goal_met
+                else f"**Below the goal's budget** of {DEFAULT_EVALS} x {DEFAULT_TRIALS}: "
+                "the verdicts below are a first look, not the full search."
+            ),
+            *(_sentence(o) for o in outcomes),
+            "The scenario files' defaults are not fitted and are not changed by this study.",
+        ),
+        tables=(main, reverse, params),
+        figures=(
+            FigureGrid(
+                figures=(FigureRef(fig_path, "distance of every evaluation, per reading"),),
+                columns=1,
+            ),
+        ),
+    )
