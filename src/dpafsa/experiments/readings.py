@@ -103,14 +103,14 @@ class Reading:
 
     ``overrides`` apply to both scenarios of the study; ``obstacles`` is the built-in
     scenario of the Monte Carlo course (Table 5); ``extra`` are searched beside
-    :data:`SPACE`; ``model`` names the docs/MODEL.md section that quotes the paper.
+    :data:`SPACE`, as ``(path, low, high, scale)`` (checked when the reading runs); ``model`` names the docs/MODEL.md section that quotes the paper.
     """
 
     name: str
     title: str
     overrides: tuple[str, ...] = ()
     obstacles: str = "paper-obstacles"
-    extra: tuple[Parameter, ...] = ()
+    extra: tuple[tuple[str, float, float, str], ...] = ()
     model: str = "docs/MODEL.md sec. 18"
 
 
@@ -128,13 +128,13 @@ READINGS: dict[str, Reading] = {
         Reading("centroid-for-all", "every method allocates around the swarm centroid "
                 "(reading A of sec. 17)", ("allocation.centre=centroid",)),
         Reading("leader-gain", "the leader term of Eq. 8 with its own gain k_u0",
-                extra=(_p("control.k_u0", 0.05, 5.0),)),
+                extra=(("control.k_u0", 0.05, 5.0, "log"),)),
         Reading("virtual-centre", "DPAF-SA's law tracks a centre between the leader and the "
                 "swarm centroid; metrics against the leader",
-                extra=(_p("control.virtual_centre_weight", 0.0, 0.95, "linear"),)),
+                extra=(("control.virtual_centre_weight", 0.0, 0.95, "linear"),)),
         Reading("virtual-centre-measured", "as virtual-centre, with the metrics measured "
                 "against the tracked centre", ("metrics.reference=tracked",),
-                extra=(_p("control.virtual_centre_weight", 0.0, 0.95, "linear"),)),
+                extra=(("control.virtual_centre_weight", 0.0, 0.95, "linear"),)),
         Reading("short-course", "Table 5's trials on a shorter course (one obstacle cluster, "
                 "60 s) that converges within Table 5's times", obstacles="paper-obstacles-short"),
     )
@@ -158,7 +158,7 @@ def check_readings(names: str | Sequence[str] | None) -> tuple[str, ...]:
 
 def study_space(reading: Reading) -> CalibrationSpace:
     """:data:`SPACE` plus the reading's own searched values."""
-    return CalibrationSpace(parameters=[*SPACE, *reading.extra])
+    return CalibrationSpace(parameters=[*SPACE, *(_p(*e) for e in reading.extra)])
 
 
 def fit_targets(paper: dict, fitted: str, rival: str | None) -> CalibrationTargets:

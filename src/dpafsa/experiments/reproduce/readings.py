@@ -209,7 +209,7 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
         "its best configuration.",
     )
     names = [p.path for p in SPACE]
-    extra = sorted({p.path for o in outcomes for p in o.reading.extra})
+    extra = sorted({e[0] for o in outcomes for e in o.reading.extra})
     params = Table(
         title="The fitted configurations (DPAF-SA fit)",
         columns=("reading", *(n.split(".")[-1] for n in names + extra)),
@@ -245,7 +245,8 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
         title="Fit to DPAF-SA's published numbers, per reading",
     )
     goal_met = evals >= DEFAULT_EVALS and trials >= DEFAULT_TRIALS
-    minutes = sum(wall.values()) / 60.0
+    total_s = sum(wall.values())
+    took = f"{total_s / 60.0:.0f} min" if total_s >= 120 else f"{total_s:.0f} s"
     return Section(
         title="Which reading reproduces the paper",
         anchor="readings",
@@ -259,7 +260,9 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
             "ran in every evaluation on the same trials (it does not steer the fit), so the "
             "claims were checked at every configuration. Then the same the other way round.",
             f"Budget: {evals} configurations x {trials} paired trials per method and "
-            f"scenario, per reading and direction; {minutes:.0f} min of wall time here. "
+            f"scenario, per reading and direction; {took} of wall time here ("
+            + ", ".join(f"{k} {v / 60.0:.1f} min" for k, v in wall.items())
+            + "). "
             + (
                 "This is the goal's budget (>= 500 x >= 30)."
                 if goal_met
