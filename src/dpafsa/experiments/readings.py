@@ -103,7 +103,8 @@ class Reading:
 
     ``overrides`` apply to both scenarios of the study; ``obstacles`` is the built-in
     scenario of the Monte Carlo course (Table 5); ``extra`` are searched beside
-    :data:`SPACE`, as ``(path, low, high, scale)`` (checked when the reading runs); ``model`` names the docs/MODEL.md section that quotes the paper.
+    :data:`SPACE`, as ``(path, low, high, scale)`` (checked when the reading runs);
+    ``model`` names the docs/MODEL.md section that quotes the paper.
     """
 
     name: str

@@ -97,8 +97,7 @@ def _four(o: ReadingOutcome, at: dict[str, dict], method: str) -> str:
 
 def _claims(claims) -> str:
     return ", ".join(
-        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}"
-        for c in claims
+        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}" for c in claims
     )
 
 
@@ -173,9 +172,15 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
     main = Table(
         title="Fitted to DPAF-SA's published numbers: each reading at its best configuration",
         columns=(
-            "reading", "fit distance", "DPAF-SA at fit", "Hungarian-DP at fit",
-            "static T_Conv open", "MILP T_Conv open", "switches/run DPAF-SA / HD",
-            "claims at fit", "configs with all claims",
+            "reading",
+            "fit distance",
+            "DPAF-SA at fit",
+            "Hungarian-DP at fit",
+            "static T_Conv open",
+            "MILP T_Conv open",
+            "switches/run DPAF-SA / HD",
+            "claims at fit",
+            "configs with all claims",
         ),  # fmt: skip
         rows=tuple(rows),
         row_classes=tuple(classes),
@@ -202,8 +207,13 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
         )
     reverse = Table(
         title="The other way round: fitted to Hungarian-DP's published numbers",
-        columns=("reading", "fit distance", "Hungarian-DP at fit", "DPAF-SA at fit",
-                 "claims at fit"),  # fmt: skip
+        columns=(
+            "reading",
+            "fit distance",
+            "Hungarian-DP at fit",
+            "DPAF-SA at fit",
+            "claims at fit",
+        ),  # fmt: skip
         rows=tuple(rev_rows),
         note="Same four numbers and rule; DPAF-SA was not run during this search, only at "
         "its best configuration.",
