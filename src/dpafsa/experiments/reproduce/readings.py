@@ -48,6 +48,23 @@ def check_trials(n: int) -> int:
     return n
 
 
+def _reading_task(payload: tuple) -> float:
+    """Run one reading in this (worker) process with a serial executor; its wall time [s]."""
+    name, folder, evals, trials, seed, quick = payload
+    t0 = time.perf_counter()
+    _run_one(name, Path(folder), evals=evals, trials=trials, seed=seed, quick=quick,
+             executor=None, log=None)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def _run_one(name, folder, *, evals, trials, seed, quick, executor, log) -> ReadingOutcome:
+    return run_reading(
+        READINGS[name], folder, evals=evals, trials=trials, seed=seed,
+        startup=1 if quick else 10, milp_trials=1 if quick else MILP_TRIALS,
+        executor=executor, overrides=("sim.t_end_s=4",) if quick else (), log=log,
+    )  # fmt: skip
+
+
 def run_readings(
     out: Path,
     names: tuple[str, ...],
@@ -58,22 +75,39 @@ def run_readings(
     quick: bool,
     executor: Any,
     log: Log,
-) -> tuple[list[ReadingOutcome], dict[str, float]]:
-    """Every reading in ``names`` (resumed where done); their outcomes and wall times [s]."""
-    outcomes, wall = [], {}
-    extra = ("sim.t_end_s=4",) if quick else ()
+) -> tuple[list[ReadingOutcome], dict[str, float], float]:
+    """Every reading in ``names`` (resumed where done): outcomes, each reading's wall time
+    [s] (in its worker when run side by side) and the elapsed time of the whole [s].
+
+    With local worker processes the readings run side by side, one per worker, each
+    in-process (a calibration is a sequence of evaluations; one reading per worker keeps
+    every core busy without shipping each trial); otherwise (one process, a Dask cluster)
+    one after another, with their trials spread over the executor.  Either way each
+    reading's results depend only on its seed (its calibration is sequential and every
+    trial is deterministic), and the outcomes are then read back from the folders.
+    """
+    from dpafsa.experiments.executors import ProcessExecutor
+
+    wall: dict[str, float] = {}
+    start = time.perf_counter()
+    folder = out / FOLDER
+    log(f"readings study: {', '.join(names)}; {evals} evaluations x {trials} paired trials, "
+        f"both ways, on {executor.description}")  # fmt: skip
+    if isinstance(executor, ProcessExecutor) and executor.workers > 1 and len(names) > 1:
+        tasks = [(n, (n, str(folder / n), evals, trials, seed, quick)) for n in names]
+        for name, took in executor.map_unordered(_reading_task, tasks):
+            wall[name] = took
+            log(f"readings study: {name} done in {took / 60.0:.1f} min")
+        ex = None
+    else:
+        ex = executor
+    outcomes = []
     for name in names:
         t0 = time.perf_counter()
-        log(f"readings study: {name} ({evals} evaluations x {trials} paired trials, both ways)")
-        outcomes.append(
-            run_reading(
-                READINGS[name], out / FOLDER / name, evals=evals, trials=trials, seed=seed,
-                startup=1 if quick else 10, milp_trials=1 if quick else MILP_TRIALS,
-                executor=executor, overrides=extra, log=log,
-            )
-        )  # fmt: skip
-        wall[name] = time.perf_counter() - t0
-    return outcomes, wall
+        outcomes.append(_run_one(name, folder / name, evals=evals, trials=trials, seed=seed,
+                                 quick=quick, executor=ex, log=log))  # fmt: skip
+        wall.setdefault(name, time.perf_counter() - t0)
+    return outcomes, {n: wall[n] for n in names}, time.perf_counter() - start
 
 
 def _stat(summary: dict, method: str, metric: str) -> float | None:
@@ -128,8 +162,8 @@ def _sentence(o: ReadingOutcome) -> str:
     return text
 
 
-def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out: Path,
-                     *, evals: int, trials: int, paper: dict):  # fmt: skip
+def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], elapsed_s: float,
+                     out: Path, *, evals: int, trials: int, paper: dict):  # fmt: skip
     """The report section "Which reading reproduces the paper"."""
     from dpafsa.viz.calibration import plot_readings_landscape
     from dpafsa.viz.report import FigureGrid, FigureRef, Section, Table
@@ -255,8 +289,10 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
         title="Fit to DPAF-SA's published numbers, per reading",
     )
     goal_met = evals >= DEFAULT_EVALS and trials >= DEFAULT_TRIALS
-    total_s = sum(wall.values())
-    took = f"{total_s / 60.0:.0f} min" if total_s >= 120 else f"{total_s:.0f} s"
+
+    def took(s: float) -> str:
+        return f"{s / 60.0:.0f} min" if s >= 120 else f"{s:.0f} s"
+
     return Section(
         title="Which reading reproduces the paper",
         anchor="readings",
@@ -270,9 +306,9 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], out
             "ran in every evaluation on the same trials (it does not steer the fit), so the "
             "claims were checked at every configuration. Then the same the other way round.",
             f"Budget: {evals} configurations x {trials} paired trials per method and "
-            f"scenario, per reading and direction; {took} of wall time here ("
-            + ", ".join(f"{k} {v / 60.0:.1f} min" for k, v in wall.items())
-            + "). "
+            f"scenario, per reading and direction; {took(elapsed_s)} elapsed here ("
+            + ", ".join(f"{k} {took(v)}" for k, v in wall.items())
+            + ", readings side by side on local workers). "
             + (
                 "This is the goal's budget (>= 500 x >= 30)."
                 if goal_met

@@ -387,7 +387,7 @@ class WhichReading(Study):
 
         o = self.options
         with reopened(o.out / rd.FOLDER, "the readings study"):
-            self.outcomes, self.wall = rd.run_readings(
+            self.outcomes, self.wall, self.elapsed_s = rd.run_readings(
                 o.out, self.names, evals=self.evals, trials=self.trials, seed=o.seed,
                 quick=o.quick, executor=executor, log=log,
             )  # fmt: skip
@@ -396,8 +396,8 @@ class WhichReading(Study):
         from dpafsa.experiments.reproduce import readings as rd
 
         section = rd.readings_section(
-            self.outcomes, self.wall, self.options.out, evals=self.evals, trials=self.trials,
-            paper=main.paper,
+            self.outcomes, self.wall, self.elapsed_s, self.options.out, evals=self.evals,
+            trials=self.trials, paper=main.paper,
         )  # fmt: skip
         return StudyReport(
             section,
@@ -406,6 +406,7 @@ class WhichReading(Study):
                     "evals": self.evals,
                     "trials": self.trials,
                     "wall_s": self.wall,
+                    "elapsed_s": self.elapsed_s,
                     "readings": [o.to_dict() for o in self.outcomes],
                 }
             },
