@@ -308,7 +308,7 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
             f"Budget: {evals} configurations x {trials} paired trials per method and "
             f"scenario, per reading and direction; {took(elapsed_s)} elapsed here ("
             + ", ".join(f"{k} {took(v)}" for k, v in wall.items())
-            + ", readings side by side on local workers). "
+            + "; with local workers the readings run side by side). "
             + (
                 "This is the goal's budget (>= 500 x >= 30)."
                 if goal_met
