@@ -143,3 +143,24 @@ def test_quick_reproduce_with_the_readings_study_writes_its_section(tmp_path):
         assert claim["ours_pct"] == f["rel_diff_pct"]
         assert (folder / "at-fit" / "paper-open-milp" / "trials.csv").exists()
     assert "| all-pinned |" in md and "**all-pinned**" in md
+
+
+@pytest.mark.slow  # ~60 s: four quick calibrations twice (opt-in: -m slow)
+def test_readings_side_by_side_equal_readings_one_after_another(tmp_path):
+    """Determinism: two local workers (one reading each) give the serial run's files."""
+    from dpafsa.experiments.executors import ProcessExecutor, SerialExecutor
+    from dpafsa.experiments.reproduce.readings import run_readings
+
+    names = ("as-built", "literal-eq8")
+    docs = {}
+    for label, ex in (("serial", SerialExecutor()), ("pool", ProcessExecutor(2))):
+        with ex:
+            outcomes, _, _ = run_readings(tmp_path / label, names, evals=2, trials=2, seed=1,
+                                          quick=True, executor=ex, log=lambda _: None)  # fmt: skip
+        docs[label] = [o.to_dict() for o in outcomes]
+        for n in names:
+            for fit in ("fit-dpaf-sa", "fit-hungarian-dp"):
+                docs[label].append(
+                    (tmp_path / label / "readings" / n / fit / "evaluations.csv").read_text()
+                )
+    assert docs["serial"] == docs["pool"]
