@@ -28,8 +28,8 @@ Every kernel repeats the floating-point operations of the NumPy code it
 replaced (``tests/reference_law.py`` keeps that code as the oracle of the
 differential tests) in the same order where NumPy's order is known: row norms
 of ``np.linalg.norm(x, axis=-1)`` sum x, y, z in order, ``np.einsum`` norms
-associate ``(x^2 + z^2) + y^2`` (``fields._kernels._sum_sq``), reductions
-along a contiguous axis use NumPy's pairwise summation (``_kernel_base._np_sum``).
+associate ``(x^2 + z^2) + y^2`` (``numerics.geometry.sum_sq``), reductions
+along a contiguous axis use NumPy's pairwise summation (``numerics.summation.pairwise_sum``).
 Known differences, at the level of the last bits: 3-vector dot products (NumPy
 calls BLAS ``ddot``, which may fuse multiply-adds), scalar ``exp``/``sin``/
 ``cos`` (libm here, NumPy's SIMD loops there), and above

@@ -89,7 +89,7 @@ class FieldParams(NamedTuple):
     compiled : the field has compiled parameters (``_kernel_params``); False for a
     plug-in :class:`~dpafsa.fields.RepulsiveField`, whose forces come from Python
     (:func:`dpafsa.control.pipeline.forces` is then not called); par : (2, 6) float64
-    rows uav, obstacle (``fields._kernels``; zeros for a plug-in); geom : (M, 6)
+    rows uav, obstacle (``fields.kernels``; zeros for a plug-in); geom : (M, 6)
     float64 packed obstacles; n_spheres, n_cylinders : their counts by kind.
     """
 
