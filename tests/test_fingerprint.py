@@ -15,6 +15,9 @@ PRESENTATION = {
     "api/", "bench/", "viz/", "hil/", "logs/", "data/", "cli.py", "cli_experiments.py",
     "cli_reproduce.py", "cli_logs.py", "cli_calibrate.py", "console.py", "experiments/reproduce/",
     "experiments/warmup.py",
+    # the readings study's plan: what it runs is recorded in each calibration's manifest
+    # (space, targets, overrides), which refuses a folder planned differently
+    "experiments/readings.py",
 }  # fmt: skip
 
 
