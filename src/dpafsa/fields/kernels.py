@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dpafsa.numerics.geometry import sdf_one, sum_sq
+from dpafsa.numerics.geometry import sdf_at_least, sdf_one, sum_sq
 from dpafsa.numerics.scalar import maximum, minimum
 
 KIND_CLASSIC = 0.0
@@ -121,6 +121,8 @@ def add_obstacles(p, alive, geom, ms, mc, par, force, potential, obstacle_force)
         px, py, pz = p[i, 0], p[i, 1], p[i, 2]
         u_sum, sx, sy, sz = 0.0, 0.0, 0.0, 0.0
         for m in range(geom.shape[0]):
+            if sdf_at_least(px, py, pz, geom, m, ms, mc, cut):
+                continue  # d >= cut for sure: skipped below too (a bound, no gradient)
             d, gx, gy, gz = sdf_one(px, py, pz, geom, m, ms, mc)
             if d < cut:  # beyond the cutoff U = dU/drho = 0 exactly
                 n_close += 1

@@ -2,7 +2,9 @@
 
 :func:`sum_sq` is the squared norm of a 3-vector associated as NumPy's ``einsum``
 reduces it; :func:`sdf_one` is the signed distance and unit gradient of a point
-to one obstacle row, :func:`sdf` the same over points x obstacles.  They repeat
+to one obstacle row, :func:`sdf` the same over points x obstacles;
+:func:`sdf_at_least` is a cheap test that the distance is at least a limit (the
+field forces skip the obstacles beyond their cutoff with it).  They repeat
 the floating-point operations of ``ObstacleSet._distance_and_gradient_numpy``
 (:mod:`dpafsa.fields.obstacles`) in the same order (no fast-math, no fused
 multiply-add), so signed distances and tie-breaks agree bit for bit (norms
@@ -164,6 +166,42 @@ def sdf_one(px, py, pz, geom, m, ms, mc):
     if m < ms + mc:
         return _cylinder(px, py, pz, geom, m)
     return _box(px, py, pz, geom, m)
+
+
+SDF_BOUND_TOL = 1e-9
+"""Relative and absolute margin of :func:`sdf_at_least` (the bounds below are within a
+few roundings, ~1e-16 relative, of the distance :func:`sdf_one` computes; 1e-9 is ample)."""
+
+
+@njit(cache=True)
+def sdf_at_least(px, py, pz, geom, m, ms, mc, limit):
+    """True only if ``sdf_one(px, py, pz, geom, m, ms, mc)[0] >= limit`` (``limit >= 0``).
+
+    A cheap lower bound of the signed distance, from the same intermediate values
+    :func:`sdf_one` computes (no division, no gradient): a sphere's distance itself,
+    a cylinder's radial excess ``rho - r``, a box's largest axis excess ``|r_k| - h_k``
+    (each is <= the distance when positive); True when it clears ``limit`` by
+    :data:`SDF_BOUND_TOL` (relative and absolute), so the answer never depends on
+    the last bits.  False whenever in doubt (a NaN anywhere, ``limit`` < 0 or NaN): the
+    caller then evaluates :func:`sdf_one`.
+    """
+    if not limit >= 0.0:
+        return False
+    if m < ms:
+        lb = math.sqrt(sum_sq(px - geom[m, 0], py - geom[m, 1], pz - geom[m, 2])) - geom[m, 3]
+    elif m < ms + mc:
+        vx = px - geom[m, 0]
+        vy = py - geom[m, 1]
+        q_z = abs(pz - geom[m, 3]) - geom[m, 4]
+        if q_z != q_z:  # the distance is NaN
+            return False
+        lb = math.sqrt(vx * vx + vy * vy) - geom[m, 2]
+    else:
+        qx = abs(px - geom[m, 0]) - geom[m, 3]
+        qy = abs(py - geom[m, 1]) - geom[m, 4]
+        qz = abs(pz - geom[m, 2]) - geom[m, 5]
+        lb = maximum(maximum(qx, qy), qz)
+    return lb >= limit + SDF_BOUND_TOL * (1.0 + limit)
 
 
 @njit(cache=True)
