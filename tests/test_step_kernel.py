@@ -382,13 +382,13 @@ def test_position_terms_extrapolate_received_states_to_the_true_positions():
     view = np.empty((n, n, 6))
     view[..., :3] = p[None] - vel[None] * (age * dt)[..., None]
     view[..., 3:] = vel[None]
-    inv = np.empty(n, dtype=np.int64)
+    work = pipeline.step_scratch(n, n)
     form = structures.Formation(np.zeros((n, 3)), receivers, senders, pinned, slot_of, 0)
 
     def terms(v_, use_view, comp):
         out = np.empty((n, 3))
         view = structures.NeighbourView(use_view, v_, rx_step, comp)
-        pipeline.position_terms(p, offsets, form, leader_p, view, k1, k1, dt, inv, out)
+        pipeline.position_terms(p, offsets, form, leader_p, view, k1, k1, dt, work, out)
         return out
 
     truth = terms(np.zeros((0, 0, 6)), False, False)

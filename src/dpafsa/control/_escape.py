@@ -91,9 +91,13 @@ def _line_clear(a, b, geom, ms, mc, clearance):
 
 
 @njit(cache=True)
-def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta):
+def escape_update(t, vehicles, forces, field, control, escape, work):
     """Advance the escape (``escape.EscapeState.update``, module docstring of
-    ``control/escape.py``) and write the detour ``delta`` (N, 3).
+    ``control/escape.py``) and write the detour ``work.delta`` (N, 3).
+
+    ``work`` (``structures.StepScratch``): ``goal`` (N, 3) each vehicle's slot position
+    and ``pull`` (N, 3) its position terms are read; ``delta`` is written; ``speed``,
+    ``err``, ``pull_n``, ``gdir``, ``opposed``, ``g``, ``d``, ``q`` are work arrays.
 
     Returns ``(n_due, detour)``.  The random numbers of the proposals come from
     the run's Generator in Python, in the reference's order (per due vehicle, in
@@ -110,6 +114,7 @@ def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta
     ``n_due`` is 0 and ``detour`` says whether any vehicle has a detour.
     """
     p, v, alive = vehicles.p, vehicles.v, vehicles.alive
+    goal, pull, delta = work.goal, work.pull, work.delta
     obstacle_force = forces.obstacle_force
     geom, ms, mc = field.geom, field.n_spheres, field.n_cylinders
     timer, direction, active = escape.timer_s, escape.direction, escape.active
@@ -120,7 +125,7 @@ def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta
     n = p.shape[0]
     dt = control.dt_s
     s_err, s_speed = control.stall_error_m, control.stall_speed_mps
-    speed = np.empty(n)
+    speed = work.speed
     busy = False
     for i in range(n):
         speed[i] = math.sqrt(sum_sq(v[i, 0], v[i, 1], v[i, 2]))
@@ -129,10 +134,7 @@ def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta
     delta[:] = 0.0
     if not busy and not have_draws:
         return 0, False
-    err = np.empty(n)
-    pull_n = np.empty(n)
-    gdir = np.empty((n, 3))
-    opposed = np.empty(n, dtype=np.bool_)
+    err, pull_n, gdir, opposed = work.err, work.pull_n, work.gdir, work.opposed
     for i in range(n):
         err[i] = _norm3(p[i, 0] - goal[i, 0], p[i, 1] - goal[i, 1], p[i, 2] - goal[i, 2])
         pull_n[i] = _norm3(pull[i, 0], pull[i, 1], pull[i, 2])
@@ -171,9 +173,7 @@ def escape_update(t, vehicles, goal, pull, forces, field, control, escape, delta
                 n_due += 1
         if n_due:
             return n_due, False
-    g = np.empty(3)
-    d = np.empty(3)
-    q = np.empty(3)
+    g, d, q = work.g, work.d, work.q
     look = control.lookahead_m
     m = 0
     for i in range(n):

@@ -103,7 +103,7 @@ def cell_forces(p, alive, par, force, potential):
     return pairs.shape[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def repulsion(p, alive, par, geom, ms, mc, dense_limit, force, potential, obstacle_force):
     """Eq. 6/7 forces of UAV pairs and obstacles (``fields.repulsive_force``), zeroed first."""
     force[:] = 0.0

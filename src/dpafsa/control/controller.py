@@ -36,8 +36,8 @@ if TYPE_CHECKING:
 __all__ = ["ControlOutput", "FormationController"]
 
 _FORCES = KernelCall(pipeline.forces)
-_LAW = KernelCall(pipeline.law)
-_SAFETY = KernelCall(pipeline.safety)
+_LAW = KernelCall(pipeline.law_once)
+_SAFETY = KernelCall(pipeline.safety_once)
 _TRACKED = KernelCall(pipeline.tracked_reference)
 
 

@@ -50,7 +50,7 @@ from dpafsa.allocation.milp.result import plan_state_into
 from dpafsa.control._escape import escape_update
 from dpafsa.control._kernel_base import _norm3, _saturate_rows
 from dpafsa.control._neighbours import cell_pairs, repulsion
-from dpafsa.control.structures import Forces, Leader, VehicleState
+from dpafsa.control.structures import Forces, Leader, StepScratch, VehicleState
 from dpafsa.safety.barrier import filter_decentralized
 from dpafsa.sensing.kernels import exchange_states, measure_state
 
@@ -62,7 +62,7 @@ non-finite state, escape proposals need random numbers, ``clock.stop_k`` reached
 # ---------------------------------------------------------------------------- Eq. 8
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def tracked_reference(vehicles, leader, control):
     """The reference Eq. 8 tracks at this step, a :class:`Leader` (MODEL.md sec. 18; not in
     the paper: a reading option, ``control.virtual_centre_weight``).
@@ -105,16 +105,32 @@ def tracked_reference(vehicles, leader, control):
 
 
 @njit(cache=True)
-def position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, out):
+def step_scratch(n, n_slots):
+    """The :class:`StepScratch` of n vehicles flying up to ``n_slots`` slots (callable from
+    Python too: the controller keeps one)."""
+    return StepScratch(
+        np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+        np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=np.bool_),
+        np.empty(n_slots, dtype=np.int64), np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
+        np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n, dtype=np.bool_),
+        np.empty(3), np.empty(3), np.empty(3), np.empty((n, 3)),
+        np.empty(n, dtype=np.int64), np.ones(n, dtype=np.bool_),
+        np.zeros((0, 2), dtype=np.int64),
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, work, out):
     """The two position terms of Eq. 8 (``consensus.position_terms``) into ``out`` (N, 3).
 
     Consensus over the slot topology's edges (Eq. 3, 9), gain k1 = k_u1, plus the
     pinned slots' leader term, gain k0 (``ConsensusGains.k_pin``: k_u0, or k_u1 as in
     Eq. 8).  ``leader_p`` is the reference tracked (:func:`tracked_reference`).
-    ``inv`` (S,) int64 scratch receives the vehicle of each slot
-    (-1 empty).  With ``view.on`` the sender's position on edge (receiver i,
-    sender j) is ``view.states[i, j, :3]``, the state i last received from j
-    (``dpafsa.sensing``: latency and loss), instead of ``p[j]``; with
+    ``work`` (:class:`StepScratch`): ``inv`` receives the vehicle of each slot
+    (-1 empty), ``x``, ``acc``, ``has_sender`` the terms' work.  With ``view.on`` the
+    sender's position on edge (receiver i, sender j) is ``view.states[i, j, :3]``, the
+    state i last received from j (``dpafsa.sensing``: latency and loss), instead of
+    ``p[j]``; with
     ``view.compensate`` too it is predicted at the received velocity over its age,
     ``states[i, j, :3] + states[i, j, 3:] * age`` with ``age = (rx_step[i, i] -
     rx_step[i, j]) * dt`` [s] (``neighbour_compensation = "extrapolate"``).
@@ -124,16 +140,16 @@ def position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, out):
     use_view, compensate = view.on, view.on and view.compensate
     states, rx_step = view.states, view.rx_step
     n = p.shape[0]
+    inv, x, acc, has_sender = work.inv, work.x, work.acc, work.has_sender
     inv[:] = -1
     for i in range(n):
         if slot_of[i] >= 0:
             inv[slot_of[i]] = i
-    x = np.empty((n, 3))
-    acc = np.zeros((n, 3))
-    has_sender = np.zeros(n, dtype=np.bool_)
     for i in range(n):
+        has_sender[i] = False
         for c in range(3):
             x[i, c] = (p[i, c] - offsets[i, c]) - leader_p[c]
+            acc[i, c] = 0.0
     for e in range(receivers.shape[0]):
         vr = inv[receivers[e]]
         vs = inv[senders[e]]
@@ -163,7 +179,7 @@ def position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, out):
             out[i, c] = (-k1) * acc[i, c] - (k0 * pin) * x[i, c]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def consensus(pull, v, slot_of, v_ref, force, control, u):
     """Eq. 8 and its saturation (``consensus.consensus_input``) into ``u`` (N, 3).
 
@@ -194,7 +210,7 @@ def consensus(pull, v, slot_of, v_ref, force, control, u):
 # ---------------------------------------------------------------------------- the stages
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sense(k, vehicles, sensing):
     """Sensing stage: what the controller sees at control step k (``dpafsa.sensing``; not
     in the paper, whose Eq. 8 reads the exact state).
@@ -217,7 +233,7 @@ def sense(k, vehicles, sensing):
     return held_state(vehicles, sensing)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def held_state(vehicles, sensing):
     """What the controller last saw, without a new measurement: the held measurement
     (copies) with ``vehicles.alive``, or ``vehicles`` itself when sensing is off."""
@@ -260,7 +276,7 @@ def allocate(t, vehicles, leader, formation, alloc):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def forces(vehicles, field, control, out):
     """Force stage: Eq. 6/7 forces of UAV pairs and obstacles (``fields.repulsive_force``)
     into ``out`` (:class:`Forces`); returns ``(n_pairs, n_obstacle_pairs)``."""
@@ -270,8 +286,8 @@ def forces(vehicles, field, control, out):
     )  # fmt: skip
 
 
-@njit(cache=True)
-def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape, u):
+@njit(cache=True, inline="always")
+def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape, work, u):
     """Law stage: the Eq. 8 input of every vehicle at time t into ``u`` (N, 3) [m/s^2].
 
     Everything below reads the reference of :func:`tracked_reference` (the leader
@@ -282,7 +298,8 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
     track a MILP plan (offset ``p_ref - p_0`` and damping towards ``v_ref``,
     ``plan_state_into``; ``plan.stats`` accumulates the tracking error, once per
     step); with ``control.escape_on`` the local-minimum escape's stall test,
-    proposal and detour (:func:`~dpafsa.control._escape.escape_update`).
+    proposal and detour (:func:`~dpafsa.control._escape.escape_update`).  ``work``
+    (:class:`StepScratch`) holds the work arrays.
 
     Returns 0 when ``u`` is written; ``n > 0`` when n escape proposals need random
     numbers (``u`` not written: write ``escape.draws``, set ``escape.n_ready[0]``
@@ -290,19 +307,20 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
     of n proposals (``escape.query`` -> ``escape.rep_u``, ``escape.n_ready[2]``).
     """
     p, v, alive, slot_of = vehicles.p, vehicles.v, vehicles.alive, formation.slot_of
-    leader = tracked_reference(vehicles, leader, control)
-    slots, leader_p = formation.slots, leader.p
+    if control.virtual_centre_weight != 0.0:
+        leader = tracked_reference(vehicles, leader, control)
+    slots, leader_p, leader_v = formation.slots, leader.p, leader.v
     n = p.shape[0]
-    offsets = np.zeros((n, 3))
+    offsets, v_ref, p_ref, pull = work.offsets, work.v_ref, work.p_ref, work.pull
     for i in range(n):
         if alive[i]:
             for c in range(3):
                 offsets[i, c] = slots[slot_of[i], c]
-    v_ref = np.empty((n, 3))
-    for i in range(n):
-        for c in range(3):
-            v_ref[i, c] = leader.v[c]
-    p_ref = np.empty((n, 3)) if plan.on else v_ref  # (v_ref: a placeholder, never read)
+                v_ref[i, c] = leader_v[c]
+        else:
+            for c in range(3):
+                offsets[i, c] = 0.0
+                v_ref[i, c] = leader_v[c]
     if plan.on:
         plan_state_into(t, plan.t0_s, plan.dt_s, plan.p, plan.v, plan.u, plan.leader_v,
                         plan.planned, p_ref, v_ref)  # fmt: skip
@@ -310,25 +328,21 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
             if plan.planned[i] and alive[i]:
                 for c in range(3):
                     offsets[i, c] = p_ref[i, c] - leader_p[c]
-    inv = np.empty(slots.shape[0], dtype=np.int64)
-    pull = np.empty((n, 3))
     k1, k0, dt = control.k1, control.k0, control.dt_s
-    position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, pull)
+    position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, work, pull)
     if control.escape_on:
-        goal = np.empty((n, 3))
+        goal, delta = work.goal, work.delta
         for i in range(n):
             for c in range(3):
                 goal[i, c] = leader_p[c] + offsets[i, c]
-        delta = np.empty((n, 3))
-        n_due, detour = escape_update(t, vehicles, goal, pull, rep, field, control, escape,
-                                      delta)  # fmt: skip
+        n_due, detour = escape_update(t, vehicles, rep, field, control, escape, work)
         if n_due:
             return n_due
         if detour:
             for i in range(n):
                 for c in range(3):
                     offsets[i, c] = offsets[i, c] + delta[i, c]
-            position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, inv, pull)
+            position_terms(p, offsets, formation, leader_p, view, k1, k0, dt, work, pull)
     if plan.on:  # after the escape's re-entry: once per step
         st = plan.stats
         for i in range(n):
@@ -343,26 +357,39 @@ def law(t, vehicles, leader, formation, view, plan, rep, control, field, escape,
     return 0
 
 
-@njit(cache=True)
-def safety(vehicles, u, flt):
+@njit(cache=True, inline="always")
+def safety(vehicles, u, flt, work):
     """Safety stage: the decentralized braking-distance barrier filter (``dpafsa.safety``;
-    not in the paper) applied to ``u`` in place; statistics into ``flt.stats``."""
+    not in the paper) applied to ``u`` in place; statistics into ``flt.stats``; ``work``
+    (:class:`StepScratch`) holds its output and masks."""
     p = vehicles.p
-    n = p.shape[0]
     if flt.barrier.all_pairs:
-        pairs = np.zeros((0, 2), dtype=np.int64)
+        pairs = work.no_pairs
     else:
-        pairs = cell_pairs(p, np.ones(n, dtype=np.bool_), flt.barrier.range_uav_m)
-    u_out = np.empty((n, 3))
-    flags = np.empty(n, dtype=np.int64)
+        pairs = cell_pairs(p, work.everyone, flt.barrier.range_uav_m)
+    u_out = work.u_out
     filter_decentralized(
         p, vehicles.v, u, vehicles.alive, flt.geom, flt.n_spheres, flt.n_cylinders, flt.barrier,
-        pairs, u_out, flags, flt.stats,
+        pairs, u_out, work.flags, flt.stats,
     )  # fmt: skip
     u[:] = u_out
 
 
 @njit(cache=True)
+def law_once(t, vehicles, leader, formation, view, plan, rep, control, field, escape, u):
+    """:func:`law` with work arrays of its own: one control cycle called from Python
+    (``FormationController``; unboxing a scratch there costs more than allocating it)."""
+    work = step_scratch(vehicles.p.shape[0], formation.slots.shape[0])
+    return law(t, vehicles, leader, formation, view, plan, rep, control, field, escape, work, u)
+
+
+@njit(cache=True)
+def safety_once(vehicles, u, flt):
+    """:func:`safety` with work arrays of its own (``FormationController``)."""
+    safety(vehicles, u, flt, step_scratch(vehicles.p.shape[0], 0))
+
+
+@njit(cache=True, inline="always")
 def integrate(vehicles, u, control, p_next, v_next, u_applied):
     """Dynamics stage, Eq. 1 (``DoubleIntegrator.step``): exact zero-order hold of the
     input saturated at a_max, |v| clipped to v_max (the applied input recomputed)."""
@@ -386,16 +413,21 @@ def integrate(vehicles, u, control, p_next, v_next, u_applied):
         p_next[i, 2] = (p[i, 2] + v[i, 2] * dt) + ((0.5 * uz) * dt) * dt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def record(j, vehicles, leader, slot_of, recording):
     """Record stage: sample j of the trajectory (state, leader, global slots, alive mask);
     the input of the sample is written by the loop after :func:`integrate`."""
-    recording.p[j] = vehicles.p
-    recording.v[j] = vehicles.v
-    recording.leader_p[j] = leader.p
-    recording.leader_v[j] = leader.v
-    recording.slot_of[j] = slot_of
-    recording.alive[j] = vehicles.alive
+    p, v, alive = vehicles.p, vehicles.v, vehicles.alive
+    rp, rv, rs, ra = recording.p, recording.v, recording.slot_of, recording.alive
+    for i in range(p.shape[0]):
+        for c in range(3):
+            rp[j, i, c] = p[i, c]
+            rv[j, i, c] = v[i, c]
+        rs[j, i] = slot_of[i]
+        ra[j, i] = alive[i]
+    for c in range(3):
+        recording.leader_p[j, c] = leader.p[c]
+        recording.leader_v[j, c] = leader.v[c]
 
 
 # ---------------------------------------------------------------------------- the loop
@@ -436,15 +468,21 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
     v_next = np.empty((n, 3))
     u_app = np.empty((n, 3))
     rep = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
+    work = step_scratch(n, formation.slots.shape[0])
     slot_now = np.empty(n, dtype=np.int64)
     recording = mission.recording
-    n_rec = recording.steps.shape[0]
+    rec_steps, rec_u = recording.steps, recording.u
+    n_rec = rec_steps.shape[0]
     view = sensing.neighbours
+    leader_p, leader_v = mission.leader_p, mission.leader_v
+    leader = Leader(np.empty(3), np.empty(3))  # the leader at step k, rewritten every step
     while True:
         if k == clock.stop_k and k != clock.k:
             return k, j, EV_PAUSE, 0
         t = k * dt
-        leader = Leader(mission.leader_p[k], mission.leader_v[k])
+        for c in range(3):
+            leader.p[c] = leader_p[k, c]
+            leader.v[c] = leader_v[k, c]
         lost = False
         any_alive = False
         for i in range(n):
@@ -456,7 +494,7 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
             for i in range(n):
                 if not alive[i]:
                     slot_of[i] = -1
-            seen = sense(k, state, sensing)
+            seen = sense(k, state, sensing) if sensing.on else state
             change = t + 1e-9 >= next_change_s
             if (
                 not skip_alloc
@@ -467,11 +505,12 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
                     return k, j, EV_ALLOC, 0
             skip_alloc = False
             forces(seen, field, control, rep)
-            n_due = law(t, seen, leader, formation, view, plan, rep, control, field, escape, u)
+            n_due = law(t, seen, leader, formation, view, plan, rep, control, field, escape, work,
+                        u)  # fmt: skip
             if n_due:
                 return k, j, EV_DRAWS, n_due
             if flt.on:
-                safety(seen, u, flt)
+                safety(seen, u, flt, work)
             for i in range(n):
                 slot_now[i] = slot_of[i] + slot_base if slot_of[i] >= 0 else -1
         else:
@@ -479,7 +518,7 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
             for i in range(n):
                 slot_now[i] = slot_of[i] + slot_base if (alive[i] and slot_of[i] >= 0) else -1
             u[:] = 0.0
-        recorded = j < n_rec and recording.steps[j] == k
+        recorded = j < n_rec and rec_steps[j] == k
         if recorded:
             if recording.tracked:
                 record(j, state, tracked_reference(seen, leader, control), slot_now, recording)
@@ -496,12 +535,12 @@ def advance(clock, vehicles, mission, formation, alloc, field, control, escape, 
                     p[i, c] = p_next[i, c]
                     v[i, c] = v_next[i, c]
                     if recorded:
-                        recording.u[j - 1, i, c] = u_app[i, c]
+                        rec_u[j - 1, i, c] = u_app[i, c]
             else:
                 for c in range(3):
                     v[i, c] = 0.0
                     if recorded:
-                        recording.u[j - 1, i, c] = 0.0
+                        rec_u[j - 1, i, c] = 0.0
             for c in range(3):
                 finite = finite and math.isfinite(p[i, c]) and math.isfinite(v[i, c])
         if not finite:

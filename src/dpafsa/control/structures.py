@@ -17,6 +17,7 @@ Structures (fields in the class docstrings):
 - :class:`VehicleState` -- positions, velocities, alive mask;
 - :class:`Leader` -- the virtual leader's state at one instant;
 - :class:`Forces` -- the force stage's output (Eq. 6, 7);
+- :class:`StepScratch` -- the work arrays of the law, escape and safety stages;
 - :class:`EscapeMemory` -- the local-minimum escape's memory;
 - :class:`NeighbourView` -- what each vehicle last received of the others;
 - :class:`Sensing` -- the sensing model's draws and buffers;
@@ -127,6 +128,45 @@ class Leader(NamedTuple):
 
     p: np.ndarray
     v: np.ndarray
+
+
+class StepScratch(NamedTuple):
+    """Work arrays of the law, escape and safety stages, allocated once (per
+    :func:`~dpafsa.control.pipeline.advance` call, per controller) instead of at every
+    step; every stage writes what it reads within the step, so no value crosses steps.
+
+    offsets, v_ref, p_ref : (N, 3) each vehicle's slot offset, damping reference and
+    plan position; pull : (N, 3) the position terms; x, acc : (N, 3), has_sender (N,) bool
+    and inv (S,) int64 (S >= the slots of the formation flown): ``position_terms``'
+    work; goal, delta : (N, 3), speed, err, pull_n : (N,), gdir : (N, 3), opposed (N,)
+    bool, g, d, q : (3,) the escape's; u_out (N, 3), flags (N,) int64 : the safety
+    filter's output, everyone (N,) bool (all True) its cell list's mask, no_pairs (0, 2)
+    int64 its pairs with ``all_pairs``.  Built by
+    :func:`~dpafsa.control.pipeline.step_scratch`.
+    """
+
+    offsets: np.ndarray
+    v_ref: np.ndarray
+    p_ref: np.ndarray
+    pull: np.ndarray
+    x: np.ndarray
+    acc: np.ndarray
+    has_sender: np.ndarray
+    inv: np.ndarray
+    goal: np.ndarray
+    delta: np.ndarray
+    speed: np.ndarray
+    err: np.ndarray
+    pull_n: np.ndarray
+    gdir: np.ndarray
+    opposed: np.ndarray
+    g: np.ndarray
+    d: np.ndarray
+    q: np.ndarray
+    u_out: np.ndarray
+    flags: np.ndarray
+    everyone: np.ndarray
+    no_pairs: np.ndarray
 
 
 class Forces(NamedTuple):

@@ -134,14 +134,18 @@ def step_worlds(todo, worlds, control, spec, action, buf):
     number of such worlds.
     """
     pending = 0
+    n_slots = 0
+    for w in range(todo.shape[0]):
+        n_slots = max(n_slots, worlds.formations[w].slots.shape[0])
+    work = pipeline.step_scratch(worlds.p.shape[1], n_slots)  # the stages' work arrays
     for w in range(todo.shape[0]):
         if not todo[w]:
             continue
-        buf.n_due[w] = _law(w, worlds, control, buf.u_law[w])
+        buf.n_due[w] = _law(w, worlds, control, work, buf.u_law[w])
         if buf.n_due[w] > 0:
             pending += 1
             continue
-        _act(w, worlds, control, spec.mode, action[w], buf)
+        _act(w, worlds, control, spec.mode, action[w], work, buf)
         _sense(w, worlds, control, buf)
         if not buf.due[w]:
             _observe(w, worlds, control, spec, buf)
@@ -198,9 +202,10 @@ def _sense(w, worlds, control, buf):
 
 # ---------------------------------------------------------------------------- stage: law
 @njit(cache=True)
-def _law(w, worlds, control, u):
+def _law(w, worlds, control, work, u):
     """The force and law stages of world w: the method's input ``u`` (N, 3); returns the
-    number of escape proposals that need random numbers (then ``u`` is not written)."""
+    number of escape proposals that need random numbers (then ``u`` is not written);
+    ``work``: the stages' work arrays (``structures.StepScratch``)."""
     n = worlds.p.shape[1]
     rep = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
     k = worlds.k[w]
@@ -212,13 +217,13 @@ def _law(w, worlds, control, u):
     pipeline.forces(seen, fld, control, rep)
     return pipeline.law(
         k * control.dt_s, seen, leader, worlds.formations[w], sens.neighbours, worlds.plans[w],
-        rep, control, fld, worlds.escapes[w], u,
+        rep, control, fld, worlds.escapes[w], work, u,
     )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- stage: act
 @njit(cache=True)
-def _act(w, worlds, control, mode, action, buf):
+def _act(w, worlds, control, mode, action, work, buf):
     """The agents' actions ``action`` (N, 3), the safety stage and Eq. 1 for world w.
 
     ``u_cmd = u_law + action`` (residual) or ``action`` (full), each row longer
@@ -227,6 +232,7 @@ def _act(w, worlds, control, mode, action, buf):
     controllers see (when the world's filter is on), then the integrate stage.
     Dead vehicles keep their position; their velocity and applied input are zero.
     ``k`` advances by one; ``buf.finite[w]`` is False when the new state is not finite.
+    ``work``: the safety stage's work arrays (``structures.StepScratch``).
     """
     n = worlds.p.shape[1]
     a_max = control.a_max_mps2
@@ -254,7 +260,7 @@ def _act(w, worlds, control, mode, action, buf):
     flt = worlds.filters[w]
     if flt.on:
         seen = pipeline.sense(worlds.k[w], veh, worlds.sensings[w])
-        pipeline.safety(seen, u, flt)
+        pipeline.safety(seen, u, flt, work)
     ua = buf.u_applied[w]
     p_next = np.empty((n, 3))
     v_next = np.empty((n, 3))

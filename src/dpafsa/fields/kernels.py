@@ -110,7 +110,7 @@ def add_pair(p, i, j, par, force, potential):
     potential[j] += u
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def add_obstacles(p, alive, geom, ms, mc, par, force, potential, obstacle_force):
     """Add the obstacle terms of every alive vehicle; return the close (UAV, obstacle) pairs."""
     cut = par[ROW_OBSTACLE, PAR_CUTOFF]
@@ -152,7 +152,7 @@ def all_alive_finite(p, alive):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dense_pair_forces(p, alive, par, force, potential):
     """UAV-pair terms of every alive pair within the UAV cutoff, testing all pairs.
 

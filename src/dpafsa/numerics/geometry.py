@@ -173,7 +173,7 @@ SDF_BOUND_TOL = 1e-9
 few roundings, ~1e-16 relative, of the distance :func:`sdf_one` computes; 1e-9 is ample)."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sdf_at_least(px, py, pz, geom, m, ms, mc, limit):
     """True only if ``sdf_one(px, py, pz, geom, m, ms, mc)[0] >= limit`` (``limit >= 0``).
 
