@@ -17,7 +17,13 @@ from scipy.optimize import linear_sum_assignment
 from test_metrics import make_traj
 
 from dpafsa.allocation.cost import swarm_cost
-from dpafsa.metrics import allocation_regret, formation_error, formation_error_vectors
+from dpafsa.metrics import (
+    allocation_regret,
+    compute_metrics,
+    compute_metrics_with_error,
+    formation_error,
+    formation_error_vectors,
+)
 from dpafsa.metrics.consistency import sample_epochs
 from dpafsa.metrics.formation import rms_error
 
@@ -154,6 +160,40 @@ def test_formation_error_equals_the_numpy_norm_bit_for_bit(case):
     e, big_e = formation_error(traj)
     _same(e, want)
     _same(big_e, rms_error(want))
+
+
+def _per_uav_numpy(traj):
+    """The NumPy the per-UAV kernel replaced (compute_metrics before the fused kernel)."""
+    t = np.asarray(traj.t, dtype=float)
+    p = np.asarray(traj.p, dtype=float)
+    alive = np.asarray(traj.alive)
+    slot_of = np.asarray(traj.slot_of)
+    both = alive[1:] & alive[:-1]
+    switches = np.count_nonzero(both & (slot_of[1:] != slot_of[:-1]), axis=0).astype(np.int64)
+    path = np.where(both, np.linalg.norm(np.diff(p, axis=0), axis=2), 0.0).sum(axis=0)
+    dt = np.diff(t)
+    dt = np.append(dt, dt[-1]) if dt.size else np.zeros(1)
+    u_sq = np.sum(np.asarray(traj.u, dtype=float) ** 2, axis=2)
+    effort = np.where(alive, u_sq * dt[:, None], 0.0).sum(axis=0)
+    return switches, path, effort
+
+
+@settings(deadline=None, max_examples=60)
+@given(case=_trajectories(), seed=st.integers(0, 2**32 - 1))
+def test_switches_path_and_effort_equal_the_numpy_sums_bit_for_bit(case, seed):
+    traj, sets = case
+    u = np.random.default_rng(seed).normal(0, 3, np.shape(traj.p))  # a non-zero input
+    traj = make_traj(
+        traj.p, t=traj.t, leader_p=traj.leader_p, slots=traj.slots, slot_of=traj.slot_of,
+        alive=traj.alive, u=u,
+    )  # fmt: skip
+    m, big_e = compute_metrics_with_error(traj, r_o_m=0.1, d_min_m=0.5, slot_sets=sets)
+    switches, path, effort = _per_uav_numpy(traj)
+    _same(np.asarray(m.switches_per_uav), switches)
+    _same(np.asarray(m.path_length_per_uav_m), path)
+    _same(np.asarray(m.effort_per_uav_m2ps3), effort)
+    _same(big_e, formation_error(traj)[1])  # the E(t) the metrics were taken from
+    assert m.to_dict() == compute_metrics(traj, r_o_m=0.1, d_min_m=0.5, slot_sets=sets).to_dict()
 
 
 class _Generic:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dpafsa import __version__
-from dpafsa.metrics import compute_metrics
+from dpafsa.metrics import compute_metrics_with_error
 from dpafsa.metrics.consistency import slot_sets_of
 from dpafsa.scenario import build_problem, dump_scenario, trial_rngs
 from dpafsa.sim import Problem, SimResult, simulate
@@ -16,12 +16,14 @@ from dpafsa.sim import Problem, SimResult, simulate
 
 @dataclass(frozen=True)
 class RunOutcome:
-    """A finished run: its resolved config, problem, simulation and metrics."""
+    """A finished run: its resolved config, problem, simulation and metrics; ``error_m`` the
+    formation error E(t) (T,) [m] the metrics were taken from (None: not kept)."""
 
     config: object
     problem: Problem
     result: SimResult
     metrics: object
+    error_m: np.ndarray | None = None
 
     def metrics_document(self) -> dict:
         """The ``metrics.json`` content.
@@ -104,7 +106,7 @@ def run_config(
     else:
         problem, sim_rng = run_problem(cfg)
         result = simulate(problem, rng=sim_rng, progress=progress)
-    metrics = compute_metrics(
+    metrics, error_m = compute_metrics_with_error(
         result.trajectory,
         obstacles=problem.obstacles,
         r_o_m=problem.r_o_m,
@@ -115,7 +117,7 @@ def run_config(
         planar_centre=problem.planar_centre,
         slot_sets=slot_sets_of(problem.epochs),
     )
-    return RunOutcome(cfg, problem, result, metrics)
+    return RunOutcome(cfg, problem, result, metrics, error_m)
 
 
 def resolved_yaml(cfg) -> str:

@@ -80,13 +80,12 @@ def run_trial(task: TrialTask) -> dict[str, Any]:
     wall-clock allocation times), whatever process or machine runs it.
     """
     from dpafsa.experiments.runner import run_config
-    from dpafsa.metrics import formation_error
 
     cfg = trial_config(task.scenario_yaml, method=task.method, seed=task.seed, trial=task.trial)
     outcome = run_config(cfg)
     doc = outcome.metrics_document()
     traj = outcome.result.trajectory
-    _, big_e = formation_error(traj)
+    big_e = outcome.error_m  # E(t), computed once with the metrics
     t = np.asarray(traj.t, dtype=float)
     idx = _curve_indices(t, task.curve_dt_s)
     return {

@@ -82,7 +82,7 @@ from dpafsa.metrics.formation import (
     rms_error,
     slot_error_vectors,
 )
-from dpafsa.metrics.run import SUMMARY_KEYS, Metrics, compute_metrics
+from dpafsa.metrics.run import SUMMARY_KEYS, Metrics, compute_metrics, compute_metrics_with_error
 from dpafsa.metrics.safety import (
     SeparationSeries,
     count_obstacles,
@@ -103,6 +103,7 @@ __all__ = [
     "SeparationSeries",
     "check_trajectory",
     "compute_metrics",
+    "compute_metrics_with_error",
     "convergence_indices",
     "convergence_times",
     "count_obstacles",

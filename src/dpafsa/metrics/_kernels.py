@@ -8,8 +8,9 @@ as those paths (``np.linalg.norm`` sums x, y, z in order; the obstacle SDFs
 are :func:`dpafsa.numerics.geometry.sdf_one`), and minima and counts do not depend on the
 order, so both give the same numbers bit for bit.
 
-The per-vehicle formation error (:mod:`~dpafsa.metrics.formation`) and the
-allocation regret's loop (:mod:`~dpafsa.metrics.consistency`), with the
+The per-vehicle formation error and E(t) (:mod:`~dpafsa.metrics.formation`),
+the per-UAV switches, path lengths and efforts (:mod:`~dpafsa.metrics.run`) and
+the allocation regret's loop (:mod:`~dpafsa.metrics.consistency`), with the
 numbers of the NumPy / SciPy code they replace.
 """
 
@@ -22,6 +23,7 @@ from numba import njit
 
 from dpafsa.allocation.event_kernels import Eq4Geometry, assignment_cost, eq4_cost, optimal_cost
 from dpafsa.numerics.geometry import sdf_one
+from dpafsa.numerics.summation import pairwise_sum
 
 
 @njit(cache=True)
@@ -196,3 +198,91 @@ def slot_errors(p, leader_p, slots, slot_of, alive, e):
             dy = p[k, i, 1] - (leader_p[k, 1] + slots[s, 1])
             dz = p[k, i, 2] - (leader_p[k, 2] + slots[s, 2])
             e[k, i] = math.sqrt((dx * dx + dy * dy) + dz * dz)
+
+
+@njit(cache=True)
+def formation_errors(p, leader_p, slots, slot_of, alive, e, big_e):
+    """:func:`slot_errors` into ``e`` (T, N) and ``formation.rms_error(e)`` into ``big_e``
+    (T,) in one pass, bit for bit.
+
+    E(t) = ``sqrt(sum / n_ok)`` over the non-NaN errors of the sample, the sum of
+    ``where(ok, e * e, 0.0)`` along the vehicles in NumPy's pairwise order
+    (``numerics.summation.pairwise_sum``); NaN where no vehicle has an error.
+    """
+    n = p.shape[1]
+    sq = np.empty(n)
+    for k in range(p.shape[0]):
+        n_ok = 0
+        for i in range(n):
+            s = slot_of[k, i]
+            if not alive[k, i] or s < 0:
+                e[k, i] = np.nan
+                sq[i] = 0.0
+                continue
+            dx = p[k, i, 0] - (leader_p[k, 0] + slots[s, 0])
+            dy = p[k, i, 1] - (leader_p[k, 1] + slots[s, 1])
+            dz = p[k, i, 2] - (leader_p[k, 2] + slots[s, 2])
+            d = math.sqrt((dx * dx + dy * dy) + dz * dz)
+            e[k, i] = d
+            if d == d:
+                sq[i] = d * d
+                n_ok += 1
+            else:
+                sq[i] = 0.0
+        big_e[k] = np.nan if n_ok == 0 else math.sqrt(pairwise_sum(sq, 0, n) / n_ok)
+
+
+@njit(cache=True)
+def per_uav_sums(t, p, u, alive, slot_of, switches, path, effort):
+    """Per-UAV switches (N,) int64, path length (N,) [m] and effort (N,) [m^2/s^3] of
+    :func:`dpafsa.metrics.compute_metrics`, in one pass, bit for bit.
+
+    The NumPy they replace: ``both = alive[1:] & alive[:-1]``; switches
+    ``count_nonzero(both & (slot_of[1:] != slot_of[:-1]), axis=0)``; path
+    ``where(both, norm(diff(p, axis=0), axis=2), 0).sum(axis=0)``; effort
+    ``where(alive, sum(u**2, axis=2) * dt[:, None], 0).sum(axis=0)`` with ``dt`` the
+    sample spacing, its last step repeated (0 for one sample).  NumPy sums the
+    three components in order and reduces the (non-contiguous) time axis
+    sequentially from 0, as here; with one vehicle that axis is contiguous and
+    NumPy sums it pairwise, as here then (``numerics.summation.pairwise_sum``).
+    ``t`` (T,), ``p``, ``u`` (T, N, 3) float64; ``alive`` (T, N) bool;
+    ``slot_of`` (T, N) int64.
+    """
+    n_t, n = p.shape[0], p.shape[1]
+    for i in range(n):
+        switches[i] = 0
+        path[i] = 0.0
+        effort[i] = 0.0
+    one = n == 1  # the terms are kept and summed pairwise at the end
+    path_terms = np.empty(max(n_t - 1, 0) if one else 0)
+    effort_terms = np.empty(n_t if one else 0)
+    for k in range(n_t):
+        if k + 1 < n_t:
+            dt = t[k + 1] - t[k]
+        elif n_t > 1:
+            dt = t[k] - t[k - 1]
+        else:
+            dt = 0.0
+        for i in range(n):
+            ux, uy, uz = u[k, i, 0], u[k, i, 1], u[k, i, 2]
+            term = ((ux * ux + uy * uy) + uz * uz) * dt
+            if one:
+                effort_terms[k] = term if alive[k, i] else 0.0
+            else:
+                effort[i] += term if alive[k, i] else 0.0
+            if k + 1 == n_t:
+                continue
+            both = alive[k + 1, i] and alive[k, i]
+            if both and slot_of[k + 1, i] != slot_of[k, i]:
+                switches[i] += 1
+            dx = p[k + 1, i, 0] - p[k, i, 0]
+            dy = p[k + 1, i, 1] - p[k, i, 1]
+            dz = p[k + 1, i, 2] - p[k, i, 2]
+            step = math.sqrt((dx * dx + dy * dy) + dz * dz)
+            if one:
+                path_terms[k] = step if both else 0.0
+            else:
+                path[i] += step if both else 0.0
+    if one:
+        path[0] = pairwise_sum(path_terms, 0, path_terms.shape[0])
+        effort[0] = pairwise_sum(effort_terms, 0, n_t)

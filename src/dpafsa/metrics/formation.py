@@ -117,17 +117,26 @@ def formation_error(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
         NaN at samples with no alive vehicle.
     """
     n_t, n = check_trajectory(traj)
+    return checked_formation_error(traj, n_t, n)
+
+
+def checked_formation_error(traj: Trajectory, n_t: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`formation_error` of a trajectory :func:`check_trajectory` accepted (it
+    returned ``(n_t, n)``): no second validation."""
     e = np.empty((n_t, n))
-    # np.linalg.norm(formation_error_vectors(traj), axis=2), compiled, bit for bit
-    _kernels.slot_errors(
+    big_e = np.empty(n_t)
+    # np.linalg.norm(formation_error_vectors(traj), axis=2) and rms_error of it, compiled
+    # in one pass, bit for bit
+    _kernels.formation_errors(
         np.ascontiguousarray(traj.p, dtype=np.float64),
         np.ascontiguousarray(traj.leader_p, dtype=np.float64),
         np.ascontiguousarray(traj.slots, dtype=np.float64),
         np.ascontiguousarray(traj.slot_of, dtype=np.int64),
         np.ascontiguousarray(traj.alive, dtype=np.bool_),
         e,
+        big_e,
     )
-    return e, rms_error(e)
+    return e, big_e
 
 
 def rms_error(e: np.ndarray) -> np.ndarray:

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from dpafsa.metrics import _kernels
 from dpafsa.metrics.consistency import CHATTER_WINDOW_S, consistency_metrics
-from dpafsa.metrics.formation import check_trajectory, convergence_indices, formation_error
+from dpafsa.metrics.formation import check_trajectory, checked_formation_error, convergence_indices
 from dpafsa.metrics.safety import count_obstacles, obstacle_separation, uav_separation
 from dpafsa.types import Status, Trajectory
 
@@ -140,7 +141,28 @@ def compute_metrics(
     chatter_window_s: float = CHATTER_WINDOW_S,
     slot_sets: Sequence[tuple[float, int, int]] | None = None,
 ) -> Metrics:
-    """Compute every metric of one run.
+    """Compute every metric of one run (:func:`compute_metrics_with_error`'s metrics)."""
+    return compute_metrics_with_error(
+        traj, obstacles=obstacles, r_o_m=r_o_m, d_min_m=d_min_m, eps_m=eps_m,
+        alloc_times_s=alloc_times_s, centre=centre, planar_centre=planar_centre,
+        chatter_window_s=chatter_window_s, slot_sets=slot_sets,
+    )[0]  # fmt: skip
+
+
+def compute_metrics_with_error(
+    traj: Trajectory,
+    *,
+    obstacles: Any = None,
+    r_o_m: float,
+    d_min_m: float,
+    eps_m: float = 1.0,
+    alloc_times_s: np.ndarray | None = None,
+    centre: str = "centroid",
+    planar_centre: bool = False,
+    chatter_window_s: float = CHATTER_WINDOW_S,
+    slot_sets: Sequence[tuple[float, int, int]] | None = None,
+) -> tuple[Metrics, np.ndarray]:
+    """Compute every metric of one run, and the formation error E(t) they were taken from.
 
     Parameters
     ----------
@@ -163,7 +185,8 @@ def compute_metrics(
     Returns
     -------
     Metrics with ``status`` COLLISION if any contact happened, else
-    NOT_CONVERGED if E(t) never reached ``eps_m``, else OK.
+    NOT_CONVERGED if E(t) never reached ``eps_m``, else OK; and E(t), (T,) [m]
+    (:func:`~dpafsa.metrics.formation_error`'s second array, computed once here).
     """
     n_t, n = check_trajectory(traj)
     r_o_m = _check_nonneg("r_o_m", r_o_m)
@@ -176,7 +199,7 @@ def compute_metrics(
     p = np.asarray(traj.p, dtype=float)
     alive = np.asarray(traj.alive)
 
-    e, big_e = formation_error(traj)
+    e, big_e = checked_formation_error(traj, n_t, n)
     k_conv, k_settle = convergence_indices(big_e, eps_m=eps_m)
     t_conv = None if k_conv is None else float(t[k_conv])
     t_settle = None if k_settle is None else float(t[k_settle])
@@ -198,18 +221,22 @@ def compute_metrics(
     collisions_uav = int(uav.contacts.sum())
     collisions = collisions_uav + collisions_obs
 
-    both = alive[1:] & alive[:-1]
-    slot_of = np.asarray(traj.slot_of)
-    switches_per_uav = np.count_nonzero(both & (slot_of[1:] != slot_of[:-1]), axis=0)
-    step_m = np.linalg.norm(np.diff(p, axis=0), axis=2)
-    path_per_uav = np.where(both, step_m, 0.0).sum(axis=0)
-
-    # Zero-order hold: u at sample k acts for dt_k = t_{k+1} - t_k; the last
+    # Switches, path lengths (alive at both ends of a step) and efforts in one compiled
+    # pass.  Zero-order hold: u at sample k acts for dt_k = t_{k+1} - t_k; the last
     # sample reuses the last step, so a uniform grid gives sum_k |u_k|^2 dt.
-    dt = np.diff(t)
-    dt = np.append(dt, dt[-1]) if dt.size else np.zeros(1)
-    u_sq = np.sum(np.asarray(traj.u, dtype=float) ** 2, axis=2)
-    effort_per_uav = np.where(alive, u_sq * dt[:, None], 0.0).sum(axis=0)
+    switches_per_uav = np.empty(n, dtype=np.int64)
+    path_per_uav = np.empty(n)
+    effort_per_uav = np.empty(n)
+    _kernels.per_uav_sums(
+        np.ascontiguousarray(t, dtype=np.float64),
+        np.ascontiguousarray(p, dtype=np.float64),
+        np.ascontiguousarray(traj.u, dtype=np.float64),
+        np.ascontiguousarray(alive, dtype=np.bool_),
+        np.ascontiguousarray(traj.slot_of, dtype=np.int64),
+        switches_per_uav,
+        path_per_uav,
+        effort_per_uav,
+    )
 
     n_calls, alloc_median, alloc_p99 = _alloc_stats(alloc_times_s)
     cons = consistency_metrics(
@@ -226,7 +253,7 @@ def compute_metrics(
         status = Status.NOT_CONVERGED
     else:
         status = Status.OK
-    return Metrics(
+    metrics = Metrics(
         status=status,
         eps_m=eps_m,
         r_o_m=r_o_m,
@@ -262,6 +289,7 @@ def compute_metrics(
         alloc_ms_median=alloc_median,
         alloc_ms_p99=alloc_p99,
     )
+    return metrics, big_e
 
 
 def _alloc_stats(alloc_times_s: np.ndarray | None) -> tuple[int, float | None, float | None]:
