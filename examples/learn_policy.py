@@ -69,6 +69,7 @@ def main(argv: list[str] | None = None) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(args.out / "learning_curve.png", dpi=120)
+    plt.close(fig)
     print(f"wrote {path} and {args.out / 'learning_curve.png'}")
     sets = " ".join(f"--set {o}" for o in overrides[:2])
     print(f"compare: dpafsa compare paper-open --methods static,policy:{path} --trials 8 {sets}")

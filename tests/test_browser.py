@@ -228,12 +228,10 @@ def devtools(chromium, tmp_path):
     client.close()
 
 
-@pytest.fixture(scope="module")
-def report_html(tmp_path_factory) -> Path:
-    from dpafsa.experiments.reproduce import reproduce
-
-    out = tmp_path_factory.mktemp("reproduce-browser")
-    return reproduce(out, quick=True, trials=2, workers=1, progress=False).html_path
+@pytest.fixture()
+def report_html(quick_reproduce) -> Path:
+    """The report of reproduce(quick=True, trials=2, workers=1), shared with test_report.py."""
+    return quick_reproduce[1].html_path
 
 
 #: The page's render state once its scripts are done ("ok" or "error"); falsy before.

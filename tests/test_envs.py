@@ -322,18 +322,14 @@ def test_zero_policy_is_its_method_in_run_and_compare(tmp_path):
         parse_methods(f"policy:{tmp_path / 'bad.npz'}")
 
 
-def test_learn_policy_example_runs(tmp_path):
-    # running an example only proves it does not crash; the oracles are above
-    import subprocess
-    import sys
-    from pathlib import Path
+def test_learn_policy_example_runs(tmp_path, capsys):
+    # running an example only proves it does not crash; the oracles are above.  Its
+    # main() runs in this process (as tests/test_examples.py runs the other examples):
+    # a new interpreter would spend ~7 s compiling the typed-list methods WorldBatch
+    # uses (numba does not cache those), which this process has compiled already
+    from example_scripts import load_example
 
-    script = Path(__file__).resolve().parent.parent / "examples" / "learn_policy.py"
     out = tmp_path / "learn"
-    r = subprocess.run(
-        [sys.executable, str(script), "--quick", "--out", str(out)],
-        capture_output=True, text=True, timeout=300, cwd=tmp_path,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stdout + r.stderr
+    load_example("learn_policy.py").main(["--quick", "--out", str(out)])
     assert (out / "policy.npz").is_file() and (out / "learning_curve.png").is_file()
-    assert "held-out return" in r.stdout
+    assert "held-out return" in capsys.readouterr().out

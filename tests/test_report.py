@@ -343,11 +343,10 @@ def test_report_verdict_flips_with_swapped_numbers(tmp_path):
 
 
 # ----------------------------------------------------------------------------- reproduce
-@pytest.fixture(scope="module")
-def quick_out(tmp_path_factory):
-    out = tmp_path_factory.mktemp("reproduce")
-    res = rp.reproduce(out, quick=True, workers=1, progress=False, trials=2)
-    return out, res
+@pytest.fixture()
+def quick_out(quick_reproduce):
+    """reproduce(quick=True, trials=2, workers=1): the folder test_browser.py opens too."""
+    return quick_reproduce
 
 
 def test_quick_reproduce_writes_everything(quick_out):
