@@ -1,4 +1,9 @@
-"""The CLI end to end: run folders, reproduction from scenario.yaml, one-line errors."""
+"""The CLI end to end: run folders, reproduction from scenario.yaml, one-line errors.
+
+``dpafsa`` runs as a new process where that is the point (a run reproduced in another
+process, a killed run); elsewhere the console entry point runs in this process
+(``cli_in_process``, tests/conftest.py), saving a new interpreter's imports per call.
+"""
 
 import json
 import os
@@ -24,9 +29,9 @@ def dpafsa(*args, cwd=None, timeout=300):
     )
 
 
-def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path):
+def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path, cli_in_process):
     out = tmp_path / "run1"
-    r = dpafsa(
+    r = cli_in_process(
         "run", "paper-obstacles", "--method", "dpaf-sa", "--seed", "3", "--out", str(out), *SHORT
     )
     assert r.returncode == 0, r.stderr
@@ -44,7 +49,7 @@ def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path):
     assert z["p"].shape == (len(t), 8, 3) and z["slot_of"].shape == (len(t), 8)
     assert z["leader_p"].shape == (len(t), 3) and z["slots"].shape == (8, 3)
 
-    # the resolved scenario alone reproduces the run bit for bit
+    # the resolved scenario alone reproduces the run bit for bit, in another process
     out2 = tmp_path / "run2"
     r2 = dpafsa("run", str(out / "scenario.yaml"), "--out", str(out2), "--no-figures")
     assert r2.returncode == 0, r2.stderr
@@ -58,14 +63,14 @@ def test_run_writes_a_complete_folder_and_reproduces_bit_for_bit(tmp_path):
     assert doc == doc2
 
 
-def test_trial_rerun_alone_matches(tmp_path):
+def test_trial_rerun_alone_matches(tmp_path, cli_in_process):
     a = dpafsa(
         "run", "paper-open", "--trial", "2", "--out", str(tmp_path / "a"), "--no-figures", *SHORT
     )
-    b = dpafsa(
+    b = cli_in_process(  # the same trial again, here: bit-identical across processes too
         "run", "paper-open", "--trial", "2", "--out", str(tmp_path / "b"), "--no-figures", *SHORT
     )
-    c = dpafsa(
+    c = cli_in_process(
         "run", "paper-open", "--trial", "3", "--out", str(tmp_path / "c"), "--no-figures", *SHORT
     )
     assert a.returncode == b.returncode == c.returncode == 0
@@ -95,30 +100,30 @@ def test_trial_rerun_alone_matches(tmp_path):
         (["bench", "--json", "/tmp"], "is a folder"),
     ],
 )
-def test_bad_input_is_one_line_exit_2(args, needle):
-    r = dpafsa(*args)
+def test_bad_input_is_one_line_exit_2(args, needle, cli_in_process, tmp_path):
+    r = cli_in_process(*args, cwd=tmp_path)
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
     assert needle in lines[0] and "Traceback" not in r.stderr
 
 
-def test_bad_scenario_file(tmp_path):
+def test_bad_scenario_file(tmp_path, cli_in_process):
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         "name: x\nformation: {shape: line}\n"
         "vehicles:\n  initial_positions_m: [[0, 0, 0], [0, 0, 0.1]]\n"
     )
-    r = dpafsa("run", str(bad))
+    r = cli_in_process("run", str(bad), cwd=tmp_path)
     assert r.returncode == 2
     assert "vehicles.initial_positions_m" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-def test_refuses_a_foreign_folder(tmp_path):
+def test_refuses_a_foreign_folder(tmp_path, cli_in_process):
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("precious")
-    r = dpafsa("run", "paper-open", "--out", str(foreign), *SHORT)
+    r = cli_in_process("run", "paper-open", "--out", str(foreign), *SHORT)
     assert r.returncode == 2 and "not a dpafsa run folder" in r.stderr
     assert (foreign / "thesis.tex").read_text() == "precious"
 
@@ -164,12 +169,12 @@ def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path):
     assert not out.exists() or not (out / "metrics.json").exists()
 
 
-def test_scenarios_list_and_show():
-    r = dpafsa("scenarios")
+def test_scenarios_list_and_show(cli_in_process):
+    r = cli_in_process("scenarios")
     assert r.returncode == 0
     for name in ("paper-open", "paper-obstacles", "apf-trap"):
         assert name in r.stdout
-    r = dpafsa("scenarios", "show", "paper-obstacles")
+    r = cli_in_process("scenarios", "show", "paper-obstacles")
     assert r.returncode == 0 and "not in the paper" in r.stdout and "obstacles:" in r.stdout
 
 

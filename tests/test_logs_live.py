@@ -4,8 +4,6 @@ import base64
 import json
 import re
 import struct
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -188,11 +186,10 @@ def test_bad_options_are_one_line_errors():
         LivePublisher(slots=SLOTS, port=0, max_rate_hz=0)
 
 
-def test_cli_run_live_replays_and_exits(tmp_path):
-    cmd = [sys.executable, "-m", "dpafsa.cli", "run", "paper-open", "--method", "static",
-           "--set", "sim.t_end_s=0.3", "--out", str(tmp_path / "r"), "--no-figures",
-           "--live", "--live-port", "0"]  # fmt: skip
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+def test_cli_run_live_replays_and_exits(tmp_path, cli_in_process):
+    r = cli_in_process("run", "paper-open", "--method", "static", "--set", "sim.t_end_s=0.3",
+                       "--out", tmp_path / "r", "--no-figures", "--live",
+                       "--live-port", "0")  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "live view: ws://127.0.0.1:" in r.stdout
     # 16 samples; a frame that a loaded machine delivers late may be skipped by the ceiling

@@ -1,6 +1,6 @@
 """The README is a front door: short, two commands, an API example that runs, links that resolve.
 
-The example is executed as written (in a temporary folder) and what it prints
+The example is executed as written (in this process, from a temporary folder) and what it prints
 is checked against the folders it writes; the links are checked against the
 files and the headings they point at (the anchors as mkdocs' ``toc`` makes
 them), so a page that moves or a heading that is renamed fails here.
@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 import unicodedata
 from pathlib import Path
 
@@ -71,19 +69,14 @@ def test_no_internal_issue_numbers_in_readme_or_docs():
             assert hit is None, f"{page.relative_to(ROOT)}:{k}: {hit.group(0)!r}"
 
 
-def test_readme_api_example_runs_and_prints_what_it_writes(tmp_path):
+def test_readme_api_example_runs_and_prints_what_it_writes(tmp_path, monkeypatch, capsys):
     section = _sections(README.read_text(encoding="utf-8"))["Python API in ten lines"]
     (example,) = _code_blocks(section, "python")
     assert len([ln for ln in example.splitlines() if ln.strip()]) <= 12
-    r = subprocess.run(
-        [sys.executable, "-c", example],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
-    lines = r.stdout.splitlines()
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    exec(compile(example, "README.md", "exec"), {"__name__": "__main__"})
+    lines = capsys.readouterr().out.splitlines()
     doc = json.loads((tmp_path / "runs" / "mine" / "metrics.json").read_text())
     assert doc["method"] == "dpaf-sa" and doc["seed"] == 0
     m = doc["metrics"]

@@ -1,7 +1,5 @@
 """The memory estimate of a run (scenario.resources) and the one-line refusal of runs too big."""
 
-import subprocess
-import sys
 import tracemalloc
 
 import numpy as np
@@ -138,16 +136,12 @@ def test_check_names_the_largest_parts_field() -> None:
         ("large-swarm", "vehicles.initial_grid.n=5000000", "vehicles.initial_grid.n", "the limit"),
     ],
 )
-def test_cli_refuses_runs_that_cannot_fit_in_one_line(tmp_path, scenario, override, field, needle):
+def test_cli_refuses_runs_that_cannot_fit_in_one_line(
+    tmp_path, scenario, override, field, needle, cli_in_process
+):
     """The issue's commands: one line naming the field and the limit, exit 2, no folder."""
     out = tmp_path / "run"
-    r = subprocess.run(
-        [sys.executable, "-m", "dpafsa.cli", "run", scenario, "--set", override]
-        + ["--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = cli_in_process("run", scenario, "--set", override, "--out", out, cwd=tmp_path)
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr

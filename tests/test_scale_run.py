@@ -1,8 +1,6 @@
 """swarm-10k smoke test (a few steps of 10,000 vehicles) and summary-only run folders."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 
@@ -22,11 +20,10 @@ def test_swarm_10k_a_few_steps():
     assert tr.slots.shape == (30_000, 3)
 
 
-def test_run_summary_only(tmp_path):
+def test_run_summary_only(tmp_path, cli_in_process):
     dest = tmp_path / "r"
-    cmd = [sys.executable, "-m", "dpafsa.cli", "run", "paper-open", "--set", "sim.t_end_s=2",
-           "--summary-only", "--out", str(dest)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    proc = cli_in_process("run", "paper-open", "--set", "sim.t_end_s=2", "--summary-only",
+                          "--out", dest)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in dest.iterdir()) == ["metrics.json", "scenario.yaml"]
     assert json.loads((dest / "metrics.json").read_text())["metrics"]["n_uav"] == 8
