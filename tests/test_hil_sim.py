@@ -263,8 +263,10 @@ def test_vehicle_clock_runs_at_speed(monkeypatch) -> None:
 
     class HandClock:
         now = 1000.0
+        reads = 0
 
         def monotonic(self) -> float:
+            self.reads += 1
             return self.now
 
         def time(self) -> float:
@@ -282,8 +284,8 @@ def test_vehicle_clock_runs_at_speed(monkeypatch) -> None:
         with SimThread(_cfg("px4", base)) as st:
             sim, h = st.sim, st.sim.h
             deadline = time.monotonic() + 10.0
-            while sim.steps == 0 and not sim.events and time.monotonic() < deadline:
-                time.sleep(0.001)  # the run loop has read the clock once
+            while clock.reads == 0 and time.monotonic() < deadline:
+                time.sleep(0.001)  # until the run loop has read its start time (wall0)
             time.sleep(0.05)
             for k in range(1, steps + 1):
                 clock.now += step_wall
