@@ -1,7 +1,9 @@
-"""The Dask executor on a real local cluster: bit-identical to local worker processes.
+"""The Dask executor on a real local cluster: bit-identical to a local run.
 
 Starts ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1
 (the same console scripts a multi-machine cluster uses) and tears them down.
+The reference runs the same trials in this process (``SerialExecutor``);
+test_experiments.py checks that local worker processes give those bits too.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from dpafsa.experiments.executors import DaskExecutor, ExecutorError, ProcessExecutor
+from dpafsa.experiments.executors import DaskExecutor, ExecutorError, SerialExecutor
 from dpafsa.experiments.montecarlo import run_compare
 from dpafsa.experiments.trials import deterministic_view
 
@@ -109,18 +111,17 @@ def cluster(tmp_path_factory):
         _stop(procs[:1])
 
 
-def test_dask_cluster_bit_identical_to_local_processes(cluster, tmp_path):
+def test_dask_cluster_bit_identical_to_a_local_run(cluster, tmp_path):
     local = tmp_path / "local"
-    with ProcessExecutor(2) as ex:
-        run_compare(
-            SCENARIO,
-            out=local,
-            methods=METHODS,
-            trials=TRIALS,
-            overrides=OVERRIDES,
-            executor=ex,
-            figures=False,
-        )
+    run_compare(
+        SCENARIO,
+        out=local,
+        methods=METHODS,
+        trials=TRIALS,
+        overrides=OVERRIDES,
+        executor=SerialExecutor(),  # while the cluster starts (no pool competing with it)
+        figures=False,
+    )
 
     remote = tmp_path / "dask"
     with DaskExecutor(cluster, connect_timeout_s=30) as ex:
@@ -161,7 +162,7 @@ def test_unreachable_scheduler_is_one_line_error(monkeypatch):
     port = _free_port()  # nothing listens here
     with pytest.raises(
         ExecutorError,
-        match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:\d+ within 2 s \(",
+        match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:\d+ within 1 s \(",
     ):
-        DaskExecutor(f"tcp://127.0.0.1:{port}", connect_timeout_s=2)
-    assert asked == ["2s"]  # it gave up by the connect timeout, not by some other limit
+        DaskExecutor(f"tcp://127.0.0.1:{port}", connect_timeout_s=1)
+    assert asked == ["1s"]  # it gave up by the connect timeout, not by some other limit
