@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 
@@ -17,19 +18,25 @@ def cli_in_process(monkeypatch, capsys):
     ~2 s of a new interpreter importing numpy, numba and the compiled kernels.  Used
     where a test is about what the command does, not about a fresh process (tests of
     bit-for-bit reproduction in another process keep a subprocess).  ``cwd``: the
-    working directory of the command (restored afterwards).
+    working directory of the command.  The working directory and the SIGINT / SIGTERM
+    handlers (``hil fly`` installs its own) are restored afterwards.
     """
     from dpafsa.cli import main
 
     def run(*args, cwd=None) -> subprocess.CompletedProcess:
         args = [str(a) for a in args]
+        handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         with monkeypatch.context() as m:
             m.setattr(sys, "argv", ["dpafsa", *args])
             if cwd is not None:
                 m.chdir(cwd)
             capsys.readouterr()  # what earlier steps of the test printed is not ours
-            with pytest.raises(SystemExit) as exc:
-                main()
+            try:
+                with pytest.raises(SystemExit) as exc:
+                    main()
+            finally:
+                for sig, handler in handlers.items():
+                    signal.signal(sig, handler)
             cap = capsys.readouterr()
         return subprocess.CompletedProcess(args, exc.value.code, cap.out, cap.err)
 

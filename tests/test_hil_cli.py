@@ -1,4 +1,8 @@
-"""``dpafsa hil``: one-line errors with exit status 2; ``hil demo`` end to end (two processes)."""
+"""``dpafsa hil``: one-line errors with exit status 2; ``hil demo`` end to end (two processes).
+
+The demo command itself runs in this process (``cli_in_process``): its simulator and
+companion are the two processes it starts.
+"""
 
 from __future__ import annotations
 
@@ -72,27 +76,11 @@ def test_mounted_under_dpafsa_hil() -> None:
 
 
 @pytest.mark.network
-def test_demo_end_to_end_run_folder(tmp_path) -> None:
+def test_demo_end_to_end_run_folder(tmp_path, cli_in_process) -> None:
     scen = mini_scenario(tmp_path, t_end=4.0)
     out = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "-m",
-        "dpafsa.hil.cli",
-        "demo",
-        str(scen),
-        "--speed",
-        "5",
-        "--out",
-        str(out),
-        "--latency-ms",
-        "20",
-        "--loss",
-        "0.02",
-    ]
-    proc = subprocess.run(
-        cmd, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL
-    )
+    args = ["demo", scen, "--speed", "5", "--out", out, "--latency-ms", "20", "--loss", "0.02"]
+    proc = cli_in_process("hil", *args)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "SIL vs HIL" in proc.stdout and "run folder:" in proc.stdout
     for name in (
@@ -166,8 +154,9 @@ class _LiveClient(threading.Thread):
             return
 
 
-def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
-    """`hil sim --profile ardupilot` and `hil fly --connect ardupilot://...` as two processes.
+def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path, cli_in_process) -> None:
+    """`hil sim --profile ardupilot` and `hil fly --connect ardupilot://...` as two processes
+    (the simulator a new one, the companion this one).
 
     The companion also serves the flight live (`--live`: a WebSocket client on
     loopback receives /tf frames while it flies) and records what it saw
@@ -206,28 +195,22 @@ def test_sim_and_fly_processes_ardupilot_udp_run_folder(tmp_path) -> None:
         text=True,
     )
     try:
-        fly = subprocess.run(
-            [
-                *py,
-                "fly",
-                str(scen),
-                "--connect",
-                f"ardupilot://127.0.0.1:{base}",
-                "--out",
-                str(tmp_path / "run"),
-                "--no-figures",
-                "--end",
-                "land",
-                "--mcap",
-                "--live",
-                "--live-port",
-                str(live_port),
-                "--quiet",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            stdin=subprocess.DEVNULL,
+        fly = cli_in_process(
+            "hil",
+            "fly",
+            str(scen),
+            "--connect",
+            f"ardupilot://127.0.0.1:{base}",
+            "--out",
+            str(tmp_path / "run"),
+            "--no-figures",
+            "--end",
+            "land",
+            "--mcap",
+            "--live",
+            "--live-port",
+            str(live_port),
+            "--quiet",
         )
     finally:
         sim.send_signal(signal.SIGINT)

@@ -238,13 +238,10 @@ def test_sim_stdin_commands_schedule_failures_on_the_vehicle_clock(tmp_path) -> 
 
 
 # ------------------------------------------------------------------ end to end
-def _demo(tmp_path, scen, *extra: str) -> tuple[dict, dict, subprocess.CompletedProcess]:
+def _demo(cli, tmp_path, scen, *extra: str) -> tuple[dict, dict, subprocess.CompletedProcess]:
+    """``dpafsa hil demo`` (run in this process by ``cli``; it starts the two processes)."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "dpafsa.hil.cli", "demo", str(scen), "--speed", "5"]
-    cmd += ["--out", str(out), "--no-figures", *extra]
-    proc = subprocess.run(
-        cmd, capture_output=True, text=True, timeout=150, stdin=subprocess.DEVNULL
-    )
+    proc = cli("hil", "demo", scen, "--speed", "5", "--out", out, "--no-figures", *extra)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     doc = json.loads((out / "metrics.json").read_text())
     hil = json.loads((out / "hil.json").read_text())
@@ -270,9 +267,9 @@ T_OPT = 16.0
 
 
 @pytest.mark.network
-def test_demo_fail_vehicle_is_mirrored_in_the_sil_reference(tmp_path) -> None:
+def test_demo_fail_vehicle_is_mirrored_in_the_sil_reference(tmp_path, cli_in_process) -> None:
     scen = mini_scenario(tmp_path, t_end=10.0)
-    doc, hil, proc = _demo(tmp_path, scen, "--fail-vehicle", f"1@{T_OPT:g}")
+    doc, hil, proc = _demo(cli_in_process, tmp_path, scen, "--fail-vehicle", f"1@{T_OPT:g}")
     fl = hil["failures"]
     start = fl["mission_start_boot_s"]
     # the simulator failed vehicle 1 at the requested vehicle time
@@ -303,9 +300,9 @@ def test_demo_fail_vehicle_is_mirrored_in_the_sil_reference(tmp_path) -> None:
 
 
 @pytest.mark.network
-def test_demo_injects_the_scenario_failures_at_mission_time(tmp_path) -> None:
+def test_demo_injects_the_scenario_failures_at_mission_time(tmp_path, cli_in_process) -> None:
     scen = _failing_scenario(tmp_path, 10.0, "[{vehicle: 2, t_s: 2.0}]")
-    doc, hil, proc = _demo(tmp_path, scen, "--drop-link", f"3@{T_OPT:g}")
+    doc, hil, proc = _demo(cli_in_process, tmp_path, scen, "--drop-link", f"3@{T_OPT:g}")
     fl = hil["failures"]
     start = fl["mission_start_boot_s"]
     assert "faults.vehicle_failures (mission time) are injected" in proc.stderr
