@@ -86,7 +86,7 @@ def test_greedy_example_allocator_against_a_brute_force_greedy() -> None:
 
 def test_plugin_method_runs_end_to_end_and_on_worker_processes(plugin_path, tmp_path) -> None:
     r = _dpafsa(plugin_path, "run", "paper-open", "--method", "greedy-dp", "--set",
-                "sim.t_end_s=6", "--out", "run", cwd=tmp_path)  # fmt: skip
+                "sim.t_end_s=6", "--no-figures", "--out", "run", cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert doc["method"] == "greedy-dp"
@@ -108,7 +108,8 @@ def test_a_broken_plugin_is_named_when_its_method_is_asked_for(tmp_path) -> None
     assert len(lines) == 1 and "plug-in broken failed" in lines[0] and "no licence file" in lines[0]
     r = _dpafsa(path, "compare", "paper-open", "--methods", "broken-dp", "--out", "c", cwd=tmp_path)
     assert r.returncode == 2 and "plug-in broken failed" in r.stderr, r.stderr
-    r = _dpafsa(path, "run", "paper-open", "--set", "sim.t_end_s=2", "--out", "ok", cwd=tmp_path)
+    r = _dpafsa(path, "run", "paper-open", "--set", "sim.t_end_s=2", "--no-figures", "--out", "ok",
+                cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0, r.stderr  # the built-in methods still work
 
 
