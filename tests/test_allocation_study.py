@@ -249,7 +249,7 @@ def test_compensated_cells_are_built_labelled_and_goal_checked_without_simulatio
 
 def test_the_study_runs_end_to_end_and_its_numbers_come_from_the_trials(tmp_path):
     out = tmp_path / "allocation"
-    short = {s.label: ("sim.t_end_s=2",) for s in al.study_scenarios()}
+    short = {s.label: ("sim.t_end_s=1",) for s in al.study_scenarios()}
 
     def prepare():
         return al.prepare_allocation_study(

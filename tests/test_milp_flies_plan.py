@@ -27,10 +27,10 @@ def test_track_plan_follows_the_plan_and_slot_is_hungarian():
     tp, th = plan.result.trajectory, hd.result.trajectory
     assert np.abs(tp.p - th.p).max() > 1.0
     np.testing.assert_array_equal(tp.slot_of[-1], th.slot_of[-1])
-    # machine-independent parts of the MILP block are the same when run again
-    again = _run("run.method=milp").metrics_document()["milp"]
-    assert again == doc
-    np.testing.assert_array_equal(_run("run.method=milp").result.trajectory.p, tp.p)
+    # run again: the machine-independent parts of the MILP block and the flight are the same
+    again = _run("run.method=milp")
+    assert again.metrics_document()["milp"] == doc
+    np.testing.assert_array_equal(again.result.trajectory.p, tp.p)
 
 
 def test_plan_tracking_trials_bit_identical_on_one_and_two_workers(tmp_path):
