@@ -264,9 +264,9 @@ def test_vehicles_that_disarm_while_another_is_still_arming_are_armed_again(
 
     monkeypatch.setattr(Session, "send_command", lossy)
     _, problem = mini_problem(tmp_path, t_end=1.0)
-    # the ARM retry comes 4 s of wall time = 8 s of vehicle time later: after the others
-    # (armed at once) have disarmed again
-    res, stats, events = _fly(problem, sim_kw={"speed": 2.0}, comp_kw={"command_timeout_s": 4.0})
+    # the ARM retry comes 2.5 s of wall time = 10 s of vehicle time later: after the others
+    # (armed at once) have disarmed again (6 s of vehicle time = 1.5 s of wall time)
+    res, stats, events = _fly(problem, sim_kw={"speed": 4.0}, comp_kw={"command_timeout_s": 2.5})
     assert dropped == [0]
     assert res.status == Status.OK, res.message
     assert any("disarmed again; arming them again" in e for e in events), events
