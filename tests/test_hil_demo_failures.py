@@ -1,10 +1,11 @@
 """``hil demo`` compares like with like when vehicles fail.
 
 Unit tests of the clock conversion and mirroring rules (``mirror_failures``),
-the simulator's stdin commands, and two end-to-end demos (two processes on
-loopback, ``--speed 5``): a ``--fail-vehicle`` mirrored into the SIL
-reference, and a scenario's own ``faults.vehicle_failures`` injected into the
-simulator at mission time (plus a permanent ``--drop-link``).
+the simulator's stdin commands, and one end-to-end demo (two processes on
+loopback, ``--speed 5``) with a failure of each kind, each on its own vehicle:
+a ``--fail-vehicle`` mirrored into the SIL reference, a scenario's own
+``faults.vehicle_failures`` injected into the simulator at mission time, and a
+permanent ``--drop-link``.
 """
 
 from __future__ import annotations
@@ -267,60 +268,58 @@ T_OPT = 16.0
 
 
 @pytest.mark.network
-def test_demo_fail_vehicle_is_mirrored_in_the_sil_reference(tmp_path, cli_in_process) -> None:
-    scen = mini_scenario(tmp_path, t_end=10.0)
-    doc, hil, proc = _demo(cli_in_process, tmp_path, scen, "--fail-vehicle", f"1@{T_OPT:g}")
+def test_demo_mirrors_option_failures_and_injects_the_scenario_failures(
+    tmp_path, cli_in_process
+) -> None:
+    """One demo, a failure of each kind on its own vehicle (vehicle 0 flies throughout):
+    ``--fail-vehicle 1@T_OPT`` (vehicle time) mirrored in the SIL reference, the
+    scenario's own failure of vehicle 2 at mission time 2.0 injected into the simulator,
+    and a permanent ``--drop-link 3@T_OPT``, a failure at the drop for the SIL reference."""
+    scen = _failing_scenario(tmp_path, 10.0, "[{vehicle: 2, t_s: 2.0}]")
+    doc, hil, proc = _demo(cli_in_process, tmp_path, scen, "--fail-vehicle", f"1@{T_OPT:g}",
+                           "--drop-link", f"3@{T_OPT:g}")  # fmt: skip
     fl = hil["failures"]
     start = fl["mission_start_boot_s"]
-    # the simulator failed vehicle 1 at the requested vehicle time
-    ev = [e for e in hil["simulator"]["events"] if e["event"] == "FAILED"]
-    assert [e["vehicle"] for e in ev] == [1] and ev[0]["t_s"] == pytest.approx(T_OPT, abs=0.015)
-    # the SIL reference fails the same vehicle at the same instant, in mission time
-    t_fail = max(0.0, T_OPT - start)
-    assert doc["sil"]["vehicle_failures"] == [{"vehicle": 1, "t_s": pytest.approx(t_fail)}]
+    t_fail = max(0.0, T_OPT - start)  # mission time of the option failure and the drop
+    # the simulator failed vehicle 1 at the requested vehicle time ...
+    ev = {e["vehicle"]: e["t_s"] for e in hil["simulator"]["events"] if e["event"] == "FAILED"}
+    assert sum(e["event"] == "FAILED" for e in hil["simulator"]["events"]) == 2
+    assert sorted(ev) == [1, 2] and ev[1] == pytest.approx(T_OPT, abs=0.015)
+    # ... and vehicle 2 at mission time 2.0 (vehicle time start + 2), sent on its stdin
+    assert "faults.vehicle_failures (mission time) are injected" in proc.stderr
+    assert fl["scenario_failures_injected"] is True
+    assert fl["injected"][0]["vehicle"] == 2 and fl["injected"][0]["sent"]
+    assert fl["injected"][0]["t_boot_s"] == pytest.approx(start + 2)
+    assert ev[2] - start == pytest.approx(2.0, abs=0.015)
+    sim_log = (tmp_path / "run" / "hil-sim.log").read_text()
+    assert "stdin: vehicle 2 fails at vehicle time" in sim_log
+    # the SIL reference fails the same vehicles at the same instants, in mission time: the
+    # option failure, the scenario's failure as it is, the permanent drop at the drop
+    assert doc["sil"]["vehicle_failures"] == [
+        {"vehicle": 1, "t_s": pytest.approx(t_fail)},
+        {"vehicle": 2, "t_s": 2.0},
+        {"vehicle": 3, "t_s": pytest.approx(t_fail)},
+    ]
     assert doc["sil"]["vehicle_failures_clock"] == "mission time [s]"
+    assert fl["sources"][0]["source"].startswith("--fail-vehicle")
     assert fl["sources"][0]["note"].startswith("on time") and fl["sources"][0]["used_by_sil"]
-    # the same vehicle is lost in both; the companion noticed it after it failed
-    assert doc["sil"]["lost_vehicles"] == doc["hil"]["lost_vehicles"] == [1]
+    # the same vehicles are lost in both; the companion noticed each after it failed
+    assert doc["sil"]["lost_vehicles"] == doc["hil"]["lost_vehicles"] == [1, 2, 3]
     assert fl["lost_match"] is True
     lost_t = doc["hil"]["lost"]["1"]["t_s"]
     if lost_t is None:  # lost during the takeoff (a slow host): the failure is at t = 0
         assert t_fail == 0.0
     else:
         assert t_fail <= lost_t <= t_fail + 1.5
+    assert 2.0 <= doc["hil"]["lost"]["2"]["t_s"] <= 3.5
     row = {r["metric"]: r for r in doc["sil_vs_hil"]}["n_lost"]
-    assert row["sil"] == row["hil"] == 1
+    assert row["sil"] == row["hil"] == 3
     with np.load(tmp_path / "run" / "trajectory.npz") as z:
         alive = z["alive"]
         t = z["t"]
-    assert alive[t < t_fail - 0.05, 1].all() and not alive[-1, 1] and alive[-1, [0, 2, 3]].all()
+    assert alive[t < t_fail - 0.05, 1].all() and not alive[-1, [1, 2, 3]].any() and alive[-1, 0]
     assert "SIL reference failures (mission time): vehicle 1 at t =" in proc.stdout
     assert "Vehicle failures" in (tmp_path / "run" / "sil_vs_hil.md").read_text()
-    _sil_rerun_matches(tmp_path / "run", doc)
-
-
-@pytest.mark.network
-def test_demo_injects_the_scenario_failures_at_mission_time(tmp_path, cli_in_process) -> None:
-    scen = _failing_scenario(tmp_path, 10.0, "[{vehicle: 2, t_s: 2.0}]")
-    doc, hil, proc = _demo(cli_in_process, tmp_path, scen, "--drop-link", f"3@{T_OPT:g}")
-    fl = hil["failures"]
-    start = fl["mission_start_boot_s"]
-    assert "faults.vehicle_failures (mission time) are injected" in proc.stderr
-    assert fl["scenario_failures_injected"] is True
-    assert fl["injected"][0]["sent"] and fl["injected"][0]["t_boot_s"] == pytest.approx(start + 2)
-    # the HIL vehicle 2 failed at mission time 2.0 (vehicle time start + 2)
-    ev = [e for e in hil["simulator"]["events"] if e["event"] == "FAILED"]
-    assert [e["vehicle"] for e in ev] == [2]
-    assert ev[0]["t_s"] - start == pytest.approx(2.0, abs=0.015)
-    sim_log = (tmp_path / "run" / "hil-sim.log").read_text()
-    assert "stdin: vehicle 2 fails at vehicle time" in sim_log
-    # SIL: the scenario's failure as it is, and the permanent drop as a failure at the drop
-    assert doc["sil"]["vehicle_failures"] == [
-        {"vehicle": 2, "t_s": 2.0},
-        {"vehicle": 3, "t_s": pytest.approx(max(0.0, T_OPT - start))},
-    ]
-    assert doc["sil"]["lost_vehicles"] == doc["hil"]["lost_vehicles"] == [2, 3]
-    assert 2.0 <= doc["hil"]["lost"]["2"]["t_s"] <= 3.5
     _sil_rerun_matches(tmp_path / "run", doc)
 
 
