@@ -1,6 +1,7 @@
 """The MILP baseline flies its plan through the compiled step, end to end."""
 
 import numpy as np
+import pytest
 
 from dpafsa.experiments.runner import run_config
 from dpafsa.scenario import load_scenario
@@ -33,6 +34,8 @@ def test_track_plan_follows_the_plan_and_slot_is_hungarian():
     np.testing.assert_array_equal(again.result.trajectory.p, tp.p)
 
 
+@pytest.mark.slow  # a re-check: test_dask flies milp (plan tracking) trials on two worker
+# processes against this process bit for bit, test_milp_plan solves the budget in two processes
 def test_plan_tracking_trials_bit_identical_on_one_and_two_workers(tmp_path):
     """The node budget (not wall time) decides the plans: 1 worker == 2 worker processes."""
     import json
