@@ -8,6 +8,7 @@ operations), and properties (translation invariance, row shifts).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 
@@ -56,13 +57,22 @@ def _random_problem(rng: np.random.Generator, n: int, s: int) -> np.ndarray:
     return cost
 
 
+@functools.cache
+def _injective_maps(n: int, s: int) -> np.ndarray:
+    """Every injective map vehicles -> slots, one per row (built once per shape: 8 x 8 has
+    40 320, and the hit-rate tests brute-force hundreds of problems of one shape)."""
+    maps = np.array(list(itertools.permutations(range(s), n)), dtype=np.int64)
+    maps.flags.writeable = False
+    return maps
+
+
 def _brute_force(cost: np.ndarray) -> tuple[float, np.ndarray]:
     """Minimum total cost over all injective maps vehicles -> slots, and its argmin."""
     n, s = cost.shape
-    maps = np.array(list(itertools.permutations(range(s), n)), dtype=np.int64)
+    maps = _injective_maps(n, s)
     totals = cost[np.arange(n), maps].sum(axis=1)
     k = int(np.argmin(totals))
-    return float(totals[k]), maps[k]
+    return float(totals[k]), maps[k].copy()
 
 
 def _random_previous(rng: np.random.Generator, n: int, s: int) -> np.ndarray:
