@@ -230,6 +230,8 @@ def test_config_validation() -> None:
         CompanionConfig(links=links, end="crash")
 
 
+@pytest.mark.slow  # ~8 s: RotorPy at 2x; the dynamics are tested alone in test_hil_sim.py
+# (test_quadrotor_dynamics_tracks_velocity), the companion's flight with the point-mass above
 def test_quadrotor_dynamics_flight(tmp_path) -> None:
     pytest.importorskip("rotorpy")
     _, problem = mini_problem(tmp_path, t_end=1.5)
