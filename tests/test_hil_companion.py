@@ -230,6 +230,8 @@ def test_config_validation() -> None:
         CompanionConfig(links=links, end="crash")
 
 
+@pytest.mark.slow  # ~8 s: RotorPy at 2x; the dynamics are tested alone in test_hil_sim.py
+# (test_quadrotor_dynamics_tracks_velocity), the companion's flight with the point-mass above
 def test_quadrotor_dynamics_flight(tmp_path) -> None:
     pytest.importorskip("rotorpy")
     _, problem = mini_problem(tmp_path, t_end=1.5)
@@ -264,9 +266,9 @@ def test_vehicles_that_disarm_while_another_is_still_arming_are_armed_again(
 
     monkeypatch.setattr(Session, "send_command", lossy)
     _, problem = mini_problem(tmp_path, t_end=1.0)
-    # the ARM retry comes 4 s of wall time = 8 s of vehicle time later: after the others
-    # (armed at once) have disarmed again
-    res, stats, events = _fly(problem, sim_kw={"speed": 2.0}, comp_kw={"command_timeout_s": 4.0})
+    # the ARM retry comes 2.5 s of wall time = 10 s of vehicle time later: after the others
+    # (armed at once) have disarmed again (6 s of vehicle time = 1.5 s of wall time)
+    res, stats, events = _fly(problem, sim_kw={"speed": 4.0}, comp_kw={"command_timeout_s": 2.5})
     assert dropped == [0]
     assert res.status == Status.OK, res.message
     assert any("disarmed again; arming them again" in e for e in events), events
