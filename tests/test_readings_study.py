@@ -164,3 +164,23 @@ def test_readings_side_by_side_equal_readings_one_after_another(tmp_path):
                     (tmp_path / label / "readings" / n / fit / "evaluations.csv").read_text()
                 )
     assert docs["serial"] == docs["pool"]
+
+
+def test_the_settling_reading_fits_and_checks_the_settling_time():
+    """``settling-time``: the paper's T_Conv values go to t_settle_s, everywhere."""
+    r = READINGS["settling-time"]
+    assert r.time_metric == "t_settle_s"
+    t = fit_targets(PAPER, "dpaf-sa", None, r.time_metric).targets
+    assert [x.metric for x in t] == ["t_settle_s", "f_rmse_m", "d_min_m", "t_settle_s"]
+    assert [x.value for x in t] == [
+        PAPER["obstacle_free"]["t_conv_s"]["dpaf-sa"],
+        *(PAPER["monte_carlo"]["table5"]["dpaf-sa"][k]["mean"]
+          for k in ("f_rmse_m", "d_min_m", "t_conv_s")),
+    ]  # fmt: skip
+    hd = [20.0 + 0.5 * k for k in range(8)]
+    fast = _summary({"t_conv_s": (hd, hd), "t_settle_s": ([0.5 * x for x in hd], hd)})
+    obst = _summary({"f_rmse_m": (hd, hd), "d_min_m": (hd, hd)})
+    conv = {c.id: c for c in claims_at(PAPER, obst, fast, r.time_metric)}["convergence"]
+    assert conv.verdict == "reproduces" and conv.ours_pct == pytest.approx(50.0)
+    first = {c.id: c for c in claims_at(PAPER, obst, fast)}["convergence"]
+    assert first.verdict == "does not reproduce"  # identical first-entry times

@@ -113,6 +113,9 @@ class Reading:
     obstacles: str = "paper-obstacles"
     extra: tuple[tuple[str, float, float, str], ...] = ()
     model: str = "docs/MODEL.md sec. 18"
+    #: the trial metric the paper's "T_Conv" is read as: ``t_conv_s`` (first time E(t) <=
+    #: eps, ours) or ``t_settle_s`` (from when E stays <= eps to the end)
+    time_metric: str = "t_conv_s"
 
 
 #: The readings of the study, in report order (docs/MODEL.md sec. 18 quotes the paper for
@@ -138,6 +141,9 @@ READINGS: dict[str, Reading] = {
                 extra=(("control.virtual_centre_weight", 0.0, 0.95, "linear"),)),
         Reading("short-course", "Table 5's trials on a shorter course (one obstacle cluster, "
                 "60 s) that converges within Table 5's times", obstacles="paper-obstacles-short"),
+        Reading("settling-time", "the paper's T_Conv read as the settling time (E(t) stays "
+                "within eps from then on), on both runs and in the convergence claim",
+                time_metric="t_settle_s"),
     )
 }  # fmt: skip
 
@@ -162,12 +168,14 @@ def study_space(reading: Reading) -> CalibrationSpace:
     return CalibrationSpace(parameters=[*SPACE, *(_p(*e) for e in reading.extra)])
 
 
-def fit_targets(paper: dict, fitted: str, rival: str | None) -> CalibrationTargets:
+def fit_targets(
+    paper: dict, fitted: str, rival: str | None, time_metric: str = "t_conv_s"
+) -> CalibrationTargets:
     """The paper's numbers of ``fitted`` (weight 1) and, if given, of ``rival`` (weight 0).
 
     Obstacle-free T_Conv on :data:`OPEN`; Table 5 F_RMSE, D_Min, T_Conv on the reading's
     Monte Carlo course (the calibration's main scenario); tolerance :data:`TOLERANCE`
-    of each value.
+    of each value.  The paper's T_Conv values are matched against ``time_metric``.
     """
     table5 = paper["monte_carlo"]["table5"]
     open_t = paper["obstacle_free"]["t_conv_s"]
@@ -175,13 +183,14 @@ def fit_targets(paper: dict, fitted: str, rival: str | None) -> CalibrationTarge
     for method, weight in ((fitted, 1.0), *(((rival, 0.0),) if rival else ())):
         value = float(open_t[method])
         targets.append(
-            Target(metric="t_conv_s", method=method, value=value, tolerance=TOLERANCE * value,
+            Target(metric=time_metric, method=method, value=value, tolerance=TOLERANCE * value,
                    weight=weight, scenario=OPEN)
         )  # fmt: skip
         for metric in ("f_rmse_m", "d_min_m", "t_conv_s"):
             value = float(table5[method][metric]["mean"])
+            ours = time_metric if metric == "t_conv_s" else metric
             targets.append(
-                Target(metric=metric, method=method, value=value, tolerance=TOLERANCE * value,
+                Target(metric=ours, method=method, value=value, tolerance=TOLERANCE * value,
                        weight=weight)
             )  # fmt: skip
     return CalibrationTargets(targets=targets)
@@ -209,11 +218,13 @@ def _reduction(paired: dict | None) -> dict | None:
     return out
 
 
-def claims_at(paper: dict, obstacles_summary: dict, open_summary: dict) -> list[ClaimResult]:
+def claims_at(
+    paper: dict, obstacles_summary: dict, open_summary: dict, time_metric: str = "t_conv_s"
+) -> list[ClaimResult]:
     """The three headline claims from the summaries of one configuration's two compares.
 
     F_RMSE and D_Min: the paired DPAF-SA vs Hungarian-DP comparison on the Monte Carlo
-    course; convergence: the same on paper-open's T_Conv, as a reduction.
+    course; convergence: the same on paper-open's ``time_metric``, as a reduction.
     """
     a, b = FIT_METHODS
     out = []
@@ -223,7 +234,8 @@ def claims_at(paper: dict, obstacles_summary: dict, open_summary: dict) -> list[
         if claim["experiment"] == "monte_carlo":
             out.append(mc_claim(claim, _paired(obstacles_summary, claim["metric"], a, b)))
         else:
-            out.append(mc_claim(claim, _reduction(_paired(open_summary, claim["metric"], a, b))))
+            metric = time_metric if claim["metric"] == "t_conv_s" else claim["metric"]
+            out.append(mc_claim(claim, _reduction(_paired(open_summary, metric, a, b))))
     return out
 
 
@@ -231,10 +243,10 @@ def _summary(folder: Path) -> dict:
     return json.loads((folder / "summary.json").read_text(encoding="utf-8"))
 
 
-def evaluation_claims(paper: dict, ev: Evaluation) -> list[ClaimResult]:
+def evaluation_claims(paper: dict, ev: Evaluation, time_metric: str = "t_conv_s") -> list:
     """The claims at one evaluation of a DPAF-SA fit (both methods ran in it)."""
     obstacles = next(p for p in ev.folder.iterdir() if p.is_dir() and p.name != OPEN)
-    return claims_at(paper, _summary(obstacles), _summary(ev.folder / OPEN))
+    return claims_at(paper, _summary(obstacles), _summary(ev.folder / OPEN), time_metric)
 
 
 # ----------------------------------------------------------------------------- one reading
@@ -362,9 +374,10 @@ def run_reading(
             progress=progress, figures=True,
         )  # fmt: skip
 
-    fit = calibrate("fit-dpaf-sa", fit_targets(paper, "dpaf-sa", "hungarian-dp"))
+    tm = reading.time_metric
+    fit = calibrate("fit-dpaf-sa", fit_targets(paper, "dpaf-sa", "hungarian-dp", tm))
     say(f"{reading.name}: DPAF-SA fit distance {fit.best.distance:.3g} (eval {fit.best.number})")
-    reverse = calibrate("fit-hungarian-dp", fit_targets(paper, "hungarian-dp", None))
+    reverse = calibrate("fit-hungarian-dp", fit_targets(paper, "hungarian-dp", None, tm))
     say(f"{reading.name}: Hungarian-DP fit distance {reverse.best.distance:.3g}")
     scenarios = (reading.obstacles, OPEN)
     at_fit = _at(out / "at-fit", scenarios, [*fixed, *search_overrides(space, fit.best.params)],
@@ -377,7 +390,7 @@ def run_reading(
     eval_claims = {}
     best_all = None
     for ev in fit.evaluations:
-        verdicts = [c.verdict for c in evaluation_claims(paper, ev)]
+        verdicts = [c.verdict for c in evaluation_claims(paper, ev, reading.time_metric)]
         eval_claims[ev.number] = verdicts
         if all(v == "reproduces" for v in verdicts) and (
             best_all is None or ev.distance < best_all.distance
@@ -389,8 +402,8 @@ def run_reading(
         reverse,
         at_fit,
         at_rev,
-        claims_at(paper, at_fit[reading.obstacles], at_fit[OPEN]),
-        claims_at(paper, at_rev[reading.obstacles], at_rev[OPEN]),
+        claims_at(paper, at_fit[reading.obstacles], at_fit[OPEN], reading.time_metric),
+        claims_at(paper, at_rev[reading.obstacles], at_rev[OPEN], reading.time_metric),
         eval_claims,
         best_all,
     )

@@ -120,11 +120,12 @@ def _stat(summary: dict, method: str, metric: str) -> float | None:
 def _four(o: ReadingOutcome, at: dict[str, dict], method: str) -> str:
     """open T_Conv / F_RMSE / D_Min / T_Conv of ``method`` at a fitted configuration."""
     obst = at[o.reading.obstacles]
+    tm = o.reading.time_metric
     vals = (
-        _stat(at[OPEN], method, "t_conv_s"),
+        _stat(at[OPEN], method, tm),
         _stat(obst, method, "f_rmse_m"),
         _stat(obst, method, "d_min_m"),
-        _stat(obst, method, "t_conv_s"),
+        _stat(obst, method, tm),
     )
     return " / ".join(fmt_num(v, digits=d) for v, d in zip(vals, (1, 2, 2, 1), strict=True))
 
@@ -191,8 +192,8 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
                 f"{o.fit.best.distance:.2f}",
                 _four(o, o.at_fit, "dpaf-sa"),
                 _four(o, o.at_fit, "hungarian-dp"),
-                fmt_num(_stat(o.at_fit[OPEN], "static", "t_conv_s"), digits=1),
-                fmt_num(_stat(o.at_fit[OPEN], "milp", "t_conv_s"), digits=1),
+                fmt_num(_stat(o.at_fit[OPEN], "static", o.reading.time_metric), digits=1),
+                fmt_num(_stat(o.at_fit[OPEN], "milp", o.reading.time_metric), digits=1),
                 f"{fmt_num(_stat(obst, 'dpaf-sa', 'switches'), digits=2)} / "
                 f"{fmt_num(_stat(obst, 'hungarian-dp', 'switches'), digits=2)}",
                 _claims(o.claims),
@@ -226,7 +227,7 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
         "within 10 %, see docs/calibrate.md). Claims: F_RMSE -46.1 %, D_Min +39.6 %, "
         "convergence +24.5 %; yes = same sign and paired t-test p < 0.05 (the rule of the "
         "Claims section). MILP: few trials (a run takes 10-40 s). '-': undefined (never "
-        "converged).",
+        "converged). For `settling-time` the two T_Conv numbers are settling times (T_Settle).",
     )
     rev_rows = []
     for o in outcomes:
