@@ -144,6 +144,10 @@ READINGS: dict[str, Reading] = {
         Reading("settling-time", "the paper's T_Conv read as the settling time (E(t) stays "
                 "within eps from then on), on both runs and in the convergence claim",
                 time_metric="t_settle_s"),
+        Reading("pinned-short-settling", "the three that move T_Conv most, together: every "
+                "slot pinned, the shorter course, T_Conv read as the settling time",
+                ("topology.kind=all-pinned",), obstacles="paper-obstacles-short",
+                time_metric="t_settle_s"),
     )
 }  # fmt: skip
 
