@@ -184,3 +184,16 @@ def test_the_settling_reading_fits_and_checks_the_settling_time():
     assert conv.verdict == "reproduces" and conv.ours_pct == pytest.approx(50.0)
     first = {c.id: c for c in claims_at(PAPER, obst, fast)}["convergence"]
     assert first.verdict == "does not reproduce"  # identical first-entry times
+
+
+def test_a_claim_reproduces_in_size_only_when_the_papers_percentage_is_in_our_interval():
+    from dpafsa.experiments.readings import size_reproduces
+
+    rng = np.random.default_rng(1)
+    hd = list(1.5 + 0.05 * rng.standard_normal(12))
+    d = list(2.0 + 0.05 * rng.standard_normal(12))
+    for factor, sign, size in ((0.54, True, True), (0.95, True, False), (1.3, False, False)):
+        obst = _summary({"f_rmse_m": ([factor * x for x in hd], hd), "d_min_m": (d, d)})
+        c = {c.id: c for c in claims_at(PAPER, obst, obst)}["f_rmse"]
+        assert (c.verdict == "reproduces") is sign
+        assert size_reproduces(c) is size, (factor, c.ci_pct)

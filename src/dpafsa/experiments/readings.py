@@ -243,6 +243,15 @@ def claims_at(
     return out
 
 
+def size_reproduces(claim: ClaimResult) -> bool:
+    """The claim reproduces (sign and test) *and* the paper's percentage lies in our 95 %
+    interval of the relative difference: the size agrees, not only the direction."""
+    if claim.verdict != "reproduces" or claim.ci_pct is None:
+        return False
+    lo, hi = claim.ci_pct
+    return lo <= claim.paper_pct <= hi
+
+
 def _summary(folder: Path) -> dict:
     return json.loads((folder / "summary.json").read_text(encoding="utf-8"))
 
@@ -262,8 +271,9 @@ class ReadingOutcome:
     the paper's methods at the best DPAF-SA fit / the best Hungarian-DP fit;
     ``claims``: the headline claims at the DPAF-SA fit; ``claims_reverse`` at the
     Hungarian-DP fit; ``eval_claims``: eval number -> verdicts at every DPAF-SA-fit
-    evaluation; ``best_all_reproduce``: the closest evaluation where all three claims
-    reproduce (None: none does).
+    evaluation, ``eval_sizes``: whether each also reproduces in size
+    (:func:`size_reproduces`); ``best_all_reproduce`` / ``best_all_in_size``: the closest
+    evaluation where all three claims reproduce / reproduce in size (None: none does).
     """
 
     reading: Reading
@@ -275,6 +285,8 @@ class ReadingOutcome:
     claims_reverse: list[ClaimResult]
     eval_claims: dict[int, list[str]] = field(default_factory=dict)
     best_all_reproduce: Evaluation | None = None
+    eval_sizes: dict[int, list[bool]] = field(default_factory=dict)
+    best_all_in_size: Evaluation | None = None
 
     def to_dict(self) -> dict[str, Any]:
         def fit_doc(res: CalibrationResult) -> dict:
@@ -291,6 +303,7 @@ class ReadingOutcome:
             }
 
         best = self.best_all_reproduce
+        best_size = self.best_all_in_size
         return {
             "name": self.reading.name,
             "title": self.reading.title,
@@ -306,6 +319,17 @@ class ReadingOutcome:
             "closest_with_all_claims": None
             if best is None
             else {"eval": best.number, "distance": best.distance, "params": best.params},
+            "claims_in_size_at_fit": [size_reproduces(c) for c in self.claims],
+            "evals_where_all_claims_reproduce_in_size": sorted(
+                n for n, v in self.eval_sizes.items() if v and all(v)
+            ),
+            "closest_with_all_claims_in_size": None
+            if best_size is None
+            else {
+                "eval": best_size.number,
+                "distance": best_size.distance,
+                "params": best_size.params,
+            },
         }
 
 
@@ -391,15 +415,19 @@ def run_reading(
                  [*fixed, *search_overrides(space, reverse.best.params)],
                  trials=trials, milp_trials=0, seed=seed, executor=ex,
                  progress=progress)  # fmt: skip
-    eval_claims = {}
-    best_all = None
+    eval_claims, eval_sizes = {}, {}
+    best_all = best_size = None
     for ev in fit.evaluations:
-        verdicts = [c.verdict for c in evaluation_claims(paper, ev, reading.time_metric)]
+        claims = evaluation_claims(paper, ev, reading.time_metric)
+        verdicts = [c.verdict for c in claims]
         eval_claims[ev.number] = verdicts
+        eval_sizes[ev.number] = [size_reproduces(c) for c in claims]
         if all(v == "reproduces" for v in verdicts) and (
             best_all is None or ev.distance < best_all.distance
         ):
             best_all = ev
+        if all(eval_sizes[ev.number]) and (best_size is None or ev.distance < best_size.distance):
+            best_size = ev
     return ReadingOutcome(
         reading,
         fit,
@@ -410,4 +438,6 @@ def run_reading(
         claims_at(paper, at_rev[reading.obstacles], at_rev[OPEN], reading.time_metric),
         eval_claims,
         best_all,
+        eval_sizes,
+        best_size,
     )

@@ -21,6 +21,7 @@ from dpafsa.experiments.readings import (
     TOLERANCE,
     ReadingOutcome,
     run_reading,
+    size_reproduces,
 )
 from dpafsa.experiments.reproduce.formatting import fmt_num
 from dpafsa.experiments.reproduce.plan import Log
@@ -132,15 +133,24 @@ def _four(o: ReadingOutcome, at: dict[str, dict], method: str) -> str:
 
 def _claims(claims) -> str:
     return ", ".join(
-        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}" for c in claims
+        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}"
+        + (" (in size)" if size_reproduces(c) else "")
+        for c in claims
     )
+
+
+def _n_all(o: ReadingOutcome) -> tuple[int, int]:
+    """Evaluations where all claims reproduce (sign and test), and also in size."""
+    sign = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+    size = sum(1 for v in o.eval_sizes.values() if v and all(v))
+    return sign, size
 
 
 def _sentence(o: ReadingOutcome) -> str:
     fit = o.fit.best
     obst = o.at_fit[o.reading.obstacles]
     within = o.fit.status == "within_tolerance"
-    n_all = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+    n_all, n_size = _n_all(o)
     ok = [c for c in o.claims if c.verdict == "reproduces"]
     sw = _stat(obst, "dpaf-sa", "switches"), _stat(obst, "hungarian-dp", "switches")
     text = (
@@ -148,7 +158,11 @@ def _sentence(o: ReadingOutcome) -> str:
         f"configurations is {fit.distance:.2f} tolerances from DPAF-SA's published numbers ("
         + ("every target within 10 %" if within else "not every target within 10 %")
         + f"); there {len(ok)} of {len(o.claims)} headline claims reproduce"
-        + (f" ({', '.join(c.id for c in ok)})" if ok else "")
+        + (
+            f" ({', '.join(c.id + (' in size' if size_reproduces(c) else '') for c in ok)})"
+            if ok
+            else ""
+        )
         + f", with {fmt_num(sw[0], digits=2)} switches per DPAF-SA run and "
         f"{fmt_num(sw[1], digits=2)} per Hungarian-DP run on the Monte Carlo course. "
     )
@@ -156,7 +170,12 @@ def _sentence(o: ReadingOutcome) -> str:
         b = o.best_all_reproduce
         text += (
             f"All three claims reproduce at {n_all} of the evaluated configurations; the "
-            f"closest of those is {b.distance:.2f} tolerances from the paper's numbers."
+            f"closest of those is {b.distance:.2f} tolerances from the paper's numbers"
+            + (
+                f"; in size (the paper's percentages inside our 95 % intervals) at {n_size}."
+                if n_size
+                else "; in size (the paper's percentages inside our 95 % intervals) at none."
+            )
         )
     else:
         text += "At no evaluated configuration do all three claims reproduce together."
@@ -185,7 +204,7 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
     rows, classes = [], []
     for o in outcomes:
         obst = o.at_fit[o.reading.obstacles]
-        n_all = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+        n_all, n_size = _n_all(o)
         rows.append(
             (
                 o.reading.name,
@@ -197,7 +216,7 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
                 f"{fmt_num(_stat(obst, 'dpaf-sa', 'switches'), digits=2)} / "
                 f"{fmt_num(_stat(obst, 'hungarian-dp', 'switches'), digits=2)}",
                 _claims(o.claims),
-                f"{n_all} of {len(o.eval_claims)}",
+                f"{n_all} / {n_size} of {len(o.eval_claims)}",
             )
         )
         classes.append(
@@ -226,7 +245,8 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
         f"({TOLERANCE:.0%} of the paper's value) over DPAF-SA's four numbers (<= 1: all "
         "within 10 %, see docs/calibrate.md). Claims: F_RMSE -46.1 %, D_Min +39.6 %, "
         "convergence +24.5 %; yes = same sign and paired t-test p < 0.05 (the rule of the "
-        "Claims section). MILP: few trials (a run takes 10-40 s). '-': undefined (never "
+        "Claims section); in size: also the paper's percentage inside our 95 % interval of the "
+        "relative difference. MILP: few trials (a run takes 10-40 s). '-': undefined (never "
         "converged). For `settling-time` the two T_Conv numbers are settling times (T_Settle).",
     )
     rev_rows = []
