@@ -327,7 +327,8 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
             "ran in every evaluation on the same trials (it does not steer the fit), so the "
             "claims were checked at every configuration. Then the same the other way round.",
             f"Budget: {evals} configurations x {trials} paired trials per method and "
-            f"scenario, per reading and direction; {took(elapsed_s)} elapsed here ("
+            f"scenario, per reading and direction; this invocation took {took(elapsed_s)} "
+            "(fits finished by an earlier invocation are read back, not re-run; per reading: "
             + ", ".join(f"{k} {took(v)}" for k, v in wall.items())
             + "; with local workers the readings run side by side). "
             + (
