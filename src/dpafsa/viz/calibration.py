@@ -95,11 +95,13 @@ def plot_readings_landscape(
             if d.size and np.all(d > 0):
                 ax.set_yscale("log")
             ax.set_title(name, fontsize=9)
-            ax.set_xlabel("evaluation")
+            if k >= n - ncol:  # the bottom panel of each column
+                ax.set_xlabel("evaluation")
             if k % ncol == 0:
                 ax.set_ylabel("distance to the paper's numbers")
         for ax in list(axes.flat)[n:]:
             ax.set_visible(False)
         legend = "line: best so far; red: all three claims reproduce; dashed: within tolerance"
         fig.suptitle(f"{title}\n{legend}" if title else legend, fontsize=9)
+        fig.subplots_adjust(hspace=0.35)
     return path
