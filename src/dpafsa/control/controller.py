@@ -59,14 +59,25 @@ class FormationController(AllocationMemory):
         self.filter = structures.filter_params(problem)
         self.safety_stats = self.filter.stats
         self.safety_steps = 0
+        # the step's own structures, written in place each step (a structure the kernels
+        # saw before is typed by identity, KernelCall); nothing of them leaves the step
+        self._vehicles = VehicleState(
+            np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=np.bool_)
+        )
+        self._leader = Leader(np.zeros(3), np.zeros(3))
+        self._forces = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
 
     # ------------------------------------------------------------------ the stages
 
-    def repulsion(self, vehicles: VehicleState) -> Forces:
-        """The force stage: compiled for a built-in field, else the field's own NumPy path."""
+    def repulsion(self, vehicles: VehicleState, *, out: Forces | None = None) -> Forces:
+        """The force stage: compiled for a built-in field, else the field's own NumPy path.
+
+        out : where the compiled stage writes (N rows); None: new arrays.
+        """
         n = vehicles.p.shape[0]
         if self.field.compiled:
-            out = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
+            if out is None:
+                out = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
             _FORCES(vehicles, self.field, self.control, out)
             return out
         from dpafsa.fields import repulsive_force
@@ -193,19 +204,28 @@ class FormationController(AllocationMemory):
         the others' ``p``.
         """
         prob = self.problem
-        alive = np.array(alive, dtype=np.bool_, order="C")
-        p = np.array(p, dtype=np.float64, order="C")
-        v = np.array(v, dtype=np.float64, order="C")
-        leader_p, leader_v = prob.leader.state(t_s)
-        leader = Leader(
-            np.array(leader_p, dtype=np.float64, order="C"),
-            np.array(leader_v, dtype=np.float64, order="C"),
-        )
+        vehicles, leader = self._vehicles, self._leader
+        if _fits(vehicles.p, p) and _fits(vehicles.v, v) and _fits(vehicles.alive, alive):
+            # the same values as a new C-contiguous copy, in the step's own arrays
+            vehicles.alive[...] = alive
+            vehicles.p[...] = p
+            vehicles.v[...] = v
+            alive, p, v = vehicles.alive, vehicles.p, vehicles.v
+            forces = self._forces
+        else:  # another shape than the problem's: new arrays (the kernels judge them)
+            alive = np.array(alive, dtype=np.bool_, order="C")
+            p = np.array(p, dtype=np.float64, order="C")
+            v = np.array(v, dtype=np.float64, order="C")
+            vehicles, forces = VehicleState(p, v, alive), None
+        leader.p[...], leader.v[...] = prob.leader.state(t_s)
         reallocated, elapsed, res = False, 0.0, None
         if self.allocation_due(t_s, alive):
-            res, elapsed = self._allocate(t_s, p, v, alive, leader.p, leader.v)
+            # copies: an allocator may keep what it is given (the step's arrays are reused)
+            res, elapsed = self._allocate(
+                t_s, p.copy(), v.copy(), alive.copy(), leader.p.copy(), leader.v.copy()
+            )
             reallocated = True
-        if not np.all(np.isfinite(p[alive])):
+        if not np.isfinite(p).all() and not np.all(np.isfinite(p[alive])):
             bad = np.flatnonzero(alive & ~np.all(np.isfinite(p), axis=1))
             raise ValueError(f"p: non-finite position for alive vehicle(s) {bad.tolist()}")
         view = structures.NO_VIEW
@@ -216,10 +236,14 @@ class FormationController(AllocationMemory):
                     f"neighbours: expected shape ({len(p)}, {len(p)}, 6), got {states.shape}"
                 )
             view = structures.neighbour_view(states)
-        vehicles = VehicleState(p, v, alive)
-        rep = self.repulsion(vehicles)
+        rep = self.repulsion(vehicles, out=forces)
         u = self.law(t_s, vehicles, leader, rep, view)
         if self.safety is not None:
             u = self.filter_input(vehicles, u)
         escaping = self.escape.active.copy() if self.control.escape_on else np.zeros(len(p), bool)
         return ControlOutput(u, self.global_slot_of(), reallocated, elapsed, res, escaping)
+
+
+def _fits(buf: np.ndarray, a) -> bool:
+    """Whether ``a`` is an array of ``buf``'s shape (copied into ``buf`` by the step)."""
+    return isinstance(a, np.ndarray) and a.shape == buf.shape

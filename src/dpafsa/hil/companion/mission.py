@@ -73,10 +73,12 @@ class Mission:
         Returns the alive mask (N,).  Used once the vehicles are armed.
         """
         ses = self.session
+        now = time.monotonic()
+        ages = age.tolist()
         for ln in ses.links:
             if ln.lost:
                 continue
-            problem = ses.health_problem(ln, float(age[ln.idx]))
+            problem = ses.health_problem(ln, ages[ln.idx], now=now)
             if problem is not None:
                 ses.mark_lost(ln, problem)
             elif (

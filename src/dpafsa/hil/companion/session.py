@@ -36,7 +36,7 @@ from dpafsa.hil.mavlink.batch import (
     BatchDecoder,
     MessageLayout,
     decode_datagrams,
-    encode_frames,
+    encode_payloads,
 )
 from dpafsa.hil.mavlink.codec import MavCodec
 from dpafsa.hil.mavlink.modes import (
@@ -100,11 +100,22 @@ class Session:
         self.yaw_ned = np.zeros(self.n)
         self.batch_rx = BatchDecoder()
         self._spt = MessageLayout.of("SET_POSITION_TARGET_LOCAL_NED")
+        # the fleet's newest LOCAL_POSITION_NED, one row per link (NED p, v; the links'
+        # p_ned / v_ned are views of it) and its vehicle time [s] (nan: none yet)
+        self._lpn = np.zeros((self.n, 6))
+        self._lpn_t = np.full(self.n, np.nan)
+        self._all_idx = list(range(self.n))
+        # setpoint payloads, rows in the order of the links sent to; the fields the
+        # setpoints do not use stay zero, the frame is always LOCAL_NED
+        self._sp_pay = np.zeros(self.n, dtype=self._spt.dtype)
+        self._sp_pay["coordinate_frame"] = M.MAV_FRAME_LOCAL_NED
         try:
             for i, spec in enumerate(cfg.links):
                 tr = open_transport(spec)
                 codec = MavCodec(cfg.sysid, cfg.compid, signing_key=cfg.signing_key, link_id=i)
-                self.links.append(VehicleLink(i, spec, tr, codec))
+                self.links.append(
+                    VehicleLink(i, spec, tr, codec, p_ned=self._lpn[i, :3], v_ned=self._lpn[i, 3:])
+                )
         except BaseException:
             self.close()
             raise
@@ -138,21 +149,23 @@ class Session:
         A sample at most ``telemetry_timeout_s`` old is extrapolated to ``t_tick``.
         """
         links = self.links
-        have = np.array([ln.lpn_t is not None for ln in links])
-        t_lpn = np.array([ln.lpn_t if ln.lpn_t is not None else np.nan for ln in links])
-        offset = np.array([ln.clock_offset_s for ln in links])
+        t_lpn = self._lpn_t
+        have = ~np.isnan(t_lpn)
+        offset = np.array([ln.clock_offset_s for ln in links], dtype=np.float64)
         zero = np.zeros(3)
         origin = np.array([ln.origin_enu if ln.origin_enu is not None else zero for ln in links])
-        p = ned_to_enu(np.array([ln.p_ned for ln in links])) + origin
-        v = ned_to_enu(np.array([ln.v_ned for ln in links]))
+        pv = ned_to_enu(self._lpn.reshape(self.n, 2, 3))
+        p = pv[:, 0] + origin
+        v = pv[:, 1].copy()
         age = np.where(have, t_tick - (t_lpn - offset), np.inf)
-        ahead = have & (age > 0) & (age <= self.cfg.telemetry_timeout_s)
+        ahead = (age > 0) & (age <= self.cfg.telemetry_timeout_s)  # (inf: never heard from)
         p[ahead] += v[ahead] * age[ahead, None]
         self.counters["stale_extrapolations"] += int(
             np.count_nonzero(ahead & (age > 1.5 * self.dt))
         )
-        p[~have] = 0.0
-        v[~have] = 0.0
+        if not have.all():
+            p[~have] = 0.0
+            v[~have] = 0.0
         return p, v, age
 
     def mark_lost(self, ln: VehicleLink, reason: str) -> None:
@@ -167,16 +180,18 @@ class Session:
         }
         self.event(ln, "LOST", reason)
 
-    def health_problem(self, ln: VehicleLink, age_s: float) -> str | None:
+    def health_problem(
+        self, ln: VehicleLink, age_s: float, *, now: float | None = None
+    ) -> str | None:
         """Why ``ln`` is to be marked lost now (telemetry age, EMERGENCY, disarmed), or None.
 
         Lost on age only if the newest sample is old on the vehicle clock *and*
         nothing came from it for as long in wall time: a companion that stalled
         (busy host) and is still draining its sockets must not declare healthy
-        vehicles lost.
+        vehicles lost.  now : ``time.monotonic()`` of the check (None: read it).
         """
         timeout = self.cfg.telemetry_timeout_s
-        wall_silent = time.monotonic() - ln.lpn_wall
+        wall_silent = (time.monotonic() if now is None else now) - ln.lpn_wall
         if age_s > timeout and wall_silent > timeout / max(self.speed_est, 0.05):
             return f"telemetry timeout ({age_s:.2f} s > {timeout:g} s)"
         if ln.system_status in LOST_STATES:
@@ -193,16 +208,17 @@ class Session:
         """
         if not links:
             return
-        idx = np.array([ln.idx for ln in links])
-        v, nonfinite, clipped = guard_setpoints(
-            np.asarray(v_enu, dtype=np.float64)[idx], self.v_max
-        )
-        self.counters["nonfinite_setpoints"] += int(nonfinite.sum())
-        self.counters["clipped_setpoints"] += int(clipped.sum())
+        idx = [ln.idx for ln in links]
+        v_enu = np.asarray(v_enu, dtype=np.float64)
+        if idx != self._all_idx:  # (every link in vehicle order: every row as it is)
+            v_enu = v_enu[idx]
+        v, nonfinite, clipped = guard_setpoints(v_enu, self.v_max)
+        self.counters["nonfinite_setpoints"] += int(np.count_nonzero(nonfinite))
+        self.counters["clipped_setpoints"] += int(np.count_nonzero(clipped))
         v_ned = enu_to_ned(v)
         mask = TYPE_MASK_VELOCITY_YAW if self.cfg.yaw else TYPE_MASK_VELOCITY
         if self.cfg.signing_key is None and len(links) >= BATCH_MIN_FRAMES:
-            self._send_setpoint_frames(links, v_ned, mask, t_tick)
+            self._send_setpoint_frames(links, idx, v_ned, mask, t_tick)
         else:  # a few vehicles or signed frames: pymavlink packs (and signs) each
             for k, ln in enumerate(links):
                 msg = ln.codec.factory.set_position_target_local_ned_encode(
@@ -236,27 +252,23 @@ class Session:
         return int((t_tick + ln.clock_offset_s) * 1000) & 0xFFFFFFFF
 
     def _send_setpoint_frames(
-        self, links: list[VehicleLink], v_ned: np.ndarray, mask: int, t_tick: float
+        self, links: list[VehicleLink], idx: list[int], v_ned: np.ndarray, mask: int, t_tick: float
     ) -> None:
         """SET_POSITION_TARGET_LOCAL_NED to every link in one numpy pass (unsigned links)."""
         k = len(links)
-        zeros = np.zeros(k)
-        idx = [ln.idx for ln in links]
-        fields = {name: zeros for name in self._spt.fieldnames}
-        fields.update(
-            time_boot_ms=np.array([self._time_boot_ms(ln, t_tick) for ln in links], np.uint32),
-            target_system=np.array([ln.sysid or 0 for ln in links], np.uint8),
-            target_component=np.array([ln.compid for ln in links], np.uint8),
-            coordinate_frame=np.full(k, M.MAV_FRAME_LOCAL_NED),
-            type_mask=np.full(k, mask),
-            vx=v_ned[:, 0],
-            vy=v_ned[:, 1],
-            vz=v_ned[:, 2],
-            yaw=self.yaw_ned[idx] if self.cfg.yaw else zeros,
-        )
-        seq = np.array([ln.codec.next_seq() for ln in links])
-        frames = encode_frames(
-            self._spt, fields, seq=seq, sysid=self.cfg.sysid, compid=self.cfg.compid
+        pay = self._sp_pay[:k]
+        pay["time_boot_ms"] = [self._time_boot_ms(ln, t_tick) for ln in links]
+        pay["target_system"] = [ln.sysid or 0 for ln in links]
+        pay["target_component"] = [ln.compid for ln in links]
+        pay["type_mask"] = mask
+        pay["vx"] = v_ned[:, 0]
+        pay["vy"] = v_ned[:, 1]
+        pay["vz"] = v_ned[:, 2]
+        if self.cfg.yaw:
+            pay["yaw"] = self.yaw_ned[idx]
+        seq = np.array([ln.codec.next_seq() for ln in links], dtype=np.int64)
+        frames = encode_payloads(
+            self._spt, pay, seq=seq, sysid=self.cfg.sysid, compid=self.cfg.compid
         )
         for ln, data in zip(links, frames, strict=True):
             ln.codec.count_tx(len(data))
@@ -435,8 +447,8 @@ class Session:
                 ln.lpn_first_t = t
             ln.lpn_t = t
             ln.lpn_wall = time.monotonic()
-            ln.p_ned = np.array(vals[:3])
-            ln.v_ned = np.array(vals[3:])
+            self._lpn[ln.idx] = vals  # ln.p_ned, ln.v_ned
+            self._lpn_t[ln.idx] = t
             aligned = t - ln.clock_offset_s
             if self.clock_s is None or aligned > self.clock_s:
                 self.clock_s = aligned

@@ -55,6 +55,12 @@ def guard_setpoints(
     return v, nonfinite, clipped
 
 
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of x (K, 3) as (K, 1): ``np.linalg.norm(x, axis=1,
+    keepdims=True)``, the same sums, without its argument handling."""
+    return np.sqrt(np.add.reduce(x * x, axis=1, keepdims=True))
+
+
 class SetpointShaper:
     """Velocity setpoints from the controller's accelerations (see :meth:`velocity_setpoints`).
 
@@ -110,14 +116,19 @@ class SetpointShaper:
         if self.v_ref is None:
             self.v_ref = v.copy()
         ref = self.v_ref
-        fresh = ~alive | ~np.isfinite(ref).all(axis=1)
-        ref[fresh] = v[fresh]
+        fresh = ~(alive & np.isfinite(ref).all(axis=1))
+        if fresh.any():
+            ref[fresh] = v[fresh]
         ref += u * held_s
         ref += (1.0 - math.exp(-held_s / self.ref_tau_s)) * (v - ref)
         dev = ref - v
-        n = np.linalg.norm(dev, axis=1, keepdims=True)
+        n = _row_norms(dev)
         lim = self.ref_max_dev_mps
-        ref[:] = np.where(n > lim, v + dev * (lim / np.maximum(n, 1e-12)), ref)
-        sp = np.linalg.norm(ref, axis=1, keepdims=True)
-        ref[:] = np.where(sp > self.v_max, ref * (self.v_max / np.maximum(sp, 1e-12)), ref)
+        over = n > lim
+        if over.any():  # (np.where with no row over is ref itself)
+            ref[:] = np.where(over, v + dev * (lim / np.maximum(n, 1e-12)), ref)
+        sp = _row_norms(ref)
+        over = sp > self.v_max
+        if over.any():
+            ref[:] = np.where(over, ref * (self.v_max / np.maximum(sp, 1e-12)), ref)
         return ref.copy()

@@ -122,6 +122,46 @@ def _check_frames_kernel(
             payload[k, j] = flat[s + 10 + j]
 
 
+@njit(cache=True)
+def _frame_kernel(
+    raw: np.ndarray,
+    seq: np.ndarray,
+    sysid: int,
+    compid: int,
+    msgid: int,
+    crc_extra: int,
+    table: np.ndarray,
+    out: np.ndarray,
+    ends: np.ndarray,
+) -> None:
+    """MAVLink 2 frames (unsigned) of the payloads ``raw`` (K, size) into ``out`` (K, W):
+    payload trailing zeros trimmed (one byte stays), header, CRC with ``crc_extra``;
+    ``ends[k]`` is the length of frame k."""
+    size = raw.shape[1]
+    for r in range(raw.shape[0]):
+        plen = size
+        while plen > 1 and raw[r, plen - 1] == 0:
+            plen -= 1
+        o = out[r]
+        o[0] = _V2
+        o[1] = plen
+        o[2] = 0
+        o[3] = 0
+        o[4] = seq[r] & 0xFF
+        o[5] = sysid
+        o[6] = compid
+        o[7] = msgid & 0xFF
+        o[8] = (msgid >> 8) & 0xFF
+        o[9] = (msgid >> 16) & 0xFF
+        for j in range(plen):
+            o[_HEADER_LEN + j] = raw[r, j]
+        crc = _crc_bytes(o, 1, _HEADER_LEN + plen, 0xFFFF, table)
+        crc = (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
+        o[_HEADER_LEN + plen] = crc & 0xFF
+        o[_HEADER_LEN + plen + 1] = crc >> 8
+        ends[r] = _HEADER_LEN + plen + _CRC_LEN
+
+
 def crc_x25_rows(rows: np.ndarray, nbytes: np.ndarray) -> np.ndarray:
     """CRC-16/MCRF4XX (initial 0xFFFF, no final xor) of ``rows[k, :nbytes[k]]`` for every k.
 
@@ -331,31 +371,34 @@ def encode_frames(
     seq : (K,) sequence numbers (0-255) of the frames.
     sysid, compid : the sender's ids.
     """
-    k = len(seq)
-    pay = np.zeros(k, dtype=layout.dtype)
+    pay = np.zeros(len(seq), dtype=layout.dtype)
     for name in layout.fieldnames:
         pay[name] = fields[name]
-    raw = pay.view(np.uint8).reshape(k, layout.size)
-    # MAVLink 2 drops the payload's trailing zero bytes (at least one byte stays)
-    nz = raw != 0
-    last = layout.size - np.argmax(nz[:, ::-1], axis=1)
-    plen = np.where(nz.any(axis=1), last, 1)
+    return encode_payloads(layout, pay, seq=seq, sysid=sysid, compid=compid)
+
+
+def encode_payloads(
+    layout: MessageLayout,
+    payloads: np.ndarray,
+    *,
+    seq: np.ndarray,
+    sysid: int,
+    compid: int,
+) -> list[bytes]:
+    """:func:`encode_frames` of payloads already in wire layout: ``payloads`` (K,) of
+    ``layout.dtype`` (e.g. rows of a structured array kept between cycles, whose
+    constant fields are written once)."""
+    k = len(seq)
+    if payloads.dtype != layout.dtype or payloads.shape != (k,):
+        raise ValueError(
+            f"payloads: expected ({k},) of the {layout.name} layout, "
+            f"got {payloads.shape} of {payloads.dtype}"
+        )
+    raw = np.ascontiguousarray(payloads).view(np.uint8).reshape(k, layout.size)
     w = _HEADER_LEN + layout.size + _CRC_LEN
-    buf = np.zeros((k, w), dtype=np.uint8)
-    buf[:, 0] = _V2
-    buf[:, 1] = plen
-    buf[:, 4] = np.asarray(seq, dtype=np.int64) & 0xFF
-    buf[:, 5] = sysid
-    buf[:, 6] = compid
-    buf[:, 7] = layout.msgid & 0xFF
-    buf[:, 8] = (layout.msgid >> 8) & 0xFF
-    buf[:, 9] = (layout.msgid >> 16) & 0xFF
-    buf[:, _HEADER_LEN : _HEADER_LEN + layout.size] = raw
-    rows = np.arange(k)
-    buf[rows, _HEADER_LEN + plen] = layout.crc_extra
-    crc = crc_x25_rows(buf[:, 1:], plen + _HEADER_LEN)
-    buf[rows, _HEADER_LEN + plen] = crc & 0xFF
-    buf[rows, _HEADER_LEN + plen + 1] = crc >> 8
-    ends = (_HEADER_LEN + plen + _CRC_LEN).tolist()
+    buf = np.empty((k, w), dtype=np.uint8)
+    ends = np.empty(k, dtype=np.int64)
+    seq = np.asarray(seq, dtype=np.int64)
+    _frame_kernel(raw, seq, sysid, compid, layout.msgid, layout.crc_extra, _CRC_TABLE, buf, ends)
     flat = buf.tobytes()
-    return [flat[i * w : i * w + e] for i, e in enumerate(ends)]
+    return [flat[i * w : i * w + e] for i, e in enumerate(ends.tolist())]
