@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -250,3 +251,29 @@ def test_bench_fleet_codec_rows_have_the_yardstick_of_the_same_run() -> None:
     assert row["ratio"] == row["yardstick_value"] / row["median"]
     # per vehicle and second: 50 + 10 + 10 + 5 + 5 + 2 + 1 + 1 + 1 = 85 datagrams
     assert row["datagrams_per_cycle"] == 3 * 85 / 50
+
+
+def test_payloads_kept_between_calls_encode_as_fresh_fields() -> None:
+    """encode_payloads on rows of a structured array written in place (the companion's
+    setpoint buffer) gives encode_frames' bytes each time; other layouts are refused."""
+    from dpafsa.hil.mavlink.batch import encode_payloads
+
+    rng = np.random.default_rng(3)
+    buf = np.zeros(6, dtype=SPT.dtype)
+    for k in (6, 2, 5):
+        fields = {f: np.zeros(k) for f in SPT.fieldnames}
+        fields.update(
+            time_boot_ms=rng.integers(0, 2**32, k),
+            target_system=rng.integers(0, 256, k),
+            type_mask=np.full(k, 3527),
+            vx=rng.normal(size=k),
+            vz=np.where(rng.random(k) < 0.5, 0.0, rng.normal(size=k)),
+        )
+        rows = buf[:k]
+        for f in SPT.fieldnames:
+            rows[f] = fields[f]
+        seq = rng.integers(0, 256, k)
+        want = encode_frames(SPT, fields, seq=seq, sysid=250, compid=191)
+        assert encode_payloads(SPT, rows, seq=seq, sysid=250, compid=191) == want
+    with pytest.raises(ValueError, match="payloads: expected"):
+        encode_payloads(MessageLayout.of("HEARTBEAT"), buf[:2], seq=np.zeros(2), sysid=1, compid=1)

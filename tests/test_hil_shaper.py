@@ -85,3 +85,54 @@ def test_integrated_reference_never_leaves_the_measurement_by_more_than_its_limi
 def test_unknown_mode_is_refused_with_the_option_name() -> None:
     with pytest.raises(ValueError, match="--setpoint must be integrated or measured"):
         SetpointShaper(mode="magic", v_max_mps=1.0)
+
+
+def _numpy_reference_step(ref, v, u, held_s, alive, *, ref_tau_s, max_dev, v_max):
+    """The integrated reference's definition in NumPy, one array operation at a time
+    (the shaper's own form before its compiled loop; differential oracle)."""
+    fresh = ~alive | ~np.isfinite(ref).all(axis=1)
+    ref[fresh] = v[fresh]
+    ref += u * held_s
+    ref += (1.0 - math.exp(-held_s / ref_tau_s)) * (v - ref)
+    dev = ref - v
+    n = np.linalg.norm(dev, axis=1, keepdims=True)
+    ref[:] = np.where(n > max_dev, v + dev * (max_dev / np.maximum(n, 1e-12)), ref)
+    sp = np.linalg.norm(ref, axis=1, keepdims=True)
+    ref[:] = np.where(sp > v_max, ref * (v_max / np.maximum(sp, 1e-12)), ref)
+    return ref.copy()
+
+
+_f = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    n=st.integers(1, 9),
+    steps=st.lists(
+        st.tuples(
+            st.lists(_f, min_size=27, max_size=27),  # v (9, 3)
+            st.lists(st.one_of(_f, st.just(math.nan)), min_size=27, max_size=27),  # u
+            st.lists(st.booleans(), min_size=9, max_size=9),  # alive
+            st.sampled_from([DT, 2 * DT, 3 * DT, 0.013]),
+        ),
+        min_size=1,
+        max_size=6,
+    ),
+    limits=st.tuples(st.floats(0.1, 5.0), st.floats(0.5, 30.0), st.floats(0.5, 20.0)),
+)
+def test_integrated_mode_is_its_numpy_definition_bit_for_bit(n, steps, limits) -> None:
+    """The compiled reference step gives the NumPy formulation's bits, NaN inputs
+    (a controller NaN restarts the row from the measurement) and clipping included."""
+    max_dev, v_max, tau = limits
+    sh = SetpointShaper(mode="integrated", v_max_mps=v_max, ref_tau_s=tau, ref_max_dev_mps=max_dev)
+    ref = None
+    for vv, uu, aa, held in steps:
+        v = np.array(vv).reshape(9, 3)[:n] / 10.0
+        u = np.array(uu).reshape(9, 3)[:n]
+        alive = np.array(aa)[:n]
+        got = sh.velocity_setpoints(v, u, held, alive)
+        ref = v.copy() if ref is None else ref
+        want = _numpy_reference_step(
+            ref, v, u, held, alive, ref_tau_s=tau, max_dev=max_dev, v_max=v_max
+        )
+        np.testing.assert_array_equal(got, want)

@@ -27,6 +27,7 @@ from dpafsa.control import _neighbours, pipeline, structures
 from dpafsa.control.controller import FormationController
 from dpafsa.fields import CotangentField, ObstacleSet, repulsive_force
 from dpafsa.fields.kernels import dense_pair_forces
+from dpafsa.formation import ConstantVelocityLeader
 from dpafsa.numerics.summation import pairwise_sum
 from dpafsa.scenario import build_problem, load_scenario, trial_rngs
 from dpafsa.sim import simulate
@@ -218,6 +219,48 @@ def test_one_step_per_call_equals_many():
         out = ctrl.step(k * prob.dt_s, p, v, alive)
         p, v, _ = prob.dynamics.step(p, v, out.u, prob.dt_s)
     assert ctrl.escape.n_accepted >= 1
+
+
+class _KeepingAllocator:
+    """Wraps an allocator and keeps every context it is given, with copies taken then."""
+
+    def __init__(self, inner):
+        self.inner, self.kept = inner, []
+
+    def allocate(self, cost, previous, *, rng=None, context=None):
+        arrays = (context.p, context.v, context.leader_p, context.leader_v, context.desired)
+        self.kept.append((arrays, [np.array(a, copy=True) for a in arrays]))
+        return self.inner.allocate(cost, previous, rng=rng, context=context)
+
+
+def test_step_keeps_no_memory_of_its_callers():
+    """FormationController.step writes its own structures in place each step: what it
+    returned, what it was given and what an allocator kept are never written again."""
+    prob, _ = _problem("apf-trap-dpaf-sa")
+    keeper = _KeepingAllocator(prob.allocator)
+    moving = ConstantVelocityLeader(prob.leader.p0_m, np.array([3.0, 3.0, 0.0]))
+    prob = replace(prob, allocator=keeper, leader=moving)
+    ctrl = FormationController(prob, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    alive = np.ones(prob.n_vehicles, dtype=bool)
+    seen = []
+    for k in range(int(3 * prob.alloc_period_s / prob.dt_s) + 2):
+        p = prob.p0 + rng.normal(size=prob.p0.shape)
+        v = rng.normal(size=p.shape)
+        if k == 5:
+            alive = alive.copy()
+            alive[-1] = False  # a loss: reallocation and the alive path
+        given = (p, v, alive)
+        out = ctrl.step(k * prob.dt_s, p, v, alive)
+        mine = (out.u, out.slot_of, out.escaping)
+        seen.append((given, [a.copy() for a in given], mine, [a.copy() for a in mine]))
+    assert len(keeper.kept) >= 3
+    for arrays, copies in keeper.kept:
+        for a, c in zip(arrays, copies, strict=True):
+            np.testing.assert_array_equal(a, c)
+    for given, given_then, mine, mine_then in seen:
+        for a, c in zip(given + mine, given_then + mine_then, strict=True):
+            np.testing.assert_array_equal(a, c)
 
 
 def test_large_swarm_cell_list_matches_kdtree_reference():

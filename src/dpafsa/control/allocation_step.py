@@ -128,6 +128,8 @@ class AllocationMemory:
     def allocation_due(self, t_s: float, alive: np.ndarray) -> bool:
         """Mark lost vehicles; True if an allocation runs at ``t_s`` (period, loss, new shape)."""
         self.apply_due_changes(t_s)
+        if len(alive) and alive.all():  # (the usual step: nobody to mark)
+            return t_s + 1e-9 >= self._next_alloc_s
         lost = ~alive & (self.slot_of >= 0)
         self.slot_of[~alive] = -1
         return bool(alive.any()) and (t_s + 1e-9 >= self._next_alloc_s or bool(lost.any()))

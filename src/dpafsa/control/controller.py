@@ -115,7 +115,7 @@ class FormationController(AllocationMemory):
 
     def law(self, t_s, vehicles, leader, rep, view) -> np.ndarray:
         """The law stage until it has its random numbers (and potentials): ``u`` (N, 3)."""
-        u = np.zeros_like(vehicles.p)
+        u = np.zeros(vehicles.p.shape)  # (p is float64 and C-contiguous)
         while True:
             n = _LAW(float(t_s), vehicles, leader, self.formation, view, self.plan, rep,
                      self.control, self.field, self.escape_memory, u)  # fmt: skip

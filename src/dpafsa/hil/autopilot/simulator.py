@@ -477,11 +477,13 @@ class VehicleSimulator:
             nxt = min(self.t + h, self._next_fault_due())
             wait = (nxt - t_base) / speed + wall_base - time.monotonic()
             if wait > 0:
-                fds = [v.transport.fileno() for v in self.vehicles if v.transport.fileno() >= 0]
-                try:
-                    select.select(fds, [], [], min(wait, 0.05))
-                except (OSError, ValueError):
-                    time.sleep(min(wait, 0.05))
+                # sleep to the next step (or delayed datagram), not until a datagram
+                # arrives: what arrives now is ingested at the same clock t by the next
+                # step's _receive, before its autopilot step, so waking for each datagram
+                # changes nothing the vehicles do -- it only answers commands up to one
+                # step earlier, and on a shared host it preempts the sender (the
+                # companion's cycle) once per setpoint datagram
+                time.sleep(min(wait, 0.05))
         return self.stats()
 
     def close(self) -> None:

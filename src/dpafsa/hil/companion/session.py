@@ -16,6 +16,7 @@ import time
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from dpafsa.hil.companion.config import (
     AUTOPILOT_NAMES,
@@ -149,23 +150,23 @@ class Session:
         A sample at most ``telemetry_timeout_s`` old is extrapolated to ``t_tick``.
         """
         links = self.links
-        t_lpn = self._lpn_t
-        have = ~np.isnan(t_lpn)
+        n = self.n
         offset = np.array([ln.clock_offset_s for ln in links], dtype=np.float64)
         zero = np.zeros(3)
         origin = np.array([ln.origin_enu if ln.origin_enu is not None else zero for ln in links])
-        pv = ned_to_enu(self._lpn.reshape(self.n, 2, 3))
-        p = pv[:, 0] + origin
-        v = pv[:, 1].copy()
-        age = np.where(have, t_tick - (t_lpn - offset), np.inf)
-        ahead = (age > 0) & (age <= self.cfg.telemetry_timeout_s)  # (inf: never heard from)
-        p[ahead] += v[ahead] * age[ahead, None]
-        self.counters["stale_extrapolations"] += int(
-            np.count_nonzero(ahead & (age > 1.5 * self.dt))
+        p, v, age = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+        self.counters["stale_extrapolations"] += extrapolate_states(
+            ned_to_enu(self._lpn.reshape(n, 2, 3)),
+            origin,
+            self._lpn_t,
+            offset,
+            float(t_tick),
+            float(self.cfg.telemetry_timeout_s),
+            1.5 * self.dt,
+            p,
+            v,
+            age,
         )
-        if not have.all():
-            p[~have] = 0.0
-            v[~have] = 0.0
         return p, v, age
 
     def mark_lost(self, ln: VehicleLink, reason: str) -> None:
@@ -606,3 +607,37 @@ class Session:
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
             raise FlightAborted(problems[0] + more)
         return problems
+
+
+@njit(cache=True)
+def extrapolate_states(pv, origin, t_lpn, offset, t_tick, timeout_s, stale_s, p, v, age) -> int:
+    """The states of :meth:`Session.state_enu` into ``p``, ``v`` (N, 3), ``age`` (N,).
+
+    pv : (N, 2, 3) ENU position (local frame) and velocity of the newest sample;
+    origin : (N, 3) local frame origins; t_lpn : (N,) sample times (nan: none, then
+    zero state and infinite age); offset : (N,) clock offsets [s].  A sample with
+    ``0 < age <= timeout_s`` is extrapolated with its velocity.  Returns how many
+    of those are older than ``stale_s``.
+    """
+    stale = 0
+    for i in range(p.shape[0]):
+        t = t_lpn[i]
+        if np.isnan(t):
+            age[i] = np.inf
+            for j in range(3):
+                p[i, j] = 0.0
+                v[i, j] = 0.0
+            continue
+        a = t_tick - (t - offset[i])
+        age[i] = a
+        ahead = a > 0 and a <= timeout_s
+        for j in range(3):
+            vj = pv[i, 1, j]
+            pj = pv[i, 0, j] + origin[i, j]
+            if ahead:
+                pj += vj * a
+            p[i, j] = pj
+            v[i, j] = vj
+        if ahead and a > stale_s:
+            stale += 1
+    return stale

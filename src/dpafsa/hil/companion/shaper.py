@@ -1,4 +1,4 @@
-"""Controller accelerations -> velocity setpoints: pure numpy, no sockets, no clock.
+"""Controller accelerations -> velocity setpoints: pure numerics, no sockets, no clock.
 
 The autopilots take velocity setpoints (SET_POSITION_TARGET_LOCAL_NED,
 type_mask 3527); the controller gives accelerations ``u`` (Eq. 8).
@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 #: a clipped setpoint lands this fraction inside v_max (the autopilot's own check is <=)
 CLIP_MARGIN = 1e-9
@@ -55,10 +56,45 @@ def guard_setpoints(
     return v, nonfinite, clipped
 
 
-def _row_norms(x: np.ndarray) -> np.ndarray:
-    """Euclidean norms of the rows of x (K, 3) as (K, 1): ``np.linalg.norm(x, axis=1,
-    keepdims=True)``, the same sums, without its argument handling."""
-    return np.sqrt(np.add.reduce(x * x, axis=1, keepdims=True))
+@njit(cache=True)
+def integrate_reference(
+    ref: np.ndarray,
+    v: np.ndarray,
+    u: np.ndarray,
+    alive: np.ndarray,
+    held_s: float,
+    pull: float,
+    max_dev_mps: float,
+    v_max_mps: float,
+) -> None:
+    """One step of the ``integrated`` velocity reference, in place (see
+    :meth:`SetpointShaper.velocity_setpoints`).
+
+    ref : (N, 3) reference [m/s]; a row of a vehicle not alive or not finite
+    restarts from v.  ``ref += u held_s``, then ``ref += pull (v - ref)``; a row
+    further than ``max_dev_mps`` from v is brought onto that distance, then a
+    row faster than ``v_max_mps`` is scaled onto it.  v, u : (N, 3) [m/s],
+    [m/s^2]; alive : (N,) bool; pull : ``1 - exp(-held_s / ref_tau_s)``.
+    """
+    r = np.empty(3)
+    for i in range(ref.shape[0]):
+        finite = np.isfinite(ref[i, 0]) and np.isfinite(ref[i, 1]) and np.isfinite(ref[i, 2])
+        fresh = not (alive[i] and finite)
+        for j in range(3):
+            x = v[i, j] if fresh else ref[i, j]
+            x = x + u[i, j] * held_s
+            r[j] = x + pull * (v[i, j] - x)
+        d0, d1, d2 = r[0] - v[i, 0], r[1] - v[i, 1], r[2] - v[i, 2]
+        dev = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+        if dev > max_dev_mps:
+            s = max_dev_mps / max(dev, 1e-12)
+            r[0], r[1], r[2] = v[i, 0] + d0 * s, v[i, 1] + d1 * s, v[i, 2] + d2 * s
+        sp = np.sqrt((r[0] * r[0] + r[1] * r[1]) + r[2] * r[2])
+        if sp > v_max_mps:
+            s = v_max_mps / max(sp, 1e-12)
+            r[0], r[1], r[2] = r[0] * s, r[1] * s, r[2] * s
+        for j in range(3):
+            ref[i, j] = r[j]
 
 
 class SetpointShaper:
@@ -114,21 +150,16 @@ class SetpointShaper:
         if self.mode == "measured":
             return v + u * lead_time_s(held_s, self.vel_tau_s)
         if self.v_ref is None:
-            self.v_ref = v.copy()
-        ref = self.v_ref
-        fresh = ~(alive & np.isfinite(ref).all(axis=1))
-        if fresh.any():
-            ref[fresh] = v[fresh]
-        ref += u * held_s
-        ref += (1.0 - math.exp(-held_s / self.ref_tau_s)) * (v - ref)
-        dev = ref - v
-        n = _row_norms(dev)
-        lim = self.ref_max_dev_mps
-        over = n > lim
-        if over.any():  # (np.where with no row over is ref itself)
-            ref[:] = np.where(over, v + dev * (lim / np.maximum(n, 1e-12)), ref)
-        sp = _row_norms(ref)
-        over = sp > self.v_max
-        if over.any():
-            ref[:] = np.where(over, ref * (self.v_max / np.maximum(sp, 1e-12)), ref)
-        return ref.copy()
+            self.v_ref = np.array(v, dtype=np.float64, order="C")
+        pull = 1.0 - math.exp(-held_s / self.ref_tau_s)
+        integrate_reference(
+            self.v_ref,
+            np.ascontiguousarray(v, dtype=np.float64),
+            np.ascontiguousarray(u, dtype=np.float64),
+            np.ascontiguousarray(alive, dtype=np.bool_),
+            float(held_s),
+            pull,
+            self.ref_max_dev_mps,
+            self.v_max,
+        )
+        return self.v_ref.copy()
