@@ -330,12 +330,17 @@ class Mission:
         ses.event(None, "takeoff", "all vehicles at altitude: mission starts")
 
     def warm_up(self) -> None:
-        """Run a throw-away controller once: JIT compilation (numba) must not stall a live cycle."""
+        """Run a throw-away controller, shaper and the compiled session kernels once: JIT
+        compilation or cache loading (numba) must not stall a live cycle."""
         from dpafsa.control.controller import FormationController
 
         ses = self.session
         t0 = time.perf_counter()
-        ses.batch_rx.warm_up()
+        ses.batch_rx.warm_up()  # and the setpoint framing
+        ses.state_enu(0.0)  # (no telemetry yet: zero states, no counter moves)
+        scratch_shaper = SetpointShaper(mode="integrated", v_max_mps=self.v_max)
+        v0 = np.zeros((self.n, 3))
+        scratch_shaper.velocity_setpoints(v0, v0, self.dt, np.ones(self.n, dtype=bool))
         scratch = FormationController(self.problem, rng=np.random.default_rng(0))
         p = np.array(self.problem.p0, dtype=np.float64)
         alive = np.ones(self.n, dtype=bool)
