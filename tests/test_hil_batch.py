@@ -254,12 +254,14 @@ def test_bench_fleet_codec_rows_have_the_yardstick_of_the_same_run() -> None:
 
 
 def test_payloads_kept_between_calls_encode_as_fresh_fields() -> None:
-    """encode_payloads on rows of a structured array written in place (the companion's
-    setpoint buffer) gives encode_frames' bytes each time; other layouts are refused."""
+    """encode_payloads on the bytes of a structured array written in place (the
+    companion's setpoint rows) gives encode_frames' bytes each time; anything but
+    (K, size) uint8 rows is refused."""
     from dpafsa.hil.mavlink.batch import encode_payloads
 
     rng = np.random.default_rng(3)
     buf = np.zeros(6, dtype=SPT.dtype)
+    raw = buf.view(np.uint8).reshape(6, SPT.size)
     for k in (6, 2, 5):
         fields = {f: np.zeros(k) for f in SPT.fieldnames}
         fields.update(
@@ -274,6 +276,7 @@ def test_payloads_kept_between_calls_encode_as_fresh_fields() -> None:
             rows[f] = fields[f]
         seq = rng.integers(0, 256, k)
         want = encode_frames(SPT, fields, seq=seq, sysid=250, compid=191)
-        assert encode_payloads(SPT, rows, seq=seq, sysid=250, compid=191) == want
-    with pytest.raises(ValueError, match="payloads: expected"):
-        encode_payloads(MessageLayout.of("HEARTBEAT"), buf[:2], seq=np.zeros(2), sysid=1, compid=1)
+        assert encode_payloads(SPT, raw[:k], seq=seq, sysid=250, compid=191) == want
+    for bad in (buf[:2], raw[:2, :-1], raw[:3]):
+        with pytest.raises(ValueError, match="payloads: expected"):
+            encode_payloads(SPT, bad, seq=np.zeros(2), sysid=1, compid=1)

@@ -110,6 +110,8 @@ class Session:
         # setpoints do not use stay zero, the frame is always LOCAL_NED
         self._sp_pay = np.zeros(self.n, dtype=self._spt.dtype)
         self._sp_pay["coordinate_frame"] = M.MAV_FRAME_LOCAL_NED
+        self._sp_raw = self._sp_pay.view(np.uint8).reshape(self.n, self._spt.size)
+        self._sp_v = _field_block(self._sp_pay, ("vx", "vy", "vz"))
         try:
             for i, spec in enumerate(cfg.links):
                 tr = open_transport(spec)
@@ -262,14 +264,12 @@ class Session:
         pay["target_system"] = [ln.sysid or 0 for ln in links]
         pay["target_component"] = [ln.compid for ln in links]
         pay["type_mask"] = mask
-        pay["vx"] = v_ned[:, 0]
-        pay["vy"] = v_ned[:, 1]
-        pay["vz"] = v_ned[:, 2]
+        self._sp_v[:k] = v_ned
         if self.cfg.yaw:
             pay["yaw"] = self.yaw_ned[idx]
         seq = np.array([ln.codec.next_seq() for ln in links], dtype=np.int64)
         frames = encode_payloads(
-            self._spt, pay, seq=seq, sysid=self.cfg.sysid, compid=self.cfg.compid
+            self._spt, self._sp_raw[:k], seq=seq, sysid=self.cfg.sysid, compid=self.cfg.compid
         )
         for ln, data in zip(links, frames, strict=True):
             ln.codec.count_tx(len(data))
@@ -607,6 +607,20 @@ class Session:
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
             raise FlightAborted(problems[0] + more)
         return problems
+
+
+def _field_block(rows: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """A (K, len(names)) view of the consecutive, same-typed fields ``names`` of the
+    structured array ``rows`` (K,): writing it writes those fields."""
+    fields = rows.dtype.fields
+    dt, off = fields[names[0]][:2]
+    for j, name in enumerate(names):
+        if fields[name][0] != dt or fields[name][1] != off + j * dt.itemsize:
+            raise ValueError(f"{name}: not the next {dt} field after {names[0]}")
+    return np.ndarray(
+        (len(rows), len(names)), dtype=dt, buffer=rows, offset=off,
+        strides=(rows.dtype.itemsize, dt.itemsize),
+    )  # fmt: skip
 
 
 @njit(cache=True)

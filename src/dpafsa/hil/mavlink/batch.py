@@ -371,10 +371,13 @@ def encode_frames(
     seq : (K,) sequence numbers (0-255) of the frames.
     sysid, compid : the sender's ids.
     """
-    pay = np.zeros(len(seq), dtype=layout.dtype)
+    k = len(seq)
+    pay = np.zeros(k, dtype=layout.dtype)
     for name in layout.fieldnames:
         pay[name] = fields[name]
-    return encode_payloads(layout, pay, seq=seq, sysid=sysid, compid=compid)
+    return encode_payloads(
+        layout, pay.view(np.uint8).reshape(k, layout.size), seq=seq, sysid=sysid, compid=compid
+    )
 
 
 def encode_payloads(
@@ -385,20 +388,22 @@ def encode_payloads(
     sysid: int,
     compid: int,
 ) -> list[bytes]:
-    """:func:`encode_frames` of payloads already in wire layout: ``payloads`` (K,) of
-    ``layout.dtype`` (e.g. rows of a structured array kept between cycles, whose
-    constant fields are written once)."""
+    """:func:`encode_frames` of payloads already in wire layout: ``payloads`` (K,
+    ``layout.size``) uint8, row k the full payload of frame k (e.g. the bytes of a
+    structured array of ``layout.dtype`` kept between cycles, whose constant fields
+    are written once)."""
     k = len(seq)
-    if payloads.dtype != layout.dtype or payloads.shape != (k,):
+    if payloads.dtype != np.uint8 or payloads.shape != (k, layout.size):
         raise ValueError(
-            f"payloads: expected ({k},) of the {layout.name} layout, "
+            f"payloads: expected ({k}, {layout.size}) uint8 rows of {layout.name}, "
             f"got {payloads.shape} of {payloads.dtype}"
         )
-    raw = np.ascontiguousarray(payloads).view(np.uint8).reshape(k, layout.size)
     w = _HEADER_LEN + layout.size + _CRC_LEN
     buf = np.empty((k, w), dtype=np.uint8)
     ends = np.empty(k, dtype=np.int64)
     seq = np.asarray(seq, dtype=np.int64)
-    _frame_kernel(raw, seq, sysid, compid, layout.msgid, layout.crc_extra, _CRC_TABLE, buf, ends)
+    _frame_kernel(
+        payloads, seq, sysid, compid, layout.msgid, layout.crc_extra, _CRC_TABLE, buf, ends
+    )
     flat = buf.tobytes()
     return [flat[i * w : i * w + e] for i, e in enumerate(ends.tolist())]
