@@ -20,7 +20,9 @@ Everything runs on the simulator clock ``t`` (seconds since boot, the
 vehicles' ``time_boot_ms``), which advances ``speed`` times faster than the
 wall clock; fault-injection delays are in the same clock.  If the host cannot
 keep up (quadrotor dynamics, many vehicles), the clock slows down instead of
-jumping, so physics and protocol stay consistent.
+jumping, so physics and protocol stay consistent.  Between steps the simulator
+sleeps; what arrived meanwhile is read at the start of the next step, before its
+autopilot step (a command is answered within one step, ``1 / physics_hz``).
 """
 
 from __future__ import annotations
