@@ -492,7 +492,8 @@ class Session:
         Only the sockets ``select`` reports readable are read (and every TCP link,
         which may need to reconnect): an idle fleet costs one ``select`` per call.
         """
-        fds = [ln.transport.fileno() for ln in self.links if ln.transport.fileno() >= 0]
+        fd_of = [ln.transport.fileno() for ln in self.links]
+        fds = [fd for fd in fd_of if fd >= 0]
         ready: set[int] | None = None
         if fds:
             try:
@@ -506,13 +507,14 @@ class Session:
         # unpacked together, everything else by the link's own framer (MavCodec)
         got: list[tuple[VehicleLink, object]] = []
         received: list[tuple[MavCodec, bytes, bool]] = []
-        for ln in self.links:
-            ln.transport.poll()
-            if ready is not None and not ln.transport.stream and ln.transport.fileno() not in ready:
+        for ln, fd in zip(self.links, fd_of, strict=True):
+            tr = ln.transport
+            tr.poll()  # (may reconnect a TCP link: its descriptor is not the one selected)
+            if ready is not None and not tr.stream and fd not in ready:
                 continue
-            for data, addr in ln.transport.recv():
+            for data, addr in tr.recv():
                 got.append((ln, addr))
-                received.append((ln.codec, data, ln.transport.stream))
+                received.append((ln.codec, data, tr.stream))
         if not received:
             return
         for (ln, addr), msgs in zip(got, decode_datagrams(self.batch_rx, received), strict=True):
