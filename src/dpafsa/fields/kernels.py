@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dpafsa.numerics.geometry import sdf_one, sum_sq
+from dpafsa.numerics.geometry import sdf_at_least, sdf_one, sum_sq
 from dpafsa.numerics.scalar import maximum, minimum
 
 KIND_CLASSIC = 0.0
@@ -110,7 +110,7 @@ def add_pair(p, i, j, par, force, potential):
     potential[j] += u
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def add_obstacles(p, alive, geom, ms, mc, par, force, potential, obstacle_force):
     """Add the obstacle terms of every alive vehicle; return the close (UAV, obstacle) pairs."""
     cut = par[ROW_OBSTACLE, PAR_CUTOFF]
@@ -121,6 +121,8 @@ def add_obstacles(p, alive, geom, ms, mc, par, force, potential, obstacle_force)
         px, py, pz = p[i, 0], p[i, 1], p[i, 2]
         u_sum, sx, sy, sz = 0.0, 0.0, 0.0, 0.0
         for m in range(geom.shape[0]):
+            if sdf_at_least(px, py, pz, geom, m, ms, mc, cut):
+                continue  # d >= cut for sure: skipped below too (a bound, no gradient)
             d, gx, gy, gz = sdf_one(px, py, pz, geom, m, ms, mc)
             if d < cut:  # beyond the cutoff U = dU/drho = 0 exactly
                 n_close += 1
@@ -150,7 +152,7 @@ def all_alive_finite(p, alive):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dense_pair_forces(p, alive, par, force, potential):
     """UAV-pair terms of every alive pair within the UAV cutoff, testing all pairs.
 
