@@ -164,3 +164,36 @@ def test_readings_side_by_side_equal_readings_one_after_another(tmp_path):
                     (tmp_path / label / "readings" / n / fit / "evaluations.csv").read_text()
                 )
     assert docs["serial"] == docs["pool"]
+
+
+def test_the_settling_reading_fits_and_checks_the_settling_time():
+    """``settling-time``: the paper's T_Conv values go to t_settle_s, everywhere."""
+    r = READINGS["settling-time"]
+    assert r.time_metric == "t_settle_s"
+    t = fit_targets(PAPER, "dpaf-sa", None, r.time_metric).targets
+    assert [x.metric for x in t] == ["t_settle_s", "f_rmse_m", "d_min_m", "t_settle_s"]
+    assert [x.value for x in t] == [
+        PAPER["obstacle_free"]["t_conv_s"]["dpaf-sa"],
+        *(PAPER["monte_carlo"]["table5"]["dpaf-sa"][k]["mean"]
+          for k in ("f_rmse_m", "d_min_m", "t_conv_s")),
+    ]  # fmt: skip
+    hd = [20.0 + 0.5 * k for k in range(8)]
+    fast = _summary({"t_conv_s": (hd, hd), "t_settle_s": ([0.5 * x for x in hd], hd)})
+    obst = _summary({"f_rmse_m": (hd, hd), "d_min_m": (hd, hd)})
+    conv = {c.id: c for c in claims_at(PAPER, obst, fast, r.time_metric)}["convergence"]
+    assert conv.verdict == "reproduces" and conv.ours_pct == pytest.approx(50.0)
+    first = {c.id: c for c in claims_at(PAPER, obst, fast)}["convergence"]
+    assert first.verdict == "does not reproduce"  # identical first-entry times
+
+
+def test_a_claim_reproduces_in_size_only_when_the_papers_percentage_is_in_our_interval():
+    from dpafsa.experiments.readings import size_reproduces
+
+    rng = np.random.default_rng(1)
+    hd = list(1.5 + 0.05 * rng.standard_normal(12))
+    d = list(2.0 + 0.05 * rng.standard_normal(12))
+    for factor, sign, size in ((0.54, True, True), (0.95, True, False), (1.3, False, False)):
+        obst = _summary({"f_rmse_m": ([factor * x for x in hd], hd), "d_min_m": (d, d)})
+        c = {c.id: c for c in claims_at(PAPER, obst, obst)}["f_rmse"]
+        assert (c.verdict == "reproduces") is sign
+        assert size_reproduces(c) is size, (factor, c.ci_pct)

@@ -21,6 +21,7 @@ from dpafsa.experiments.readings import (
     TOLERANCE,
     ReadingOutcome,
     run_reading,
+    size_reproduces,
 )
 from dpafsa.experiments.reproduce.formatting import fmt_num
 from dpafsa.experiments.reproduce.plan import Log
@@ -120,26 +121,36 @@ def _stat(summary: dict, method: str, metric: str) -> float | None:
 def _four(o: ReadingOutcome, at: dict[str, dict], method: str) -> str:
     """open T_Conv / F_RMSE / D_Min / T_Conv of ``method`` at a fitted configuration."""
     obst = at[o.reading.obstacles]
+    tm = o.reading.time_metric
     vals = (
-        _stat(at[OPEN], method, "t_conv_s"),
+        _stat(at[OPEN], method, tm),
         _stat(obst, method, "f_rmse_m"),
         _stat(obst, method, "d_min_m"),
-        _stat(obst, method, "t_conv_s"),
+        _stat(obst, method, tm),
     )
     return " / ".join(fmt_num(v, digits=d) for v, d in zip(vals, (1, 2, 2, 1), strict=True))
 
 
 def _claims(claims) -> str:
     return ", ".join(
-        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}" for c in claims
+        f"{_CLAIM_SHORT.get(c.id, c.id)} {_VERDICT_SHORT.get(c.verdict, c.verdict)}"
+        + (" (in size)" if size_reproduces(c) else "")
+        for c in claims
     )
+
+
+def _n_all(o: ReadingOutcome) -> tuple[int, int]:
+    """Evaluations where all claims reproduce (sign and test), and also in size."""
+    sign = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+    size = sum(1 for v in o.eval_sizes.values() if v and all(v))
+    return sign, size
 
 
 def _sentence(o: ReadingOutcome) -> str:
     fit = o.fit.best
     obst = o.at_fit[o.reading.obstacles]
     within = o.fit.status == "within_tolerance"
-    n_all = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+    n_all, n_size = _n_all(o)
     ok = [c for c in o.claims if c.verdict == "reproduces"]
     sw = _stat(obst, "dpaf-sa", "switches"), _stat(obst, "hungarian-dp", "switches")
     text = (
@@ -147,7 +158,11 @@ def _sentence(o: ReadingOutcome) -> str:
         f"configurations is {fit.distance:.2f} tolerances from DPAF-SA's published numbers ("
         + ("every target within 10 %" if within else "not every target within 10 %")
         + f"); there {len(ok)} of {len(o.claims)} headline claims reproduce"
-        + (f" ({', '.join(c.id for c in ok)})" if ok else "")
+        + (
+            f" ({', '.join(c.id + (' in size' if size_reproduces(c) else '') for c in ok)})"
+            if ok
+            else ""
+        )
         + f", with {fmt_num(sw[0], digits=2)} switches per DPAF-SA run and "
         f"{fmt_num(sw[1], digits=2)} per Hungarian-DP run on the Monte Carlo course. "
     )
@@ -155,7 +170,12 @@ def _sentence(o: ReadingOutcome) -> str:
         b = o.best_all_reproduce
         text += (
             f"All three claims reproduce at {n_all} of the evaluated configurations; the "
-            f"closest of those is {b.distance:.2f} tolerances from the paper's numbers."
+            f"closest of those is {b.distance:.2f} tolerances from the paper's numbers"
+            + (
+                f"; in size (the paper's percentages inside our 95 % intervals) at {n_size}."
+                if n_size
+                else "; in size (the paper's percentages inside our 95 % intervals) at none."
+            )
         )
     else:
         text += "At no evaluated configuration do all three claims reproduce together."
@@ -184,19 +204,19 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
     rows, classes = [], []
     for o in outcomes:
         obst = o.at_fit[o.reading.obstacles]
-        n_all = sum(1 for v in o.eval_claims.values() if v and all(x == "reproduces" for x in v))
+        n_all, n_size = _n_all(o)
         rows.append(
             (
                 o.reading.name,
                 f"{o.fit.best.distance:.2f}",
                 _four(o, o.at_fit, "dpaf-sa"),
                 _four(o, o.at_fit, "hungarian-dp"),
-                fmt_num(_stat(o.at_fit[OPEN], "static", "t_conv_s"), digits=1),
-                fmt_num(_stat(o.at_fit[OPEN], "milp", "t_conv_s"), digits=1),
+                fmt_num(_stat(o.at_fit[OPEN], "static", o.reading.time_metric), digits=1),
+                fmt_num(_stat(o.at_fit[OPEN], "milp", o.reading.time_metric), digits=1),
                 f"{fmt_num(_stat(obst, 'dpaf-sa', 'switches'), digits=2)} / "
                 f"{fmt_num(_stat(obst, 'hungarian-dp', 'switches'), digits=2)}",
                 _claims(o.claims),
-                f"{n_all} of {len(o.eval_claims)}",
+                f"{n_all} / {n_size} of {len(o.eval_claims)}",
             )
         )
         classes.append(
@@ -225,8 +245,9 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
         f"({TOLERANCE:.0%} of the paper's value) over DPAF-SA's four numbers (<= 1: all "
         "within 10 %, see docs/calibrate.md). Claims: F_RMSE -46.1 %, D_Min +39.6 %, "
         "convergence +24.5 %; yes = same sign and paired t-test p < 0.05 (the rule of the "
-        "Claims section). MILP: few trials (a run takes 10-40 s). '-': undefined (never "
-        "converged).",
+        "Claims section); in size: also the paper's percentage inside our 95 % interval of the "
+        "relative difference. MILP: few trials (a run takes 10-40 s). '-': undefined (never "
+        "converged). For `settling-time` the two T_Conv numbers are settling times (T_Settle).",
     )
     rev_rows = []
     for o in outcomes:
@@ -306,7 +327,8 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
             "ran in every evaluation on the same trials (it does not steer the fit), so the "
             "claims were checked at every configuration. Then the same the other way round.",
             f"Budget: {evals} configurations x {trials} paired trials per method and "
-            f"scenario, per reading and direction; {took(elapsed_s)} elapsed here ("
+            f"scenario, per reading and direction; this invocation took {took(elapsed_s)} "
+            "(fits finished by an earlier invocation are read back, not re-run; per reading: "
             + ", ".join(f"{k} {took(v)}" for k, v in wall.items())
             + "; with local workers the readings run side by side). "
             + (

@@ -20,7 +20,9 @@ Everything runs on the simulator clock ``t`` (seconds since boot, the
 vehicles' ``time_boot_ms``), which advances ``speed`` times faster than the
 wall clock; fault-injection delays are in the same clock.  If the host cannot
 keep up (quadrotor dynamics, many vehicles), the clock slows down instead of
-jumping, so physics and protocol stay consistent.
+jumping, so physics and protocol stay consistent.  Between steps the simulator
+sleeps; what arrived meanwhile is read at the start of the next step, before its
+autopilot step (a command is answered within one step, ``1 / physics_hz``).
 """
 
 from __future__ import annotations
@@ -477,11 +479,13 @@ class VehicleSimulator:
             nxt = min(self.t + h, self._next_fault_due())
             wait = (nxt - t_base) / speed + wall_base - time.monotonic()
             if wait > 0:
-                fds = [v.transport.fileno() for v in self.vehicles if v.transport.fileno() >= 0]
-                try:
-                    select.select(fds, [], [], min(wait, 0.05))
-                except (OSError, ValueError):
-                    time.sleep(min(wait, 0.05))
+                # sleep to the next step (or delayed datagram), not until a datagram
+                # arrives: what arrives now is ingested at the same clock t by the next
+                # step's _receive, before its autopilot step, so waking for each datagram
+                # changes nothing the vehicles do -- it only answers commands up to one
+                # step earlier, and on a shared host it preempts the sender (the
+                # companion's cycle) once per setpoint datagram
+                time.sleep(min(wait, 0.05))
         return self.stats()
 
     def close(self) -> None:
