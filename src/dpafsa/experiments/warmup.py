@@ -32,6 +32,7 @@ def warm_up() -> float:
     for scenario, overrides in runs:
         run_config(load_scenario(scenario, overrides=overrides))
     _warm_envs()
+    _warm_companion()
     return time.perf_counter() - t0
 
 
@@ -53,6 +54,42 @@ def _warm_envs() -> None:
         batch = WorldBatch(cfg, n_worlds=2)
         batch.reset(np.arange(2), np.arange(2))
         batch.step(np.zeros((2, batch.n_vehicles, 3)))
+
+
+def _warm_companion() -> None:
+    """The HIL companion's compiled parts (what ``Mission.warm_up`` runs before a flight):
+    the controller's one-step path, the state extrapolation, the setpoint shaper and the
+    MAVLink framing, with the argument types the companion uses, so that a first flight
+    loads them from the cache instead of compiling while its vehicles wait."""
+    import numpy as np
+
+    from dpafsa.control.controller import FormationController
+    from dpafsa.hil.companion.session import extrapolate_states
+    from dpafsa.hil.companion.shaper import SetpointShaper
+    from dpafsa.hil.frames import ned_to_enu
+    from dpafsa.hil.mavlink.batch import BatchDecoder
+    from dpafsa.scenario import load_scenario
+    from dpafsa.scenario.build import build_problem
+
+    BatchDecoder().warm_up()
+    n = 4
+    p, v, age = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+    origin = np.array([np.zeros(3) for _ in range(n)])
+    extrapolate_states(ned_to_enu(np.zeros((n, 6)).reshape(n, 2, 3)), origin,
+                       np.full(n, np.nan), np.zeros(n), 0.0, 1.0, 0.03, p, v, age)  # fmt: skip
+    alive = np.ones(n, dtype=bool)
+    SetpointShaper(mode="integrated", v_max_mps=8.0).velocity_setpoints(
+        np.zeros((n, 3)), np.zeros((n, 3)), 0.02, alive
+    )
+    for method in ("dpaf-sa", "hungarian-dp"):
+        cfg = load_scenario("paper-obstacles", overrides=[f"run.method={method}"])
+        prob = build_problem(cfg)
+        ctrl = FormationController(prob, rng=np.random.default_rng(0))
+        q = np.array(prob.p0, dtype=np.float64)
+        live = np.ones(q.shape[0], dtype=bool)
+        for k in range(3):
+            ctrl.step(k * prob.alloc_period_s, q, np.zeros_like(q), live)
+        ctrl.recorded_leader(*prob.leader.state(0.0), q, np.zeros_like(q), live)
 
 
 if __name__ == "__main__":
