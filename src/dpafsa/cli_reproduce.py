@@ -83,8 +83,7 @@ def reproduce(
         str | None,
         typer.Option(
             "--readings",
-            help="comma-separated readings of the study (default all; see docs/MODEL.md "
-            "sec. 18)",
+            help="comma-separated readings of the study (default all; see docs/MODEL.md sec. 18)",
         ),
     ] = None,
     readings_evals: Annotated[
