@@ -329,7 +329,8 @@ def test_sa_defaults_are_the_paper_schedule():
     assert res.n_evals == 256 * 100
     assert res.info["t_final"] == pytest.approx(500.0 * 0.95**255, rel=1e-9)
     assert 0 < res.info["accepted"] < res.n_evals
-    assert set(res.info) == {"accepted", "outer_steps", "t_final", "seed"}
+    assert set(res.info) == {"accepted", "outer_steps", "t_final", "seed", "certified"}
+    assert res.info["certified"] is False  # no warm start: annealed
 
 
 @pytest.mark.parametrize(
@@ -728,7 +729,7 @@ def test_sa_small_kernel_source_stays_in_bounds(n, s, monkeypatch):
     previous = _random_previous(rng, n, s)
     sa = SimulatedAnnealingAllocator(t_initial=50.0, cooling=0.7, inner_iterations=10, t_min=1e-2)
     args = (cost, previous, True, 50.0, 0.7, 10, 1e-2, *sa._thresholds, np.uint64(77))
-    compiled = anneal_small(*args, move_table(n, s))
+    compiled = anneal_small(*args, move_table(n, s), False)
     for helper in (
         "splitmix64",
         "unit_float",
@@ -741,7 +742,7 @@ def test_sa_small_kernel_source_stays_in_bounds(n, s, monkeypatch):
         monkeypatch.setattr(annealing, helper, getattr(annealing, helper).py_func)
     table = np.asarray(move_table(n, s))
     with np.errstate(over="ignore"):  # uint64 wrap-around is the PRNG's arithmetic
-        interpreted = anneal_small.py_func(*args, table)
+        interpreted = anneal_small.py_func(*args, table, False)
     assert interpreted[0] and compiled[0]
     np.testing.assert_array_equal(interpreted[1], compiled[1])
     assert interpreted[2:] == compiled[2:]

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dpafsa.allocation.annealing_kernels import (
+    CERTIFIED,
     NO_PREVIOUS,
     SMALL_MAX_SLOTS,
     anneal_kernel,
@@ -106,6 +107,15 @@ class SimulatedAnnealingAllocator:
     move_probabilities : (float, float, float)
         Probabilities of (swap, segment reversal, insertion) moves (Fig. 3);
         non-negative, summing to 1.
+    certify : bool
+        S <= 16 with a warm start: before annealing, check whether the answer is
+        already known (``annealing_kernels.warm_start_certified``: the warm start is
+        the exact optimum and every other assignment is worse by a clear margin, so
+        the anneal, which keeps the warm start unless it sees a strictly lower
+        energy, would return it).  Then the moves are skipped: the same slots, the
+        same energy and the same one draw from ``rng``; only ``info`` differs
+        (``certified`` True, ``accepted`` -1, ``outer_steps`` 0, ``n_evals`` 0).
+        Not in the paper, which anneals at every event; ``False`` runs every move.
 
     Notes
     -----
@@ -129,8 +139,12 @@ class SimulatedAnnealingAllocator:
     inner_iterations: int = 100
     t_min: float = 1e-3
     move_probabilities: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    certify: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.certify, bool | np.bool_):
+            raise ValueError(f"certify: expected true or false, got {self.certify!r}")
+        object.__setattr__(self, "certify", bool(self.certify))
         t_initial = _check_positive_finite("t_initial", self.t_initial)
         t_min = _check_positive_finite("t_min", self.t_min)
         if t_min >= t_initial:
@@ -184,7 +198,7 @@ class SimulatedAnnealingAllocator:
             t_initial=self.t_initial, cooling=self.cooling,
             inner_iterations=self.inner_iterations, t_min=self.t_min,
             move_probabilities=self.move_probabilities, thresholds=self._thresholds,
-            n_slots=n_slots,
+            n_slots=n_slots, certify=self.certify,
         )  # fmt: skip
 
     def allocate(
@@ -215,7 +229,8 @@ class SimulatedAnnealingAllocator:
             ``n_evals`` is the number of moves evaluated; ``info`` holds
             ``accepted`` (accepted moves), ``outer_steps`` (temperatures
             visited), ``t_final`` (last temperature at which moves were
-            evaluated) and ``seed`` (the kernel seed, to replay the call).
+            evaluated), ``seed`` (the kernel seed, to replay the call) and
+            ``certified`` (the moves were skipped, see ``certify``).
         """
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
@@ -254,6 +269,7 @@ class SimulatedAnnealingAllocator:
                 self._thresholds[1],
                 np.uint64(seed),
                 move_table(n, s),
+                self.certify,
             )
             if not ok:
                 check_cost(cost, previous)  # raises the message for what is wrong
@@ -280,7 +296,13 @@ class SimulatedAnnealingAllocator:
                     1.0 - p_insertion,
                     np.uint64(seed),
                 )
-        info = {"accepted": accepted, "outer_steps": outer, "t_final": t_last, "seed": seed}
+        info = {
+            "accepted": accepted,
+            "outer_steps": outer,
+            "t_final": t_last,
+            "seed": seed,
+            "certified": accepted == CERTIFIED,
+        }
         return Assignment(
             slot_of=best, cost=e_best, n_evals=outer * self.inner_iterations, info=info
         )

@@ -17,6 +17,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from dpafsa.allocation._lsap import LSAP_OK, lsap
 from dpafsa.numerics.splitmix import splitmix64, unit_float
 
 NO_PREVIOUS = np.zeros(0, dtype=np.int64)
@@ -46,6 +47,16 @@ with np.errstate(divide="ignore"):
 SMALL_MAX_SLOTS = 16
 """Most slots of :func:`anneal_small`: it packs S positions of 4 bits in one uint64."""
 
+CERTIFY_REL = 1e-9
+"""Relative gap of :func:`warm_start_certified`: the runner-up must be worse than the warm
+start by more than ``CERTIFY_REL * sum_i max_j |cost[i, j]|`` (rounding of a sum of at
+most 16 terms is below 4e-15 of that)."""
+
+CERTIFIED = -1
+"""``accepted`` of :func:`anneal_small` when the anneal was not run because
+:func:`warm_start_certified` proved its answer (then ``outer`` is 0 and ``t_last`` is
+``t_initial``)."""
+
 
 @njit(cache=True)
 def energy(cost, perm, n):
@@ -54,6 +65,56 @@ def energy(cost, perm, n):
     for k in range(n):
         e += cost[k, perm[k]]
     return e
+
+
+@njit(cache=True)
+def warm_start_certified(cost, previous):
+    """True if the anneal from ``previous`` provably returns ``previous`` itself.
+
+    The anneal replaces the warm start only by an assignment of strictly lower
+    computed energy.  This shows that none exists: ``previous`` is the exact
+    optimum of the linear assignment (:func:`~dpafsa.allocation._lsap.lsap`) and every
+    other assignment is worse by more than a margin far above rounding.  The runner-up
+    is found exactly: an assignment other than ``previous`` gives some vehicle i another
+    slot, so it is feasible for the problem with the pair (i, previous[i]) forbidden,
+    and the best of those N problems is the second-best assignment.  N + 1 exact solves
+    (microseconds at N <= 16) in place of the schedule's moves (25,600 at Table 2's).
+
+    Returns False (the caller then anneals as always) on any doubt: ``previous`` not
+    the optimum, a runner-up within ``CERTIFY_REL`` (ties, near-ties, a flat cost), or a
+    solver status other than optimal.  ``cost`` (N, S) finite, 1 <= N <= S;
+    ``previous`` (N,) distinct slots in [0, S).
+    """
+    n, s = cost.shape
+    status, rows, cols = lsap(cost)
+    if status != LSAP_OK:
+        return False
+    for a in range(rows.shape[0]):
+        if cols[a] != previous[rows[a]]:
+            return False
+    e_warm = 0.0
+    scale = 0.0
+    for i in range(n):
+        e_warm += cost[i, previous[i]]
+        m = 0.0
+        for j in range(s):
+            m = max(m, abs(cost[i, j]))
+        scale += m
+    margin = CERTIFY_REL * scale
+    work = cost.copy()
+    for i in range(n):
+        j = previous[i]
+        work[i, j] = np.inf
+        status, rows, cols = lsap(work)
+        work[i, j] = cost[i, j]
+        if status != LSAP_OK:
+            continue  # every assignment gives vehicle i slot j: no runner-up differs here
+        e2 = 0.0
+        for a in range(rows.shape[0]):
+            e2 += cost[rows[a], cols[a]]
+        if not e2 - e_warm > margin:
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -279,6 +340,7 @@ def anneal_small(
     thr2,
     seed,
     table,
+    certify,
 ):
     """Check the inputs, build the warm start and anneal, for S <= 16 slots.
 
@@ -296,12 +358,16 @@ def anneal_small(
     table : (3 * N * (S - 1) * 16,) uint8
         :func:`move_table` for (N, S): shift (4 * source position) of every
         position, per move.
+    certify : bool
+        With a warm start, first try :func:`warm_start_certified`; where it holds, the
+        anneal's answer is known (the warm start, bit for bit the same slots and
+        energy) and the moves are not run.
 
     Returns
     -------
     ok : bool (False: a cost entry is not finite or ``previous`` is not N distinct
     slots in [0, S); nothing was run), best : (N,) int64, e_best : float,
-    accepted : int, outer : int, t_last : float
+    accepted : int (:data:`CERTIFIED` if certified), outer : int, t_last : float
 
     Every move draws two 64-bit numbers: the first gives the move kind (low 32
     bits) and the pair (a, b) (high 32 bits, multiply-shift onto the N (S - 1)
@@ -345,6 +411,9 @@ def anneal_small(
     pairs = np.uint64(n * (s - 1))
     state = np.uint64(seed)
     e_cur = _packed_energy(c16, packed, n)
+    if certify and has_previous and warm_start_certified(cost, previous):
+        best[:] = previous
+        return True, best, e_cur, CERTIFIED, 0, t_initial
     e_best = e_cur
     best_packed = packed
     accepted = 0

@@ -293,7 +293,7 @@ class PenalisedAnnealingAllocator:
     Parameters
     ----------
     price_m, margin_m : switching price and margin (:class:`SwitchingCost`).
-    t_initial, cooling, inner_iterations, t_min, move_probabilities :
+    t_initial, cooling, inner_iterations, t_min, move_probabilities, certify :
         the SA schedule (:class:`SimulatedAnnealingAllocator`; Table 2 defaults).
     """
 
@@ -304,6 +304,7 @@ class PenalisedAnnealingAllocator:
     inner_iterations: int = 100
     t_min: float = 1e-3
     move_probabilities: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    certify: bool = True
 
     def __post_init__(self) -> None:
         sw = SwitchingCost(self.price_m, self.margin_m)
@@ -333,6 +334,7 @@ class PenalisedAnnealingAllocator:
             inner_iterations=self.inner_iterations,
             t_min=self.t_min,
             move_probabilities=self.move_probabilities,
+            certify=self.certify,
         )
 
     def allocate(

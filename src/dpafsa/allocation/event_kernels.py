@@ -82,7 +82,8 @@ class SAParams(NamedTuple):
     c_reversal : cumulative move probabilities of the general kernel;
     tables : flat uint8, the small kernel's move tables for N = 1 .. S one after
     another, ``tables[table_start[n]:table_start[n + 1]]`` the one for N = n
-    (empty unless 2 <= S <= 16).
+    (empty unless 2 <= S <= 16); certify : bool, skip the moves where
+    ``annealing_kernels.warm_start_certified`` proves the answer (S <= 16).
     """
 
     t_initial: float
@@ -95,6 +96,7 @@ class SAParams(NamedTuple):
     c_reversal: float
     tables: np.ndarray
     table_start: np.ndarray
+    certify: bool
 
 
 class AllocParams(NamedTuple):
@@ -147,7 +149,8 @@ class EventResult(NamedTuple):
 
 
 def sa_params(
-    *, t_initial, cooling, inner_iterations, t_min, move_probabilities, thresholds, n_slots
+    *, t_initial, cooling, inner_iterations, t_min, move_probabilities, thresholds, n_slots,
+    certify,
 ) -> SAParams:
     """:class:`SAParams` of an SA allocator for ``n_slots`` slots (move tables built here)."""
     p_swap, _, p_insertion = move_probabilities
@@ -161,13 +164,13 @@ def sa_params(
     return SAParams(
         float(t_initial), float(cooling), int(inner_iterations), float(t_min),
         np.uint64(thresholds[0]), np.uint64(thresholds[1]), float(p_swap),
-        float(1.0 - p_insertion), tables, start,
+        float(1.0 - p_insertion), tables, start, bool(certify),
     )  # fmt: skip
 
 
 _NO_SA = SAParams(
     1.0, 0.5, 1, 0.5, np.uint64(0), np.uint64(0), 0.0, 0.0,
-    np.zeros(0, dtype=np.uint8), np.zeros(2, dtype=np.int64),
+    np.zeros(0, dtype=np.uint8), np.zeros(2, dtype=np.int64), False,
 )  # fmt: skip
 
 
@@ -319,7 +322,7 @@ def _anneal(cost, previous, rng_state, sa):
         table = sa.tables[sa.table_start[n] : sa.table_start[n + 1]]
         _, best, e_best, accepted, outer, t_last = anneal_small(
             cost, previous.slot_of, previous.given, sa.t_initial, sa.cooling,
-            sa.inner_iterations, sa.t_min, sa.thr1, sa.thr2, seed, table,
+            sa.inner_iterations, sa.t_min, sa.thr1, sa.thr2, seed, table, sa.certify,
         )  # fmt: skip
     else:
         # warm start: previous, then the free slots ascending (annealing._initial_permutation)

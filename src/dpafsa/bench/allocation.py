@@ -261,6 +261,7 @@ def sa_time_breakdown(count: int = 200, *, seed: int = 0, noise_m: float = 15.0)
             thr2,
             np.uint64(7),
             table,
+            False,  # every move: this times the anneal itself
         )
 
     def segment(c_swap, c_reversal):

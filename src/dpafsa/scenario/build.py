@@ -316,6 +316,7 @@ def build_problem(
             "inner_iterations": sa.inner_iterations,
             "t_min": sa.t_min,
             "move_probabilities": tuple(sa.move_probabilities),
+            "certify": sa.certify,
         }
         switching = cfg.allocation.switching.model_dump()
         if spec.allocator == "sa":

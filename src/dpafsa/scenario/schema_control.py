@@ -42,6 +42,11 @@ class SAConfig(_Model):
         default_factory=lambda: [1 / 3, 1 / 3, 1 / 3],
         description="swap, reversal, insertion (Fig. 3); not in the paper",
     )
+    certify: bool = Field(
+        True,
+        description="skip an event's moves where the warm start is proven to be the "
+        "anneal's answer (same slots and draws); not in the paper, false runs every move",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> SAConfig:
