@@ -149,7 +149,14 @@ class EventResult(NamedTuple):
 
 
 def sa_params(
-    *, t_initial, cooling, inner_iterations, t_min, move_probabilities, thresholds, n_slots,
+    *,
+    t_initial,
+    cooling,
+    inner_iterations,
+    t_min,
+    move_probabilities,
+    thresholds,
+    n_slots,
     certify,
 ) -> SAParams:
     """:class:`SAParams` of an SA allocator for ``n_slots`` slots (move tables built here)."""
