@@ -507,3 +507,23 @@ def test_chunk_size():
     assert chunk_size(90, 2) == 11  # ~4 chunks per worker
     assert chunk_size(10_000, 8) == 16  # capped
     assert chunk_size(3, 4) == 1
+
+
+@pytest.mark.parametrize("scenario", ["paper-obstacles", "paper-obstacles-noisy", "apf-trap"])
+@pytest.mark.parametrize("method", ["dpaf-sa", "hungarian-dp", "milp"])
+def test_trial_config_equals_the_full_validation(scenario, method):
+    """The cached per-method config with run.seed/trial set = validating the text each time."""
+    from dpafsa.experiments.montecarlo import resolve_scenario
+    from dpafsa.experiments.trials import _scenario_data, trial_config
+    from dpafsa.scenario import validate_scenario
+
+    _, text = resolve_scenario(scenario, seed=5)
+    for seed, trial in ((5, 0), (5, 7), (123, 29)):
+        full = validate_scenario(
+            _scenario_data(text),
+            source="scenario.yaml",
+            overrides=[f"run.method={method}", f"run.seed={seed}", f"run.trial={trial}"],
+        )
+        fast = trial_config(text, method=method, seed=seed, trial=trial)
+        assert fast == full
+        assert fast.model_dump(mode="json") == full.model_dump(mode="json")

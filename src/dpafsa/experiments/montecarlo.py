@@ -294,7 +294,7 @@ class Experiment:
 
     def store(self, method: str, k: int, record: dict) -> None:
         """Write a finished trial atomically."""
-        write_json(self.trial_path(method, k), record)
+        write_json(self.trial_path(method, k), record, compact=True)
         self.done.setdefault(method, set()).add(k)
 
     def records(self, method: str) -> Iterator[dict]:

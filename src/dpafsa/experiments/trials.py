@@ -49,12 +49,34 @@ class TrialTask:
 
 
 def trial_config(scenario_yaml: str, *, method: str, seed: int, trial: int):
-    """The :class:`ScenarioConfig` of one trial: ``scenario_yaml`` with run.method/seed/trial."""
+    """The :class:`ScenarioConfig` of one trial: ``scenario_yaml`` with run.method/seed/trial.
+
+    The text is validated once per (text, method) and process (:func:`_method_config`);
+    a trial's config is that one with its run.seed and run.trial set (no validator reads
+    either; both are checked >= 0 here, and anything else goes through the full
+    validation, which gives the one-line error).
+    """
+    seed, trial = int(seed), int(trial)
+    if seed < 0 or trial < 0:
+        from dpafsa.scenario import validate_scenario
+
+        overrides = [f"run.method={method}", f"run.seed={seed}", f"run.trial={trial}"]
+        return validate_scenario(
+            _scenario_data(scenario_yaml), source="scenario.yaml", overrides=overrides
+        )
+    base = _method_config(scenario_yaml, method)
+    run = base.run.model_copy(update={"seed": seed, "trial": trial})
+    return base.model_copy(update={"run": run})
+
+
+@functools.lru_cache(maxsize=16)
+def _method_config(scenario_yaml: str, method: str):
+    """``scenario_yaml`` validated with run.method = ``method`` (frozen, so shared)."""
     from dpafsa.scenario import validate_scenario
 
-    data = _scenario_data(scenario_yaml)
-    overrides = [f"run.method={method}", f"run.seed={int(seed)}", f"run.trial={int(trial)}"]
-    return validate_scenario(data, source="scenario.yaml", overrides=overrides)
+    return validate_scenario(
+        _scenario_data(scenario_yaml), source="scenario.yaml", overrides=[f"run.method={method}"]
+    )
 
 
 @functools.lru_cache(maxsize=8)
