@@ -373,3 +373,43 @@ def test_targets_on_two_scenarios_run_one_paired_compare_each(tmp_path):
     best = load_scenario(tmp_path / "cal" / "best_scenario.paper-obstacles.yaml")
     assert best.control.k_u1 == res.best.params["control.k_u1"]
     assert best.name == "paper-obstacles"
+
+
+TWO_TARGETS = """targets:
+  - {metric: t_conv_s, method: dpaf-sa, value: 30.0, tolerance: 1.0}
+  - {metric: t_conv_s, method: static, value: 25.0, tolerance: 1.0, weight: 0}
+"""
+
+
+def test_two_objectives_search_both_and_rank_each_method(tmp_path):
+    """objectives: one distance per method told to Optuna; ranked_by_method = brute-force argmin."""
+    import optuna
+
+    from dpafsa.experiments.calibrate import method_fits, ranked_by_method
+
+    files = (_write(tmp_path, "s.yaml", SPACE), _write(tmp_path, "t.yaml", TWO_TARGETS))
+    runs = [
+        _calibrate(tmp_path / name, files, evals=4, startup=2, objectives=("dpaf-sa", "static"))
+        for name in ("a", "b")
+    ]
+    a, b = runs
+    assert [e.params for e in a.evaluations] == [e.params for e in b.evaluations]
+    study = optuna.load_study(
+        study_name="calibrate",
+        storage=optuna.storages.JournalStorage(
+            optuna.storages.journal.JournalFileBackend(str(tmp_path / "a" / "study.journal"))
+        ),
+    )
+    told = {t.number: t.values for t in study.trials}
+    for ev in a.evaluations:
+        d_sa = distance(method_fits(ev.fits, "dpaf-sa"))
+        d_st = distance(method_fits(ev.fits, "static"))
+        assert told[ev.number] == [d_sa, d_st]
+        assert ev.distance == d_sa  # the static target has weight 0: it does not count here
+    rev = ranked_by_method(a, "static")
+    by_hand = min(a.evaluations, key=lambda e: (distance(method_fits(e.fits, "static")), e.number))
+    assert rev.best.number == by_hand.number
+    assert {f.target.method for f in rev.best.fits} == {"static"}
+    assert all(f.target.weight == 1.0 for f in rev.best.fits)
+    with pytest.raises(ExperimentError, match="objectives: 'milp' is not a method"):
+        _calibrate(tmp_path / "c", files, evals=1, objectives=("milp",))

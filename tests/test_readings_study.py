@@ -133,8 +133,16 @@ def test_quick_reproduce_with_the_readings_study_writes_its_section(tmp_path):
     assert doc["evals"] == 2 and doc["trials"] == 2
     for r in doc["readings"]:
         folder = out / "readings" / r["name"]
-        best = json.loads((folder / "fit-dpaf-sa" / "best.json").read_text())
+        best = json.loads((folder / "search" / "best.json").read_text())
         assert best["n_evals"] == 2 and r["fit_dpaf_sa"]["distance"] == best["distance"]
+        # the reverse fit: the same evaluations, ranked on Hungarian-DP's targets alone
+        text = (folder / "search" / "evaluations.csv").read_text(encoding="utf-8")
+        rows = list(csv.DictReader(text.splitlines()))
+        assert r["fit_hungarian_dp"]["eval"] in {int(x["eval"]) for x in rows}
+        assert r["fit_hungarian_dp"]["n_evals"] == 2
+        assert set(r["fit_hungarian_dp"]["targets"]) == {
+            k for k in r["fit_dpaf_sa"]["targets"] if "hungarian-dp" in k
+        }
         # the claims at the fit recomputed from the at-fit trial files (oracle: the stats)
         at = folder / "at-fit" / "paper-obstacles"
         f = paired_comparison(_trials(at, "dpaf-sa", "f_rmse_m"),
@@ -159,10 +167,9 @@ def test_readings_side_by_side_equal_readings_one_after_another(tmp_path):
                                           quick=True, executor=ex, log=lambda _: None)  # fmt: skip
         docs[label] = [o.to_dict() for o in outcomes]
         for n in names:
-            for fit in ("fit-dpaf-sa", "fit-hungarian-dp"):
-                docs[label].append(
-                    (tmp_path / label / "readings" / n / fit / "evaluations.csv").read_text()
-                )
+            docs[label].append(
+                (tmp_path / label / "readings" / n / "search" / "evaluations.csv").read_text()
+            )
     assert docs["serial"] == docs["pool"]
 
 

@@ -75,8 +75,8 @@ def reproduce(
             "--readings-study",
             help="also run 'Which reading reproduces the paper': per reading of the paper's "
             "open choices, calibrate to DPAF-SA's and to Hungarian-DP's published numbers "
-            "and check the claims (long: readings x 2 fits x --readings-evals x "
-            "--readings-trials x 2 scenarios)",
+            "(one two-objective search) and check the claims (long: readings x "
+            "--readings-evals x --readings-trials x 2 methods x 2 scenarios)",
         ),
     ] = False,
     readings: Annotated[

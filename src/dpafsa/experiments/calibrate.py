@@ -40,7 +40,13 @@ Search
 ------
 Optuna's TPE sampler (``TPESampler``: ``startup`` random start-up
 evaluations, default 10 as in Optuna, then the Parzen-estimator search; its
-other options at Optuna's defaults), one evaluation at a time.
+other options at Optuna's defaults), one evaluation at a time.  With
+``objectives`` (method names, API only) the study is multi-objective: one
+distance per named method, over that method's targets (each weighted by its
+weight, or 1 where the weight is 0), and TPE searches towards all of them at
+once (Optuna's multi-objective TPE); ``distance`` and the best evaluation stay
+those of the weighted targets, and :func:`ranked_by_method` re-ranks the same
+evaluations for any one method.
 Before evaluation n the sampler is rebuilt with the seed
 ``SeedSequence([seed, n]).generate_state(1)[0]``; TPE ignores running
 trials, so the configuration of evaluation n is a function of the seed and
@@ -109,7 +115,7 @@ import math
 import os
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +160,8 @@ __all__ = [
     "Evaluation",
     "TargetFit",
     "distance",
+    "method_fits",
+    "ranked_by_method",
     "run_calibration",
     "search_overrides",
 ]
@@ -177,6 +185,7 @@ CALIBRATE_KEYS = (
     "space",
     "targets",
     "sampler",
+    "objectives",
 )
 SAMPLER = "optuna.samplers.TPESampler(seed=SeedSequence([seed, n]), n_startup_trials={startup})"
 STUDY_NAME = "calibrate"
@@ -382,7 +391,7 @@ def _layout(groups: list[ScenarioGroup], tlist) -> tuple[str, ...]:
     return tuple(by_key[_group_key(t, groups[0].spec)].subfolder for t in tlist)
 
 
-def _open_study(out: Path):
+def _open_study(out: Path, n_objectives: int = 1):
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
@@ -390,8 +399,35 @@ def _open_study(out: Path):
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = JournalStorage(JournalFileBackend(str(out / "study.journal")))
     return optuna.create_study(
-        storage=storage, study_name=STUDY_NAME, direction="minimize", load_if_exists=True
-    )
+        storage=storage, study_name=STUDY_NAME, directions=["minimize"] * n_objectives,
+        load_if_exists=True,
+    )  # fmt: skip
+
+
+def method_fits(fits: Sequence[TargetFit], method: str) -> tuple[TargetFit, ...]:
+    """``method``'s target fits, each weighted by its weight (1 where the weight is 0)."""
+    out = []
+    for f in fits:
+        if f.target.method == method:
+            w = f.target.weight if f.target.weight > 0 else 1.0
+            out.append(replace(f, target=f.target.model_copy(update={"weight": w})))
+    return tuple(out)
+
+
+def ranked_by_method(result: CalibrationResult, method: str) -> CalibrationResult:
+    """The same evaluations scored on ``method``'s targets alone (:func:`method_fits`).
+
+    No trial is run: the compares of every evaluation already hold ``method``'s
+    trials.  ``sensitivity`` is left empty; ``ran`` is 0.
+    """
+    evs = []
+    for ev in result.evaluations:
+        fits = method_fits(ev.fits, method)
+        if not fits:
+            raise ValueError(f"method {method!r}: no target of the calibration names it")
+        evs.append(Evaluation(ev.number, ev.params, fits, distance(fits), ev.folder))
+    best = min(evs, key=lambda e: (e.distance, e.number))
+    return CalibrationResult(result.out, best.status, best, evs, [], 0, len(evs))
 
 
 # ----------------------------------------------------------------------------- running
@@ -411,6 +447,7 @@ def run_calibration(
     progress: Progress | None = None,
     on_evaluation: EvalCallback | None = None,
     figures: bool = True,
+    objectives: Sequence[str] | None = None,
 ) -> CalibrationResult:
     """Run (or resume) a calibration of ``space`` to ``targets`` into ``out``.
 
@@ -427,6 +464,8 @@ def run_calibration(
     progress : ``progress(done, total)`` in trials over the whole calibration.
     on_evaluation : ``on_evaluation(evaluation, best_so_far)`` after each new evaluation.
     figures : render ``figures/landscape.png``.
+    objectives : methods to search towards at once (a multi-objective study, module
+        docstring); each must be named by a target.  None: one objective, the distance.
 
     Raises
     ------
@@ -447,6 +486,13 @@ def run_calibration(
     if not isinstance(targets, CalibrationTargets):
         targets = load_targets(targets, metrics=TARGET_METRICS, methods=list(METHODS))
     tlist = targets.targets
+    objectives = tuple(objectives) if objectives else ()
+    named = {t.method for t in tlist}
+    for m in objectives:
+        if m not in named:
+            raise ExperimentError(
+                f"objectives: {m!r} is not a method of any target; allowed: {', '.join(sorted(named))}"
+            )
     groups = _scenario_groups(scenario, tlist, overrides, seed, field)
     main = groups[0]
     seed = main.seed
@@ -472,6 +518,7 @@ def run_calibration(
         "space": space.model_dump(mode="json", by_alias=True)["parameters"],
         "targets": targets.model_dump(mode="json", exclude_none=True)["targets"],
         "sampler": _sampler_description(startup),
+        **({"objectives": list(objectives)} if objectives else {}),
     }
     old = open_results_folder(out, manifest, compare_keys=CALIBRATE_KEYS)
     out.mkdir(parents=True, exist_ok=True)
@@ -484,7 +531,7 @@ def run_calibration(
 
     import optuna
 
-    study = _open_study(out)
+    study = _open_study(out, max(1, len(objectives)))
     ex = executor or SerialExecutor()
     per_eval = sum(len(g.methods) for g in groups) * trials
     total = evals * per_eval
@@ -545,7 +592,10 @@ def run_calibration(
 
     def record(number: int, params: dict) -> None:
         ev = evaluate(number, params)
-        study.tell(number, ev.distance)
+        if objectives:
+            study.tell(number, [distance(method_fits(ev.fits, m)) for m in objectives])
+        else:
+            study.tell(number, ev.distance)
         state["ran"] += 1
         state["best"] = _better(state["best"], ev)
         if on_evaluation is not None:

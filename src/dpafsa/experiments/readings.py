@@ -7,15 +7,18 @@ Carlo trials.  A :class:`Reading` is one such choice, written as scenario
 overrides (and, where the choice has a continuous degree, extra searched
 parameters).  For each reading :func:`run_reading`
 
-1. **fits DPAF-SA to the paper's DPAF-SA numbers**: ``dpafsa calibrate`` of the
-   continuous parameters the paper leaves open (:data:`SPACE`) against the
-   obstacle-free T_Conv (Fig. 6 text, 17 s) and Table 5's F_RMSE, D_Min and T_Conv,
-   each with a tolerance of :data:`TOLERANCE` of the value.  Hungarian-DP runs in
-   every evaluation too (targets of weight 0: they do not steer the fit), so every
-   configuration is a paired comparison on both scenarios and the paper's claims can
-   be checked at every configuration, not only at the best;
-2. **fits the other way round**: Hungarian-DP to the paper's Hungarian-DP numbers
-   (22.5 s; 1.492 m, 2.268 m, 37.75 s), DPAF-SA not run during that search;
+1. **searches both fits at once**: one ``dpafsa calibrate`` study of the continuous
+   parameters the paper leaves open (:data:`SPACE`) with two objectives (Optuna's
+   multi-objective TPE), the distance of DPAF-SA's means to the paper's DPAF-SA numbers
+   (the obstacle-free T_Conv of the Fig. 6 text, 17 s, and Table 5's F_RMSE, D_Min and
+   T_Conv) and that of Hungarian-DP's to the paper's Hungarian-DP numbers (22.5 s;
+   1.492 m, 2.268 m, 37.75 s), each number with a tolerance of :data:`TOLERANCE` of
+   it.  Both methods fly every evaluation on the same trials, so every configuration
+   is a paired comparison on both scenarios, and the paper's claims are checked at
+   every configuration, not only at the best;
+2. **takes each fit** as the evaluation closest to that method's numbers
+   (:func:`~dpafsa.experiments.calibrate.ranked_by_method`): the DPAF-SA fit and,
+   the other way round, the Hungarian-DP fit, from the same evaluations;
 3. **at each best configuration** runs the methods the paper compares (DPAF-SA,
    Hungarian-DP, static) on both scenarios, and at the DPAF-SA fit MILP on the
    obstacle-free run (the only one the paper reports it on; :data:`MILP_TRIALS`
@@ -44,6 +47,7 @@ from typing import Any
 from dpafsa.experiments.calibrate import (
     CalibrationResult,
     Evaluation,
+    ranked_by_method,
     run_calibration,
     search_overrides,
 )
@@ -382,8 +386,8 @@ def run_reading(
 ) -> ReadingOutcome:
     """Fit one reading both ways and check the claims (module docstring); resumable.
 
-    ``out`` holds ``fit-dpaf-sa/`` and ``fit-hungarian-dp/`` (calibration folders),
-    ``at-fit/`` and ``at-reverse-fit/`` (compares of every paper method).
+    ``out`` holds ``search/`` (the calibration folder of both fits), ``at-fit/`` and
+    ``at-reverse-fit/`` (compares of every paper method at each fit).
     ``overrides`` are added to the reading's own (e.g. short runs for tests).
     """
     from dpafsa.experiments.executors import SerialExecutor
@@ -395,18 +399,17 @@ def run_reading(
     fixed = [*reading.overrides, *overrides]
     say = log or (lambda _line: None)
 
-    def calibrate(name: str, targets: CalibrationTargets) -> CalibrationResult:
-        return run_calibration(
-            reading.obstacles, space=space, targets=targets, out=out / name, evals=evals,
-            trials=trials, seed=seed, startup=startup, overrides=fixed, executor=ex,
-            progress=progress, figures=True,
-        )  # fmt: skip
-
     tm = reading.time_metric
-    fit = calibrate("fit-dpaf-sa", fit_targets(paper, "dpaf-sa", "hungarian-dp", tm))
+    search = run_calibration(
+        reading.obstacles, space=space, targets=fit_targets(paper, *FIT_METHODS, tm),
+        out=out / "search", evals=evals, trials=trials, seed=seed, startup=startup,
+        overrides=fixed, executor=ex, progress=progress, figures=True, objectives=FIT_METHODS,
+    )  # fmt: skip
+    fit = search
     say(f"{reading.name}: DPAF-SA fit distance {fit.best.distance:.3g} (eval {fit.best.number})")
-    reverse = calibrate("fit-hungarian-dp", fit_targets(paper, "hungarian-dp", None, tm))
-    say(f"{reading.name}: Hungarian-DP fit distance {reverse.best.distance:.3g}")
+    reverse = ranked_by_method(search, FIT_METHODS[1])
+    say(f"{reading.name}: Hungarian-DP fit distance {reverse.best.distance:.3g} "
+        f"(eval {reverse.best.number})")  # fmt: skip
     scenarios = (reading.obstacles, OPEN)
     at_fit = _at(out / "at-fit", scenarios, [*fixed, *search_overrides(space, fit.best.params)],
                  trials=trials, milp_trials=milp_trials, seed=seed, executor=ex,

@@ -270,8 +270,9 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
             "claims at fit",
         ),  # fmt: skip
         rows=tuple(rev_rows),
-        note="Same four numbers and rule; DPAF-SA was not run during this search, only at "
-        "its best configuration.",
+        note="Same four numbers and rule, from the same evaluations as the DPAF-SA fit (one "
+        "search with both distances as objectives): the configuration closest to "
+        "Hungarian-DP's published numbers.",
     )
     names = [p.path for p in SPACE]
     extra = sorted({e[0] for o in outcomes for e in o.reading.extra})
@@ -323,11 +324,13 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
             "the continuous values the paper does not give (table of fitted configurations) "
             "so that DPAF-SA's means come as close as possible to its published ones: the "
             "obstacle-free T_Conv of 17 s (Fig. 6 text) and Table 5's F_RMSE 0.812 m, "
-            "D_Min 3.139 m and T_Conv 39.785 s, each with a tolerance of 10 %. Hungarian-DP "
-            "ran in every evaluation on the same trials (it does not steer the fit), so the "
-            "claims were checked at every configuration. Then the same the other way round.",
+            "D_Min 3.139 m and T_Conv 39.785 s, each with a tolerance of 10 %, and, the other "
+            "way round, Hungarian-DP's to its own (22.5 s; 1.492 m, 2.268 m, 37.75 s). One "
+            "search per reading serves both fits: Optuna's multi-objective TPE with the two "
+            "distances as objectives, both methods flying every configuration on the same "
+            "trials, so the claims were checked at every configuration.",
             f"Budget: {evals} configurations x {trials} paired trials per method and "
-            f"scenario, per reading and direction; this invocation took {took(elapsed_s)} "
+            f"scenario, per reading (both fits from one search); this invocation took {took(elapsed_s)} "
             "(fits finished by an earlier invocation are read back, not re-run; per reading: "
             + ", ".join(f"{k} {took(v)}" for k, v in wall.items())
             + "; with local workers the readings run side by side). "
