@@ -491,7 +491,8 @@ def run_calibration(
     for m in objectives:
         if m not in named:
             raise ExperimentError(
-                f"objectives: {m!r} is not a method of any target; allowed: {', '.join(sorted(named))}"
+                f"objectives: {m!r} is not a method of any target; "
+                f"allowed: {', '.join(sorted(named))}"
             )
     groups = _scenario_groups(scenario, tlist, overrides, seed, field)
     main = groups[0]

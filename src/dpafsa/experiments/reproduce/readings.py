@@ -330,7 +330,8 @@ def readings_section(outcomes: list[ReadingOutcome], wall: dict[str, float], ela
             "distances as objectives, both methods flying every configuration on the same "
             "trials, so the claims were checked at every configuration.",
             f"Budget: {evals} configurations x {trials} paired trials per method and "
-            f"scenario, per reading (both fits from one search); this invocation took {took(elapsed_s)} "
+            f"scenario, per reading (both fits from one search); this invocation took "
+            f"{took(elapsed_s)} "
             "(fits finished by an earlier invocation are read back, not re-run; per reading: "
             + ", ".join(f"{k} {took(v)}" for k, v in wall.items())
             + "; with local workers the readings run side by side). "
