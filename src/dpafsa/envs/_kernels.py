@@ -112,15 +112,55 @@ class Buffers(NamedTuple):
 
 
 # ---------------------------------------------------------------------------- the drivers
+# A world's structures are read from the typed lists once per world and step and passed
+# to the stages: each read of a list item copies the structure and takes a reference to
+# every array in it (~0.2 us for a structure of eight arrays), which, repeated in every
+# stage, was half of a world's step.
+
+
+class Scratch(NamedTuple):
+    """Work arrays of one driver call, shared by its worlds (sized N, the obstacles, S).
+
+    rep : the force stage's output; p_next, v_next (N, 3) Eq. 1's new state; d_nb (N,)
+    neighbour distances, d_ob (G,) and g_ob (G, 3) obstacle distances and gradients of
+    the observation; work : the stages' work arrays (``structures.StepScratch``).
+    """
+
+    rep: Forces
+    p_next: np.ndarray
+    v_next: np.ndarray
+    d_nb: np.ndarray
+    d_ob: np.ndarray
+    g_ob: np.ndarray
+    work: object
+
+
+@njit(cache=True)
+def _scratch(todo, worlds):
+    n = worlds.p.shape[1]
+    n_slots, n_geo = 0, 1
+    for w in range(todo.shape[0]):
+        n_slots = max(n_slots, worlds.formations[w].slots.shape[0])
+        n_geo = max(n_geo, worlds.fields[w].geom.shape[0])
+    return Scratch(
+        Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3))), np.empty((n, 3)),
+        np.empty((n, 3)), np.empty(n), np.empty(n_geo), np.empty((n_geo, 3)),
+        pipeline.step_scratch(n, n_slots),
+    )  # fmt: skip
+
+
 @njit(cache=True)
 def prepare_worlds(todo, worlds, control, spec, buf):
     """The head of each world's step k (:func:`_sense`), then its observation when no
     allocation is due (else ``buf.due[w]``: allocate in Python, then :func:`observe_worlds`)."""
+    scratch = _scratch(todo, worlds)
     for w in range(todo.shape[0]):
         if todo[w]:
-            _sense(w, worlds, control, buf)
+            veh, mis, form = worlds.vehicles[w], worlds.missions[w], worlds.formations[w]
+            sens, alloc = worlds.sensings[w], worlds.allocations[w]
+            _sense(w, worlds.k[w], veh, mis, form, sens, alloc, control, buf)
             if not buf.due[w]:
-                _observe(w, worlds, control, spec, buf)
+                _observe(w, worlds, mis, form, worlds.fields[w], control, spec, buf, scratch)
 
 
 @njit(cache=True)
@@ -134,35 +174,41 @@ def step_worlds(todo, worlds, control, spec, action, buf):
     number of such worlds.
     """
     pending = 0
-    n_slots = 0
-    for w in range(todo.shape[0]):
-        n_slots = max(n_slots, worlds.formations[w].slots.shape[0])
-    work = pipeline.step_scratch(worlds.p.shape[1], n_slots)  # the stages' work arrays
+    scratch = _scratch(todo, worlds)
     for w in range(todo.shape[0]):
         if not todo[w]:
             continue
-        buf.n_due[w] = _law(w, worlds, control, work, buf.u_law[w])
+        veh, mis, form = worlds.vehicles[w], worlds.missions[w], worlds.formations[w]
+        sens, fld = worlds.sensings[w], worlds.fields[w]
+        buf.n_due[w] = _law(
+            worlds.k[w], veh, mis, form, sens, fld, worlds.plans[w], worlds.escapes[w],
+            control, scratch, buf.u_law[w],
+        )  # fmt: skip
         if buf.n_due[w] > 0:
             pending += 1
             continue
-        _act(w, worlds, control, spec.mode, action[w], work, buf)
-        _sense(w, worlds, control, buf)
+        _act(w, worlds, veh, sens, worlds.filters[w], control, spec.mode, action[w], scratch, buf)
+        _sense(w, worlds.k[w], veh, mis, form, sens, worlds.allocations[w], control, buf)
         if not buf.due[w]:
-            _observe(w, worlds, control, spec, buf)
+            _observe(w, worlds, mis, form, fld, control, spec, buf, scratch)
     return pending
 
 
 @njit(cache=True)
 def observe_worlds(todo, worlds, control, spec, buf):
     """:func:`_observe` of every world in ``todo`` (after its allocation)."""
+    scratch = _scratch(todo, worlds)
     for w in range(todo.shape[0]):
         if todo[w]:
-            _observe(w, worlds, control, spec, buf)
+            _observe(
+                w, worlds, worlds.missions[w], worlds.formations[w], worlds.fields[w], control,
+                spec, buf, scratch,
+            )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- stage: sense
-@njit(cache=True)
-def _sense(w, worlds, control, buf):
+@njit(cache=True, inline="always")
+def _sense(w, k, veh, mis, form, sens, alloc, control, buf):
     """``pipeline.advance``'s head of world w's step k: failures, sensing, allocation.
 
     Vehicles whose failure time has passed are dead (their slot freed); the sense
@@ -170,13 +216,10 @@ def _sense(w, worlds, control, buf):
     allocation is due at the allocation time, after a loss or at a formation
     change; the allocate stage runs it when it can (a built-in allocator, no
     formation change), else ``buf.due[w]`` hands it to Python.  At k == n_steps
-    (the episode's end) only the failures are marked.
+    (the episode's end) only the failures are marked.  ``veh``, ``mis``, ``form``,
+    ``sens``, ``alloc``: world w's structures.
     """
     buf.due[w] = False
-    k = worlds.k[w]
-    veh = worlds.vehicles[w]
-    mis = worlds.missions[w]
-    form = worlds.formations[w]
     slot_of = form.slot_of
     t = k * control.dt_s
     lost = False
@@ -191,8 +234,7 @@ def _sense(w, worlds, control, buf):
     for i in range(veh.alive.shape[0]):
         if not veh.alive[i]:
             slot_of[i] = -1
-    seen = pipeline.sense(k, veh, worlds.sensings[w])
-    alloc = worlds.allocations[w]
+    seen = pipeline.sense(k, veh, sens)
     change = t + 1e-9 >= buf.next_change_s[w]
     if any_alive and (t + 1e-9 >= alloc.next_alloc_s[0] or lost or change):
         leader = Leader(mis.leader_p[k], mis.leader_v[k])
@@ -201,29 +243,24 @@ def _sense(w, worlds, control, buf):
 
 
 # ---------------------------------------------------------------------------- stage: law
-@njit(cache=True)
-def _law(w, worlds, control, work, u):
-    """The force and law stages of world w: the method's input ``u`` (N, 3); returns the
-    number of escape proposals that need random numbers (then ``u`` is not written);
-    ``work``: the stages' work arrays (``structures.StepScratch``)."""
-    n = worlds.p.shape[1]
-    rep = Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3)))
-    k = worlds.k[w]
-    mis = worlds.missions[w]
-    sens = worlds.sensings[w]
-    seen = pipeline.sense(k, worlds.vehicles[w], sens)  # idempotent within a step
+@njit(cache=True, inline="always")
+def _law(k, veh, mis, form, sens, fld, plan, esc, control, scratch, u):
+    """The force and law stages of a world at step k: the method's input ``u`` (N, 3);
+    returns the number of escape proposals that need random numbers (then ``u`` is not
+    written)."""
+    seen = pipeline.sense(k, veh, sens)  # idempotent within a step
     leader = Leader(mis.leader_p[k], mis.leader_v[k])
-    fld = worlds.fields[w]
+    rep = scratch.rep
     pipeline.forces(seen, fld, control, rep)
     return pipeline.law(
-        k * control.dt_s, seen, leader, worlds.formations[w], sens.neighbours, worlds.plans[w],
-        rep, control, fld, worlds.escapes[w], work, u,
+        k * control.dt_s, seen, leader, form, sens.neighbours, plan, rep, control, fld, esc,
+        scratch.work, u,
     )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- stage: act
-@njit(cache=True)
-def _act(w, worlds, control, mode, action, work, buf):
+@njit(cache=True, inline="always")
+def _act(w, worlds, veh, sens, flt, control, mode, action, scratch, buf):
     """The agents' actions ``action`` (N, 3), the safety stage and Eq. 1 for world w.
 
     ``u_cmd = u_law + action`` (residual) or ``action`` (full), each row longer
@@ -232,11 +269,9 @@ def _act(w, worlds, control, mode, action, work, buf):
     controllers see (when the world's filter is on), then the integrate stage.
     Dead vehicles keep their position; their velocity and applied input are zero.
     ``k`` advances by one; ``buf.finite[w]`` is False when the new state is not finite.
-    ``work``: the safety stage's work arrays (``structures.StepScratch``).
     """
     n = worlds.p.shape[1]
     a_max = control.a_max_mps2
-    veh = worlds.vehicles[w]
     alive = veh.alive
     u = buf.u_cmd[w]
     u_law = buf.u_law[w]
@@ -257,13 +292,12 @@ def _act(w, worlds, control, mode, action, work, buf):
             u[i, 0] = u[i, 0] * s
             u[i, 1] = u[i, 1] * s
             u[i, 2] = u[i, 2] * s
-    flt = worlds.filters[w]
     if flt.on:
-        seen = pipeline.sense(worlds.k[w], veh, worlds.sensings[w])
-        pipeline.safety(seen, u, flt, work)
+        seen = pipeline.sense(worlds.k[w], veh, sens)
+        pipeline.safety(seen, u, flt, scratch.work)
     ua = buf.u_applied[w]
-    p_next = np.empty((n, 3))
-    v_next = np.empty((n, 3))
+    p_next = scratch.p_next
+    v_next = scratch.v_next
     pipeline.integrate(veh, u, control, p_next, v_next, ua)
     ok = True
     for i in range(n):
@@ -294,8 +328,8 @@ def _take_nearest(d, count):
     return best, val
 
 
-@njit(cache=True)
-def _observe(w, worlds, control, spec, buf):
+@njit(cache=True, inline="always")
+def _observe(w, worlds, mis, form, fld, control, spec, buf, scratch):
     """Observation ``buf.obs[w]`` (N, D) float32, reward and contact of every agent of world w.
 
     Layout of one agent's row (``dpafsa.envs.layout``): formation error e_i =
@@ -311,17 +345,14 @@ def _observe(w, worlds, control, spec, buf):
     dt = control.dt_s
     rew, n_nb, n_obs_pts = spec.reward, spec.n_neighbours, spec.n_obstacle_points
     obs, reward, contact, u_applied = buf.obs, buf.reward, buf.contact, buf.u_applied
-    d_nb = np.empty(n)
+    d_nb = scratch.d_nb
     k = worlds.k[w]
-    mis = worlds.missions[w]
     lp = mis.leader_p[k]
     lv = mis.leader_v[k]
-    form = worlds.formations[w]
-    fld = worlds.fields[w]
     n_geo = fld.geom.shape[0]
     any_contact, any_alive = False, False
-    d_ob = np.empty(max(n_geo, 1))
-    g_ob = np.empty((max(n_geo, 1), 3))
+    d_ob = scratch.d_ob
+    g_ob = scratch.g_ob
     p, v, alive = worlds.p[w], worlds.v[w], worlds.alive[w]
     for i in range(n):
         row = obs[w, i]
