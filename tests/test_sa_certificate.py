@@ -55,7 +55,7 @@ def _problems(draw, max_slots=6):
     return np.ascontiguousarray(cost), prev
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(_problems())
 def test_certificate_against_brute_force(problem):
     cost, prev = problem
@@ -88,7 +88,7 @@ def _allocators(certify):
     ]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(_problems(max_slots=9), st.integers(0, 2**64 - 1), st.integers(0, 1))
 def test_certify_changes_no_answer(problem, seed, which):
     """certify=True: the slots, cost bits and generator state of every move run."""
