@@ -9,12 +9,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from dpafsa.experiments.calibrate import (
-    UNDEFINED_PENALTY,
-    TargetFit,
-    distance,
-    run_calibration,
-)
+from dpafsa.experiments.calibration.fit import UNDEFINED_PENALTY, TargetFit, distance
+from dpafsa.experiments.calibration.search import run_calibration
 from dpafsa.experiments.executors import ProcessExecutor
 from dpafsa.experiments.montecarlo import run_compare
 from dpafsa.experiments.results_folder import ExperimentError
@@ -293,7 +289,7 @@ def test_cli_end_to_end_error_has_no_traceback(tmp_path, files):
 
 def test_calibrate_module_imports_optuna_and_matplotlib_only_when_used():
     code = (
-        "import sys\nimport dpafsa.experiments.calibrate, dpafsa.cli_calibrate\n"
+        "import sys\nimport dpafsa.experiments.calibration.search, dpafsa.cli_calibrate\n"
         "print(','.join(m for m in ('optuna', 'matplotlib') if m in sys.modules))\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -385,7 +381,7 @@ def test_two_objectives_search_both_and_rank_each_method(tmp_path):
     """objectives: one distance per method told to Optuna; ranked_by_method = brute-force argmin."""
     import optuna
 
-    from dpafsa.experiments.calibrate import method_fits, ranked_by_method
+    from dpafsa.experiments.calibration.fit import method_fits, ranked_by_method
 
     files = (_write(tmp_path, "s.yaml", SPACE), _write(tmp_path, "t.yaml", TWO_TARGETS))
     runs = [

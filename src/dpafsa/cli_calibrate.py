@@ -60,7 +60,7 @@ def calibrate(
     figures: Annotated[bool, typer.Option(help="render figures/landscape.png")] = True,
 ) -> None:
     """Fit scenario parameters to target metrics (Optuna TPE over paired Monte Carlo runs)."""
-    from dpafsa.experiments.calibrate import run_calibration
+    from dpafsa.experiments.calibration.search import run_calibration
 
     def on_evaluation(ev, best) -> None:
         params = ", ".join(f"{k.rsplit('.', 1)[-1]}={v:.4g}" for k, v in ev.params.items())

@@ -17,7 +17,7 @@ parameters).  For each reading :func:`run_reading`
    is a paired comparison on both scenarios, and the paper's claims are checked at
    every configuration, not only at the best;
 2. **takes each fit** as the evaluation closest to that method's numbers
-   (:func:`~dpafsa.experiments.calibrate.ranked_by_method`): the DPAF-SA fit and,
+   (:func:`~dpafsa.experiments.calibration.fit.ranked_by_method`): the DPAF-SA fit and,
    the other way round, the Hungarian-DP fit, from the same evaluations;
 3. **at each best configuration** runs the methods the paper compares (DPAF-SA,
    Hungarian-DP, static) on both scenarios, and at the DPAF-SA fit MILP on the
@@ -44,13 +44,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dpafsa.experiments.calibrate import (
+from dpafsa.experiments.calibration.fit import (
     CalibrationResult,
     Evaluation,
     ranked_by_method,
-    run_calibration,
     search_overrides,
 )
+from dpafsa.experiments.calibration.search import run_calibration
 from dpafsa.experiments.executors import Executor
 from dpafsa.experiments.montecarlo import Progress, run_compare
 from dpafsa.experiments.reproduce.claims import ClaimResult, load_paper_results, mc_claim

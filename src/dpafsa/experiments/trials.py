@@ -172,7 +172,7 @@ NUMERICAL_SOURCES = (
     "metrics/",
     "scenario/",
     "experiments/__init__.py",
-    "experiments/calibrate.py",
+    "experiments/calibration/",
     "experiments/executors.py",
     "experiments/montecarlo.py",
     "experiments/results_folder.py",

@@ -32,7 +32,7 @@ Targets::
                                 # runs one paired comparison per scenario, with the same overrides
 
 What a value does to the scenario (range, type) is checked by the caller
-against the scenario itself (:mod:`dpafsa.experiments.calibrate`).
+against the scenario itself (:mod:`dpafsa.experiments.calibration`).
 """
 
 from __future__ import annotations
