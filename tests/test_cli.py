@@ -153,7 +153,8 @@ def test_interrupted_run_leaves_no_complete_looking_folder(tmp_path):
     env = {**os.environ, "TTY_COMPATIBLE": "1", "TTY_INTERACTIVE": "1", "COLUMNS": "120"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "dpafsa.cli", "run", "paper-obstacles", "--out", str(out)]
-        + ["--set", "sim.t_end_s=3000"],  # ~40 s of simulation: surely killed mid-run
+        # every SA event annealed (no certified skip): ~40 s of simulation, surely killed mid-run
+        + ["--set", "sim.t_end_s=3000", "--set", "allocation.sa.certify=false"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         env=env,

@@ -394,6 +394,10 @@ def fly(
     from dpafsa.types import Status
 
     log = _say(quiet)
+    # a stop (SIGINT/SIGTERM) while the scenario and the kernels load is kept and handed to
+    # the companion once it exists: it then ends at its first wait, with its result written
+    early_stop: list[bool] = []
+    _install_stop(lambda: early_stop.append(True))
     try:
         cfg, problem = _load(scenario, list(set_ or ()), method, field, seed)
         if (
@@ -456,6 +460,8 @@ def fly(
             err=True,
         )
     _install_stop(comp.request_stop)
+    if early_stop:
+        comp.request_stop()
     try:
         res = comp.fly()
     finally:
