@@ -128,25 +128,10 @@ def _check_nonneg(name: str, x: float) -> float:
     return x
 
 
-def compute_metrics(
-    traj: Trajectory,
-    *,
-    obstacles: Any = None,
-    r_o_m: float,
-    d_min_m: float,
-    eps_m: float = 1.0,
-    alloc_times_s: np.ndarray | None = None,
-    centre: str = "centroid",
-    planar_centre: bool = False,
-    chatter_window_s: float = CHATTER_WINDOW_S,
-    slot_sets: Sequence[tuple[float, int, int]] | None = None,
-) -> Metrics:
-    """Compute every metric of one run (:func:`compute_metrics_with_error`'s metrics)."""
-    return compute_metrics_with_error(
-        traj, obstacles=obstacles, r_o_m=r_o_m, d_min_m=d_min_m, eps_m=eps_m,
-        alloc_times_s=alloc_times_s, centre=centre, planar_centre=planar_centre,
-        chatter_window_s=chatter_window_s, slot_sets=slot_sets,
-    )[0]  # fmt: skip
+def compute_metrics(traj: Trajectory, **options: Any) -> Metrics:
+    """Every metric of one run: :func:`compute_metrics_with_error` (its keyword options,
+    documented there) without the E(t) curve."""
+    return compute_metrics_with_error(traj, **options)[0]
 
 
 def compute_metrics_with_error(
