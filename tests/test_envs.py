@@ -215,6 +215,48 @@ def test_observation_and_reward_match_brute_force():
         np.testing.assert_allclose(res.reward[w], rew, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("m_points", [0, 1, 2, 3])
+def test_observation_near_obstacles_matches_brute_force(m_points):
+    # the observation evaluates an obstacle's distance only where its lower bound
+    # cannot exclude it; vehicles scattered around (and into) the obstacles, some on
+    # the same point (equal distances), must see what every distance evaluated gives
+    cfg = load_scenario(
+        "paper-obstacles", overrides=[*SHORT, f"env.observation.m_obstacle_points={m_points}"]
+    )
+    b = WorldBatch(cfg, n_worlds=1)
+    b.reset([0], [0])
+    geom = b.worlds.fields[0].geom
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        around = geom[rng.integers(0, geom.shape[0], b.n_vehicles), :2]
+        heights = rng.uniform(0, 45, b.n_vehicles)
+        p = np.column_stack([around + rng.uniform(-12, 12, around.shape), heights])
+        p[1] = p[0]  # a tie between two agents' views
+        b.worlds.p[0] = p
+        res = b.observe()
+        obs, rew = _brute_force_obs(b, 0)
+        np.testing.assert_allclose(res.obs[0], obs.astype(np.float32), rtol=1e-6, atol=1e-5)
+        np.testing.assert_allclose(res.reward[0], rew, rtol=1e-12, atol=1e-12)
+
+
+def test_work_arrays_are_capacities():
+    # the batch sizes its work arrays to the most slots and obstacles a world brings;
+    # larger ones (another world's) change nothing, and they never shrink
+    cfg = load_scenario("paper-obstacles", overrides=SHORT)
+    a, b = WorldBatch(cfg, n_worlds=1), WorldBatch(cfg, n_worlds=1)
+    b._fit_scratch(40, 30)
+    b._fit_scratch(2, 1)
+    assert b.scratch.work.inv.shape[0] == 40 and b.scratch.d_ob.shape[0] == 30
+    rng = np.random.default_rng(5)
+    ra, rb = a.reset([0], [2]), b.reset([0], [2])
+    for _ in range(20):
+        act = rng.uniform(-2, 2, (1, a.n_vehicles, 3))
+        ra, rb = a.step(act), b.step(act)
+        np.testing.assert_array_equal(ra.obs, rb.obs)
+        np.testing.assert_array_equal(ra.reward, rb.reward)
+    np.testing.assert_array_equal(a.worlds.p, b.worlds.p)
+
+
 def test_layout_slices_tile_the_row():
     lay = ObservationLayout(2, 3)
     cover = np.zeros(lay.size, int)

@@ -26,7 +26,7 @@ from numba import njit
 
 from dpafsa.control import pipeline
 from dpafsa.control.structures import Forces, Leader
-from dpafsa.numerics.geometry import sdf_one
+from dpafsa.numerics.geometry import bound_clears, sdf_lower_bound, sdf_one
 
 ACTION_RESIDUAL, ACTION_FULL = 0, 1
 
@@ -115,45 +115,49 @@ class Buffers(NamedTuple):
 # A world's structures are read from the typed lists once per world and step and passed
 # to the stages: each read of a list item copies the structure and takes a reference to
 # every array in it (~0.2 us for a structure of eight arrays), which, repeated in every
-# stage, was half of a world's step.
+# stage, was half of a world's step.  The work arrays (``Scratch``) are made once, in
+# Python, by ``WorldBatch`` (sized to every world's slots and obstacles), and passed in.
 
 
 class Scratch(NamedTuple):
-    """Work arrays of one driver call, shared by its worlds (sized N, the obstacles, S).
+    """Work arrays of the drivers, shared by the worlds (made by :func:`scratch`).
 
-    rep : the force stage's output; p_next, v_next (N, 3) Eq. 1's new state; d_nb (N,)
-    neighbour distances, d_ob (G,) and g_ob (G, 3) obstacle distances and gradients of
-    the observation; work : the stages' work arrays (``structures.StepScratch``).
+    rep : the force stage's output; p_next, v_next (N, 3) Eq. 1's new state; d_pair
+    (N, N) the distances between alive vehicles (inf: none); d_ob (G,) and g_ob (G, 3)
+    one agent's obstacle distances and gradients, lb_ob (G,) their lower bounds;
+    near_d, near_j (K,) the nearest ones of the observation, nearest first (K = max(k,
+    m, 1)); work : the stages' work arrays (``structures.StepScratch``).  G and the
+    slots of ``work`` are capacities.
     """
 
     rep: Forces
     p_next: np.ndarray
     v_next: np.ndarray
-    d_nb: np.ndarray
+    d_pair: np.ndarray
     d_ob: np.ndarray
     g_ob: np.ndarray
+    lb_ob: np.ndarray
+    near_d: np.ndarray
+    near_j: np.ndarray
     work: object
 
 
 @njit(cache=True)
-def _scratch(todo, worlds):
-    n = worlds.p.shape[1]
-    n_slots, n_geo = 0, 1
-    for w in range(todo.shape[0]):
-        n_slots = max(n_slots, worlds.formations[w].slots.shape[0])
-        n_geo = max(n_geo, worlds.fields[w].geom.shape[0])
+def scratch(n, n_slots, n_geo, n_near):
+    """The :class:`Scratch` of N vehicles, up to ``n_slots`` slots and ``n_geo`` obstacles,
+    observations of up to ``n_near`` nearest neighbours or obstacles."""
+    g, q = max(n_geo, 1), max(n_near, 1)
     return Scratch(
         Forces(np.empty((n, 3)), np.empty(n), np.empty((n, 3))), np.empty((n, 3)),
-        np.empty((n, 3)), np.empty(n), np.empty(n_geo), np.empty((n_geo, 3)),
-        pipeline.step_scratch(n, n_slots),
+        np.empty((n, 3)), np.empty((n, n)), np.empty(g), np.empty((g, 3)), np.empty(g),
+        np.empty(q), np.empty(q, np.int64), pipeline.step_scratch(n, max(n_slots, 1)),
     )  # fmt: skip
 
 
 @njit(cache=True)
-def prepare_worlds(todo, worlds, control, spec, buf):
+def prepare_worlds(todo, worlds, control, spec, buf, scratch):
     """The head of each world's step k (:func:`_sense`), then its observation when no
     allocation is due (else ``buf.due[w]``: allocate in Python, then :func:`observe_worlds`)."""
-    scratch = _scratch(todo, worlds)
     for w in range(todo.shape[0]):
         if todo[w]:
             veh, mis, form = worlds.vehicles[w], worlds.missions[w], worlds.formations[w]
@@ -164,7 +168,7 @@ def prepare_worlds(todo, worlds, control, spec, buf):
 
 
 @njit(cache=True)
-def step_worlds(todo, worlds, control, spec, action, buf):
+def step_worlds(todo, worlds, control, spec, action, buf, scratch):
     """One control step of every world in ``todo``: law, actions, safety, Eq. 1, then the
     next step's head and observation (:func:`prepare_worlds`).
 
@@ -174,7 +178,6 @@ def step_worlds(todo, worlds, control, spec, action, buf):
     number of such worlds.
     """
     pending = 0
-    scratch = _scratch(todo, worlds)
     for w in range(todo.shape[0]):
         if not todo[w]:
             continue
@@ -195,9 +198,8 @@ def step_worlds(todo, worlds, control, spec, action, buf):
 
 
 @njit(cache=True)
-def observe_worlds(todo, worlds, control, spec, buf):
+def observe_worlds(todo, worlds, control, spec, buf, scratch):
     """:func:`_observe` of every world in ``todo`` (after its allocation)."""
-    scratch = _scratch(todo, worlds)
     for w in range(todo.shape[0]):
         if todo[w]:
             _observe(
@@ -316,16 +318,50 @@ def _act(w, worlds, veh, sens, flt, control, mode, action, scratch, buf):
 
 
 # ---------------------------------------------------------------------------- stage: observe
-@njit(cache=True)
-def _take_nearest(d, count):
-    """Index and value of the smallest ``d[:count]`` (-1, inf if none); marks it taken."""
-    best, val = -1, np.inf
+@njit(cache=True, inline="always")
+def _pair_distances(p, alive, d):
+    """``d[i, j]`` = |p_j - p_i| for alive i != j, inf otherwise (each pair computed once:
+    the squares of p_j - p_i and p_i - p_j are the same numbers)."""
+    n = p.shape[0]
+    for i in range(n):
+        d[i, i] = np.inf
+        for j in range(i + 1, n):
+            dij = np.inf
+            if alive[i] and alive[j]:
+                dx = p[j, 0] - p[i, 0]
+                dy = p[j, 1] - p[i, 1]
+                dz = p[j, 2] - p[i, 2]
+                dij = math.sqrt((dx * dx + dy * dy) + dz * dz)
+            d[i, j] = dij
+            d[j, i] = dij
+
+
+@njit(cache=True, inline="always")
+def _nearest(d, count, q, near_d, near_j):
+    """The ``q`` smallest of ``d[:count]`` into ``near_j`` / ``near_d``, nearest first, ties
+    by index (as ``argsort(kind="stable")``); inf and NaN are never taken.  Returns how
+    many were found (<= q)."""
+    found = 0
+    if q <= 0:
+        return 0
     for j in range(count):
-        if d[j] < val:
-            best, val = j, d[j]
-    if best >= 0:
-        d[best] = np.inf
-    return best, val
+        x = d[j]
+        if not x < np.inf:
+            continue
+        if found < q:
+            pos = found
+            found += 1
+        elif x < near_d[q - 1]:
+            pos = q - 1
+        else:
+            continue
+        while pos > 0 and x < near_d[pos - 1]:
+            near_d[pos] = near_d[pos - 1]
+            near_j[pos] = near_j[pos - 1]
+            pos -= 1
+        near_d[pos] = x
+        near_j[pos] = j
+    return found
 
 
 @njit(cache=True, inline="always")
@@ -345,15 +381,18 @@ def _observe(w, worlds, mis, form, fld, control, spec, buf, scratch):
     dt = control.dt_s
     rew, n_nb, n_obs_pts = spec.reward, spec.n_neighbours, spec.n_obstacle_points
     obs, reward, contact, u_applied = buf.obs, buf.reward, buf.contact, buf.u_applied
-    d_nb = scratch.d_nb
     k = worlds.k[w]
     lp = mis.leader_p[k]
     lv = mis.leader_v[k]
     n_geo = fld.geom.shape[0]
     any_contact, any_alive = False, False
-    d_ob = scratch.d_ob
-    g_ob = scratch.g_ob
+    d_ob, g_ob = scratch.d_ob, scratch.g_ob
+    near_d, near_j = scratch.near_d, scratch.near_j
+    d_pair = scratch.d_pair
+    lim = max(rew.d_min_m, rew.contact_obs_m)
+    geom, ms, mc, lb_ob = fld.geom, fld.n_spheres, fld.n_cylinders, scratch.lb_ob
     p, v, alive = worlds.p[w], worlds.v[w], worlds.alive[w]
+    _pair_distances(p, alive, d_pair)
     for i in range(n):
         row = obs[w, i]
         row[:] = 0.0
@@ -372,39 +411,51 @@ def _observe(w, worlds, mis, form, fld, control, spec, buf, scratch):
             row[6 + c] = off
         shortfall = 0.0
         hit = False
+        d_i = d_pair[i]
         for j in range(n):
-            d_nb[j] = np.inf
             if j == i or not alive[j]:
                 continue
-            dx = p[j, 0] - p[i, 0]
-            dy = p[j, 1] - p[i, 1]
-            dz = p[j, 2] - p[i, 2]
-            d = math.sqrt((dx * dx + dy * dy) + dz * dz)
-            d_nb[j] = d
+            d = d_i[j]
             shortfall += max(0.0, rew.d_min_m - d)
             hit = hit or d < rew.contact_uav_m
         base = 9
-        for q in range(n_nb):
-            j, _ = _take_nearest(d_nb, n)
-            if j < 0:
-                break
+        for q in range(_nearest(d_i, n, n_nb, near_d, near_j)):
+            j = near_j[q]
             for c in range(3):
                 row[base + 7 * q + c] = p[j, c] - p[i, c]
                 row[base + 7 * q + 3 + c] = v[j, c] - v[i, c]
             row[base + 7 * q + 6] = 1.0
+        # Obstacles: the distance (sdf_one) only where it can matter.  One is skipped
+        # (d_ob inf) when its lower bound (sdf_lower_bound, the rounding margin in
+        # bound_clears) shows it farther than the reward's separations and than the
+        # n_obs_pts nearest by bound, evaluated first: it then adds exactly 0 to the
+        # shortfall, is no contact and is not among the nearest, which are the same
+        # obstacles, ties included, as with every distance evaluated.
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
         for m in range(n_geo):
-            d, gx, gy, gz = sdf_one(
-                p[i, 0], p[i, 1], p[i, 2], fld.geom, m, fld.n_spheres, fld.n_cylinders
-            )
+            lb_ob[m] = sdf_lower_bound(px, py, pz, geom, m, ms, mc)
+            d_ob[m] = np.inf
+        first = _nearest(lb_ob, n_geo, n_obs_pts, near_d, near_j)
+        cut = lim if first == n_obs_pts else np.nan  # fewer bounds than points: all
+        for a in range(first):
+            m = near_j[a]
+            d, gx, gy, gz = sdf_one(px, py, pz, geom, m, ms, mc)
             d_ob[m] = d
             g_ob[m, 0], g_ob[m, 1], g_ob[m, 2] = gx, gy, gz
+            cut = max(cut, d) if d == d and cut == cut else np.nan
+        for m in range(n_geo):
+            if d_ob[m] != np.inf or bound_clears(lb_ob[m], cut):
+                continue  # evaluated above (an infinite distance is evaluated again), or far
+            d, gx, gy, gz = sdf_one(px, py, pz, geom, m, ms, mc)
+            d_ob[m] = d
+            g_ob[m, 0], g_ob[m, 1], g_ob[m, 2] = gx, gy, gz
+        for m in range(n_geo):
+            d = d_ob[m]  # inf where skipped: adds exactly nothing (as its distance would)
             shortfall += max(0.0, rew.d_min_m - d)
             hit = hit or d < rew.contact_obs_m
         base = 9 + 7 * n_nb
-        for q in range(n_obs_pts):
-            m, dm = _take_nearest(d_ob, n_geo)
-            if m < 0:
-                break
+        for q in range(_nearest(d_ob, n_geo, n_obs_pts, near_d, near_j)):
+            m, dm = near_j[q], near_d[q]
             for c in range(3):
                 row[base + 4 * q + c] = -dm * g_ob[m, c]
             row[base + 4 * q + 3] = 1.0

@@ -172,6 +172,9 @@ class WorldBatch:
         self.alloc_times_s: list[list[float]] = [[] for _ in range(w)]
         self.alloc_status: list[dict[str, int]] = [{} for _ in range(w)]
         self._all = np.ones(w, np.bool_)
+        self._capacity = (0, 0)  # (slots, obstacles) the work arrays hold
+        self.scratch = None
+        self._fit_scratch(ctrl.formation.slots.shape[0], ctrl.field.geom.shape[0])
         self._prepare_stage = _Bound(_k.prepare_worlds)
         self._step_stage = _Bound(_k.step_worlds)
         self._observe_stage = _Bound(_k.observe_worlds)
@@ -212,6 +215,17 @@ class WorldBatch:
         return self.buffers.u_applied
 
     # ------------------------------------------------------------------ worlds
+    def _fit_scratch(self, n_slots: int, n_geo: int) -> None:
+        """Work arrays that hold ``n_slots`` slots and ``n_geo`` obstacles (made again,
+        larger, only when a world brings more than the last ones hold)."""
+        have_s, have_g = self._capacity
+        if self.scratch is not None and n_slots <= have_s and n_geo <= have_g:
+            return
+        need = (max(n_slots, have_s), max(n_geo, have_g))
+        near = max(self.layout.k_neighbours, self.layout.m_obstacle_points)
+        self.scratch = _k.scratch(self.n_vehicles, need[0], need[1], near)
+        self._capacity = need
+
     def _problem(self, trial: int):
         scen_rng, sim_rng = trial_rngs(self.seed, int(trial))
         problem = build_problem(self.config, method=self.method, field=self.field, rng=scen_rng)
@@ -226,7 +240,7 @@ class WorldBatch:
         todo = np.zeros(self.n_worlds, np.bool_)
         todo[worlds] = True
         self.u_applied[todo] = 0.0
-        self._prepare_stage(todo, self.worlds, self.control, self.spec, self.buffers)
+        self._prepare_stage(todo, self.worlds, self.control, self.spec, self.buffers, self.scratch)
         self._allocations()
         return self._result(todo)
 
@@ -238,7 +252,7 @@ class WorldBatch:
         todo = np.zeros(self.n_worlds, np.bool_)
         todo[w] = True
         self.u_applied[todo] = 0.0
-        self._prepare_stage(todo, self.worlds, self.control, self.spec, self.buffers)
+        self._prepare_stage(todo, self.worlds, self.control, self.spec, self.buffers, self.scratch)
         self._allocations()
         return self._result(todo)
 
@@ -260,6 +274,7 @@ class WorldBatch:
         wo.alive[w] = True
         self.missions[w] = wo.missions[w] = _mission(problem)
         wo.fields[w] = ctrl.field
+        self._fit_scratch(ctrl.formation.slots.shape[0], ctrl.field.geom.shape[0])
         wo.escapes[w] = ctrl.escape_memory
         wo.filters[w] = ctrl.filter
         sens = structures.sensing(problem, sim_rng)  # after the controller, as simulate draws
@@ -281,6 +296,7 @@ class WorldBatch:
         now = (ctrl.formation, ctrl.allocation, ctrl.plan)
         last = self._synced[w]
         if last is None or any(a is not b for a, b in zip(last, now, strict=True)):
+            self._fit_scratch(ctrl.formation.slots.shape[0], ctrl.field.geom.shape[0])
             self.worlds.formations[w] = ctrl.formation
             self.worlds.allocations[w] = ctrl.allocation
             self.worlds.plans[w] = ctrl.plan
@@ -342,14 +358,14 @@ class WorldBatch:
         if not np.all(np.isfinite(a[todo])):
             raise ValueError("action: must be finite")
         wo, buf = self.worlds, self.buffers
-        pending = self._step_stage(todo, wo, self.control, self.spec, a, buf)
+        pending = self._step_stage(todo, wo, self.control, self.spec, a, buf, self.scratch)
         while pending:  # escape proposals: each world's numbers from its own generator
             again = buf.n_due > 0
             for w in np.flatnonzero(again):
                 self._from_kernel(w)
                 self.controllers[w].escape_draws(int(buf.n_due[w]))
                 self._to_kernel(w)
-            pending = self._step_stage(again, wo, self.control, self.spec, a, buf)
+            pending = self._step_stage(again, wo, self.control, self.spec, a, buf, self.scratch)
         self._allocations()
         return self._result(todo)
 
@@ -360,7 +376,9 @@ class WorldBatch:
             return
         for w in np.flatnonzero(due):
             self._allocate(int(w))
-        self._observe_stage(due.copy(), self.worlds, self.control, self.spec, self.buffers)
+        self._observe_stage(
+            due.copy(), self.worlds, self.control, self.spec, self.buffers, self.scratch
+        )
 
     def _allocate(self, w: int) -> None:
         """``simulate``'s allocation event of world w (slot-set change, allocator call)."""
@@ -396,7 +414,7 @@ class WorldBatch:
     def observe(self, todo: np.ndarray | None = None) -> StepResult:
         """Recompute the observations of the worlds in ``todo`` (after editing a state)."""
         todo = self._all if todo is None else np.ascontiguousarray(todo, dtype=np.bool_)
-        self._observe_stage(todo, self.worlds, self.control, self.spec, self.buffers)
+        self._observe_stage(todo, self.worlds, self.control, self.spec, self.buffers, self.scratch)
         return self._result(todo)
 
     def slot_numbers(self, w: int) -> np.ndarray:

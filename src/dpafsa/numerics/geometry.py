@@ -174,34 +174,51 @@ few roundings, ~1e-16 relative, of the distance :func:`sdf_one` computes; 1e-9 i
 
 
 @njit(cache=True, inline="always")
-def sdf_at_least(px, py, pz, geom, m, ms, mc, limit):
-    """True only if ``sdf_one(px, py, pz, geom, m, ms, mc)[0] >= limit`` (``limit >= 0``).
+def sdf_lower_bound(px, py, pz, geom, m, ms, mc):
+    """A cheap lower bound of ``sdf_one(px, py, pz, geom, m, ms, mc)[0]`` where it is
+    positive (NaN when the distance is NaN).
 
-    A cheap lower bound of the signed distance, from the same intermediate values
-    :func:`sdf_one` computes (no division, no gradient): a sphere's distance itself,
-    a cylinder's radial excess ``rho - r``, a box's largest axis excess ``|r_k| - h_k``
-    (each is <= the distance when positive); True when it clears ``limit`` by
-    :data:`SDF_BOUND_TOL` (relative and absolute), so the answer never depends on
-    the last bits.  False whenever in doubt (a NaN anywhere, ``limit`` < 0 or NaN): the
-    caller then evaluates :func:`sdf_one`.
+    From the same intermediate values :func:`sdf_one` computes (no division, no
+    gradient): a sphere's distance itself, a cylinder's radial excess ``rho - r``, a
+    box's largest axis excess ``|r_k| - h_k`` (each is <= the distance when positive).
+    Use it through :func:`bound_clears`, which adds the rounding margin.
     """
-    if not limit >= 0.0:
-        return False
     if m < ms:
-        lb = math.sqrt(sum_sq(px - geom[m, 0], py - geom[m, 1], pz - geom[m, 2])) - geom[m, 3]
-    elif m < ms + mc:
+        return math.sqrt(sum_sq(px - geom[m, 0], py - geom[m, 1], pz - geom[m, 2])) - geom[m, 3]
+    if m < ms + mc:
         vx = px - geom[m, 0]
         vy = py - geom[m, 1]
         q_z = abs(pz - geom[m, 3]) - geom[m, 4]
         if q_z != q_z:  # the distance is NaN
-            return False
-        lb = math.sqrt(vx * vx + vy * vy) - geom[m, 2]
-    else:
-        qx = abs(px - geom[m, 0]) - geom[m, 3]
-        qy = abs(py - geom[m, 1]) - geom[m, 4]
-        qz = abs(pz - geom[m, 2]) - geom[m, 5]
-        lb = maximum(maximum(qx, qy), qz)
+            return np.nan
+        return math.sqrt(vx * vx + vy * vy) - geom[m, 2]
+    qx = abs(px - geom[m, 0]) - geom[m, 3]
+    qy = abs(py - geom[m, 1]) - geom[m, 4]
+    qz = abs(pz - geom[m, 2]) - geom[m, 5]
+    return maximum(maximum(qx, qy), qz)
+
+
+@njit(cache=True, inline="always")
+def bound_clears(lb, limit):
+    """True only if a distance whose :func:`sdf_lower_bound` is ``lb`` is > ``limit``
+    (``limit >= 0``): ``lb`` clears it by :data:`SDF_BOUND_TOL` (relative and absolute),
+    so the answer never depends on the last bits.  False whenever in doubt (``lb`` or
+    ``limit`` NaN, ``limit`` < 0)."""
+    if not limit >= 0.0:
+        return False
     return lb >= limit + SDF_BOUND_TOL * (1.0 + limit)
+
+
+@njit(cache=True, inline="always")
+def sdf_at_least(px, py, pz, geom, m, ms, mc, limit):
+    """True only if ``sdf_one(px, py, pz, geom, m, ms, mc)[0] >= limit`` (``limit >= 0``).
+
+    :func:`sdf_lower_bound` tested by :func:`bound_clears`; False whenever in doubt
+    (a NaN anywhere, ``limit`` < 0 or NaN): the caller then evaluates :func:`sdf_one`.
+    """
+    if not limit >= 0.0:
+        return False
+    return bound_clears(sdf_lower_bound(px, py, pz, geom, m, ms, mc), limit)
 
 
 @njit(cache=True)
