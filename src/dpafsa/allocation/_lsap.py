@@ -73,25 +73,6 @@ def _solve_wide(cost, col4row):
 
 
 @njit(cache=True)
-def lsap_wide_duals(cost):
-    """:func:`lsap` of a (nr, nc) matrix with 1 <= nr <= nc, with the final dual variables.
-
-    Returns ``(status, col4row, u, v)``: ``col4row`` (nr,) the column of each row (the
-    same as :func:`lsap`'s ``cols``), ``u`` (nr,) and ``v`` (nc,) the row and column
-    duals of the shortest-augmenting-path method: ``cost - u[:, None] - v[None, :]``
-    is >= 0 up to rounding and 0 on the assigned pairs, and a column never assigned
-    keeps ``v = 0`` (the method lowers only the duals of scanned columns, and a scanned
-    column is or becomes assigned).  Callers that rely on these properties should check
-    them (as ``annealing_kernels.warm_start_certified`` does).
-    """
-    nr, nc = cost.shape
-    col4row = np.empty(nr, dtype=np.int64)
-    fw = np.zeros(nr + 2 * nc)
-    status = _solve_wide_into(cost, col4row, fw)
-    return status, col4row, fw[:nr].copy(), fw[nr : nr + nc].copy()
-
-
-@njit(cache=True)
 def _solve_wide_into(cost, col4row, fw):
     """:func:`_solve_wide` with its float work array ``fw`` (u, v, path costs) given."""
     nr, nc = cost.shape

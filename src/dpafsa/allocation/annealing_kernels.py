@@ -17,7 +17,6 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from dpafsa.allocation._lsap import LSAP_OK, lsap, lsap_wide_duals
 from dpafsa.numerics.splitmix import splitmix64, unit_float
 
 NO_PREVIOUS = np.zeros(0, dtype=np.int64)
@@ -72,96 +71,70 @@ def warm_start_certified(cost, previous):
     """True if the anneal from ``previous`` provably returns ``previous`` itself.
 
     The anneal replaces the warm start only by an assignment of strictly lower
-    computed energy.  This shows that none exists: ``previous`` is the exact optimum
-    of the linear assignment and every other assignment is worse by more than a
-    margin (:data:`CERTIFY_REL` of the cost scale) far above rounding.  Two proofs of
-    the gap, the cheap one first:
+    computed energy.  This shows that none exists: every other assignment is worse
+    than ``previous`` by more than a margin (:data:`CERTIFY_REL` of the cost scale)
+    far above rounding.
 
-    * **duals** (one exact solve, :func:`~dpafsa.allocation._lsap.lsap_wide_duals`):
-      with reduced costs ``r_ij = c_ij - u_i - v_j``, any assignment P differs from
-      the optimum on a non-empty set D of vehicles and
-      ``E(P) - E(prev) = sum_{i in D} (r_{i,P(i)} - r_{i,prev(i)}) + (v of the slots
-      P takes that prev leaves free) - (v of the slots prev holds that P leaves)``.
-      The last bracket is >= 0 when every free slot's v is >= every held slot's v
-      (checked), so each vehicle's smallest off-optimum reduced cost, less its own and
-      a rounding bound, bounds the gap from below; all of them above the margin proves it;
-    * **runner-up** (N more solves, where the duals are loose): an assignment other
-      than ``previous`` gives some vehicle i another slot, so it is feasible for the
-      problem with the pair (i, previous[i]) forbidden, and the best of those N
-      problems is the second-best assignment.
-
-    Either costs microseconds at N <= 16, in place of the schedule's moves (25,600 at
-    Table 2's).  Returns False (the caller then anneals as always) on any doubt:
+    Any other assignment differs from ``previous`` by disjoint exchanges, each one
+    an assignment of its own: a cycle (vehicles take each other's slots) or a chain
+    (a vehicle takes a free slot, another takes its slot, ..., the first slot of the
+    chain falls free).  Its excess energy is the sum of the exchanges' excesses, so
+    the runner-up is a single exchange: the minimum-weight cycle of the graph whose
+    nodes are the vehicles and, when S > N, one node F for the free slots, with
+    edge a -> b of weight ``cost[a, previous[b]] - cost[a, previous[a]]`` (a takes b's
+    slot), a -> F the best free slot's ``cost[a, f] - cost[a, previous[a]]`` and
+    F -> b of weight 0 (b's slot falls free).  Floyd-Warshall finds it in
+    O((N + 1)^3) (a few hundred additions at N = 8; the N + 1 exact solves this
+    replaced cost ~10x more); a negative cycle (``previous`` not the optimum) gives
+    a negative minimum.  The minimum, less a bound on its rounding, must exceed the
+    margin.  Returns False (the caller then anneals as always) on any doubt:
     ``previous`` not the optimum, a runner-up within the margin (ties, near-ties, a
-    flat cost), or a solver status other than optimal.  ``cost`` (N, S) finite,
-    1 <= N <= S; ``previous`` (N,) distinct slots in [0, S).
+    flat cost).  ``cost`` (N, S) finite, 1 <= N <= S; ``previous`` (N,) distinct
+    slots in [0, S).
     """
     n, s = cost.shape
-    status, col4row, u, v = lsap_wide_duals(cost)
-    if status != LSAP_OK:
-        return False
-    for i in range(n):
-        if col4row[i] != previous[i]:
-            return False
     scale = 0.0
     for i in range(n):
         m = 0.0
         for j in range(s):
             m = max(m, abs(cost[i, j]))
         scale += m
-    margin = CERTIFY_REL * scale
-    if _dual_gap_exceeds(cost, previous, u, v, margin):
-        return True
-    e_warm = 0.0
-    for i in range(n):
-        e_warm += cost[i, previous[i]]
-    work = cost.copy()
-    for i in range(n):
-        j = previous[i]
-        work[i, j] = np.inf
-        status, rows, cols = lsap(work)
-        work[i, j] = cost[i, j]
-        if status != LSAP_OK:
-            continue  # every assignment gives vehicle i slot j: no runner-up differs here
-        e2 = 0.0
-        for a in range(rows.shape[0]):
-            e2 += cost[rows[a], cols[a]]
-        if not e2 - e_warm > margin:
-            return False
-    return True
-
-
-@njit(cache=True)
-def _dual_gap_exceeds(cost, previous, u, v, margin):
-    """The duals' lower bound on every other assignment's excess energy is > ``margin``
-    (:func:`warm_start_certified`); False where a premise fails or the bound is loose."""
-    n, s = cost.shape
+    free = s > n
+    nodes = n + 1 if free else n
     held = np.zeros(s, dtype=np.bool_)
     for i in range(n):
         held[previous[i]] = True
-    v_held_max = -np.inf
-    v_free_min = np.inf
-    for j in range(s):
-        if held[j]:
-            v_held_max = max(v_held_max, v[j])
-        else:
-            v_free_min = min(v_free_min, v[j])
-    if v_free_min < v_held_max:
-        return False
-    eps = 4.0 * np.finfo(np.float64).eps  # rounding of c - u - v, two subtractions
-    for i in range(n):
-        p = previous[i]
-        r_own = cost[i, p] - u[i] - v[p]
-        own = r_own + eps * (abs(cost[i, p]) + abs(u[i]) + abs(v[p]))
-        best_other = np.inf
-        for j in range(s):
-            if j != p:
-                r = cost[i, j] - u[i] - v[j]
-                r -= eps * (abs(cost[i, j]) + abs(u[i]) + abs(v[j]))
-                best_other = min(best_other, r)
-        if not best_other - own > margin:
-            return False
-    return True
+    d = np.empty((nodes, nodes))
+    for a in range(n):
+        own = cost[a, previous[a]]
+        for b in range(n):
+            d[a, b] = np.inf if a == b else cost[a, previous[b]] - own
+        if free:
+            best = np.inf
+            for f in range(s):
+                if not held[f]:
+                    best = min(best, cost[a, f] - own)
+            d[a, n] = best
+    if free:
+        for b in range(n):
+            d[n, b] = 0.0
+        d[n, n] = np.inf
+    for k in range(nodes):  # Floyd-Warshall: d[i, j] the lightest walk i -> j
+        for i in range(nodes):
+            dik = d[i, k]
+            if dik == np.inf:
+                continue
+            for j in range(nodes):
+                x = dik + d[k, j]
+                if x < d[i, j]:
+                    d[i, j] = x
+    gap = np.inf
+    for i in range(nodes):
+        gap = min(gap, d[i, i])
+    # each edge weight and each partial sum of a cycle (<= nodes edges, every vehicle
+    # once, |terms| summing to <= 2 scale) rounds by <= eps of the running magnitude
+    rounding = 4.0 * (nodes + 1) * np.finfo(np.float64).eps * scale
+    return gap - rounding > CERTIFY_REL * scale
 
 
 @njit(cache=True)
