@@ -257,6 +257,33 @@ def test_work_arrays_are_capacities():
     np.testing.assert_array_equal(a.worlds.p, b.worlds.p)
 
 
+def test_actions_are_checked_and_clipped():
+    cfg = load_scenario("paper-obstacles", overrides=SHORT)
+    b = WorldBatch(cfg, n_worlds=2)
+    with pytest.raises(ValueError, match="reset every world"):
+        b.step(np.zeros((2, b.n_vehicles, 3)))
+    b.reset([0, 1], [0, 1])
+    bad = np.zeros((2, b.n_vehicles, 3))
+    bad[1, 3, 2] = np.nan
+    with pytest.raises(ValueError, match="action: must be finite"):
+        b.step(bad)
+    with pytest.raises(ValueError, match=r"action: expected shape \(2, 8, 3\)"):
+        b.step(np.zeros((2, 3)))
+    b.step(bad, np.array([True, False]))  # a world not stepped: its actions are ignored
+    assert b.worlds.k.tolist() == [1, 0]
+    # full actions beyond a_max are scaled onto it: equal to a_max itself, bit for bit
+    cfg = load_scenario("paper-obstacles", overrides=[*SHORT, "env.action=full"])
+    big, edge = WorldBatch(cfg, n_worlds=1), WorldBatch(cfg, n_worlds=1)
+    big.reset([0], [0])
+    edge.reset([0], [0])
+    up = np.zeros((1, big.n_vehicles, 3))
+    up[..., 2] = 1.0
+    big.step(up, scale=1e6)
+    edge.step(up, scale=big.a_max_mps2)
+    np.testing.assert_array_equal(big.u_cmd, edge.u_cmd)
+    assert np.allclose(np.linalg.norm(big.u_cmd, axis=-1), big.a_max_mps2)
+
+
 def test_layout_slices_tile_the_row():
     lay = ObservationLayout(2, 3)
     cover = np.zeros(lay.size, int)

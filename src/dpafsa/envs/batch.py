@@ -172,6 +172,8 @@ class WorldBatch:
         self.alloc_times_s: list[list[float]] = [[] for _ in range(w)]
         self.alloc_status: list[dict[str, int]] = [{} for _ in range(w)]
         self._all = np.ones(w, np.bool_)
+        self._all_ready = False  # every world reset at least once
+        self._action = np.zeros((w, n, 3))  # the step's clipped actions [m/s^2]
         self._capacity = (0, 0)  # (slots, obstacles) the work arrays hold
         self.scratch = None
         self._fit_scratch(ctrl.formation.slots.shape[0], ctrl.field.geom.shape[0])
@@ -283,6 +285,7 @@ class WorldBatch:
         self.problems[w] = problem
         self.trial[w] = trial
         self._ready[w] = True
+        self._all_ready = bool(self._ready.all())
         self.alloc_times_s[w] = []
         self.alloc_status[w] = {}
         self._synced[w] = None
@@ -338,25 +341,35 @@ class WorldBatch:
         return np.asarray(self.alloc_times_s[w]), dict(self.alloc_status[w])
 
     # ------------------------------------------------------------------ the step
-    def step(self, action: np.ndarray, todo: np.ndarray | None = None) -> StepResult:
+    def step(
+        self, action: np.ndarray, todo: np.ndarray | None = None, *, scale: float = 1.0
+    ) -> StepResult:
         """One control step of the worlds in ``todo`` (all by default) with ``action`` (W, N, 3).
 
-        ``action`` [m/s^2]: the residual added to the method's input, or the whole
-        input (``env.action``); each component is clipped to +-a_max and each
-        vehicle's input to |u| <= a_max.
+        ``action * scale`` [m/s^2] (``scale``: e.g. a_max for actions in units of
+        a_max): the residual added to the method's input, or the whole input
+        (``env.action``); each component is clipped to +-a_max and each vehicle's
+        input to |u| <= a_max.  The actions of worlds outside ``todo`` are ignored.
         """
         w = self.n_worlds
-        todo = self._all if todo is None else np.ascontiguousarray(todo, dtype=np.bool_)
-        if todo.shape != (w,):
-            raise ValueError(f"todo: expected shape ({w},), got {todo.shape}")
-        if not np.all(self._ready[todo]):
+        if todo is None:
+            todo = self._all
+        else:
+            todo = np.ascontiguousarray(todo, dtype=np.bool_)
+            if todo.shape != (w,):
+                raise ValueError(f"todo: expected shape ({w},), got {todo.shape}")
+        if not self._all_ready and not np.all(self._ready[todo]):
             raise ValueError("step: reset every world before stepping it")
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action, dtype=np.float64)  # (no copy when it is already)
         if a.shape != (w, self.n_vehicles, 3):
             raise ValueError(f"action: expected shape ({w}, {self.n_vehicles}, 3), got {a.shape}")
-        a = np.ascontiguousarray(np.clip(a, -self.a_max_mps2, self.a_max_mps2))
-        if not np.all(np.isfinite(a[todo])):
+        buf_a = self._action
+        np.multiply(a, scale, out=buf_a)
+        np.minimum(buf_a, self.a_max_mps2, out=buf_a)
+        np.maximum(buf_a, -self.a_max_mps2, out=buf_a)  # NaN stays NaN
+        if not np.isfinite(buf_a).all() and not np.isfinite(buf_a[todo]).all():
             raise ValueError("action: must be finite")
+        a = buf_a
         wo, buf = self.worlds, self.buffers
         pending = self._step_stage(todo, wo, self.control, self.spec, a, buf, self.scratch)
         while pending:  # escape proposals: each world's numbers from its own generator

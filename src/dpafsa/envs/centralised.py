@@ -62,7 +62,7 @@ class FormationEnv(gymnasium.Env):
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(1, self.batch.n_vehicles, 3)
-        res = self.batch.step(a * self.batch.a_max_mps2)
+        res = self.batch.step(a, scale=self.batch.a_max_mps2)
         info = {"contact": res.contact[0].copy(), "alive": res.alive[0].copy()}
         return (
             res.obs[0].reshape(-1).copy(),
@@ -119,9 +119,13 @@ class FormationVectorEnv(VectorEnv):
         w, n = self.num_envs, self.batch.n_vehicles
         a = np.asarray(actions, dtype=np.float64).reshape(w, n, 3)
         ended = self._ended
-        running = ~ended
-        if running.any():
-            self.batch.step(a * self.batch.a_max_mps2, running)
+        if not ended.any():
+            running = self.batch._all
+            self.batch.step(a, scale=self.batch.a_max_mps2)
+        else:
+            running = ~ended
+            if running.any():
+                self.batch.step(a, running, scale=self.batch.a_max_mps2)
         if ended.any():
             idx = np.flatnonzero(ended)
             trials = self._next_trial + np.arange(idx.size)

@@ -90,7 +90,7 @@ class FormationParallelEnv(ParallelEnv):
         index = self._index
         for a, u in actions.items():
             act[0, index[a]] = u
-        res = self.batch.step(act * self.batch.a_max_mps2)
+        res = self.batch.step(act, scale=self.batch.a_max_mps2)
         obs = res.obs[0].copy()
         live = self.agents
         rew = res.reward[0].tolist()
