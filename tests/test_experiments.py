@@ -305,7 +305,8 @@ def test_experiments_import_stays_light():
     code = (
         "import sys\nimport dpafsa.experiments.montecarlo, dpafsa.experiments.sweep\n"
         "import dpafsa.experiments.executors, dpafsa.experiments.stats\n"
-        "print(','.join(m for m in ('dask', 'distributed', 'matplotlib') if m in sys.modules))\n"
+        "print(','.join(m for m in ('dask', 'distributed', 'matplotlib', 'scipy.stats')"
+        " if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""

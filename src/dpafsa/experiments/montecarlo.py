@@ -90,7 +90,13 @@ from dpafsa.experiments.results_folder import (
     write_csv,
 )
 from dpafsa.experiments.run_folder import write_json
-from dpafsa.experiments.stats import DESCRIBE_KEYS, PAIRED_KEYS, describe, paired_comparison
+from dpafsa.experiments.stats import (
+    DESCRIBE_KEYS,
+    PAIRED_KEYS,
+    describe,
+    import_scipy_stats_in_background,
+    paired_comparison,
+)
 from dpafsa.experiments.trials import (
     TRIAL_SCHEMA,
     TrialTask,
@@ -553,12 +559,15 @@ def run_experiments(
     if progress is not None:
         progress(done, total)
     todo = [((i, m, k), e.task(m, k)) for i, e in enumerate(experiments) for m, k in e.missing()]
-    size = chunk_size(len(todo), int(getattr(executor, "workers", 1)))
+    workers = int(getattr(executor, "workers", 1))
+    size = chunk_size(len(todo), workers)
     chunks = [
         (tuple(tid for tid, _ in todo[a : a + size]), [t for _, t in todo[a : a + size]])
         for a in range(0, len(todo), size)
     ]
     ours = code_fingerprint()
+    if workers > 1 and chunks:  # other processes run the trials: import the statistics meanwhile
+        import_scipy_stats_in_background()
     ran = 0
     for ids, records in executor.map_unordered(run_trials, chunks):
         for (i, m, k), record in zip(ids, records, strict=True):

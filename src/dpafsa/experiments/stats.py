@@ -13,16 +13,21 @@ and left out of every statistic.
   ``a - b``, paired t test (:func:`scipy.stats.ttest_rel`), Wilcoxon
   signed-rank test (:func:`scipy.stats.wilcoxon`), Cohen's d_z and the
   relative difference of the means in per cent.
+
+:mod:`scipy.stats` (about a second to import) is imported on the first
+statistic, not with this module: the worker processes of ``dpafsa compare``
+import this package to run trials and never compute a statistic.
 """
 
 from __future__ import annotations
 
 import math
+import sys
+import threading
 import warnings
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats as sps
 
 #: Confidence level of every interval in this module.
 CONFIDENCE = 0.95
@@ -74,9 +79,28 @@ def _f(x: float | np.floating | None) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _sps():
+    """:mod:`scipy.stats`, imported on first use."""
+    from scipy import stats
+
+    return stats
+
+
+def import_scipy_stats_in_background() -> None:
+    """Start importing :mod:`scipy.stats` in a daemon thread, unless it is imported already.
+
+    For a process that is about to wait for its worker processes: the
+    statistics at the end then find it imported (a statistic asked for
+    earlier waits for the import to finish, as any import does).
+    """
+    if "scipy.stats" in sys.modules:
+        return
+    threading.Thread(target=_sps, name="dpafsa-import-scipy-stats", daemon=True).start()
+
+
 def _t_halfwidth(sd: float, n: int) -> float:
     """Half width of the Student-t confidence interval of a mean of ``n`` values."""
-    return float(sps.t.ppf(0.5 + CONFIDENCE / 2.0, n - 1)) * sd / math.sqrt(n)
+    return float(_sps().t.ppf(0.5 + CONFIDENCE / 2.0, n - 1)) * sd / math.sqrt(n)
 
 
 def describe(values: Sequence[float | int | None]) -> dict[str, float | int | None]:
@@ -172,7 +196,7 @@ def paired_comparison(
     all_zero = bool(np.all(diff == 0))
     if sd > 0:
         out["cohen_dz"] = mean_diff / sd
-        res = _quiet(lambda: sps.ttest_rel(va, vb), "paired t", notes)
+        res = _quiet(lambda: _sps().ttest_rel(va, vb), "paired t", notes)
         if res is not None:
             out["t_statistic"], out["t_pvalue"] = _f(res.statistic), _f(res.pvalue)
     elif all_zero:
@@ -185,7 +209,7 @@ def paired_comparison(
         out["wilcoxon_pvalue"] = 1.0
         notes.append("all paired differences are zero: Wilcoxon statistic undefined, p = 1.0")
     else:
-        res = _quiet(lambda: sps.wilcoxon(diff), "Wilcoxon", notes)
+        res = _quiet(lambda: _sps().wilcoxon(diff), "Wilcoxon", notes)
         if res is not None:
             out["wilcoxon_statistic"] = _f(res.statistic)
             out["wilcoxon_pvalue"] = _f(res.pvalue)
