@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import multiprocessing
 import os
 import shutil
 import signal
@@ -193,16 +194,21 @@ def test_trial_reruns_alone_with_dpafsa_run(reference, tmp_path):
 
 
 # ----------------------------------------------------------------------------- executors
-def test_two_worker_processes_bit_identical_to_one(reference, tmp_path, pool):
-    res = run_compare(
+def _compare_on(executor, out: Path):
+    """The reference's experiment (without figures) on ``executor``."""
+    return run_compare(
         SCENARIO,
-        out=tmp_path / "cmp",
+        out=out,
         methods=METHODS,
         trials=TRIALS,
         overrides=OVERRIDES,
-        executor=pool,
+        executor=executor,
         figures=False,
     )
+
+
+def test_two_worker_processes_bit_identical_to_one(reference, tmp_path, pool):
+    res = _compare_on(pool, tmp_path / "cmp")
     assert res.ran == len(METHODS) * TRIALS and res.reused == 0
     assert _views(tmp_path / "cmp") == _views(reference)
     # derived statistics of every deterministic metric agree too
@@ -238,6 +244,48 @@ def test_figures_drawn_by_worker_processes_equal_those_drawn_here(tmp_path, pool
         "boxplots.png",
         "error_overlay.png",
     ]
+
+
+@pytest.mark.parametrize("start_method", ["forkserver", "spawn"])
+def test_pool_started_early_bit_identical_to_serial(reference, tmp_path, start_method):
+    """``start()`` first, as the CLI does (the workers load while this process sets up)."""
+    if start_method not in multiprocessing.get_all_start_methods():
+        pytest.skip(f"no {start_method} on this platform")
+    with ProcessExecutor(2, start_method=start_method) as ex:
+        ex.start()
+        ex.start()  # a second call starts nothing more
+        res = _compare_on(ex, tmp_path / "cmp")
+    assert res.ran == len(METHODS) * TRIALS
+    assert _views(tmp_path / "cmp") == _views(reference)
+
+
+def _environ_value(name: str) -> str | None:
+    return os.environ.get(name)
+
+
+def test_workers_run_in_the_environment_of_the_creating_process(monkeypatch):
+    """Forkserver workers get this process's environment at pool creation, not the server's."""
+    with ProcessExecutor(1) as first:
+        first.start()  # the forkserver runs (with the environment of its start)
+        assert dict(first.map_unordered(_environ_value, [(0, "DPAFSA_TEST_POOL")])) == {0: None}
+    monkeypatch.setenv("DPAFSA_TEST_POOL", "set after the forkserver started")
+    with ProcessExecutor(2) as ex:
+        got = dict(ex.map_unordered(_environ_value, [(0, "DPAFSA_TEST_POOL")]))
+    assert got == {0: "set after the forkserver started"}
+
+
+def _first_global_draw(_) -> tuple[int, float]:
+    import numpy as np
+
+    time.sleep(0.2)  # keep this worker busy so that the other one takes the next task
+    return os.getpid(), float(np.random.random())  # noqa: NPY002 - the global state is checked
+
+
+def test_forked_workers_do_not_share_the_global_random_state():
+    with ProcessExecutor(2) as ex:
+        draws = [r for _, r in ex.map_unordered(_first_global_draw, [(i, i) for i in range(2)])]
+    if len({pid for pid, _ in draws}) == 2:  # one draw per worker (almost always)
+        assert draws[0][1] != draws[1][1]
 
 
 def test_make_executor_options():

@@ -14,7 +14,7 @@ PACKAGE = Path(dpafsa.__file__).resolve().parent
 PRESENTATION = {
     "api/", "bench/", "viz/", "hil/", "logs/", "data/", "cli.py", "cli_experiments.py",
     "cli_reproduce.py", "cli_logs.py", "cli_calibrate.py", "console.py", "experiments/reproduce/",
-    "experiments/warmup.py",
+    "experiments/warmup.py", "experiments/worker_preload.py",
     # the readings study's plan: what it runs is recorded in each calibration's manifest
     # (space, targets, overrides), which refuses a folder planned differently
     "experiments/readings.py",

@@ -51,21 +51,36 @@ _CONSISTENCY = (
 def _executor(workers: int | None, scheduler: str | None):
     from dpafsa.experiments.executors import make_executor
 
-    return make_executor(workers=workers, scheduler=scheduler)
+    return make_executor(workers=workers, scheduler=scheduler, start=True)
 
 
-def run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str | None, call):
-    """Create the executor, run ``call(executor, progress)``, map errors to one line."""
-    from dpafsa.experiments.executors import ExecutorError, TaskError
+def _expected_errors() -> tuple[type[Exception], ...]:
+    """The errors that end a run with one ``error:`` line (status 2)."""
+    from dpafsa.experiments.executors import ExecutorError
     from dpafsa.experiments.results_folder import ExperimentError
     from dpafsa.experiments.run_folder import RunFolderError
     from dpafsa.scenario import ScenarioError
 
+    return (ExecutorError, ExperimentError, ScenarioError, RunFolderError, ValueError)
+
+
+def run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str | None, call):
+    """Create and start the executor, run ``call(executor, progress)``, map errors to one line.
+
+    The executor is started before anything else is imported
+    (:meth:`~dpafsa.experiments.executors.ProcessExecutor.start`), so the local
+    workers load dpafsa and its kernels while this process imports the rest and
+    checks the scenario; ``call`` imports what it needs itself.
+    """
+    from dpafsa.experiments.executors import ExecutorError, TaskError
+
     bar = TrialProgress(label)
     executor = None
+    expected: tuple[type[Exception], ...] = (ExecutorError,)
     t0 = time.perf_counter()
     try:
         executor = _executor(workers, scheduler)
+        expected = _expected_errors()
         bar.executor = executor.description
         return call(executor, bar), time.perf_counter() - t0
     except KeyboardInterrupt:
@@ -77,7 +92,7 @@ def run_guarded(label: str, out_dir: Path, workers: int | None, scheduler: str |
     except TaskError as exc:
         bar.close()
         fail(f"{exc}; finished trials are kept in {out_dir}; fix the cause and run again to resume")
-    except (ExecutorError, ExperimentError, ScenarioError, RunFolderError, ValueError) as exc:
+    except expected as exc:
         bar.close()
         fail(" ".join(str(exc).split()) or type(exc).__name__)
     finally:
@@ -105,9 +120,10 @@ def compare(
     figures: Annotated[bool, typer.Option(help="render box plots and the E(t) overlay")] = True,
 ) -> None:
     """Paired Monte Carlo comparison of methods: trial rows, statistics, paired tests, figures."""
-    from dpafsa import api
 
     def call(executor, progress):
+        from dpafsa import api
+
         return api.compare(
             scenario,
             *(set_ or ()),
@@ -152,9 +168,10 @@ def sweep(
     figures: Annotated[bool, typer.Option(help="render the figures of every point")] = True,
 ) -> None:
     """A compare experiment at every point of a parameter grid (cartesian product of --grid)."""
-    from dpafsa import api
 
     def call(executor, progress):
+        from dpafsa import api
+
         return api.sweep(
             scenario,
             *(set_ or ()),

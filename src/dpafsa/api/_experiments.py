@@ -243,7 +243,8 @@ def _place(
             tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix=f"dpafsa-{kind}-"))
             folder = Path(tmp) / kind
         if executor is None:
-            executor = make_executor(workers=workers, scheduler=scheduler)
+            # started: local workers load dpafsa while the scenario is checked
+            executor = make_executor(workers=workers, scheduler=scheduler, start=True)
             stack.callback(executor.close)
         yield folder, executor
 
@@ -374,8 +375,9 @@ def compare(
 
     Notes
     -----
-    Local worker processes are started with ``spawn``: a method registered in
-    this process only (not through a plug-in) is unknown to them when the
+    Local worker processes are forked from a fresh forkserver process
+    (``spawn`` where there is none), never from this one: a method registered
+    in this process only (not through a plug-in) is unknown to them when the
     registering code is not importable there; use ``workers=1`` for those.
     """
     options = _options(overrides, values, methods, trials, seed, field, progress)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Hashable, Iterable, Iterator
 from typing import Any, Protocol
 
@@ -61,6 +62,11 @@ def available_cpus() -> int:
     return os.cpu_count() or 1
 
 
+def _ready() -> None:
+    """The task :meth:`ProcessExecutor.start` gives spawned workers: import the trial code."""
+    import dpafsa.experiments.runner  # noqa: F401 - the scenario, simulation and metrics
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
@@ -90,37 +96,114 @@ class SerialExecutor:
         self.close()
 
 
+#: Modules the forkserver of the local worker processes imports before it forks a worker.
+FORKSERVER_PRELOAD = ["dpafsa.experiments.worker_preload"]
+
+
+def default_start_method() -> str:
+    """``"forkserver"`` where the platform has it (Linux, macOS), else ``"spawn"``."""
+    return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+def _worker_init(environ: dict[str, str]) -> None:
+    """First thing in every local worker: the creating process's environment, fresh RNG state.
+
+    A worker forked by the forkserver inherits the forkserver's environment
+    and the global random state its warm-up left; a spawned one starts from
+    the creating process's environment and fresh state.  This makes both
+    alike: the environment the :class:`ProcessExecutor` was created in, and
+    NumPy's legacy global generator reseeded from the OS (trials never use it:
+    each builds its own generators from its seed; Python's ``random`` is
+    reseeded after a fork by Python itself).
+    """
+    if os.environ != environ:
+        os.environ.clear()
+        os.environ.update(environ)
+    np = sys.modules.get("numpy")
+    if np is not None:
+        np.random.seed()
+
+
 class ProcessExecutor:
     """Local worker processes (:class:`concurrent.futures.ProcessPoolExecutor`).
 
     Parameters
     ----------
     workers : number of processes, >= 1.
-    start_method : ``"spawn"`` (default) or ``"forkserver"``; never ``"fork"``,
-        which is unsafe with numba's and BLAS's threads.
+    start_method : ``"forkserver"`` (default where the platform has it) or
+        ``"spawn"``; never ``"fork"``, which is unsafe with numba's and BLAS's
+        threads.  The forkserver is started once per process and imports
+        :data:`FORKSERVER_PRELOAD` before it forks a worker: the modules and
+        the numba kernels of a trial are loaded once, and every worker
+        (forked from it, single-threaded) starts with them.  Spawned workers
+        each import and load them on their first task.
     max_in_flight : pending tasks at a time (default ``2 * workers``).
+
+    Every worker starts in the environment this process had when the pool
+    was created (:func:`_worker_init`), whichever the start method.  Call
+    :meth:`start` as early as possible: the forkserver (or the spawned
+    workers) then load dpafsa while this process does its own setup.
     """
 
     def __init__(
-        self, workers: int, *, start_method: str = "spawn", max_in_flight: int | None = None
+        self,
+        workers: int,
+        *,
+        start_method: str | None = None,
+        max_in_flight: int | None = None,
     ) -> None:
         if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
             raise ExecutorError(f"--workers must be an integer >= 1, got {workers!r}")
+        if start_method is None:
+            start_method = default_start_method()
         if start_method not in ("spawn", "forkserver"):
             raise ExecutorError(
                 f"start_method must be 'spawn' or 'forkserver', got {start_method!r}"
             )
         self.workers = workers
+        self.start_method = start_method
         self.max_in_flight = max_in_flight or 2 * workers
         self.description = f"{workers} local worker process{'es' if workers > 1 else ''}"
         self._ctx = multiprocessing.get_context(start_method)
         self._pool = None
+        self._started = False
+
+    def start(self) -> None:
+        """Start loading the workers now, without waiting for them.
+
+        With ``forkserver`` this starts the forkserver (if this process has
+        none yet), which imports dpafsa and loads the kernels in the
+        background; the workers are forked from it when the first tasks are
+        submitted.  With ``spawn`` it starts the worker processes, which import
+        dpafsa as they come up.  Calling it is optional (the first task starts
+        whatever is not started) and repeated calls do nothing.
+        """
+        if self._started:
+            return
+        self._started = True
+        if self.start_method == "forkserver":
+            from multiprocessing import forkserver
+
+            # read when the server starts; a server already running keeps its own list
+            self._ctx.set_forkserver_preload(FORKSERVER_PRELOAD)
+            forkserver.ensure_running()
+            return
+        pool = self._get_pool()
+        for _ in range(self.workers):  # spawns the processes now (they come up in parallel)
+            pool.submit(_ready)
 
     def _get_pool(self):
         if self._pool is None:
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=self._ctx)
+            if self.start_method == "forkserver":
+                self.start()  # the server (with its preload) must run before the first fork
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=self._ctx,
+                initializer=_worker_init,
+                initargs=(dict(os.environ),),
+            )
         return self._pool
 
     def map_unordered(self, fn, tasks):
@@ -160,6 +243,7 @@ class ProcessExecutor:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        self._started = False
 
     def __enter__(self):
         return self
@@ -276,11 +360,16 @@ class DaskExecutor:
         self.close()
 
 
-def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+def make_executor(
+    workers: int | None = None, scheduler: str | None = None, *, start: bool = False
+) -> Executor:
     """The executor for the CLI options ``--workers`` / ``--scheduler``.
 
     ``workers=None`` means all available CPUs; ``workers=1`` runs in this
     process; ``scheduler`` connects to a Dask cluster. Giving both is an error.
+    ``start``: start local worker processes loading now
+    (:meth:`ProcessExecutor.start`), for a caller with setup of its own to do
+    before the first task.
     """
     if workers is not None and scheduler is not None:
         raise ExecutorError("--workers and --scheduler exclude each other; give one of them")
@@ -292,4 +381,7 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> E
         raise ExecutorError(f"--workers must be an integer >= 1, got {workers!r}")
     if workers == 1:
         return SerialExecutor()
-    return ProcessExecutor(workers)
+    executor = ProcessExecutor(workers)
+    if start:
+        executor.start()
+    return executor

@@ -12,6 +12,35 @@ from __future__ import annotations
 
 import time
 
+#: The methods a local worker process is warmed for (the paper's three; others load on use).
+WORKER_METHODS = ("dpaf-sa", "hungarian-dp", "static")
+
+
+def warm_worker(*, figures: bool = True) -> None:
+    """Load what a trial of ``dpafsa compare`` needs, as a local worker would on its first trial.
+
+    Run once in the forkserver that forks the local worker processes
+    (:mod:`dpafsa.experiments.worker_preload`), so every worker starts with the
+    modules imported and the kernels of a paper-obstacles trial of
+    :data:`WORKER_METHODS` loaded from numba's cache, instead of each loading
+    them again.  ``figures`` also imports :mod:`dpafsa.viz.figures` (matplotlib),
+    which the workers use to draw a compare's figures.  It flies 0.5 s of one
+    trial per method through :func:`~dpafsa.experiments.trials.run_trial` (the
+    workers' own path) and writes nothing; a worker computes the same numbers
+    with or without it (every trial builds its own generators from its seed).
+    """
+    from dpafsa.experiments.montecarlo import resolve_scenario  # the module workers unpickle
+    from dpafsa.experiments.trials import TrialTask, run_trial
+
+    _, text = resolve_scenario("paper-obstacles", overrides=["sim.t_end_s=0.5"])
+    for method in WORKER_METHODS:
+        run_trial(TrialTask(text, method, 0, 0))
+    if figures:
+        try:
+            import dpafsa.viz.figures  # noqa: F401
+        except ImportError:  # viz is optional: the workers then skip the figures
+            pass
+
 
 def warm_up() -> float:
     """Run the tiny problems; return the wall time [s]."""
