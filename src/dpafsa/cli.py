@@ -6,6 +6,8 @@ Every expected failure (bad scenario, option, folder) prints one line
 
 from __future__ import annotations
 
+import atexit
+import gc
 import sys
 from pathlib import Path
 
@@ -297,6 +299,11 @@ def main() -> None:
         code = 130
     except typer.Exit as exc:
         code = exc.exit_code
+    # numba, scipy and pydantic leave millions of objects; the interpreter's collections at
+    # exit walked them for ~0.5 s.  Frozen first thing at exit (atexit, last in first out):
+    # nothing there needs collecting then, and the other exit handlers and weakref
+    # finalizers still run (a caller of main() that goes on, like the tests, is unaffected)
+    atexit.register(gc.freeze)
     sys.exit(code if isinstance(code, int) else 0)
 
 
