@@ -339,6 +339,40 @@ def test_cell_list_forces_equal_all_pairs(n, spread, seed, dead):
         assert repulsive_force(p, COT, ObstacleSet.empty(), alive=alive).n_pairs == n_cell
 
 
+def _brute_pairs(p, alive, range_m):
+    """All pairs i < j of alive rows within range_m, in the double loop's order (the oracle)."""
+    out = []
+    for i in range(len(p)):
+        for j in range(i + 1, len(p)):
+            if alive[i] and alive[j]:
+                d = p[i] - p[j]
+                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= range_m * range_m:
+                    out.append((i, j))
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(0, 120),
+    spread=st.sampled_from([0.01, 1.0, 30.0, 1e3, 1e6]),
+    range_m=st.sampled_from([0.5, 8.0, 30.0]),
+    flat=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+    dead=st.floats(0.0, 0.5),
+)
+def test_cell_pairs_equal_brute_force(n, spread, range_m, flat, seed, dead):
+    """The cell list's pairs are the double loop's, same order: dense cell table (a compact
+    swarm), sorted keys (a spread one: 1e6 m), crowded cells (insertion sort and ``sort``)."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-spread, spread, (n, 3))
+    p[: n // 2] = p[: n // 2] * 1e-3  # a dense cluster: many candidates per vehicle
+    if flat:
+        p[:, 2] = 40.0
+    alive = rng.uniform(size=n) >= dead
+    got = _neighbours.cell_pairs(p, alive, range_m)
+    np.testing.assert_array_equal(got, _brute_pairs(p, alive, range_m))
+
+
 def test_pairwise_sum_is_numpys_sum():
     rng = np.random.default_rng(3)
     for n in (1, 5, 7, 8, 9, 16, 31, 128, 129, 257, 1000, 5003):

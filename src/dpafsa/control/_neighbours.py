@@ -16,16 +16,27 @@ from numba import njit
 from dpafsa.fields.kernels import PAR_CUTOFF, ROW_UAV, add_obstacles, add_pair, dense_pair_forces
 
 
+#: not in the paper; our default: :func:`cell_pairs` indexes its cells with a dense table
+#: (counting sort, no binary search) while the cell box holds at most this many cells per
+#: alive vehicle (plus ``_DENSE_CELLS_MIN``); a sparser swarm uses sorted cell keys.
+_DENSE_CELLS_PER_VEHICLE = 32
+_DENSE_CELLS_MIN = 4096
+#: candidates sorted by insertion up to this many (typical: a handful), else by ``sort``
+_INSERTION_MAX = 32
+
+
 @njit(cache=True)
 def cell_pairs(p, alive, range_m):
     """Pairs (P, 2) int64, i < j, of alive rows of ``p`` within ``range_m`` (a cell list).
 
     Cells are cubes of edge ``range_m``, so every pair within range lies in the
-    same or an adjacent cell; vehicles are sorted by cell key and each vehicle's
-    candidates come from binary searches over the 27 cells around it.  Sorted by
-    i, then j (the order of an all-pairs double loop); a pair counts when
-    ``dx^2 + dy^2 + dz^2 <= range^2``, summed in axis order (the test of
-    ``cKDTree.query_pairs``).
+    same or an adjacent cell.  The three cells of a row along x are contiguous
+    in cell-key order, so each vehicle's candidates come from 9 key ranges: read
+    from a dense cell table (counting sort) when the swarm's cell box is small
+    (``_DENSE_CELLS_PER_VEHICLE``), else found by binary search over the sorted
+    keys.  Sorted by i, then j (the order of an all-pairs double loop); a pair
+    counts when ``dx^2 + dy^2 + dz^2 <= range^2``, summed in axis order (the
+    test of ``cKDTree.query_pairs``).
     """
     n = p.shape[0]
     idx = np.flatnonzero(alive)
@@ -51,31 +62,66 @@ def cell_pairs(p, alive, range_m):
     for a in range(na):
         i = idx[a]
         keys[a] = (cell[i, 2] * ext[1] + cell[i, 1]) * ext[0] + cell[i, 0]
-    order = np.argsort(keys, kind="mergesort")
-    skeys = keys[order]
-    svid = idx[order]
+    # ext[c] >= 3, so the product is computed in floats first (it may overflow int64)
+    dense = float(ext[0]) * float(ext[1]) * float(ext[2]) <= (
+        _DENSE_CELLS_PER_VEHICLE * na + _DENSE_CELLS_MIN
+    )
+    if dense:  # cell_start[key] .. cell_start[key + 1]: the vehicles of cell `key`
+        n_cells = ext[0] * ext[1] * ext[2]
+        cell_start = np.zeros(n_cells + 1, dtype=np.int64)
+        for a in range(na):
+            cell_start[keys[a] + 1] += 1
+        for key in range(n_cells):
+            cell_start[key + 1] += cell_start[key]
+        fill = cell_start[:-1].copy()
+        svid = np.empty(na, dtype=np.int64)
+        for a in range(na):
+            svid[fill[keys[a]]] = idx[a]
+            fill[keys[a]] += 1
+        skeys = keys  # (unused on this path)
+    else:
+        order = np.argsort(keys, kind="mergesort")
+        skeys = keys[order]
+        svid = idx[order]
+        cell_start = np.zeros(1, dtype=np.int64)
     cand = np.empty(na, dtype=np.int64)
     out = np.empty((max(16, 8 * na), 2), dtype=np.int64)
     n_out = 0
     for a in range(na):
         i = idx[a]
+        cx = cell[i, 0]
+        x0 = max(cx - 1, 0)
         nc = 0
         for dz in range(-1, 2):
+            cz = cell[i, 2] + dz
+            if cz < 0:
+                continue
             for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    cx, cy, cz = cell[i, 0] + dx, cell[i, 1] + dy, cell[i, 2] + dz
-                    if cx < 0 or cy < 0 or cz < 0:
-                        continue
-                    key = (cz * ext[1] + cy) * ext[0] + cx
-                    b = np.searchsorted(skeys, key)
-                    while b < na and skeys[b] == key:
-                        if svid[b] > i:
-                            cand[nc] = svid[b]
-                            nc += 1
-                        b += 1
-        js = np.sort(cand[:nc])
+                cy = cell[i, 1] + dy
+                if cy < 0:
+                    continue
+                base = (cz * ext[1] + cy) * ext[0]
+                if dense:  # cx + 2 <= ext[0] - 1: still in this x row
+                    b, b_end = cell_start[base + x0], cell_start[base + cx + 2]
+                else:
+                    b = np.searchsorted(skeys, base + x0)
+                    b_end = np.searchsorted(skeys, base + cx + 2)
+                for t in range(b, b_end):
+                    if svid[t] > i:
+                        cand[nc] = svid[t]
+                        nc += 1
+        if nc <= _INSERTION_MAX:
+            for b in range(1, nc):
+                val = cand[b]
+                t = b
+                while t > 0 and cand[t - 1] > val:
+                    cand[t] = cand[t - 1]
+                    t -= 1
+                cand[t] = val
+        else:
+            cand[:nc].sort()
         for b in range(nc):
-            j = js[b]
+            j = cand[b]
             dx_ = p[i, 0] - p[j, 0]
             dy_ = p[i, 1] - p[j, 1]
             dz_ = p[i, 2] - p[j, 2]
