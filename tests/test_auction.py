@@ -167,18 +167,22 @@ def test_bad_cold_start_and_bad_auction_parameters_are_rejected():
     s=st.integers(1, 300),
     d=st.sampled_from([1, 2, 3]),
     bs=st.sampled_from([1, 7, 32, 64]),
+    leaf=st.sampled_from([1, 2, 8, 16]),
     flat=st.booleans(),
     spread=st.floats(0.0, 80.0),
     seed=st.integers(0, 2**31 - 1),
 )
-def test_block_violations_equal_brute_force(s, d, bs, flat, spread, seed):
-    """The certificate's block scan finds exactly the pairs a full scan finds."""
+def test_block_scans_equal_brute_force(s, d, bs, leaf, flat, spread, seed):
+    """The auction's blocks and the certificate's k-d tree cover every slot once, their
+    boxes hold their slots, and the tree scan finds exactly the pairs a full scan finds."""
     from dpafsa.allocation import _block_kernels as kern
 
     rng = np.random.default_rng(seed)
     y = rng.uniform(-100, 100, size=(s, d))
     if flat and d > 1:
         y[:, -1] = 0.0
+    if seed % 3 == 0:
+        y = np.round(y / 10.0) * 10.0  # a lattice: coincident slots and equal coordinates
     x = rng.uniform(-120, 120, size=(20, d))
     v = -rng.uniform(0.0, spread, size=s)
     prev = rng.integers(-1, s, size=20).astype(np.int64)
@@ -189,8 +193,20 @@ def test_block_violations_equal_brute_force(s, d, bs, flat, spread, seed):
     for b in range(len(bstart) - 1):
         pts = y[perm[bstart[b] : bstart[b + 1]]]
         assert np.all(pts >= lo[b]) and np.all(pts <= hi[b])
-    r, c = kern.block_violations(x, rows, thresh, prev, v, perm, bstart, lo, hi, y)
-    got = set(zip(r.tolist(), c.tolist(), strict=True))
+    tree = kern.slot_tree(np.ascontiguousarray(y), leaf)
+    tperm, start, end, tlo, thi, first_leaf = tree
+    assert sorted(tperm.tolist()) == list(range(s)) and (start[0], end[0]) == (0, s)
+    for k in range(len(start)):
+        pts = y[tperm[start[k] : end[k]]]
+        assert np.all(pts >= tlo[k]) and np.all(pts <= thi[k])
+        if k < first_leaf:  # the children split the node's slots
+            assert (start[2 * k + 1], end[2 * k + 2]) == (start[k], end[k])
+            assert end[2 * k + 1] == start[2 * k + 2]
+        else:
+            assert 0 <= end[k] - start[k] <= leaf
+    r, c = kern.tree_violations(x, rows, thresh, prev, v, *tree, y)
+    got = list(zip(r.tolist(), c.tolist(), strict=True))
+    assert len(got) == len(set(got))
     red = _dist(x, y) - v[None, :]
     want = {
         (int(i), j)
@@ -198,7 +214,7 @@ def test_block_violations_equal_brute_force(s, d, bs, flat, spread, seed):
         for j in range(s)
         if j != prev[i] and red[i, j] < thresh[t]
     }
-    assert got == want
+    assert set(got) == want
 
 
 @HYPOTHESIS

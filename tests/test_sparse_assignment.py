@@ -319,6 +319,48 @@ def test_grid_knn_and_ball_equal_brute_force(s, d, k, flat, far, seed):
     assert got == want
 
 
+def _csr_reference(n, s, rows, cols, costs, prev, lam):
+    """The candidate graph as NumPy builds it: a stable sort by row, sorted keys (the oracle)."""
+    order = np.argsort(rows, kind="stable")
+    r, col, c = rows[order], cols[order], costs[order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(r, minlength=n))])
+    w = c + lam[r] * (col != prev[r])
+    return indptr, col, c, w, r, np.sort(r * s + col)
+
+
+@HYPOTHESIS
+@given(
+    n=st.integers(1, 30),
+    s=st.integers(1, 50),
+    per_row=st.integers(0, 45),
+    n_add=st.integers(0, 200),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_candidate_graph_kernels_equal_numpy(n, s, per_row, n_add, seed):
+    """csr_build / csr_append give the graph of a stable sort by row over old then new edges,
+    bit for bit (weights included), for any edge order and rows without edges."""
+    rng = np.random.default_rng(seed)
+    keys = rng.permutation(n * s)[: min(n * s, rng.integers(0, per_row * n + 1))]
+    rows, cols = (keys // s).astype(np.int64), (keys % s).astype(np.int64)
+    costs = rng.uniform(0.0, 50.0, size=len(keys))
+    prev = rng.integers(-1, s, size=n).astype(np.int64)
+    lam = rng.choice([0.0, 0.3, 7.5], size=n)
+    got = kern.csr_build(n, s, rows, cols, costs, prev, lam)
+    want = _csr_reference(n, s, rows, cols, costs, prev, lam)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    rest = np.setdiff1d(np.arange(n * s), keys)
+    add = np.sort(rng.choice(rest, size=min(n_add, len(rest)), replace=False))  # by row, then col
+    ar, ac = (add // s).astype(np.int64), (add % s).astype(np.int64)
+    acost = rng.uniform(0.0, 50.0, size=len(add))
+    indptr, col, c, w, _, sk = got
+    got2 = kern.csr_append(indptr, col, c, w, sk, s, ar, ac, acost, prev, lam)
+    want2 = _csr_reference(n, s, np.concatenate([rows, ar]), np.concatenate([cols, ac]),
+                           np.concatenate([costs, acost]), prev, lam)  # fmt: skip
+    for a, b in zip(got2, want2, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_allocator_failed_status_still_returns_a_valid_assignment(monkeypatch):
     import dpafsa.allocation.sparse_assignment as sa
 

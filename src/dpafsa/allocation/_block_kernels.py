@@ -1,9 +1,10 @@
 """Compiled kernels over blocks of slots: the auction's bids and the certificate's scan.
 
-:func:`slot_blocks` cuts the slots into blocks with bounding boxes;
-``dist(x, box)`` minus a block's top (or plus its lowest) price bounds every
-slot in it, so :func:`block_violations` (the certificate of
-``sparse_assignment``) and the auction's bids (``auction.py``) skip whole blocks.
+:func:`slot_blocks` cuts the slots into blocks with bounding boxes and
+:func:`slot_tree` into a k-d tree of boxes; ``dist(x, box)`` minus a box's top
+(or plus its lowest) price bounds every slot in it, so the auction's bids
+(``auction.py``) skip whole blocks and :func:`tree_violations` (the
+certificate of ``sparse_assignment``) whole subtrees.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["block_violations", "slot_blocks"]
+__all__ = ["box_dist", "slot_blocks", "slot_tree", "tree_violations"]
 
 
 @njit(cache=True)
@@ -22,8 +23,8 @@ def slot_blocks(y, bs):
 
     Returns ``perm`` (slot indices in block order), ``bstart`` (block b holds
     ``perm[bstart[b]:bstart[b + 1]]``) and the blocks' bounding boxes
-    ``box_lo``, ``box_hi`` (n_blocks, d).  Used by the auction's bids and the
-    certificate's block scan: ``dist(x, box) - max price`` bounds a block.
+    ``box_lo``, ``box_hi`` (n_blocks, d).  Used by the auction's bids:
+    ``dist(x, box) + min price`` bounds a block.
     """
     s, d = y.shape
     n_blocks = max(1, (s + bs - 1) // bs)
@@ -71,44 +72,111 @@ def slot_blocks(y, bs):
     return perm, bstart, box_lo, box_hi
 
 
+@njit(cache=True, inline="always")
+def box_dist(x, i, lo, hi, b):
+    """``dist(x[i], box b)`` (0 inside), summed in axis order."""
+    acc = 0.0
+    for a in range(x.shape[1]):
+        xv = x[i, a]
+        if xv < lo[b, a]:
+            z = lo[b, a] - xv
+            acc += z * z
+        elif xv > hi[b, a]:
+            z = xv - hi[b, a]
+            acc += z * z
+    return math.sqrt(acc)
+
+
 @njit(cache=True)
-def block_violations(x, rows, thresh, prev, v, perm, bstart, box_lo, box_hi, y):
+def slot_tree(y, leaf):
+    """A balanced k-d tree over the slots ``y`` (S, d): leaves of at most ``leaf`` slots.
+
+    Node k (heap layout: children ``2k + 1``, ``2k + 2``; leaves are the nodes
+    ``>= first_leaf``) holds ``perm[start[k]:end[k]]``, split at the median of
+    its widest axis; ``lo``, ``hi`` (M, d) are the nodes' bounding boxes (an
+    empty leaf, possible for tiny S: ``lo = inf``, ``hi = -inf``).
+    Built once per slot set (``SlotGrid.tree``); :func:`tree_violations` scans it.
+    Returns ``(perm, start, end, lo, hi, first_leaf)``.
+    """
+    s, d = y.shape
+    depth = 0
+    while ((s + (1 << depth) - 1) >> depth) > leaf:  # ceil(s / 2^depth) slots per leaf at most
+        depth += 1
+    n_nodes = (1 << (depth + 1)) - 1
+    first_leaf = (1 << depth) - 1
+    perm = np.arange(s)
+    start = np.empty(n_nodes, np.int64)
+    end = np.empty(n_nodes, np.int64)
+    lo = np.empty((n_nodes, d))
+    hi = np.empty((n_nodes, d))
+    start[0] = 0
+    end[0] = s
+    for k in range(n_nodes):
+        a, b = start[k], end[k]
+        for c in range(d):
+            lo[k, c] = np.inf
+            hi[k, c] = -np.inf
+        for t in range(a, b):
+            for c in range(d):
+                val = y[perm[t], c]
+                lo[k, c] = min(lo[k, c], val)
+                hi[k, c] = max(hi[k, c], val)
+        if k >= first_leaf:
+            continue
+        axis = 0
+        for c in range(1, d):
+            if hi[k, c] - lo[k, c] > hi[k, axis] - lo[k, axis]:
+                axis = c
+        if b - a > 1:
+            seg = perm[a:b].copy()
+            order = np.argsort(y[seg, axis], kind="mergesort")
+            perm[a:b] = seg[order]
+        mid = (a + b) // 2
+        start[2 * k + 1], end[2 * k + 1] = a, mid
+        start[2 * k + 2], end[2 * k + 2] = mid, b
+    return perm, start, end, lo, hi, first_leaf
+
+
+@njit(cache=True)
+def tree_violations(x, rows, thresh, prev, v, perm, start, end, lo, hi, first_leaf, y):
     """Pairs (row, slot), slot != prev[row], with ``|x_row - y_slot| - v[slot] < thresh[t]``.
 
-    The certificate's full-problem scan without a dense matrix, pruned per
-    block of :func:`slot_blocks`: a block is scanned only if ``dist(x_row,
-    box) - max_{j in block} v_j < thresh``.  After a shape change the prices
-    span ~100 m, so a ball of radius ``thresh + max v`` (the cell-list scan
-    this replaces) covers much of the swarm, while only a few blocks pass the
-    bound (measured: 0.2-0.3 s instead of 1.2-2.3 s per warm 10,000-vehicle
-    call during the swarm-10k reshuffle).  Same pairs as a full scan.
-    ``thresh[t]`` belongs to ``rows[t]``.
+    The certificate's full-problem scan without a dense matrix, pruned over the
+    k-d tree of :func:`slot_tree`: a node is opened only if ``dist(x_row, box)
+    - max_{j in node} v_j < thresh`` (a lower bound of every slot's term below
+    it, also in floating point: a child's box lies inside its parent's).  After
+    a shape change the prices span ~300 m, so a ball of radius ``thresh + max
+    v`` covers much of the swarm, while only a few leaves pass the bound.  The
+    same pairs as a full scan; ``thresh[t]`` belongs to ``rows[t]``.
     """
     d = x.shape[1]
-    n_b = bstart.shape[0] - 1
-    bmax = np.full(n_b, -np.inf)
-    for b in range(n_b):
-        for t in range(bstart[b], bstart[b + 1]):
-            bmax[b] = max(bmax[b], v[perm[t]])
+    n_nodes = start.shape[0]
+    top = np.full(n_nodes, -np.inf)  # the largest price below each node
+    for k in range(first_leaf, n_nodes):
+        for t in range(start[k], end[k]):
+            top[k] = max(top[k], v[perm[t]])
+    for k in range(first_leaf - 1, -1, -1):
+        top[k] = max(top[2 * k + 1], top[2 * k + 2])
+    stack = np.empty(64, np.int64)
     out_r = np.empty(16, np.int64)
     out_c = np.empty(16, np.int64)
     cnt = 0
     for t in range(rows.shape[0]):
         i = rows[t]
         th = thresh[t]
-        for b in range(n_b):
-            acc = 0.0
-            for a in range(d):
-                xv = x[i, a]
-                if xv < box_lo[b, a]:
-                    z = box_lo[b, a] - xv
-                    acc += z * z
-                elif xv > box_hi[b, a]:
-                    z = xv - box_hi[b, a]
-                    acc += z * z
-            if math.sqrt(acc) - bmax[b] >= th:
+        stack[0] = 0
+        n_st = 1
+        while n_st > 0:
+            n_st -= 1
+            k = stack[n_st]
+            if box_dist(x, i, lo, hi, k) - top[k] >= th:
                 continue
-            for e in range(bstart[b], bstart[b + 1]):
+            if k < first_leaf:
+                stack[n_st] = 2 * k + 2
+                stack[n_st + 1] = 2 * k + 1
+                n_st += 2
+                continue
+            for e in range(start[k], end[k]):
                 j = perm[e]
                 if j == prev[i]:
                     continue

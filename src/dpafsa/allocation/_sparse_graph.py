@@ -14,8 +14,9 @@ import numpy as np
 from dpafsa.allocation import _block_kernels as _bk
 from dpafsa.allocation import _sparse_kernels as _k
 
-#: not in the paper; our default: slots per block of the certificate scan (as the auction's)
-BLOCK = 32
+#: not in the paper; our default: at most this many slots per leaf of the certificate's
+#: k-d tree (``_block_kernels.slot_tree``)
+TREE_LEAF = 8
 
 # --------------------------------------------------------------------------- cost oracles
 
@@ -34,14 +35,14 @@ class SlotGrid:
         if self.y.ndim != 2 or self.y.shape[0] == 0:
             raise ValueError(f"y: expected a non-empty (S, d) array, got shape {self.y.shape}")
         self.lo, self.h, self.nc, self.cell_start, self.cell_pts = _k.grid_build(self.y)
-        self._blocks = None
+        self._tree = None
 
     @property
-    def blocks(self):
-        """``(perm, bstart, box_lo, box_hi)`` of ``_block_kernels.slot_blocks`` (built once)."""
-        if self._blocks is None:
-            self._blocks = _bk.slot_blocks(self.y, BLOCK)
-        return self._blocks
+    def tree(self):
+        """``(perm, start, end, lo, hi, first_leaf)`` of ``_block_kernels.slot_tree`` (built once)."""
+        if self._tree is None:
+            self._tree = _bk.slot_tree(self.y, TREE_LEAF)
+        return self._tree
 
     def matches(self, y: np.ndarray) -> bool:
         """True if this grid was built over exactly ``y``."""
@@ -75,16 +76,16 @@ class _PointCosts:
     def violations(self, rows, thresh, prev, v):
         """Pairs (row, slot != prev) with c - v[slot] < thresh (+ slack); thresh per row.
 
-        Scanned per block of slots (``_block_kernels.block_violations``): a
-        block whose box distance minus its top price reaches the threshold is
-        skipped, which keeps the scan short when the prices span far more
+        Scanned over the k-d tree of the slots (``_block_kernels.tree_violations``):
+        a subtree whose box distance minus its top price reaches the threshold
+        is skipped, which keeps the scan short when the prices span far more
         than a slot spacing (after a shape change).
         """
-        perm, bstart, box_lo, box_hi = self.grid.blocks
-        return _bk.block_violations(
+        perm, start, end, lo, hi, first_leaf = self.grid.tree
+        return _bk.tree_violations(
             self.x, np.ascontiguousarray(rows, dtype=np.int64),
-            np.ascontiguousarray(thresh + self.slack), prev, v, perm, bstart, box_lo,
-            box_hi, self.y,
+            np.ascontiguousarray(thresh + self.slack), prev, v, perm, start, end, lo, hi,
+            first_leaf, self.y,
         )  # fmt: skip
 
     def near(self, rows, radius):
@@ -130,23 +131,25 @@ class _DenseCosts:
 
 
 class _Graph:
-    """CSR candidate graph with switching-adjusted weights and its reverse view."""
+    """CSR candidate graph with switching-adjusted weights and its reverse view.
+
+    Built and extended by compiled kernels (``_sparse_kernels.csr_build`` /
+    ``csr_append``): each row's edges keep the order they were added in, the
+    order of a stable sort by row of all edges so far.
+    """
 
     def __init__(self, n, s, rows, cols, costs, prev, lam):
         self.n, self.s, self.prev, self.lam = n, s, prev, lam
-        self._set(rows, cols, costs)
+        self._set(*_k.csr_build(
+            n, s, np.ascontiguousarray(rows, dtype=np.int64),
+            np.ascontiguousarray(cols, dtype=np.int64),
+            np.ascontiguousarray(costs, dtype=np.float64), prev, lam,
+        ))  # fmt: skip
 
-    def _set(self, rows, cols, costs):
-        order = np.argsort(rows, kind="stable")
-        self.erow_py = rows[order]
-        self.col = np.ascontiguousarray(cols[order])
-        self.c = np.ascontiguousarray(costs[order])
-        counts = np.bincount(self.erow_py, minlength=self.n)
-        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.w = self.c + self.lam[self.erow_py] * (self.col != self.prev[self.erow_py])
-        self.keys = self.erow_py * self.s + self.col  # sorted by row; sorted keys below
-        self.sorted_keys = np.sort(self.keys)
-        self.rev_ptr, self.rev_edge, self.erow = _k.reverse_adjacency(self.indptr, self.col, self.s)
+    def _set(self, indptr, col, c, w, erow, sorted_keys):
+        self.indptr, self.col, self.c, self.w = indptr, col, c, w
+        self.sorted_keys = sorted_keys
+        self.rev_ptr, self.rev_edge, self.erow = _k.reverse_adjacency(indptr, col, self.s)
 
     def contains(self, rows, cols):
         keys = rows * self.s + cols
@@ -164,12 +167,12 @@ class _Graph:
         new = ~self.contains(rows, cols)
         if not new.any():
             return np.empty(0, np.int64)
-        self._set(
-            np.concatenate([self.erow_py, rows[new]]),
-            np.concatenate([self.col, cols[new]]),
-            np.concatenate([self.c, costs[new]]),
-        )
-        return np.unique(rows[new])
+        rows, cols = np.ascontiguousarray(rows[new]), np.ascontiguousarray(cols[new])
+        self._set(*_k.csr_append(
+            self.indptr, self.col, self.c, self.w, self.sorted_keys, self.s, rows, cols,
+            np.ascontiguousarray(costs[new], dtype=np.float64), self.prev, self.lam,
+        ))  # fmt: skip
+        return np.unique(rows)
 
 
 def _initial_edges(oracle, n, k, prev, seed=None):

@@ -504,3 +504,118 @@ def grid_ball(x, rows, radius, y, lo, h, nc, cell_start, cell_pts):
             if a < 0:
                 break
     return out_r[:cnt].copy(), out_c[:cnt].copy()
+
+
+# ---------------------------------------------------------------- the CSR candidate graph
+
+
+@njit(cache=True)
+def _sort_segment(a, lo, hi):
+    """Sort ``a[lo:hi]`` in place (insertion sort for the usual few entries)."""
+    if hi - lo > 32:
+        a[lo:hi].sort()
+        return
+    for b in range(lo + 1, hi):
+        val = a[b]
+        t = b
+        while t > lo and a[t - 1] > val:
+            a[t] = a[t - 1]
+            t -= 1
+        a[t] = val
+
+
+@njit(cache=True, inline="always")
+def _weight(cost, i, j, prev, lam):
+    """The switching-adjusted weight of edge (i, j): ``cost + lam[i] * [j != prev[i]]``."""
+    return cost + lam[i] * (1.0 if j != prev[i] else 0.0)
+
+
+@njit(cache=True)
+def _row_ptr(rows, n):
+    """CSR row pointer (N+1,) of the edges' ``rows`` (edges per row, cumulated)."""
+    ptr = np.zeros(n + 1, np.int64)
+    for t in range(rows.shape[0]):
+        ptr[rows[t] + 1] += 1
+    for i in range(n):
+        ptr[i + 1] += ptr[i]
+    return ptr
+
+
+@njit(cache=True)
+def csr_build(n, s, rows, cols, costs, prev, lam):
+    """CSR candidate graph of the edges ``(rows, cols, costs)``: each row's edges in their
+    given order (a stable sort by row, as ``np.argsort(rows, kind="stable")``).
+
+    Returns ``indptr`` (N+1,), ``col``, ``c`` (cost), ``w`` (switching-adjusted
+    weight), ``erow`` (row of each edge) and ``sorted_keys`` (``row * s + col``,
+    ascending), each (E,).
+    """
+    e_n = rows.shape[0]
+    indptr = _row_ptr(rows, n)
+    fill = indptr[:-1].copy()
+    col = np.empty(e_n, np.int64)
+    c = np.empty(e_n)
+    w = np.empty(e_n)
+    erow = np.empty(e_n, np.int64)
+    for t in range(e_n):
+        i = rows[t]
+        e = fill[i]
+        fill[i] += 1
+        col[e] = cols[t]
+        c[e] = costs[t]
+        w[e] = _weight(costs[t], i, cols[t], prev, lam)
+        erow[e] = i
+    keys = np.empty(e_n, np.int64)
+    for e in range(e_n):
+        keys[e] = erow[e] * s + col[e]
+    for i in range(n):
+        _sort_segment(keys, indptr[i], indptr[i + 1])
+    return indptr, col, c, w, erow, keys
+
+
+@njit(cache=True)
+def csr_append(indptr, col, c, w, sorted_keys, s, rows, cols, costs, prev, lam):
+    """The graph with new edges ``(rows, cols, costs)`` (sorted by row, absent so far) after
+    each row's old edges: what :func:`csr_build` gives for the old edges followed by
+    the new ones.  Returns the same six arrays as :func:`csr_build`."""
+    n = indptr.shape[0] - 1
+    e_old = col.shape[0]
+    e_add = rows.shape[0]
+    e_n = e_old + e_add
+    add_ptr = _row_ptr(rows, n)
+    out_ptr = np.empty(n + 1, np.int64)
+    for i in range(n + 1):
+        out_ptr[i] = indptr[i] + add_ptr[i]
+    col2 = np.empty(e_n, np.int64)
+    c2 = np.empty(e_n)
+    w2 = np.empty(e_n)
+    erow = np.empty(e_n, np.int64)
+    for i in range(n):
+        e = out_ptr[i]
+        for a in range(indptr[i], indptr[i + 1]):
+            col2[e] = col[a]
+            c2[e] = c[a]
+            w2[e] = w[a]
+            erow[e] = i
+            e += 1
+        for t in range(add_ptr[i], add_ptr[i + 1]):
+            col2[e] = cols[t]
+            c2[e] = costs[t]
+            w2[e] = _weight(costs[t], i, cols[t], prev, lam)
+            erow[e] = i
+            e += 1
+    new_keys = np.empty(e_add, np.int64)
+    for t in range(e_add):
+        new_keys[t] = rows[t] * s + cols[t]
+    new_keys.sort()
+    keys = np.empty(e_n, np.int64)
+    a = 0
+    b = 0
+    for e in range(e_n):
+        if b >= e_add or (a < e_old and sorted_keys[a] <= new_keys[b]):
+            keys[e] = sorted_keys[a]
+            a += 1
+        else:
+            keys[e] = new_keys[b]
+            b += 1
+    return out_ptr, col2, c2, w2, erow, keys

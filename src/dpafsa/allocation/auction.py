@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from dpafsa.allocation._block_kernels import slot_blocks
+from dpafsa.allocation._block_kernels import box_dist, slot_blocks
 
 __all__ = ["AuctionSeed", "auction_points", "slot_pitch"]
 
@@ -128,17 +128,8 @@ def _phase(x, yp, price, block_of, bstart, box_lo, box_hi, bmin, prev, lam, eps,
                 acc += t * t
             best = math.sqrt(acc) + price[pj] - lam[i]
             jb = pj
-        for b in range(n_b):
-            acc = 0.0
-            for k in range(d if real else 0):
-                xv = x[i, k]
-                if xv < box_lo[b, k]:
-                    t = box_lo[b, k] - xv
-                    acc += t * t
-                elif xv > box_hi[b, k]:
-                    t = xv - box_hi[b, k]
-                    acc += t * t
-            lb[b] = math.sqrt(acc) + bmin[b]
+        for b in range(n_b):  # a dummy bidder (cost 0): the block's lowest price
+            lb[b] = (box_dist(x, i, box_lo, box_hi, b) if real else 0.0) + bmin[b]
             done[b] = False
         while True:
             m = np.inf
