@@ -215,14 +215,17 @@ def _solve(
     if warm and seed_slots is None:
         # Prices only fall during a solve, so after a transition they keep a stale
         # spread (measured: 138 m on large-swarm once converged), which widens every
-        # certificate ball.  Zero prices win when they leave no more vehicles
-        # unmatched at the start (e.g. a converged swarm: 5 ms instead of 45 ms).
+        # certificate ball.  Zero prices win when they match every vehicle at the
+        # start (a converged swarm: the certificate then holds at once, 5 ms instead
+        # of 45 ms).  Otherwise the warm prices stay: zero prices that match as many
+        # vehicles or a few more throw the price spread away mid-reshuffle and cost
+        # 2-4x the augmentations (measured on swarm-10k, 60-140 s).
         u0 = np.empty(n)
         r0 = np.full(n, -1, np.int64)
         c0 = np.full(s, -1, np.int64)
         v0 = np.zeros(s)
         _k.init_match(graph.indptr, graph.col, graph.w, v0, prev, u0, r0, c0)
-        if (r0 >= 0).sum() >= (row_match >= 0).sum():
+        if np.all(r0 >= 0):
             v, u, row_match, col_match = v0, u0, r0, c0
             warm = False
     if warm:  # prices from outside: free columns to the top price
