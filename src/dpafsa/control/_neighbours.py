@@ -52,9 +52,11 @@ def cell_pairs(p, alive, range_m):
         lo[c] = m
     cell = np.empty((n, 3), dtype=np.int64)
     ext = np.zeros(3, dtype=np.int64)
+    finite = True
     for a in range(na):
         i = idx[a]
         for c in range(3):
+            finite = finite and math.isfinite(p[i, c])
             q = np.int64(math.floor((p[i, c] - lo[c]) / range_m))
             cell[i, c] = q
             ext[c] = max(ext[c], q + 3)
@@ -62,8 +64,10 @@ def cell_pairs(p, alive, range_m):
     for a in range(na):
         i = idx[a]
         keys[a] = (cell[i, 2] * ext[1] + cell[i, 1]) * ext[0] + cell[i, 0]
-    # ext[c] >= 3, so the product is computed in floats first (it may overflow int64)
-    dense = float(ext[0]) * float(ext[1]) * float(ext[2]) <= (
+    # ext[c] >= 3, so the product is computed in floats first (it may overflow int64);
+    # a non-finite position (a row the caller counts alive regardless, e.g. the safety
+    # filter's) has no cell: only the sorted keys take it, as before
+    dense = finite and float(ext[0]) * float(ext[1]) * float(ext[2]) <= (
         _DENSE_CELLS_PER_VEHICLE * na + _DENSE_CELLS_MIN
     )
     if dense:  # cell_start[key] .. cell_start[key + 1]: the vehicles of cell `key`
@@ -92,6 +96,8 @@ def cell_pairs(p, alive, range_m):
         cx = cell[i, 0]
         x0 = max(cx - 1, 0)
         nc = 0
+        if cx < 0 or cell[i, 1] < 0 or cell[i, 2] < 0:
+            continue  # no cell (a non-finite position): no pairs, as every cell it has is < 0
         for dz in range(-1, 2):
             cz = cell[i, 2] + dz
             if cz < 0:
