@@ -160,6 +160,25 @@ def test_warm_start_after_a_move_and_after_losses_equals_scipy():
     assert _close(lost.cost, _lsa_cost(_dist(x2, y)))
 
 
+def test_warm_prices_give_way_to_zero_prices_only_when_those_match_everyone():
+    """A converged swarm (every vehicle nearest its own slot): zero prices, certified at once.
+    Mid-reshuffle (zero prices would leave vehicles unmatched): the warm prices stay.
+    Both exact (scipy)."""
+    rng = np.random.default_rng(5)
+    y = make_slots("grid", 300, spacing_m=8.0)
+    x = y[rng.permutation(300)] + rng.normal(0.0, 3.0, size=y.shape)  # a reshuffle
+    first = solve_points(x, y, cold_start="knn")
+    x1 = _moved(rng, x, 1.0)
+    mid = solve_points(x1, y, first.slot_of, prices=first.prices)
+    assert mid.info["warm"] is True and mid.info["warm_matched"] < 300
+    assert _close(mid.cost, _lsa_cost(_dist(x1, y)))
+    x2 = y[mid.slot_of] + rng.normal(0.0, 0.3, size=y.shape)  # converged on those slots
+    done = solve_points(x2, y, mid.slot_of, prices=mid.prices)
+    assert done.info["warm"] is False and done.info["warm_matched"] == 300
+    assert done.rounds == 1 and done.augmentations == 0
+    assert _close(done.cost, _lsa_cost(_dist(x2, y)))
+
+
 def test_certificate_rejects_stale_prices_and_the_solver_recovers():
     """Prices from another problem do not prove optimality; solving from them still does."""
     rng = np.random.default_rng(11)
