@@ -160,6 +160,25 @@ def test_warm_start_after_a_move_and_after_losses_equals_scipy():
     assert _close(lost.cost, _lsa_cost(_dist(x2, y)))
 
 
+def test_warm_prices_give_way_to_zero_prices_only_when_those_match_everyone():
+    """A converged swarm (every vehicle nearest its own slot): zero prices, certified at once.
+    Mid-reshuffle (zero prices would leave vehicles unmatched): the warm prices stay.
+    Both exact (scipy)."""
+    rng = np.random.default_rng(5)
+    y = make_slots("grid", 300, spacing_m=8.0)
+    x = y[rng.permutation(300)] + rng.normal(0.0, 3.0, size=y.shape)  # a reshuffle
+    first = solve_points(x, y, cold_start="knn")
+    x1 = _moved(rng, x, 1.0)
+    mid = solve_points(x1, y, first.slot_of, prices=first.prices)
+    assert mid.info["warm"] is True and mid.info["warm_matched"] < 300
+    assert _close(mid.cost, _lsa_cost(_dist(x1, y)))
+    x2 = y[mid.slot_of] + rng.normal(0.0, 0.3, size=y.shape)  # converged on those slots
+    done = solve_points(x2, y, mid.slot_of, prices=mid.prices)
+    assert done.info["warm"] is False and done.info["warm_matched"] == 300
+    assert done.rounds == 1 and done.augmentations == 0
+    assert _close(done.cost, _lsa_cost(_dist(x2, y)))
+
+
 def test_certificate_rejects_stale_prices_and_the_solver_recovers():
     """Prices from another problem do not prove optimality; solving from them still does."""
     rng = np.random.default_rng(11)
@@ -317,6 +336,48 @@ def test_grid_knn_and_ball_equal_brute_force(s, d, k, flat, far, seed):
     got = set(zip(r.tolist(), c.tolist(), strict=True))
     want = {(i, j) for i in range(15) for j in range(s) if dist[i, j] <= radius[i]}
     assert got == want
+
+
+def _csr_reference(n, s, rows, cols, costs, prev, lam):
+    """The candidate graph as NumPy builds it: a stable sort by row, sorted keys (the oracle)."""
+    order = np.argsort(rows, kind="stable")
+    r, col, c = rows[order], cols[order], costs[order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(r, minlength=n))])
+    w = c + lam[r] * (col != prev[r])
+    return indptr, col, c, w, r, np.sort(r * s + col)
+
+
+@HYPOTHESIS
+@given(
+    n=st.integers(1, 30),
+    s=st.integers(1, 50),
+    per_row=st.integers(0, 45),
+    n_add=st.integers(0, 200),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_candidate_graph_kernels_equal_numpy(n, s, per_row, n_add, seed):
+    """csr_build / csr_append give the graph of a stable sort by row over old then new edges,
+    bit for bit (weights included), for any edge order and rows without edges."""
+    rng = np.random.default_rng(seed)
+    keys = rng.permutation(n * s)[: min(n * s, rng.integers(0, per_row * n + 1))]
+    rows, cols = (keys // s).astype(np.int64), (keys % s).astype(np.int64)
+    costs = rng.uniform(0.0, 50.0, size=len(keys))
+    prev = rng.integers(-1, s, size=n).astype(np.int64)
+    lam = rng.choice([0.0, 0.3, 7.5], size=n)
+    got = kern.csr_build(n, s, rows, cols, costs, prev, lam)
+    want = _csr_reference(n, s, rows, cols, costs, prev, lam)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    rest = np.setdiff1d(np.arange(n * s), keys)
+    add = np.sort(rng.choice(rest, size=min(n_add, len(rest)), replace=False))  # by row, then col
+    ar, ac = (add // s).astype(np.int64), (add % s).astype(np.int64)
+    acost = rng.uniform(0.0, 50.0, size=len(add))
+    indptr, col, c, w, _, sk = got
+    got2 = kern.csr_append(indptr, col, c, w, sk, s, ar, ac, acost, prev, lam)
+    want2 = _csr_reference(n, s, np.concatenate([rows, ar]), np.concatenate([cols, ac]),
+                           np.concatenate([costs, acost]), prev, lam)  # fmt: skip
+    for a, b in zip(got2, want2, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_allocator_failed_status_still_returns_a_valid_assignment(monkeypatch):
