@@ -39,7 +39,8 @@ class SlotGrid:
 
     @property
     def tree(self):
-        """``(perm, start, end, lo, hi, first_leaf)`` of ``_block_kernels.slot_tree`` (built once)."""
+        """``(perm, start, end, lo, hi, first_leaf)`` of ``_block_kernels.slot_tree`` (built
+        once)."""
         if self._tree is None:
             self._tree = _bk.slot_tree(self.y, TREE_LEAF)
         return self._tree

@@ -542,6 +542,12 @@ def _row_ptr(rows, n):
 
 
 @njit(cache=True)
+def _edge_arrays(e_n):
+    """The per-edge arrays of a candidate graph of ``e_n`` edges: column, cost, weight, row."""
+    return np.empty(e_n, np.int64), np.empty(e_n), np.empty(e_n), np.empty(e_n, np.int64)
+
+
+@njit(cache=True)
 def csr_build(n, s, rows, cols, costs, prev, lam):
     """CSR candidate graph of the edges ``(rows, cols, costs)``: each row's edges in their
     given order (a stable sort by row, as ``np.argsort(rows, kind="stable")``).
@@ -553,10 +559,7 @@ def csr_build(n, s, rows, cols, costs, prev, lam):
     e_n = rows.shape[0]
     indptr = _row_ptr(rows, n)
     fill = indptr[:-1].copy()
-    col = np.empty(e_n, np.int64)
-    c = np.empty(e_n)
-    w = np.empty(e_n)
-    erow = np.empty(e_n, np.int64)
+    col, c, w, erow = _edge_arrays(e_n)
     for t in range(e_n):
         i = rows[t]
         e = fill[i]
@@ -586,10 +589,7 @@ def csr_append(indptr, col, c, w, sorted_keys, s, rows, cols, costs, prev, lam):
     out_ptr = np.empty(n + 1, np.int64)
     for i in range(n + 1):
         out_ptr[i] = indptr[i] + add_ptr[i]
-    col2 = np.empty(e_n, np.int64)
-    c2 = np.empty(e_n)
-    w2 = np.empty(e_n)
-    erow = np.empty(e_n, np.int64)
+    col2, c2, w2, erow = _edge_arrays(e_n)
     for i in range(n):
         e = out_ptr[i]
         for a in range(indptr[i], indptr[i + 1]):

@@ -15,7 +15,6 @@ from numba import njit
 
 from dpafsa.fields.kernels import PAR_CUTOFF, ROW_UAV, add_obstacles, add_pair, dense_pair_forces
 
-
 #: not in the paper; our default: :func:`cell_pairs` indexes its cells with a dense table
 #: (counting sort, no binary search) while the cell box holds at most this many cells per
 #: alive vehicle (plus ``_DENSE_CELLS_MIN``); a sparser swarm uses sorted cell keys.

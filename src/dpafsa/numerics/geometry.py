@@ -216,8 +216,6 @@ def sdf_at_least(px, py, pz, geom, m, ms, mc, limit):
     :func:`sdf_lower_bound` tested by :func:`bound_clears`; False whenever in doubt
     (a NaN anywhere, ``limit`` < 0 or NaN): the caller then evaluates :func:`sdf_one`.
     """
-    if not limit >= 0.0:
-        return False
     return bound_clears(sdf_lower_bound(px, py, pz, geom, m, ms, mc), limit)
 
 
