@@ -364,7 +364,8 @@ def test_candidate_graph_kernels_equal_numpy(n, s, per_row, n_add, seed):
     costs = rng.uniform(0.0, 50.0, size=len(keys))
     prev = rng.integers(-1, s, size=n).astype(np.int64)
     lam = rng.choice([0.0, 0.3, 7.5], size=n)
-    got = kern.csr_build(n, s, rows, cols, costs, prev, lam)
+    switching = kern.Switching(prev, lam)
+    got = kern.csr_build(n, s, kern.Edges(rows, cols, costs), switching)
     want = _csr_reference(n, s, rows, cols, costs, prev, lam)
     for a, b in zip(got, want, strict=True):
         np.testing.assert_array_equal(a, b)
@@ -372,8 +373,7 @@ def test_candidate_graph_kernels_equal_numpy(n, s, per_row, n_add, seed):
     add = np.sort(rng.choice(rest, size=min(n_add, len(rest)), replace=False))  # by row, then col
     ar, ac = (add // s).astype(np.int64), (add % s).astype(np.int64)
     acost = rng.uniform(0.0, 50.0, size=len(add))
-    indptr, col, c, w, _, sk = got
-    got2 = kern.csr_append(indptr, col, c, w, sk, s, ar, ac, acost, prev, lam)
+    got2 = kern.csr_append(got, s, kern.Edges(ar, ac, acost), switching)
     want2 = _csr_reference(n, s, np.concatenate([rows, ar]), np.concatenate([cols, ac]),
                            np.concatenate([costs, acost]), prev, lam)  # fmt: skip
     for a, b in zip(got2, want2, strict=True):

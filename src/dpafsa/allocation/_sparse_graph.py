@@ -141,16 +141,20 @@ class _Graph:
 
     def __init__(self, n, s, rows, cols, costs, prev, lam):
         self.n, self.s, self.prev, self.lam = n, s, prev, lam
-        self._set(*_k.csr_build(
-            n, s, np.ascontiguousarray(rows, dtype=np.int64),
+        self.switching = _k.Switching(prev, lam)
+        edges = _k.Edges(
+            np.ascontiguousarray(rows, dtype=np.int64),
             np.ascontiguousarray(cols, dtype=np.int64),
-            np.ascontiguousarray(costs, dtype=np.float64), prev, lam,
-        ))  # fmt: skip
+            np.ascontiguousarray(costs, dtype=np.float64),
+        )
+        self._set(_k.csr_build(n, s, edges, self.switching))
 
-    def _set(self, indptr, col, c, w, erow, sorted_keys):
-        self.indptr, self.col, self.c, self.w = indptr, col, c, w
-        self.sorted_keys = sorted_keys
-        self.rev_ptr, self.rev_edge, self.erow = _k.reverse_adjacency(indptr, col, self.s)
+    def _set(self, graph):
+        self.graph = graph
+        self.indptr, self.col, self.c, self.w = graph.indptr, graph.col, graph.c, graph.w
+        self.sorted_keys = graph.sorted_keys
+        rev = _k.reverse_adjacency(graph.indptr, graph.col, self.s)
+        self.rev_ptr, self.rev_edge, self.erow = rev
 
     def contains(self, rows, cols):
         keys = rows * self.s + cols
@@ -169,10 +173,8 @@ class _Graph:
         if not new.any():
             return np.empty(0, np.int64)
         rows, cols = np.ascontiguousarray(rows[new]), np.ascontiguousarray(cols[new])
-        self._set(*_k.csr_append(
-            self.indptr, self.col, self.c, self.w, self.sorted_keys, self.s, rows, cols,
-            np.ascontiguousarray(costs[new], dtype=np.float64), self.prev, self.lam,
-        ))  # fmt: skip
+        edges = _k.Edges(rows, cols, np.ascontiguousarray(costs[new], dtype=np.float64))
+        self._set(_k.csr_append(self.graph, self.s, edges, self.switching))
         return np.unique(rows)
 
 

@@ -10,8 +10,39 @@ column of row i (-1 free), ``col_match[j]`` the row of column j (-1 free).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
+
+
+class Edges(NamedTuple):
+    """Edges of a candidate graph: ``rows``, ``cols`` (E,) int64 and ``costs`` (E,) [m]."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    costs: np.ndarray
+
+
+class Switching(NamedTuple):
+    """The switching adjustment of the weights: ``prev`` (N,) int64 each row's previous
+    column (-1 none) and ``lam`` (N,) its price for leaving it [m]."""
+
+    prev: np.ndarray
+    lam: np.ndarray
+
+
+class Csr(NamedTuple):
+    """A CSR candidate graph: ``indptr`` (N+1,); per edge ``col``, ``c`` (cost), ``w``
+    (switching-adjusted weight), ``erow`` (row); ``sorted_keys`` (``row * s + col``,
+    ascending), each (E,)."""
+
+    indptr: np.ndarray
+    col: np.ndarray
+    c: np.ndarray
+    w: np.ndarray
+    erow: np.ndarray
+    sorted_keys: np.ndarray
 
 
 @njit(cache=True)
@@ -548,14 +579,13 @@ def _edge_arrays(e_n):
 
 
 @njit(cache=True)
-def csr_build(n, s, rows, cols, costs, prev, lam):
-    """CSR candidate graph of the edges ``(rows, cols, costs)``: each row's edges in their
-    given order (a stable sort by row, as ``np.argsort(rows, kind="stable")``).
-
-    Returns ``indptr`` (N+1,), ``col``, ``c`` (cost), ``w`` (switching-adjusted
-    weight), ``erow`` (row of each edge) and ``sorted_keys`` (``row * s + col``,
-    ascending), each (E,).
+def csr_build(n, s, edges, switching):
+    """:class:`Csr` graph of ``edges`` (:class:`Edges`) over N rows and ``s`` columns,
+    weighted by ``switching`` (:class:`Switching`): each row's edges in their given
+    order (a stable sort by row, as ``np.argsort(rows, kind="stable")``).
     """
+    rows, cols, costs = edges
+    prev, lam = switching
     e_n = rows.shape[0]
     indptr = _row_ptr(rows, n)
     fill = indptr[:-1].copy()
@@ -573,14 +603,17 @@ def csr_build(n, s, rows, cols, costs, prev, lam):
         keys[e] = erow[e] * s + col[e]
     for i in range(n):
         _sort_segment(keys, indptr[i], indptr[i + 1])
-    return indptr, col, c, w, erow, keys
+    return Csr(indptr, col, c, w, erow, keys)
 
 
 @njit(cache=True)
-def csr_append(indptr, col, c, w, sorted_keys, s, rows, cols, costs, prev, lam):
-    """The graph with new edges ``(rows, cols, costs)`` (sorted by row, absent so far) after
+def csr_append(graph, s, edges, switching):
+    """``graph`` (:class:`Csr`) with new ``edges`` (sorted by row, absent so far) after
     each row's old edges: what :func:`csr_build` gives for the old edges followed by
-    the new ones.  Returns the same six arrays as :func:`csr_build`."""
+    the new ones."""
+    indptr, col, c, w, sorted_keys = graph.indptr, graph.col, graph.c, graph.w, graph.sorted_keys
+    rows, cols, costs = edges
+    prev, lam = switching
     n = indptr.shape[0] - 1
     e_old = col.shape[0]
     e_add = rows.shape[0]
@@ -618,4 +651,4 @@ def csr_append(indptr, col, c, w, sorted_keys, s, rows, cols, costs, prev, lam):
         else:
             keys[e] = new_keys[b]
             b += 1
-    return out_ptr, col2, c2, w2, erow, keys
+    return Csr(out_ptr, col2, c2, w2, erow, keys)

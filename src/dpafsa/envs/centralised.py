@@ -105,6 +105,7 @@ class FormationVectorEnv(VectorEnv):
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, n_worlds)
         self._next_trial = 0
         self._ended = np.zeros(n_worlds, np.bool_)
+        self._everyone = np.ones(n_worlds, np.bool_)  # the mask when no episode ended
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         w = self.num_envs
@@ -120,7 +121,7 @@ class FormationVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64).reshape(w, n, 3)
         ended = self._ended
         if not ended.any():
-            running = self.batch._all
+            running = self._everyone
             self.batch.step(a, scale=self.batch.a_max_mps2)
         else:
             running = ~ended
